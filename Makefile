@@ -1,0 +1,37 @@
+# The two commands of the README. Each bootstraps .venv from nothing.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench firmware clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/sphbench design
+	$(BIN)/sphbench acquire --sim --speed max --hours 24 -o demo-run.h5 --quiet
+	$(BIN)/sphbench analyze demo-run.h5 --plots demo-plots
+
+test: $(STAMP)
+	$(BIN)/ruff check sphbench instruments sim tests benchmarks
+	$(BIN)/pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check sphbench instruments sim tests benchmarks
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/simulate.py
+	$(BIN)/python benchmarks/instruments.py
+	$(BIN)/python benchmarks/acquire.py
+	$(BIN)/python benchmarks/analyze.py
+
+firmware:
+	$(MAKE) -C firmware
+
+clean:
+	rm -rf $(VENV) demo-run.h5 demo-plots

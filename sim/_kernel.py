@@ -1,0 +1,198 @@
+"""Compiled integrator of the Euler-Lagrange equations (numba, cached on disk).
+
+Dormand-Prince 5(4) with adaptive steps, Kahan-compensated time, the circular angle kept
+wrapped to [0, 2 pi) with a turn counter, and crossings of the crank angle through a grid
+of reference angles located by Newton iteration on re-taken steps, so that each crossing is
+as accurate as the integrator itself. Units are SI throughout.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+TWO_PI = 2.0 * math.pi
+
+LAW_LINEAR = 0
+LAW_SCISSORS = 1
+LAW_ODD_SERIES = 2
+
+# Dormand-Prince 5(4) tableau.
+C2, C3, C4, C5 = 1 / 5, 3 / 10, 4 / 5, 8 / 9
+A21 = 1 / 5
+A31, A32 = 3 / 40, 9 / 40
+A41, A42, A43 = 44 / 45, -56 / 15, 32 / 9
+A51, A52, A53, A54 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
+A61, A62, A63, A64, A65 = 9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656
+B1, B3, B4, B5, B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
+E1 = 71 / 57600
+E3 = -71 / 16695
+E4 = 71 / 1920
+E5 = -17253 / 339200
+E6 = 22 / 525
+E7 = -1 / 40
+
+
+@njit(cache=True)
+def law_dv(theta, kind, coef):
+    """dV/dtheta (N m) of the law coded by ``kind``."""
+    if kind == LAW_LINEAR:
+        return coef[0] * theta
+    if kind == LAW_SCISSORS:
+        return 0.5 * coef[0] * math.sin(theta)
+    x = theta * theta
+    acc = 0.0
+    for j in range(coef.shape[0] - 1, -1, -1):
+        acc = acc * x + coef[j]
+    return theta * acc
+
+
+@njit(cache=True)
+def rhs(y, current, p, kind, coef, out):
+    """Accelerations for state y = (theta, theta_dot, phi, phi_dot).
+
+    p = (I, J_m, c, k_t, tau_coulomb, b_viscous, omega_eps): inertia (kg m^2), motor+crank
+    inertia on phi (kg m^2), damping coefficient c = I omega0 / Q (N m s), torque constant
+    (N m/A), Coulomb friction (N m), viscous friction (N m s), friction smoothing speed (rad/s).
+    """
+    th, thd, phd = y[0], y[1], y[3]
+    inertia, jm, c = p[0], p[1], p[2]
+    st = math.sin(th)
+    s = math.sin(0.5 * th)
+    s2 = s * s
+    out[0] = thd
+    out[1] = (inertia * st * phd * phd - law_dv(th, kind, coef) - c * thd) / inertia
+    out[2] = phd
+    drive = p[3] * current - p[4] * math.tanh(phd / p[6]) - p[5] * phd
+    out[3] = (drive - 4.0 * c * s2 * phd - 2.0 * inertia * st * thd * phd) / (
+        4.0 * inertia * s2 + jm
+    )
+
+
+@njit(cache=True)
+def dopri_step(y, f0, h, current, p, kind, coef, ynew, fnew, err, k2, k3, k4, k5, k6, tmp):
+    """One Dormand-Prince step; fills ynew, fnew (FSAL) and the error estimate err."""
+    n = 4
+    for j in range(n):
+        tmp[j] = y[j] + h * A21 * f0[j]
+    rhs(tmp, current, p, kind, coef, k2)
+    for j in range(n):
+        tmp[j] = y[j] + h * (A31 * f0[j] + A32 * k2[j])
+    rhs(tmp, current, p, kind, coef, k3)
+    for j in range(n):
+        tmp[j] = y[j] + h * (A41 * f0[j] + A42 * k2[j] + A43 * k3[j])
+    rhs(tmp, current, p, kind, coef, k4)
+    for j in range(n):
+        tmp[j] = y[j] + h * (A51 * f0[j] + A52 * k2[j] + A53 * k3[j] + A54 * k4[j])
+    rhs(tmp, current, p, kind, coef, k5)
+    for j in range(n):
+        tmp[j] = y[j] + h * (
+            A61 * f0[j] + A62 * k2[j] + A63 * k3[j] + A64 * k4[j] + A65 * k5[j]
+        )
+    rhs(tmp, current, p, kind, coef, k6)
+    for j in range(n):
+        ynew[j] = y[j] + h * (B1 * f0[j] + B3 * k3[j] + B4 * k4[j] + B5 * k5[j] + B6 * k6[j])
+    rhs(ynew, current, p, kind, coef, fnew)
+    for j in range(n):
+        err[j] = h * (
+            E1 * f0[j] + E3 * k3[j] + E4 * k4[j] + E5 * k5[j] + E6 * k6[j] + E7 * fnew[j]
+        )
+
+
+@njit(cache=True)
+def integrate(
+    y, turns, t, tc, t_end, h, sched_t, sched_i, p, kind, coef, ref, div, rtol, atol, floor,
+    ev_t, ev_k, max_events,
+):
+    """Integrate from t to t_end, recording crossings of phi through ref + 2 pi k / div.
+
+    y is updated in place; returns (turns, t, tc, h, n_events). Time is the compensated sum
+    t + tc (tc the running rounding correction). The drive current is piecewise constant: sched_i[j] from sched_t[j] on; steps
+    never straddle a change. ev_t, ev_k receive crossing times (s) and global indices k.
+    """
+    f0 = np.empty(4)
+    fnew = np.empty(4)
+    ynew = np.empty(4)
+    err = np.empty(4)
+    k2 = np.empty(4)
+    k3 = np.empty(4)
+    k4 = np.empty(4)
+    k5 = np.empty(4)
+    k6 = np.empty(4)
+    tmp = np.empty(4)
+    yl = np.empty(4)
+    fl = np.empty(4)
+    n_ev = 0
+    js = 0
+    while js + 1 < sched_t.shape[0] and sched_t[js + 1] <= t:
+        js += 1
+    current = sched_i[js]
+    rhs(y, current, p, kind, coef, f0)
+    # next crossing index above the current angle
+    phase = (y[2] - ref) / TWO_PI * div
+    next_k = turns * div + int(math.floor(phase)) + 1
+    while t + tc < t_end and n_ev < max_events:
+        limit = t_end
+        if js + 1 < sched_t.shape[0] and sched_t[js + 1] < limit:
+            limit = sched_t[js + 1]
+        hh = h
+        clipped = False
+        if (t + tc) + hh >= limit:
+            hh = limit - (t + tc)
+            clipped = True
+        if hh <= 0.0:
+            hh = 0.0
+        dopri_step(y, f0, hh, current, p, kind, coef, ynew, fnew, err, k2, k3, k4, k5, k6, tmp)
+        en = 0.0
+        for j in range(4):
+            sc = atol + rtol * max(abs(y[j]), abs(ynew[j]), floor[j])
+            en += (err[j] / sc) ** 2
+        en = math.sqrt(en / 4.0)
+        if en > 1.0 and hh > 1e-12:
+            h = hh * max(0.2, 0.9 * en ** -0.2)
+            continue
+        # crossings inside the accepted step
+        while n_ev < max_events:
+            target = ref + TWO_PI * (next_k - turns * div) / div
+            if ynew[2] < target:
+                break
+            # Newton on the step length, each iterate a real Dormand-Prince step
+            span = ynew[2] - y[2]
+            s = (target - y[2]) / span if span > 0.0 else 0.5
+            hl = hh * min(max(s, 0.0), 1.0)
+            for _ in range(8):
+                dopri_step(y, f0, hl, current, p, kind, coef, yl, fl, err, k2, k3, k4, k5, k6,
+                           tmp)
+                dh = (yl[2] - target) / yl[3] if yl[3] != 0.0 else 0.0
+                hl -= dh
+                if abs(dh) < 1e-15 * (1.0 + hh) or abs(dh) < 1e-14:
+                    break
+            tt = t + (tc + hl)
+            ev_t[n_ev] = tt
+            ev_k[n_ev] = next_k
+            n_ev += 1
+            next_k += 1
+        # accept: compensated time update
+        yk = hh + tc
+        tn = t + yk
+        tc = yk - (tn - t)
+        t = tn
+        for j in range(4):
+            y[j] = ynew[j]
+            f0[j] = fnew[j]
+        while y[2] >= TWO_PI:
+            y[2] -= TWO_PI
+            turns += 1
+        while y[2] < 0.0:
+            y[2] += TWO_PI
+            turns -= 1
+        if not clipped:
+            fac = 0.9 * en ** -0.2 if en > 0.0 else 5.0
+            h = hh * min(5.0, max(0.2, fac))
+        if clipped and (t + tc) >= limit and limit < t_end:
+            js += 1
+            current = sched_i[js]
+            rhs(y, current, p, kind, coef, f0)
+    return turns, t, tc, h, n_ev

@@ -1,0 +1,209 @@
+"""Driven, damped dynamics of the oscillator (paper section 2.2 with generalized forces).
+
+Lagrangian  L = I/2 (theta_dot^2 + 4 sin^2(theta/2) phi_dot^2) + J_m/2 phi_dot^2 - V(theta),
+Rayleigh    R = c |omega|^2 / 2 with c = I omega0 / Q, so the damping forces are
+            -c theta_dot on theta and -4 c sin^2(theta/2) phi_dot on phi,
+crank       tau = k_t i(t) - tau_c tanh(phi_dot / omega_eps) - b phi_dot on phi.
+
+The integrator returns the times at which the crank angle phi passes ref + 2 pi k / div.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim import _kernel
+from sim.laws import DesignLaw, EquatorialSprings, LinearLaw, ScissorsLaw
+
+TWO_PI = 2.0 * np.pi
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """DC motor and crank on the phi axis (defaults: bench-facts estimates, 1.5 V winding).
+
+    Attributes:
+        torque_constant: k_t (N m/A); also the back-EMF constant (V s/rad).
+        resistance: terminal resistance (ohm).
+        inductance: winding inductance (H).
+        coulomb_friction: dry friction torque of motor and gearless crank (N m).
+        viscous_friction: viscous friction coefficient (N m s/rad).
+        crank_inertia: rotor plus crank inertia J_m seen on phi (kg m^2).
+        friction_smoothing: speed below which Coulomb friction is smoothed (rad/s).
+    """
+
+    torque_constant: float = 1.07e-3
+    resistance: float = 1.2
+    inductance: float = 14e-6
+    coulomb_friction: float = 2.0e-5
+    viscous_friction: float = 0.0
+    crank_inertia: float = 1.0e-7
+    friction_smoothing: float = 0.05
+
+
+@dataclass(frozen=True)
+class OscillatorParams:
+    """The oscillating body and its losses.
+
+    Attributes:
+        inertia: moment of inertia I (kg m^2).
+        quality_factor: Q (dimensionless); ``inf`` for no damping.
+    """
+
+    inertia: float = 1.23e-3
+    quality_factor: float = 100.0
+
+
+@dataclass
+class State:
+    """Generalized coordinates: theta (rad), theta_dot (rad/s), phi (rad, unwrapped),
+    phi_dot (rad/s), at time t (s)."""
+
+    theta: float
+    theta_dot: float
+    phi: float
+    phi_dot: float
+    t: float = 0.0
+
+
+@dataclass
+class Passages:
+    """Crossings of the crank angle through ref + 2 pi k / div: times (s) and indices k."""
+
+    times: np.ndarray
+    index: np.ndarray
+
+
+def _law_code(law) -> tuple[int, np.ndarray]:
+    if isinstance(law, LinearLaw):
+        return _kernel.LAW_LINEAR, np.array([law.kappa])
+    if isinstance(law, ScissorsLaw):
+        return _kernel.LAW_SCISSORS, np.array([law.kappa])
+    if isinstance(law, EquatorialSprings):
+        return _kernel.LAW_SCISSORS, np.array([law.k * law.n * law.radius**2])
+    if isinstance(law, DesignLaw):
+        return _kernel.LAW_ODD_SERIES, law.odd_series()
+    raise TypeError(f"no compiled form for law {law!r}")
+
+
+@dataclass
+class Oscillator:
+    """The driven oscillator, integrated in chunks; keeps its state between calls.
+
+    ``drive`` is a constant current (A), a schedule of (start time s, current A) pairs,
+    or a callable i(t) sampled every ``drive_sample`` seconds (piecewise constant).
+    """
+
+    law: object
+    body: OscillatorParams = field(default_factory=OscillatorParams)
+    motor: MotorParams = field(default_factory=MotorParams)
+    rtol: float = 1e-12
+    atol: float = 1e-14
+    drive_sample: float = 0.01
+
+    def __post_init__(self) -> None:
+        self._kind, self._coef = _law_code(self.law)
+        k0 = self.law.small_angle_stiffness
+        self.omega0 = float(np.sqrt(k0 / self.body.inertia))
+        q = self.body.quality_factor
+        c = 0.0 if not np.isfinite(q) else self.body.inertia * self.omega0 / q
+        m = self.motor
+        self._p = np.array(
+            [self.body.inertia, m.crank_inertia, c, m.torque_constant, m.coulomb_friction,
+             m.viscous_friction, m.friction_smoothing]
+        )
+        self.damping = c
+        self._y = np.zeros(4)
+        self._turns = 0
+        self._t = 0.0
+        self._tc = 0.0
+        self._h = 1e-3
+
+    # state ---------------------------------------------------------------
+    def set_state(self, state: State) -> None:
+        turns = int(np.floor(state.phi / TWO_PI))
+        self._y[:] = (state.theta, state.theta_dot, state.phi - TWO_PI * turns, state.phi_dot)
+        self._turns = turns
+        self._t, self._tc = float(state.t), 0.0
+
+    @property
+    def state(self) -> State:
+        y = self._y
+        return State(y[0], y[1], y[2] + TWO_PI * self._turns, y[3], self._t + self._tc)
+
+    @property
+    def wrapped_phi(self) -> float:
+        """phi modulo 2 pi (rad), without the rounding of the unwrapped angle."""
+        return float(self._y[2])
+
+    def energy(self, state: State | None = None) -> float:
+        """Total mechanical energy including the crank (J)."""
+        s = state or self.state
+        k = 0.5 * self.body.inertia * (
+            s.theta_dot**2 + 4 * np.sin(s.theta / 2) ** 2 * s.phi_dot**2
+        )
+        return float(k + 0.5 * self.motor.crank_inertia * s.phi_dot**2 + self.law.potential(
+            s.theta))
+
+    def p_phi(self, state: State | None = None) -> float:
+        """Generalized momentum on phi, (4 I sin^2(theta/2) + J_m) phi_dot (J s)."""
+        s = state or self.state
+        return float(
+            (4 * self.body.inertia * np.sin(s.theta / 2) ** 2 + self.motor.crank_inertia)
+            * s.phi_dot
+        )
+
+    # integration ---------------------------------------------------------
+    def _schedule(self, drive, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+        if callable(drive):
+            ts = np.arange(t0, t1, self.drive_sample)
+            return ts, np.array([float(drive(t)) for t in ts])
+        if isinstance(drive, int | float):
+            return np.array([t0]), np.array([float(drive)])
+        pairs = sorted((float(a), float(b)) for a, b in drive)
+        ts = np.array([a for a, _ in pairs])
+        cs = np.array([b for _, b in pairs])
+        j = max(int(np.searchsorted(ts, t0, side="right")) - 1, 0)
+        ts, cs = ts[j:].copy(), cs[j:].copy()
+        ts[0] = min(ts[0], t0)
+        return ts, cs
+
+    def run(
+        self,
+        t_end: float,
+        drive: float | Sequence[tuple[float, float]] | Callable[[float], float] = 0.0,
+        ref: float = 0.0,
+        div: int = 1,
+    ) -> Passages:
+        """Integrate to ``t_end`` (s) and return the crossings of ref + 2 pi k / div."""
+        sched_t, sched_i = self._schedule(drive, self._t + self._tc, t_end)
+        span = max(t_end - (self._t + self._tc), 0.0)
+        cap = int(span * div * 2.0 * max(self.omega0, 1.0) / TWO_PI * 1.5) + 64
+        theta_scale = max(abs(self._y[0]), 1e-3)
+        floor = np.array([theta_scale, self.omega0 * theta_scale, 1.0, self.omega0])
+        times, index = [], []
+        while True:
+            ev_t = np.empty(cap)
+            ev_k = np.empty(cap, dtype=np.int64)
+            turns, t, tc, h, n = _kernel.integrate(
+                self._y, self._turns, self._t, self._tc, float(t_end), self._h, sched_t,
+                sched_i, self._p, self._kind, self._coef, float(ref % TWO_PI), int(div),
+                self.rtol, self.atol, floor, ev_t, ev_k, cap,
+            )
+            self._turns, self._t, self._tc, self._h = int(turns), float(t), float(tc), float(h)
+            times.append(ev_t[:n].copy())
+            index.append(ev_k[:n].copy())
+            if self._t + self._tc >= t_end or n < cap:
+                break
+        return Passages(np.concatenate(times), np.concatenate(index))
+
+
+def circular_state(law, inertia: float, theta: float, eccentricity: float = 0.0) -> State:
+    """Initial state on the circular orbit at ``theta`` (rad), with phi_dot scaled by
+    (1 - eccentricity) to start an eccentric (non-circular) orbit."""
+    from sim.orbits import circular_phi_dot
+
+    return State(theta, 0.0, 0.0, circular_phi_dot(law, inertia, theta) * (1.0 - eccentricity))

@@ -1,0 +1,184 @@
+"""Analytical model of the flexure design (paper section 3.3).
+
+Three equatorial Euler-Bernoulli cantilever beams with Saint-Venant torsion, 120 degrees
+apart about ``i``, and a polar beam under the sphere's weight. Each beam gives the torque
+vector (N m) it applies to the sphere for an admissible (Listing) position (theta, phi).
+The equations are the paper's as printed; docs/model.md records each convention and the
+checks (energy finite differences) that confirm them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from sim.listing import I_AXIS, axis_n, listing_rotation, rotation
+
+J_AXIS = np.array([0.0, 1.0, 0.0])
+K_AXIS = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class FlexureParams:
+    """Parameters of the flexure design (Table 1 of the paper, plus mass and gravity).
+
+    Attributes:
+        I: moment of inertia of the moving body (kg m^2).
+        L: length of each equatorial beam (m).
+        Lp: length of the polar beam (m).
+        r: radius of every beam's circular cross-section (m).
+        Ly: y coordinate of an equatorial beam's tip on the sphere's arm (m).
+        Lz: z coordinate of the equatorial beam's tip (m); the beam runs from z = Lz - L.
+        E: Young's modulus (Pa).
+        nu: Poisson ratio (dimensionless).
+        mass: moving mass carried by the polar beam (kg).
+        g: gravitational acceleration (m/s^2).
+    """
+
+    I: float = 1.23e-3
+    L: float = 0.112
+    Lp: float = 0.070
+    r: float = 0.5e-3
+    Ly: float = 0.045
+    Lz: float = 0.041
+    E: float = 210e9
+    nu: float = 0.3
+    mass: float = 1.79
+    g: float = 9.81
+
+    @property
+    def area_moment(self) -> float:
+        """Second moment of area of a beam section, pi r^4 / 4 (m^4)."""
+        return np.pi * self.r**4 / 4.0
+
+    @property
+    def polar_moment(self) -> float:
+        """Torsion constant of a circular section, pi r^4 / 2 (m^4)."""
+        return np.pi * self.r**4 / 2.0
+
+    @property
+    def shear_modulus(self) -> float:
+        """G = E / (2 (1 + nu)) (Pa)."""
+        return self.E / (2.0 * (1.0 + self.nu))
+
+    @property
+    def polar_offset(self) -> float:
+        """Distance d = Lp / 8 from the sphere centre to the polar beam's tip (m)."""
+        return self.Lp / 8.0
+
+    @property
+    def delta(self) -> float:
+        """Dimensionless axial load of the polar beam, sqrt(m g Lp^2 / (E I_area))."""
+        return float(np.sqrt(self.mass * self.g * self.Lp**2 / (self.E * self.area_moment)))
+
+    def with_overrides(self, **values: float) -> FlexureParams:
+        """A copy with some parameters replaced (SI units); unknown names raise KeyError."""
+        known = {f.name for f in fields(self)}
+        for name in values:
+            if name not in known:
+                raise KeyError(name)
+        return replace(self, **{k: float(v) for k, v in values.items()})
+
+
+PARAM_NAMES = tuple(f.name for f in fields(FlexureParams))
+
+
+@dataclass(frozen=True)
+class BeamTip:
+    """Kinematics of an equatorial beam's tip in the beam's own frame (beam along +z)."""
+
+    tip: np.ndarray  # B' (m)
+    fx: float  # tip deflection along i (m)
+    fy: float  # tip deflection along j (m)
+    alpha_x: float  # bending slope in the y-z plane, atan(k'.j / k'.k) (rad)
+    alpha_y: float  # bending slope in the x-z plane, atan(k'.i / k'.k) (rad)
+    beta: float  # Saint-Venant torsion angle beta' (rad)
+    k_prime: np.ndarray
+
+
+def _beam_tip(p: FlexureParams, m: np.ndarray) -> BeamTip:
+    b = np.array([0.0, p.Ly, p.Lz])
+    tip = b @ m
+    jp, kp = J_AXIS @ m, K_AXIS @ m
+    f = tip - b
+    ax = float(np.arctan(kp[1] / kp[2]))
+    ay = float(np.arctan(kp[0] / kp[2]))
+    ref = np.array([0.0, np.cos(ax), -np.sin(ax)])
+    beta = float(np.arcsin(np.clip(np.dot(np.cross(ref, jp), kp), -1.0, 1.0)))
+    return BeamTip(tip, float(f[0]), float(f[1]), ax, ay, beta, kp)
+
+
+def _frame(k: int) -> np.ndarray:
+    """Row-vector rotation taking beam 0's frame to beam k's (120 degrees about i)."""
+    return rotation(2.0 * np.pi * k / 3.0, I_AXIS)
+
+
+def equatorial_beam_torque(p: FlexureParams, theta: float, phi: float, k: int = 0) -> np.ndarray:
+    """Torque vector (N m) of equatorial beam ``k`` (0, 1, 2) on the sphere at (theta, phi).
+
+    tau = -B' x F - M - T k' with the Euler-Bernoulli tip force F and moment M and the
+    Saint-Venant torque T = G J beta' / L (paper eq. 3.3.2.1 and following).
+    """
+    q = _frame(k)
+    m_local = q @ listing_rotation(theta, phi) @ q.T
+    t = _beam_tip(p, m_local)
+    ei, length = p.E * p.area_moment, p.L
+    force = 12 * ei / length**3 * np.array([t.fx, t.fy, 0.0]) - 6 * ei / length**2 * np.array(
+        [t.alpha_y, t.alpha_x, 0.0]
+    )
+    moment = -6 * ei / length**2 * np.array([-t.fy, t.fx, 0.0]) + 4 * ei / length * np.array(
+        [-t.alpha_x, t.alpha_y, 0.0]
+    )
+    twist = p.shear_modulus * p.polar_moment / length * t.beta
+    tau_local = -np.cross(t.tip, force) - moment - twist * t.k_prime
+    return tau_local @ q
+
+
+def equatorial_beam_energy(p: FlexureParams, theta: float, phi: float, k: int = 0) -> float:
+    """Strain energy (J) of equatorial beam ``k``: bending in both planes plus torsion.
+
+    Used to check the torque formula: -dU/dtheta must equal tau . n at small angles.
+    """
+    q = _frame(k)
+    t = _beam_tip(p, q @ listing_rotation(theta, phi) @ q.T)
+    ei, length = p.E * p.area_moment, p.L
+
+    def bend(f: float, a: float) -> float:
+        return ei / length**3 * (6 * f * f - 6 * length * f * a + 2 * length**2 * a * a)
+
+    torsion = 0.5 * p.shear_modulus * p.polar_moment / length * t.beta**2
+    return bend(t.fx, t.alpha_y) + bend(t.fy, t.alpha_x) + torsion
+
+
+def polar_beam_shear_moment(p: FlexureParams, theta: float) -> tuple[float, float]:
+    """Shear force F_p (N) and moment M_p (N m) at the polar beam's mobile end (eq. 3.3.3)."""
+    ei, lp, d = p.E * p.area_moment, p.Lp, p.polar_offset
+    dl = p.delta
+    scale = dl / (2.0 * (1.0 - np.cos(dl)) - dl * np.sin(dl))
+    u = d * np.sin(theta) / lp
+    f_norm = scale * (dl**2 * np.sin(dl) * u + dl * (np.cos(dl) - 1.0) * theta)
+    m_norm = scale * (dl * (np.cos(dl) - 1.0) * u + (np.sin(dl) - dl * np.cos(dl)) * theta)
+    return f_norm * ei / lp**2, m_norm * ei / lp
+
+
+def polar_beam_restoring_torque(p: FlexureParams, theta: float) -> float:
+    """Restoring torque magnitude (N m) of the polar beam about O, tau_p = M_p + F_p d cos theta
+    + m g d sin theta; it acts about -n (the polar beam is isotropic)."""
+    fp, mp = polar_beam_shear_moment(p, theta)
+    d = p.polar_offset
+    return float(mp + fp * d * np.cos(theta) + p.mass * p.g * d * np.sin(theta))
+
+
+def design_torque_vector(
+    p: FlexureParams, theta: float, phi: float, beams: str = "all"
+) -> np.ndarray:
+    """Total torque vector (N m): ``beams`` is "one", "equatorial" or "all" (with polar)."""
+    if beams == "one":
+        return equatorial_beam_torque(p, theta, phi, 0)
+    tau = sum(equatorial_beam_torque(p, theta, phi, k) for k in range(3))
+    if beams == "all":
+        tau = tau - polar_beam_restoring_torque(p, theta) * axis_n(phi)
+    elif beams != "equatorial":
+        raise ValueError(f"beams must be one, equatorial or all, not {beams!r}")
+    return np.asarray(tau)

@@ -1,0 +1,148 @@
+"""The ``sphbench`` command line. Each command is a thin layer over a module that does the work.
+
+User mistakes end as one line on stderr (``sphbench: error: ...``) and exit status 2.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from sphbench.errors import ConfigError, SphbenchError
+
+app = typer.Typer(
+    help="Acquisition and analysis for a spherical oscillator time base.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+sim_app = typer.Typer(help="The simulated bench.", no_args_is_help=True)
+app.add_typer(sim_app, name="sim")
+
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="Override a parameter, NAME=VALUE in SI units (repeatable)."),
+]
+
+
+def _design_params(sets: list[str] | None, config: Path | None):
+    from sim.flexure import PARAM_NAMES, FlexureParams
+    from sphbench.params import parse_sets, read_param_file
+
+    values: dict[str, float] = {}
+    if config is not None:
+        values.update(read_param_file(config, PARAM_NAMES))
+    values.update(parse_sets(sets or [], PARAM_NAMES))
+    params = FlexureParams().with_overrides(**values)
+    for name in PARAM_NAMES:
+        if name != "g" and getattr(params, name) <= 0:
+            raise ConfigError(f"parameter {name} must be positive (SI units), got {getattr(params, name)}")
+    if params.nu >= 0.5:
+        raise ConfigError("parameter nu (Poisson ratio) must be below 0.5")
+    return params
+
+
+@app.command()
+def design(
+    set_: SetOption = None,
+    config: Annotated[
+        Path | None, typer.Option("--config", help="TOML file of design parameters (SI units).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+    plots: Annotated[
+        Path | None, typer.Option("--plots", help="Directory for PNG figures 12 to 23.")
+    ] = None,
+) -> None:
+    """Design numbers of the flexure oscillator (paper section 3.2) from the analytical model."""
+    from sphbench import design as dz
+
+    params = _design_params(set_, config)
+    result = dz.compute(params)
+    if plots is not None:
+        dz.write_plots(params, plots)
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+    else:
+        typer.echo(dz.format_report(result))
+        if plots is not None:
+            typer.echo(f"figures written to {plots}/")
+
+
+@app.command()
+def orbits(
+    law: Annotated[
+        str, typer.Option("--law", help="Restoring law: linear, scissors, springs or design.")
+    ] = "design",
+    theta: Annotated[
+        str, typer.Option("--theta", help="Comma-separated tilt angles theta, in degrees.")
+    ] = "1,2,5,10",
+    set_: SetOption = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+) -> None:
+    """Circular-orbit period, isochronism defect and daily rate against theta."""
+    import numpy as np
+
+    from sim.laws import law_by_name
+    from sim.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
+
+    params = _design_params(set_, None)
+    if law not in ("linear", "scissors", "springs", "design"):
+        raise ConfigError(f"--law {law}: unknown law; use linear, scissors, springs or design")
+    try:
+        degs = [float(x) for x in theta.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"--theta {theta}: give degrees separated by commas, e.g. 1,2,5") from None
+    if not degs or any(not 0 < d < 90 for d in degs):
+        raise ConfigError(f"--theta {theta}: each angle must lie between 0 and 90 degrees")
+    chosen = law_by_name(law, params)
+    t0 = small_angle_period(chosen, params.I)
+    th = np.radians(degs)
+    period = circular_period(chosen, params.I, th)
+    rows = [
+        {"theta_deg": d, "period_s": float(p), "defect": float(e), "rate_s_per_day": float(r)}
+        for d, p, e, r in zip(
+            degs, period, isochronism_defect(period, t0), daily_rate(period, t0)
+        )
+    ]
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    typer.echo(f"law {law}: small-angle period {t0 * 1e3:.6f} ms; rate = 86400 (T - T0)/T")
+    for r in rows:
+        typer.echo(
+            f"  theta {r['theta_deg']:6.2f} deg  T {r['period_s'] * 1e3:.6f} ms  "
+            f"defect {r['defect']:+.3e}  rate {r['rate_s_per_day']:+9.3f} s/day"
+        )
+
+
+def main() -> None:
+    """Entry point: run the app, turning user errors into one-line messages."""
+    try:
+        app(standalone_mode=False)
+    except SphbenchError as exc:
+        typer.echo(f"sphbench: error: {exc}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("sphbench: interrupted", err=True)
+        sys.exit(130)
+    except (typer.Exit, SystemExit) as exc:
+        code = getattr(exc, "exit_code", getattr(exc, "code", 0))
+        sys.exit(code)
+    except Exception as exc:  # click usage errors come through here
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            typer.echo(f"sphbench: error: {exc.format_message()}", err=True)
+            sys.exit(2)
+        if isinstance(exc, click.exceptions.Abort):
+            typer.echo("sphbench: aborted", err=True)
+            sys.exit(130)
+        raise
+
+
+if __name__ == "__main__":
+    main()

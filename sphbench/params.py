@@ -1,0 +1,57 @@
+"""Parsing of ``--set NAME=VALUE`` overrides and parameter TOML files (SI units)."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterable
+from pathlib import Path
+
+from sphbench.errors import ConfigError
+
+
+def parse_value(name: str, text: str) -> float:
+    """A finite float for parameter ``name`` from ``text``; a ConfigError otherwise."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"--set {name}={text}: not a number (give SI units, e.g. 0.112)") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"--set {name}={text}: the value must be finite")
+    return value
+
+
+def parse_sets(items: Iterable[str], allowed: Iterable[str]) -> dict[str, float]:
+    """``NAME=VALUE`` strings to a dict, checking each name against ``allowed``."""
+    allowed = tuple(allowed)
+    out: dict[str, float] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set {item}: expected NAME=VALUE, e.g. --set L=0.112")
+        name, text = (s.strip() for s in item.split("=", 1))
+        if name not in allowed:
+            raise ConfigError(f"--set {name}: unknown parameter; known: {', '.join(allowed)}")
+        out[name] = parse_value(name, text)
+    return out
+
+
+def read_param_file(path: Path, allowed: Iterable[str]) -> dict[str, float]:
+    """Parameters from a TOML file (top-level keys, or a [design] table)."""
+    allowed = tuple(allowed)
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = data.get("design", data)
+    out: dict[str, float] = {}
+    for name, value in data.items():
+        if isinstance(value, dict):
+            continue
+        if name not in allowed:
+            raise ConfigError(f"{path}: unknown parameter {name!r}; known: {', '.join(allowed)}")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{path}: {name} must be a number in SI units")
+        out[name] = float(value)
+    return out

@@ -1,0 +1,77 @@
+"""The driven, damped Euler-Lagrange integrator."""
+
+import numpy as np
+import pytest
+
+from sim.dynamics import MotorParams, Oscillator, OscillatorParams, State, circular_state
+from sim.laws import DesignLaw, LinearLaw, ScissorsLaw
+from sim.orbits import circular_period
+
+INERTIA = 1.23e-3
+FREE = OscillatorParams(inertia=INERTIA, quality_factor=np.inf)
+NO_MOTOR = MotorParams(crank_inertia=0.0, coulomb_friction=0.0)
+
+
+@pytest.mark.parametrize("law", [ScissorsLaw(1.83), LinearLaw(0.9145)], ids=["scissors", "linear"])
+def test_free_motion_conserves_energy_and_p_phi(law):
+    osc = Oscillator(law, FREE, NO_MOTOR, rtol=2e-14, atol=1e-17)
+    osc.set_state(circular_state(law, INERTIA, np.radians(6), eccentricity=0.05))
+    e0, l0 = osc.energy(), osc.p_phi()
+    passages = osc.run(10_000 * 0.232)
+    assert len(passages.times) >= 9_900
+    assert abs(osc.energy() / e0 - 1) < 1e-10
+    assert abs(osc.p_phi() / l0 - 1) < 1e-10
+
+
+def test_circular_orbit_passes_at_the_circular_period():
+    law = DesignLaw()
+    theta = np.radians(4)
+    osc = Oscillator(law, FREE, NO_MOTOR)
+    osc.set_state(circular_state(law, INERTIA, theta))
+    p = osc.run(50.0)
+    period = float(circular_period(law, INERTIA, theta))
+    i = np.arange(len(p.times))
+    assert np.allclose(np.diff(p.times), period, rtol=1e-11)
+    assert np.array_equal(p.index, i + 1)
+
+
+def test_steady_state_energy_balance_scissors():
+    law = ScissorsLaw(1.83)
+    q = 80.0
+    motor = MotorParams(coulomb_friction=1e-5, crank_inertia=1e-7)
+    osc = Oscillator(law, OscillatorParams(INERTIA, q), motor)
+    osc.set_state(circular_state(law, INERTIA, np.radians(3), eccentricity=0.1))
+    current = 0.08
+    osc.run(300.0, drive=current)
+    s = osc.state
+    tau = motor.torque_constant * current - motor.coulomb_friction * np.tanh(
+        s.phi_dot / motor.friction_smoothing
+    )
+    e_osc = 0.5 * INERTIA * (s.theta_dot**2 + 4 * np.sin(s.theta / 2) ** 2 * s.phi_dot**2) + float(
+        law.potential(s.theta)
+    )
+    assert tau * q == pytest.approx(e_osc, rel=1e-3)
+
+
+def test_drive_schedule_changes_the_steady_amplitude():
+    law = DesignLaw()
+    osc = Oscillator(law, OscillatorParams(INERTIA, 100.0))
+    osc.set_state(circular_state(law, INERTIA, np.radians(3)))
+    osc.run(120.0, drive=[(0.0, 0.06), (60.0, 0.1)])
+    high = osc.state.theta
+    osc.run(240.0, drive=lambda t: 0.06)
+    assert osc.state.theta < high
+
+
+def test_passage_times_converge_as_tolerance_shrinks():
+    law = DesignLaw()
+    results = []
+    for rtol in (1e-8, 1e-10, 1e-12):
+        osc = Oscillator(law, OscillatorParams(INERTIA, 100.0), rtol=rtol, atol=rtol * 1e-3)
+        osc.set_state(State(np.radians(5), 0.0, 0.0, 25.0))
+        results.append(osc.run(60.0, drive=[(0.0, 0.08), (20.0, 0.1)]).times)
+    n = min(len(r) for r in results)
+    e1 = np.max(np.abs(results[0][:n] - results[2][:n]))
+    e2 = np.max(np.abs(results[1][:n] - results[2][:n]))
+    assert e2 < e1 / 10
+    assert e2 < 1e-8

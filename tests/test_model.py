@@ -1,0 +1,98 @@
+"""The physics model: kinematics, restoring laws, circular orbits, the flexure design."""
+
+import numpy as np
+import pytest
+
+from sim.flexure import FlexureParams, equatorial_beam_energy, equatorial_beam_torque
+from sim.laws import DesignLaw, EquatorialSprings, LinearLaw, ScissorsLaw
+from sim.listing import (
+    angular_velocity,
+    axis_n,
+    kinetic_energy,
+    line_of_sight,
+    listing_rotation,
+    rotation_axis_angle,
+)
+from sim.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
+
+RNG = np.random.default_rng(7)
+POSITIONS = [(RNG.uniform(0.01, 1.2), RNG.uniform(-np.pi, np.pi)) for _ in range(20)]
+
+
+@pytest.mark.parametrize("theta,phi", POSITIONS)
+def test_admissible_rotation_has_no_torsion(theta, phi):
+    m = listing_rotation(theta, phi)
+    assert np.allclose(m @ m.T, np.eye(3), atol=1e-14)
+    axis, angle = rotation_axis_angle(m)
+    assert abs(axis[0]) < 1e-12  # axis in the y-z (Listing) plane
+    assert angle == pytest.approx(theta, abs=1e-12)
+    assert np.allclose(axis, axis_n(phi), atol=1e-12)
+    assert np.allclose(np.array([1.0, 0, 0]) @ m, line_of_sight(theta, phi), atol=1e-14)
+
+
+@pytest.mark.parametrize("theta,phi", POSITIONS[:8])
+def test_angular_velocity_and_kinetic_energy_match_finite_differences(theta, phi):
+    td, pd, inertia, h = 0.7, 3.1, 1.23e-3, 1e-6
+
+    def m_at(t):
+        return listing_rotation(theta + td * t, phi + pd * t)
+
+    mdot = (m_at(h) - m_at(-h)) / (2 * h)
+    w = m_at(0).T @ mdot  # x' = x W with W = [omega]x transposed
+    omega = np.array([w[1, 2], w[2, 0], w[0, 1]])
+    assert np.allclose(omega, angular_velocity(theta, phi, td, pd), rtol=1e-7, atol=1e-8)
+    k_fd = 0.5 * inertia * omega @ omega
+    assert kinetic_energy(inertia, theta, td, pd) == pytest.approx(k_fd, rel=1e-8)
+
+
+@pytest.mark.parametrize("n", [3, 4, 5, 7])
+def test_equatorial_springs_equal_scissors(n):
+    springs = EquatorialSprings(k=0.3, n=n, radius=1.0, phase=0.37)
+    for theta, phi in POSITIONS:
+        tau = springs.torque_vector(theta, phi)
+        expected = -(0.3 * n / 2) * np.sin(theta) * axis_n(phi)
+        assert np.allclose(tau, expected, rtol=0, atol=1e-12 * 0.3 * n)
+    th = np.linspace(0.01, 1.0, 17)
+    assert np.allclose(springs.dV(th), ScissorsLaw(0.3 * n).dV(th), rtol=1e-12, atol=0)
+
+
+def test_scissors_orbits_isochronous_and_linear_defect():
+    inertia = 1.23e-3
+    sc = ScissorsLaw(1.8)
+    th = np.radians(np.array([0.5, 1, 2, 5, 10, 30, 60]))
+    t0 = small_angle_period(sc, inertia)
+    assert np.max(np.abs(isochronism_defect(circular_period(sc, inertia, th), t0))) < 1e-12
+    lin = LinearLaw(0.9)
+    small = np.array([1e-3, 3e-3, 1e-2])
+    defect = isochronism_defect(circular_period(lin, inertia, small), small_angle_period(lin, inertia))
+    assert np.allclose(defect / (-(small**2) / 12), 1.0, rtol=1e-4)
+
+
+def test_rate_sign_convention():
+    assert daily_rate(1.0001, 1.0) > 0  # a longer period is a positive (losing) rate
+    assert daily_rate(1.0, 1.0) == 0
+
+
+@pytest.mark.parametrize("k", [0, 1, 2])
+@pytest.mark.parametrize("phi", [0.2, 1.3, 2.9, -2.0])
+def test_beam_torque_is_minus_energy_gradient_at_small_angles(k, phi):
+    p = FlexureParams()
+    theta, h = 2e-3, 1e-7
+    du = (equatorial_beam_energy(p, theta + h, phi, k) - equatorial_beam_energy(p, theta - h, phi, k)) / (2 * h)
+    tau_n = equatorial_beam_torque(p, theta, phi, k) @ axis_n(phi)
+    assert tau_n == pytest.approx(-du, rel=1e-5)
+
+
+def test_design_stiffness_and_series_fit():
+    law = DesignLaw()
+    # 1.5 tr(K) of one equatorial beam (0.5414) plus the polar beam (0.3731), see docs/model.md
+    assert law.small_angle_stiffness == pytest.approx(0.9145, rel=2e-3)
+    coef = law.odd_series()
+    th = np.linspace(1e-3, 0.5, 40)
+    approx = th * np.polyval(coef[::-1], th**2)
+    assert np.max(np.abs(approx / law.dV(th) - 1)) < 1e-12
+
+
+def test_overrides_reject_unknown_names():
+    with pytest.raises(KeyError):
+        FlexureParams().with_overrides(bogus=1.0)
