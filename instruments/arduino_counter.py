@@ -1,0 +1,257 @@
+"""Driver for the Arduino Uno counter (firmware/, protocol v1 in docs/protocol.md).
+
+Opens any pyserial port or URL, waits out the Uno's reset for the banner, reads in
+chunks, validates every line and the sequence numbers, unwraps the 32-bit counter and
+yields typed events. Corrupt and missing lines become events, never silence. When the
+port vanishes the driver reports it and reopens it (same path, or the same USB serial
+number on another path) when it returns.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import serial
+import serial.tools.list_ports
+
+from instruments.counter_protocol import (
+    PROTOCOL_VERSION,
+    SEQ_MODULUS,
+    Banner,
+    Corrupt,
+    Heartbeat,
+    LinkEvent,
+    Missing,
+    Passage,
+    PositionSample,
+    Reply,
+    Unwrapper,
+    check_frame,
+)
+from instruments.errors import InstrumentTimeout, InstrumentUnreachable, ProtocolError
+
+DEFAULT_BAUD = 500000  # exact at 16 MHz, unlike 115200
+MAX_LINE = 256
+
+Event = Banner | Passage | Heartbeat | PositionSample | Reply | Corrupt | Missing | LinkEvent
+
+
+class ArduinoCounter:
+    """The counter on ``port`` (a path such as /dev/ttyACM0, a by-id path, or a pyserial URL).
+
+    ``clock`` gives host time (s) for metadata only; timing comes from the counter.
+    """
+
+    def __init__(self, port: str, baudrate: int = DEFAULT_BAUD, banner_timeout: float = 5.0,
+                 clock: Callable[[], float] = time.time) -> None:
+        self.port = port
+        self.baudrate = baudrate
+        self.banner_timeout = banner_timeout
+        self.clock = clock
+        self.serial: serial.Serial | None = None
+        self.banner: Banner | None = None
+        self.serial_number: str | None = None
+        self._buf = b""
+        self._expect: int | None = None
+        self._unwrap = Unwrapper()
+        self._pending: list[Event] = []
+        self.lines = 0
+        self.corrupt = 0
+        self.missing = 0
+
+    # connection ------------------------------------------------------------
+    def open(self) -> Banner:
+        """Open the port and wait for the banner (the Uno resets when its port opens)."""
+        self._open_port(self.port)
+        return self._await_banner()
+
+    def _open_port(self, port: str) -> None:
+        try:
+            self.serial = serial.serial_for_url(port, baudrate=self.baudrate, timeout=0.05,
+                                                exclusive=True) if "://" in port else serial.Serial(
+                port, baudrate=self.baudrate, timeout=0.05, exclusive=True)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise InstrumentUnreachable(f"counter port {port}: cannot open ({exc})") from None
+        self.port_in_use = port
+        self.serial_number = self.serial_number or _serial_number(port)
+        self._buf = b""
+
+    def _await_banner(self) -> Banner:
+        deadline = time.monotonic() + self.banner_timeout
+        while time.monotonic() < deadline:
+            for ev in self._read_chunk():
+                if isinstance(ev, Banner):
+                    if ev.protocol != PROTOCOL_VERSION:
+                        raise ProtocolError(
+                            f"counter on {self.port}: protocol v{ev.protocol}, this sphbench "
+                            f"speaks v{PROTOCOL_VERSION}; flash the firmware in firmware/")
+                    return ev
+        self.close()
+        raise InstrumentTimeout(
+            f"counter on {self.port}: no banner within {self.banner_timeout:g} s; is the "
+            "sphbench firmware flashed and the baud rate right?")
+
+    def close(self) -> None:
+        if self.serial is not None:
+            try:
+                self.serial.close()
+            except (serial.SerialException, OSError):
+                pass
+            self.serial = None
+
+    def __enter__(self) -> ArduinoCounter:
+        if self.serial is None:
+            self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # commands ----------------------------------------------------------------
+    def command(self, text: str, timeout: float = 2.0) -> Reply:
+        """Send a host command (VERSION, CONFIG POS d e, START, STOP) and await its reply.
+
+        Events arriving meanwhile are kept and returned by the next ``read_events``.
+        """
+        if self.serial is None:
+            raise InstrumentUnreachable(f"counter port {self.port}: not open")
+        self.serial.write(text.strip().encode("ascii") + b"\n")
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for ev in self._read_chunk():
+                if isinstance(ev, Reply):
+                    if ev.kind == "N":
+                        raise ProtocolError(f"counter refused {text!r}: {' '.join(ev.words)}")
+                    return ev
+                self._pending.append(ev)
+        raise InstrumentTimeout(f"counter on {self.port}: no reply to {text!r} in {timeout:g} s")
+
+    def configure_positions(self, div: int, every: int) -> None:
+        """Position samples at ``div`` points of one turn in every ``every`` turns (0 = off)."""
+        self.command(f"CONFIG POS {div} {every}")
+
+    # reading -------------------------------------------------------------------
+    def read_events(self, reconnect_timeout: float = 0.0) -> list[Event]:
+        """Events available now (waits at most one serial timeout, 50 ms, for more).
+
+        A vanished port yields a LinkEvent('lost'); later calls try to reopen it and yield
+        LinkEvent('reconnected') followed by the new Banner.
+        """
+        if self._pending:
+            out, self._pending = self._pending, []
+            return out
+        if self.serial is None:
+            return self._try_reconnect()
+        return self._read_chunk()
+
+    def _try_reconnect(self) -> list[Event]:
+        for port in self._candidates():
+            try:
+                self._open_port(port)
+                banner = self._await_banner()
+            except (InstrumentUnreachable, InstrumentTimeout):
+                self.close()
+                continue
+            now = self.clock()
+            return [LinkEvent("reconnected", port, now), banner]
+        time.sleep(0.1)
+        return []
+
+    def _candidates(self) -> list[str]:
+        ports = [self.port]
+        if self.serial_number:
+            for info in serial.tools.list_ports.comports():
+                if info.serial_number == self.serial_number and info.device not in ports:
+                    ports.append(info.device)
+        return ports
+
+    def _read_chunk(self) -> list[Event]:
+        ser = self.serial
+        if ser is None:
+            return []
+        try:
+            n = ser.in_waiting
+            data = ser.read(n if n else 1)
+            if data and not n:
+                data += ser.read(ser.in_waiting)
+        except (serial.SerialException, OSError) as exc:
+            self.close()
+            self._expect = None
+            return [LinkEvent("lost", str(exc), self.clock())]
+        if not data:
+            return []
+        buf = self._buf + data
+        lines = buf.split(b"\n")
+        self._buf = lines.pop()
+        if len(self._buf) > MAX_LINE:
+            lines.append(self._buf)
+            self._buf = b""
+        return self._parse(lines)
+
+    def _parse(self, lines: list[bytes]) -> list[Event]:
+        now = self.clock()
+        out: list[Event] = []
+        append = out.append
+        unwrap = self._unwrap
+        for line in lines:
+            line = line.rstrip(b"\r")
+            if not line:
+                continue
+            self.lines += 1
+            payload, why = check_frame(line)
+            if payload is None:
+                self.corrupt += 1
+                append(Corrupt(line, why, now))
+                continue
+            words = payload.split(b" ")
+            kind = words[0]
+            try:
+                if kind in (b"R", b"H", b"P"):
+                    seq = int(words[1])
+                    raw = int(words[2])
+                    exp = self._expect
+                    if exp is not None and seq != exp:
+                        lost = (seq - exp) % SEQ_MODULUS
+                        self.missing += lost
+                        append(Missing(exp, seq, lost, now))
+                    self._expect = (seq + 1) % SEQ_MODULUS
+                    tick = unwrap(raw)
+                    if kind == b"R":
+                        append(Passage(seq, raw, tick, now))
+                    elif kind == b"H":
+                        append(Heartbeat(seq, raw, tick, int(words[3]), now))
+                    else:
+                        append(PositionSample(seq, raw, tick, int(words[3]), now))
+                elif kind == b"B":
+                    unwrap.reset()
+                    self._expect = 0
+                    b = Banner(int(words[1]), words[2].decode(), float(words[3]), int(words[4]),
+                               int(words[5]), now)
+                    self.banner = b
+                    append(b)
+                elif kind in (b"V", b"K", b"N"):
+                    append(Reply(kind.decode(), tuple(w.decode() for w in words[1:]), now))
+                else:
+                    self.corrupt += 1
+                    append(Corrupt(line, "unknown line kind", now))
+            except (IndexError, ValueError, UnicodeDecodeError):
+                self.corrupt += 1
+                append(Corrupt(line, "malformed fields", now))
+        return out
+
+
+def _serial_number(port: str) -> str | None:
+    """USB serial number of ``port`` if the system knows it (used to find it again)."""
+    try:
+        for info in serial.tools.list_ports.comports():
+            if info.device == port and info.serial_number:
+                return info.serial_number
+    except OSError:
+        return None
+    return None
+
+
+def list_counter_ports() -> list[str]:
+    """Serial ports the system lists (candidates for the counter)."""
+    return [p.device for p in serial.tools.list_ports.comports()]

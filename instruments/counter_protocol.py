@@ -1,0 +1,135 @@
+"""Counter protocol v1 (docs/protocol.md): line framing and parsing, host side.
+
+Each device line is ``PAYLOAD*CCCC\\n`` with CCCC the CRC-16/XMODEM of PAYLOAD in
+uppercase hex. Payload kinds: ``B`` banner, ``R`` reference passage, ``H`` heartbeat,
+``P`` position sample, ``V`` version reply, ``K`` acknowledgement, ``N`` refusal.
+"""
+
+from __future__ import annotations
+
+import binascii
+from dataclasses import dataclass
+
+PROTOCOL_VERSION = 1
+SEQ_MODULUS = 1 << 16
+COUNTER_MODULUS = 1 << 32
+
+
+@dataclass(frozen=True, slots=True)
+class Banner:
+    """Sent after every reset: protocol and firmware versions, counter frequency (Hz),
+    position-sample division and turn interval."""
+
+    protocol: int
+    firmware: str
+    counter_hz: float
+    div: int
+    every: int
+    host_time: float
+
+
+@dataclass(frozen=True, slots=True)
+class Passage:
+    """A reference passage: line sequence number, 32-bit latched counter, unwrapped tick."""
+
+    seq: int
+    raw: int
+    tick: int
+    host_time: float
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    """About once a second (every 32768 counts): counter and encoder position (counts)."""
+
+    seq: int
+    raw: int
+    tick: int
+    position: int
+    host_time: float
+
+
+@dataclass(frozen=True, slots=True)
+class PositionSample:
+    """The counter latched when the encoder position crossed a division of a turn."""
+
+    seq: int
+    raw: int
+    tick: int
+    position: int
+    host_time: float
+
+
+@dataclass(frozen=True, slots=True)
+class Reply:
+    """A reply to a host command (kinds V, K, N) with its words."""
+
+    kind: str
+    words: tuple[str, ...]
+    host_time: float
+
+
+@dataclass(frozen=True, slots=True)
+class Corrupt:
+    """A line that failed framing or its integrity check; kept, never dropped silently."""
+
+    line: bytes
+    reason: str
+    host_time: float
+
+
+@dataclass(frozen=True, slots=True)
+class Missing:
+    """Sequence numbers skipped: ``count`` lines lost before ``seq``."""
+
+    expected: int
+    seq: int
+    count: int
+    host_time: float
+
+
+@dataclass(frozen=True, slots=True)
+class LinkEvent:
+    """The port vanished, or came back (``what`` is 'lost' or 'reconnected')."""
+
+    what: str
+    detail: str
+    host_time: float
+
+
+def crc16(data: bytes) -> int:
+    """CRC-16/XMODEM (poly 0x1021, init 0), the firmware's _crc_xmodem_update."""
+    return binascii.crc_hqx(data, 0)
+
+
+def check_frame(line: bytes) -> tuple[bytes | None, str]:
+    """The payload of a framed line (without LF), or None and the reason it is bad."""
+    star = line.rfind(b"*")
+    if star < 0 or len(line) - star != 5:
+        return None, "no checksum"
+    try:
+        want = int(line[star + 1 :], 16)
+    except ValueError:
+        return None, "bad checksum digits"
+    payload = line[:star]
+    if binascii.crc_hqx(payload, 0) != want:
+        return None, "checksum mismatch"
+    return payload, ""
+
+
+class Unwrapper:
+    """Extends the 32-bit counter to 64 bits across wraps (one per 36.4 h at 32768 Hz)."""
+
+    def __init__(self) -> None:
+        self.offset = 0
+        self.last: int | None = None
+
+    def reset(self) -> None:
+        self.offset, self.last = 0, None
+
+    def __call__(self, raw: int) -> int:
+        last = self.last
+        if last is not None and raw < last and last - raw > COUNTER_MODULUS // 2:
+            self.offset += COUNTER_MODULUS
+        self.last = raw
+        return raw + self.offset

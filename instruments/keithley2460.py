@@ -1,0 +1,227 @@
+"""Driver for the Keithley 2460 SourceMeter as the motor's current source (SCPI over pyvisa).
+
+Works with any pyvisa resource: ``USB0::0x05E6::0x2460::<serial>::INSTR``,
+``TCPIP0::<host>::5025::SOCKET``, ``TCPIP0::<host>::inst0::INSTR`` or ``GPIB0::18::INSTR``.
+After every configuration step the error queue is drained and the first instrument error
+raised as :class:`KeithleyError`. Leaving the context puts the output in the safe state.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import pyvisa
+from pyvisa import constants
+
+from instruments.errors import InstrumentError, InstrumentTimeout, InstrumentUnreachable, WrongInstrument
+
+SUPPORTED = "2460"
+ACCEPTED_WITH_WARNING = ("2450", "2461")
+MAX_CURRENT_A = 7.0
+MAX_VOLTAGE_V = 100.0
+
+
+class KeithleyError(InstrumentError):
+    """An error the instrument reported in its queue."""
+
+    def __init__(self, resource: str, code: int, message: str, command: str) -> None:
+        super().__init__(f"Keithley at {resource}: error {code} {message!r} after {command!r}")
+        self.code = code
+        self.message = message
+
+
+@dataclass(frozen=True)
+class Identity:
+    """What ``*IDN?`` reported."""
+
+    manufacturer: str
+    model: str
+    serial: str
+    firmware: str
+
+    def __str__(self) -> str:
+        return f"{self.manufacturer} {self.model} s/n {self.serial} fw {self.firmware}"
+
+
+@dataclass(frozen=True)
+class SafeState:
+    """What the output does when the driver is closed: off, or held at ``current_a`` (A)."""
+
+    output_on: bool = False
+    current_a: float = 0.0
+
+
+def open_resource_manager(backend: str = "@py") -> pyvisa.ResourceManager:
+    """A resource manager on pyvisa-py by default (``@ivi`` for NI-VISA)."""
+    return pyvisa.ResourceManager(backend)
+
+
+class Keithley2460:
+    """The SourceMeter on ``resource``, sourcing current with a voltage limit."""
+
+    def __init__(self, resource: str, rm: pyvisa.ResourceManager | None = None,
+                 timeout_s: float = 2.0, safe_state: SafeState | None = None) -> None:
+        self.resource = resource
+        self.timeout_s = timeout_s
+        self.safe_state = safe_state or SafeState()
+        self._rm = rm
+        self._own_rm = rm is None
+        self.inst = None
+        self.identity: Identity | None = None
+
+    # connection ------------------------------------------------------------------
+    def open(self) -> Identity:
+        """Open the resource, check it is a 2460 speaking SCPI, clear its error queue."""
+        if self._rm is None:
+            self._rm = open_resource_manager()
+        try:
+            self.inst = self._rm.open_resource(
+                self.resource, read_termination="\n", write_termination="\n",
+                timeout=int(self.timeout_s * 1000))
+        except pyvisa.errors.VisaIOError as exc:
+            raise InstrumentUnreachable(f"Keithley at {self.resource}: cannot open ({exc.description})") from None
+        except ValueError as exc:
+            raise InstrumentUnreachable(f"Keithley at {self.resource}: bad resource string ({exc})") from None
+        idn = self.query("*IDN?")
+        parts = [p.strip() for p in idn.split(",")]
+        if len(parts) < 4 or "KEITHLEY" not in parts[0].upper():
+            raise WrongInstrument(f"{self.resource} answered {idn!r}: not a Keithley SourceMeter")
+        model = parts[1].upper().replace("MODEL", "").strip()
+        if model != SUPPORTED:
+            if model in ACCEPTED_WITH_WARNING:
+                warnings.warn(f"{self.resource} is a model {model}; sphbench is written for the "
+                              "2460 (same SCPI set)", stacklevel=2)
+            else:
+                raise WrongInstrument(
+                    f"{self.resource} is a Keithley model {model}; sphbench drives a 2460 "
+                    "(2450 and 2461 also accepted)")
+        self.identity = Identity(parts[0], model, parts[2], parts[3])
+        lang = self.query("*LANG?").strip().upper()
+        if lang != "SCPI":
+            raise WrongInstrument(
+                f"Keithley at {self.resource} is in {lang} mode; switch it to SCPI (MENU > "
+                "System > Settings > Command Set > SCPI, or send *LANG SCPI) and power-cycle it")
+        self.write("*CLS")
+        return self.identity
+
+    def close(self) -> None:
+        """Put the output in the safe state and release the resource."""
+        if self.inst is None:
+            return
+        try:
+            if self.safe_state.output_on:
+                self.write(f":SOUR:CURR {self.safe_state.current_a:.9g}")
+                self.write(":OUTP ON")
+            else:
+                self.write(":OUTP OFF")
+        except InstrumentError:
+            pass
+        finally:
+            try:
+                self.inst.close()
+            except Exception:  # noqa: BLE001 - closing a dead session must not mask the cause
+                pass
+            self.inst = None
+            if self._own_rm and self._rm is not None:
+                self._rm.close()
+                self._rm = None
+
+    def __enter__(self) -> Keithley2460:
+        if self.inst is None:
+            self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # transport ---------------------------------------------------------------------
+    def _io(self, fn, text: str):
+        if self.inst is None:
+            raise InstrumentUnreachable(f"Keithley at {self.resource}: not open")
+        try:
+            return fn(text)
+        except pyvisa.errors.VisaIOError as exc:
+            if exc.error_code == constants.StatusCode.error_timeout:
+                raise InstrumentTimeout(
+                    f"Keithley at {self.resource}: no answer to {text!r} within "
+                    f"{self.timeout_s:g} s") from None
+            raise InstrumentUnreachable(
+                f"Keithley at {self.resource}: connection failed on {text!r} "
+                f"({exc.description})") from None
+        except (OSError, ConnectionError) as exc:
+            raise InstrumentUnreachable(f"Keithley at {self.resource}: connection lost ({exc})") from None
+
+    def write(self, text: str) -> None:
+        self._io(self.inst.write if self.inst else None, text)
+
+    def query(self, text: str) -> str:
+        return str(self._io(self.inst.query if self.inst else None, text)).strip()
+
+    def errors(self) -> list[tuple[int, str]]:
+        """Drain the error queue: every (code, message) until 0,"No error"."""
+        out = []
+        for _ in range(64):
+            reply = self.query(":SYST:ERR?")
+            code_text, _, msg = reply.partition(",")
+            try:
+                code = int(code_text)
+            except ValueError:
+                raise InstrumentError(f"Keithley at {self.resource}: odd error reply {reply!r}") from None
+            if code == 0:
+                break
+            out.append((code, msg.strip().strip('"')))
+        return out
+
+    def checked(self, command: str) -> None:
+        """Send a configuration command and raise the first error it left in the queue."""
+        self.write(command)
+        errs = self.errors()
+        if errs:
+            raise KeithleyError(self.resource, errs[0][0], errs[0][1], command)
+
+    # sourcing ----------------------------------------------------------------------
+    def configure_current_source(self, vlim: float, nplc: float = 1.0) -> None:
+        """Source current (auto range) with voltage limit ``vlim`` (V); measure voltage."""
+        if not 0.02 <= vlim <= MAX_VOLTAGE_V:
+            raise ValueError(f"voltage limit {vlim} V outside 0.02 to {MAX_VOLTAGE_V} V")
+        for cmd in (":SOUR:FUNC CURR", ":SOUR:CURR:RANG:AUTO 1", f":SOUR:CURR:VLIM {vlim:.9g}",
+                    ':SENS:FUNC "VOLT"', ":SENS:VOLT:RANG:AUTO 1", f":SENS:VOLT:NPLC {nplc:.9g}"):
+            self.checked(cmd)
+
+    def set_current(self, amps: float) -> None:
+        """Source level (A)."""
+        if abs(amps) > MAX_CURRENT_A:
+            raise ValueError(f"current {amps} A beyond the 2460's {MAX_CURRENT_A} A")
+        self.checked(f":SOUR:CURR {amps:.9g}")
+
+    def set_vlim(self, volts: float) -> None:
+        self.checked(f":SOUR:CURR:VLIM {volts:.9g}")
+
+    def output(self, on: bool) -> None:
+        self.checked(f":OUTP {'ON' if on else 'OFF'}")
+
+    def output_is_on(self) -> bool:
+        return self.query(":OUTP?").strip() == "1"
+
+    def measure(self) -> tuple[float, float]:
+        """Measured (voltage V, current A); each reading selects its function first."""
+        v = float(self.query(":MEAS:VOLT?"))
+        i = float(self.query(":MEAS:CURR?"))
+        return v, i
+
+    def limit_tripped(self) -> bool:
+        """True when the voltage limit holds the current below its level (compliance)."""
+        return self.query(":SOUR:CURR:VLIM:TRIP?").strip() == "1"
+
+
+def list_visa_resources(backend: str = "@py") -> list[str]:
+    """VISA resources the backend can see (USB, GPIB; TCPIP sockets are never listed)."""
+    try:
+        rm = open_resource_manager(backend)
+        try:
+            return list(rm.list_resources())
+        finally:
+            rm.close()
+    except Exception:  # noqa: BLE001 - discovery is best effort on machines without buses
+        return []

@@ -1,0 +1,252 @@
+"""One simulated bench: oscillator, motor, crank, encoder and RTC, observed by every twin.
+
+The bench advances in chunks of simulated time. Each chunk integrates the dynamics at
+the current drive, finds the crank's crossings of the encoder grid (``grid`` crossings per
+turn, the reference at grid index 0), latches them with the RTC and appends them to the
+ground-truth log. Drive changes take effect at the next chunk boundary.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+
+import numpy as np
+
+from sim.dynamics import MotorParams, Oscillator, OscillatorParams, State
+from sim.flexure import FlexureParams
+from sim.laws import law_by_name
+from sim.orbits import circular_phi_dot
+from sim.rtc import Rtc, RtcParams
+
+COUNTS_PER_TURN = 4096  # ENX10 EASY 1024IMP: 1024 lines, four edges each
+
+
+@dataclass(frozen=True)
+class BenchParams:
+    """Everything that defines a simulated bench (SI units).
+
+    Attributes:
+        law: restoring law name (design, scissors, linear, springs).
+        theta0_deg: initial tilt (degrees); the bench starts on the circular orbit there.
+        eccentricity: initial relative phi_dot deficit (0 = circular start).
+        grid: encoder-grid crossings computed per turn (position samples divide it).
+        reference_angle: crank angle of the reference pulse (rad).
+        edge_jitter: standard deviation of the reference edge time (s).
+        disc_eccentricity: encoder disc eccentricity as an angle error amplitude (rad).
+        chunk: simulated seconds computed per step of the bench (s).
+        rtol: integrator relative tolerance.
+        noise_v: Keithley voltage reading noise, standard deviation (V).
+        boot_delay: Uno reset-to-banner delay, in wall seconds (s).
+    """
+
+    law: str = "design"
+    theta0_deg: float = 3.0
+    eccentricity: float = 0.0
+    grid: int = 8
+    reference_angle: float = 0.0
+    edge_jitter: float = 0.0
+    disc_eccentricity: float = 0.0
+    chunk: float = 0.5
+    rtol: float = 1e-10
+    noise_v: float = 1e-5
+    boot_delay: float = 0.05
+    flexure: FlexureParams = field(default_factory=FlexureParams)
+    body: OscillatorParams = field(default_factory=OscillatorParams)
+    motor: MotorParams = field(default_factory=MotorParams)
+    rtc: RtcParams = field(default_factory=RtcParams)
+
+    def flat(self) -> dict[str, float | str]:
+        """All parameters as dotted names (``motor.torque_constant``) for run-file metadata."""
+        out: dict[str, float | str] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if hasattr(value, "__dataclass_fields__"):
+                out.update({f"{f.name}.{k}": v for k, v in asdict(value).items()})
+            else:
+                out[f.name] = value
+        return out
+
+    def with_overrides(self, values: dict[str, str]) -> BenchParams:
+        """A copy with dotted-name overrides (``motor.coulomb_friction=2e-5``, ``flexure.L=0.1``).
+
+        Raises KeyError for unknown names and ValueError for bad values.
+        """
+        top: dict[str, object] = {}
+        nested: dict[str, dict[str, float]] = {}
+        names = {f.name: f for f in fields(self)}
+        for key, text in values.items():
+            if "." in key:
+                group, name = key.split(".", 1)
+                sub = getattr(self, group, None)
+                if group not in names or not hasattr(sub, "__dataclass_fields__"):
+                    raise KeyError(key)
+                if name not in sub.__dataclass_fields__:
+                    raise KeyError(key)
+                nested.setdefault(group, {})[name] = float(text)
+            else:
+                if key not in names or hasattr(getattr(self, key), "__dataclass_fields__"):
+                    raise KeyError(key)
+                kind = type(getattr(self, key))
+                top[key] = text if kind is str else kind(float(text)) if kind is int else float(text)
+        for group, vals in nested.items():
+            top[group] = replace(getattr(self, group), **vals)
+        return replace(self, **top)
+
+
+@dataclass
+class Crossings:
+    """Grid crossings of one chunk: true time (s), edge time (s), latched tick, grid index."""
+
+    t_true: np.ndarray
+    t_edge: np.ndarray
+    tick: np.ndarray
+    index: np.ndarray
+
+
+class SimulatedBench:
+    """The shared world of the twins. Thread-safe; deterministic for a seed and drive."""
+
+    def __init__(self, params: BenchParams | None = None, seed: int = 0) -> None:
+        self.params = params or BenchParams()
+        self.seed = seed
+        p = self.params
+        self.law = law_by_name(p.law, p.flexure)
+        body = replace(p.body, inertia=p.flexure.I)
+        self.oscillator = Oscillator(self.law, body, p.motor, rtol=p.rtol, atol=p.rtol * 1e-3)
+        theta0 = np.radians(p.theta0_deg)
+        w = circular_phi_dot(self.law, body.inertia, theta0) * (1 - p.eccentricity)
+        self.oscillator.set_state(State(theta0, 0.0, p.reference_angle + 0.5, w))
+        self.rtc = Rtc(p.rtc, seed)
+        self._rng = np.random.default_rng([seed, 0xBE7C])
+        self.lock = threading.RLock()
+        self.t = 0.0  # simulated time integrated so far (s)
+        self.setpoint = 0.0  # current asked of the source (A)
+        self.vlim = 2.0  # source voltage limit (V)
+        self.output_on = False
+        self.actual_current = 0.0
+        self.tripped = False
+        self.blocked = False
+        self.truth_passages: list[np.ndarray] = []  # rows of (t_true, t_edge, tick, k)
+        self.truth_drive: list[tuple[float, float, float, bool]] = []  # t, set, actual, trip
+        self.grid_phase = (p.reference_angle % (2 * np.pi), p.grid)
+
+    # drive -----------------------------------------------------------------
+    def set_drive(self, setpoint: float | None = None, vlim: float | None = None,
+                  output: bool | None = None) -> None:
+        """Change the source; takes effect from the next chunk."""
+        with self.lock:
+            if setpoint is not None:
+                self.setpoint = float(setpoint)
+            if vlim is not None:
+                self.vlim = float(vlim)
+            if output is not None:
+                self.output_on = bool(output)
+            self._update_current()
+
+    def _update_current(self) -> None:
+        m = self.params.motor
+        w = self.oscillator.state.phi_dot
+        want = self.setpoint if self.output_on else 0.0
+        emf = m.torque_constant * w
+        need = m.resistance * want + emf
+        if self.output_on and abs(need) > self.vlim:
+            limit = np.sign(want) * max((self.vlim - np.sign(want) * emf) / m.resistance, 0.0)
+            self.actual_current, self.tripped = float(limit), True
+        else:
+            self.actual_current, self.tripped = float(want), False
+        self.truth_drive.append((self.t, self.setpoint if self.output_on else 0.0,
+                                 self.actual_current, self.tripped))
+
+    def terminal_voltage(self) -> float:
+        """Voltage across the motor now (V): R i + k_e omega + noise."""
+        with self.lock:
+            m = self.params.motor
+            if not self.output_on:
+                return float(m.torque_constant * self.oscillator.state.phi_dot * 0.0
+                             + self.params.noise_v * self._rng.standard_normal())
+            v = m.resistance * self.actual_current + m.torque_constant * self.oscillator.state.phi_dot
+            return float(v + self.params.noise_v * self._rng.standard_normal())
+
+    # time ------------------------------------------------------------------
+    def advance(self, t_end: float | None = None) -> Crossings:
+        """Integrate one chunk (or to ``t_end``) and return its grid crossings."""
+        with self.lock:
+            p = self.params
+            t1 = self.t + p.chunk if t_end is None else t_end
+            if self.blocked:
+                self.oscillator.set_state(replace(self.oscillator.state, phi_dot=0.0,
+                                                  theta_dot=0.0, t=t1))
+                res_t, res_k = np.zeros(0), np.zeros(0, dtype=np.int64)
+            else:
+                res = self.oscillator.run(t1, drive=self.actual_current,
+                                          ref=p.reference_angle, div=p.grid)
+                res_t, res_k = res.times, res.index
+            self.t = t1
+            edge = res_t.copy()
+            if p.edge_jitter > 0:
+                edge = edge + p.edge_jitter * self._rng.standard_normal(edge.size)
+            if p.disc_eccentricity > 0 and res_k.size:
+                # an eccentric disc shifts each grid line by a fixed angle error
+                w = max(abs(self.oscillator.state.phi_dot), 1e-9)
+                shift = p.disc_eccentricity * np.sin(2 * np.pi * (res_k % p.grid) / p.grid)
+                edge = edge + shift / w
+            ticks = self.rtc.ticks(np.maximum(edge, 0.0))
+            out = Crossings(res_t, edge, ticks, res_k)
+            ref = res_k % p.grid == 0
+            if ref.any():
+                self.truth_passages.append(
+                    np.stack([res_t[ref], edge[ref], ticks[ref].astype(float),
+                              res_k[ref].astype(float)], axis=1))
+            self._update_current()
+            return out
+
+    def encoder_count(self, t: float, last: Crossings | None = None) -> int:
+        """Encoder position (counts from the reference) at time t, from the crank state."""
+        with self.lock:
+            s = self.oscillator.state
+            phi = s.phi + s.phi_dot * (t - s.t) - self.params.reference_angle
+            return int(np.floor(phi / (2 * np.pi) * COUNTS_PER_TURN))
+
+    def ground_truth(self) -> np.ndarray:
+        """All reference passages so far: columns t_true, t_edge, tick, grid index."""
+        with self.lock:
+            if not self.truth_passages:
+                return np.zeros((0, 4))
+            return np.concatenate(self.truth_passages)
+
+
+class SimClock:
+    """Simulated time against wall time: ``speed`` times real time, or as fast as possible."""
+
+    def __init__(self, speed: float | None) -> None:
+        self.speed = speed  # None = max
+        self._w0 = time.monotonic()
+
+    @property
+    def is_max(self) -> bool:
+        return self.speed is None
+
+    def now(self) -> float:
+        """Simulated seconds since start (inf at max speed: nothing waits)."""
+        if self.speed is None:
+            return float("inf")
+        return (time.monotonic() - self._w0) * self.speed
+
+    def wait_until(self, t_sim: float, stop: threading.Event) -> None:
+        if self.speed is None:
+            return
+        delay = t_sim / self.speed - (time.monotonic() - self._w0)
+        if delay > 0:
+            stop.wait(delay)
+
+
+def parse_speed(text: str) -> float | None:
+    """``max`` -> None, else a positive float of real time."""
+    if text.strip().lower() == "max":
+        return None
+    value = float(text)
+    if not value > 0:
+        raise ValueError("speed must be positive or max")
+    return value

@@ -1,0 +1,250 @@
+"""The Arduino Uno counter twin: protocol v1 (docs/protocol.md) on a pseudo-terminal.
+
+The twin behaves as the firmware does: opening the port resets it (banner, counter from
+zero), it streams reference passages, heartbeats (every 32768 counts) and position samples
+latched by the simulated RTC, and answers VERSION, CONFIG POS, START and STOP. A closed
+port (no process holds the slave side) is seen as POLLHUP on the master.
+"""
+
+from __future__ import annotations
+
+import binascii
+import errno
+import os
+import select
+import threading
+import tty
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim.bench import COUNTS_PER_TURN, SimClock, SimulatedBench
+
+PROTOCOL_VERSION = 1
+FIRMWARE_VERSION = "1.0.0"
+HEARTBEAT_TICKS = 32768
+
+
+def frame(payload: str) -> bytes:
+    """One protocol line: payload, '*', CRC-16/XMODEM of the payload in 4 hex digits, LF."""
+    data = payload.encode("ascii")
+    return data + b"*%04X\n" % binascii.crc_hqx(data, 0)
+
+
+@dataclass
+class CounterFaults:
+    """Line-level faults the twin can inject (rates are per line, times in sim seconds)."""
+
+    garble_rate: float = 0.0
+    truncate_rate: float = 0.0
+    bad_crc_rate: float = 0.0
+    drop_rate: float = 0.0
+    noise_burst_at: list[float] = field(default_factory=list)
+    reset_at: list[float] = field(default_factory=list)
+
+
+class CounterTwin:
+    """A simulated Uno behind a pty; ``path`` is what the driver opens."""
+
+    def __init__(self, bench: SimulatedBench, clock: SimClock, counter_preset: int = 0,
+                 faults: CounterFaults | None = None, seed: int = 0) -> None:
+        self.bench = bench
+        self.clock = clock
+        self.preset = counter_preset  # sim-only: start the counter near a wrap for tests
+        self.faults = faults or CounterFaults()
+        self._rng = np.random.default_rng([seed, 0xC0])
+        self.master, slave = os.openpty()
+        tty.setraw(slave)
+        self.path = os.ttyname(slave)
+        os.close(slave)
+        os.set_blocking(self.master, False)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="counter-twin", daemon=True)
+        self.div = 1  # position samples per turn (0 = off)
+        self.every = 64  # sample one turn in this many
+        self.running = True
+        self.resets = 0
+        self.lines_sent = 0
+        self.sent_passages: list[tuple[int, float]] = []  # (tick64 since reset, t_true)
+        self._epoch_phase = 0.0
+        self._seq = 0
+        self._cmd = b""
+        self._next_hb = HEARTBEAT_TICKS
+
+    # lifecycle ---------------------------------------------------------------
+    def start(self) -> CounterTwin:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        try:
+            os.close(self.master)
+        except OSError:
+            pass
+
+    # helpers -----------------------------------------------------------------
+    def _port_open(self) -> bool:
+        p = select.poll()
+        p.register(self.master, select.POLLHUP | select.POLLOUT)
+        ev = p.poll(0)
+        return bool(ev) and not (ev[0][1] & select.POLLHUP)
+
+    def _write(self, data: bytes) -> bool:
+        """Write all of ``data``; False when the port closed meanwhile."""
+        view = memoryview(data)
+        while view:
+            if self._stop.is_set():
+                return False
+            try:
+                n = os.write(self.master, view)
+                view = view[n:]
+            except BlockingIOError:
+                r = select.poll()
+                r.register(self.master, select.POLLOUT | select.POLLHUP)
+                ev = r.poll(200)
+                if ev and ev[0][1] & select.POLLHUP and not ev[0][1] & select.POLLOUT:
+                    return False
+            except OSError as exc:
+                if exc.errno in (errno.EIO, errno.EBADF):
+                    return False
+                raise
+        return True
+
+    def _line(self, payload: str) -> bytes:
+        return frame(payload)
+
+    def _seq_line(self, kind: str, fields: str) -> bytes:
+        s = self._seq
+        self._seq = (self._seq + 1) & 0xFFFF
+        return self._line(f"{kind} {s} {fields}")
+
+    def _reset(self) -> bytes:
+        """Uno reset: counter and sequence from zero, banner after the boot delay."""
+        self._stop.wait(self.bench.params.boot_delay)
+        with self.bench.lock:
+            self._epoch_phase = float(np.floor(self.bench.rtc.phase(self.bench.t))) - self.preset
+        self._seq = 0
+        self._next_hb = HEARTBEAT_TICKS
+        self.running = True
+        self.resets += 1
+        return self._line(f"B {PROTOCOL_VERSION} {FIRMWARE_VERSION} 32768 {self.div} {self.every}")
+
+    def _counter(self, ticks: np.ndarray) -> np.ndarray:
+        return np.floor(ticks - self._epoch_phase).astype(np.int64)
+
+    def _commands(self) -> bytes:
+        try:
+            data = os.read(self.master, 4096)
+        except (BlockingIOError, OSError):
+            return b""
+        self._cmd += data
+        out = b""
+        while b"\n" in self._cmd:
+            raw, self._cmd = self._cmd.split(b"\n", 1)
+            words = raw.strip().decode("ascii", "replace").split()
+            if not words:
+                continue
+            cmd = words[0].upper()
+            if cmd == "VERSION":
+                out += self._line(f"V {PROTOCOL_VERSION} {FIRMWARE_VERSION} 32768 {self.div} "
+                                  f"{self.every} {int(self.running)}")
+            elif cmd == "START":
+                self.running = True
+                out += self._line("K START")
+            elif cmd == "STOP":
+                self.running = False
+                out += self._line("K STOP")
+            elif cmd == "CONFIG" and len(words) == 4 and words[1].upper() == "POS":
+                try:
+                    div, every = int(words[2]), int(words[3])
+                except ValueError:
+                    out += self._line("N CONFIG bad-number")
+                    continue
+                grid = self.bench.params.grid
+                if div < 0 or every < 1 or (div and grid % div):
+                    out += self._line(f"N CONFIG div-must-divide-{grid}")
+                else:
+                    self.div, self.every = div, every
+                    out += self._line(f"K CONFIG POS {div} {every}")
+            else:
+                out += self._line(f"N {cmd} unknown-command")
+        return out
+
+    def _chunk_lines(self) -> bytes:
+        """Advance the bench one chunk and format what the firmware would send."""
+        bench = self.bench
+        cr = bench.advance()
+        grid = bench.params.grid
+        parts: list[tuple[float, str, str]] = []
+        if self.running:
+            counter = self._counter(bench.rtc.phase(np.maximum(cr.t_edge, 0.0)))
+            turn, sub = cr.index // grid, cr.index % grid
+            valid = counter >= 0
+            ref = valid & (sub == 0)
+            for t, c in zip(cr.t_edge[ref], counter[ref]):
+                parts.append((t, "R", f"{int(c) & 0xFFFFFFFF}"))
+                self.sent_passages.append((int(c), float(t)))
+            if self.div:
+                sample = valid & (turn % self.every == 0) & ((sub * self.div) % grid == 0)
+                for t, c, k in zip(cr.t_edge[sample], counter[sample], cr.index[sample]):
+                    pos = (int(k) * COUNTS_PER_TURN // grid) & 0xFFFFFFFF
+                    parts.append((t, "P", f"{int(c) & 0xFFFFFFFF} {pos}"))
+            # heartbeats at every multiple of 32768 counts inside the chunk
+            top = int(np.floor(bench.rtc.phase(bench.t) - self._epoch_phase))
+            while self._next_hb <= top:
+                th = float(bench.rtc.time_of_phase(self._next_hb + self._epoch_phase))
+                pos = bench.encoder_count(th) & 0xFFFFFFFF
+                parts.append((th, "H", f"{self._next_hb & 0xFFFFFFFF} {pos}"))
+                self._next_hb += HEARTBEAT_TICKS
+        parts.sort(key=lambda x: x[0])
+        out = []
+        for _, kind, fields in parts:
+            line = self._seq_line(kind, fields)
+            out.append(self._apply_faults(line))
+        self.lines_sent += len(out)
+        return b"".join(out)
+
+    def _apply_faults(self, line: bytes) -> bytes:
+        f = self.faults
+        if not (f.garble_rate or f.truncate_rate or f.bad_crc_rate or f.drop_rate):
+            return line
+        u = self._rng.random()
+        if u < f.drop_rate:
+            return b""
+        u -= f.drop_rate
+        if u < f.garble_rate:
+            b = bytearray(line)
+            j = int(self._rng.integers(0, max(len(b) - 1, 1)))
+            b[j] = int(self._rng.integers(0x20, 0x7F))
+            return bytes(b)
+        u -= f.garble_rate
+        if u < f.truncate_rate:
+            return line[: int(self._rng.integers(1, len(line) - 1))] + b"\n"
+        u -= f.truncate_rate
+        if u < f.bad_crc_rate:
+            return line[:-5] + b"0000\n" if not line.endswith(b"0000\n") else line[:-5] + b"FFFF\n"
+        return line
+
+    # main loop ---------------------------------------------------------------
+    def _run(self) -> None:
+        was_open = False
+        while not self._stop.is_set():
+            is_open = self._port_open()
+            if not is_open:
+                was_open = False
+                self._stop.wait(0.01)
+                continue
+            if not was_open:
+                was_open = True
+                if not self._write(self._reset()):
+                    was_open = False
+                    continue
+            reply = self._commands()
+            if reply and not self._write(reply):
+                was_open = False
+                continue
+            self.clock.wait_until(self.bench.t, self._stop)
+            if not self._write(self._chunk_lines()):
+                was_open = False

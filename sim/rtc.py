@@ -1,0 +1,73 @@
+"""The DS3231 real-time clock feeding the counter: 32768 Hz with offset, 64 s steps, drift.
+
+The RTC's fractional frequency y (dimensionless) is piecewise constant over 64-second
+compensation intervals: y_k = offset + drift * t_k + step noise. The counter phase
+(ticks, float) is then piecewise linear in true time and exactly invertible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+COMPENSATION_INTERVAL_S = 64.0
+
+
+@dataclass(frozen=True)
+class RtcParams:
+    """Attributes:
+    nominal_hz: nominal counter frequency (Hz).
+    offset_ppm: constant frequency offset (ppm, positive = fast).
+    drift_ppm_per_day: slow linear drift of the offset (ppm/day).
+    step_ppm: standard deviation of the 64 s temperature-compensation steps (ppm).
+    """
+
+    nominal_hz: float = 32768.0
+    offset_ppm: float = 1.5
+    drift_ppm_per_day: float = 0.0
+    step_ppm: float = 0.02
+
+
+class Rtc:
+    """Counter phase of the simulated RTC against true bench time (s)."""
+
+    def __init__(self, params: RtcParams, seed: int = 0) -> None:
+        self.params = params
+        self._rng = np.random.default_rng([seed, 0x3231])
+        self._y = np.zeros(0)
+        self._phase = np.zeros(1)  # phase at the start of each interval (ticks)
+
+    def _extend(self, n: int) -> None:
+        have = self._y.size
+        if n <= have:
+            return
+        n = max(n, 2 * have, 64)
+        p = self.params
+        t = np.arange(have, n) * COMPENSATION_INTERVAL_S
+        y = 1e-6 * (p.offset_ppm + p.drift_ppm_per_day * t / 86400.0
+                    + p.step_ppm * self._rng.standard_normal(n - have))
+        self._y = np.concatenate([self._y, y])
+        inc = p.nominal_hz * COMPENSATION_INTERVAL_S * (1.0 + y)
+        self._phase = np.concatenate([self._phase, self._phase[-1] + np.cumsum(inc)])
+
+    def phase(self, t: np.ndarray) -> np.ndarray:
+        """Counter phase (ticks, float) at true times ``t`` (s, >= 0)."""
+        t = np.asarray(t, dtype=float)
+        k = np.floor(t / COMPENSATION_INTERVAL_S).astype(np.int64)
+        self._extend(int(k.max(initial=0)) + 2)
+        dt = t - k * COMPENSATION_INTERVAL_S
+        return self._phase[k] + self.params.nominal_hz * (1.0 + self._y[k]) * dt
+
+    def ticks(self, t: np.ndarray) -> np.ndarray:
+        """Counter value latched at true times ``t``: rising edges since t = 0 (int64)."""
+        return np.floor(self.phase(t)).astype(np.int64)
+
+    def time_of_phase(self, phase: np.ndarray) -> np.ndarray:
+        """True time (s) at which the counter phase reaches ``phase`` (ticks)."""
+        phase = np.asarray(phase, dtype=float)
+        guess = int(phase.max(initial=0) / (self.params.nominal_hz * COMPENSATION_INTERVAL_S)) + 4
+        self._extend(guess)
+        k = np.searchsorted(self._phase, phase, side="right") - 1
+        rate = self.params.nominal_hz * (1.0 + self._y[k])
+        return k * COMPENSATION_INTERVAL_S + (phase - self._phase[k]) / rate
