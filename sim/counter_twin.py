@@ -89,7 +89,7 @@ class CounterTwin:
         p = select.poll()
         p.register(self.master, select.POLLHUP | select.POLLOUT)
         ev = p.poll(0)
-        return bool(ev) and not (ev[0][1] & select.POLLHUP)
+        return not (ev and ev[0][1] & select.POLLHUP)
 
     def _write(self, data: bytes) -> bool:
         """Write all of ``data``; False when the port closed meanwhile."""

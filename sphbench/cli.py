@@ -119,6 +119,45 @@ def orbits(
         )
 
 
+@app.command()
+def acquire(
+    hours: Annotated[float | None, typer.Option(help="Run length in hours of counter time "
+                                                "(fractional allowed); default: until Ctrl-C.")] = None,
+    sim: Annotated[bool, typer.Option("--sim", help="Run against the simulated bench.")] = False,
+    config: Annotated[Path | None, typer.Option(help="Bench configuration (bench.toml).")] = None,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="Run file (HDF5); "
+                                                "default run-<UTC start>.h5.")] = None,
+    current: Annotated[str | None, typer.Option(help="Drive current: amperes (0.08) or mA "
+                                                "with m (80m).")] = None,
+    vlim: Annotated[float | None, typer.Option(help="Source voltage limit, volts.")] = None,
+    sweep: Annotated[str | None, typer.Option(help="Isochronism sweep currents, e.g. "
+                                              "60m,70m,80m (A, or mA with m).")] = None,
+    dwell: Annotated[str | None, typer.Option(help="Time per sweep step with a unit: 30m "
+                                              "(minutes), 90s, 2h.")] = None,
+    settle: Annotated[str | None, typer.Option(help="Settling time at the start of each step, "
+                                               "with a unit (5m).")] = None,
+    speed: Annotated[str, typer.Option(help="Simulated time per wall second (times real "
+                                       "time), or max.")] = "1",
+    seed: Annotated[int, typer.Option(help="Simulator seed (integer).")] = 0,
+    set_: SetOption = None,
+    sim_faults: Annotated[str | None, typer.Option("--sim-faults", help="Faults to inject, "
+                                                   "see docs/reliability.md.")] = None,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="Check config and instruments; "
+                                          "change nothing.")] = False,
+    resume: Annotated[Path | None, typer.Option(help="Continue an interrupted run file.")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="Log lines instead of the live "
+                                        "display.")] = False,
+) -> None:
+    """Record a chronometry run (constant drive) or an isochronism sweep into an HDF5 file."""
+    from sphbench.acquire_cmd import AcquireOptions, run_acquire
+
+    opts = AcquireOptions(hours=hours, sim=sim, config=config, output=output, current=current,
+                          vlim=vlim, sweep=sweep, dwell=dwell, settle=settle, speed=speed,
+                          seed=seed, sets=set_ or [], sim_faults=sim_faults, dry_run=dry_run,
+                          resume=resume, quiet=quiet)
+    raise typer.Exit(run_acquire(opts, echo=typer.echo))
+
+
 def main() -> None:
     """Entry point: run the app, turning user errors into one-line messages."""
     try:

@@ -1,0 +1,67 @@
+"""The ``--sim-faults`` spec language: comma-separated ``NAME=RATE`` or ``NAME@TIME[;TIME]``.
+
+Rates are per protocol line (0 to 1); times are simulated seconds, with an optional unit
+(s, m, h). Names: garble, truncate, badcrc, drop (rates); noise, reset, keithley-timeout,
+keithley-drop, keithley-error (times). Example: ``drop=1e-3,garble=1e-3,reset@2h``.
+"""
+
+from __future__ import annotations
+
+from sim.counter_twin import CounterFaults
+from sim.keithley_twin import KeithleyFaults
+from sim.session import SimFaults
+
+RATES = {"garble": "garble_rate", "truncate": "truncate_rate", "badcrc": "bad_crc_rate",
+         "drop": "drop_rate"}
+TIMES = {"noise": ("counter", "noise_burst_at"), "reset": ("counter", "reset_at"),
+         "keithley-timeout": ("keithley", "timeout_at"), "keithley-drop": ("keithley", "drop_at"),
+         "keithley-error": ("keithley", "error_at")}
+UNITS = {"s": 1.0, "m": 60.0, "h": 3600.0}
+
+
+class FaultSpecError(ValueError):
+    """A --sim-faults spec that does not parse; the message names the bad item."""
+
+
+def _time(text: str, item: str) -> float:
+    text = text.strip()
+    scale = 1.0
+    if text and text[-1] in UNITS:
+        scale, text = UNITS[text[-1]], text[:-1]
+    try:
+        value = float(text) * scale
+    except ValueError:
+        raise FaultSpecError(f"--sim-faults {item}: bad time {text!r} (e.g. 90s, 5m, 2h)") from None
+    if value < 0:
+        raise FaultSpecError(f"--sim-faults {item}: time must not be negative")
+    return value
+
+
+def parse_fault_spec(spec: str) -> SimFaults:
+    counter, keithley = CounterFaults(), KeithleyFaults()
+    for item in (s.strip() for s in spec.split(",")):
+        if not item:
+            continue
+        if "=" in item:
+            name, text = item.split("=", 1)
+            if name not in RATES:
+                raise FaultSpecError(f"--sim-faults {item}: unknown rate fault {name!r}; known: "
+                                     + ", ".join(RATES))
+            try:
+                rate = float(text)
+            except ValueError:
+                raise FaultSpecError(f"--sim-faults {item}: rate must be a number") from None
+            if not 0 <= rate <= 1:
+                raise FaultSpecError(f"--sim-faults {item}: rate must lie between 0 and 1")
+            setattr(counter, RATES[name], rate)
+        elif "@" in item:
+            name, text = item.split("@", 1)
+            if name not in TIMES:
+                raise FaultSpecError(f"--sim-faults {item}: unknown timed fault {name!r}; known: "
+                                     + ", ".join(TIMES))
+            target, attr = TIMES[name]
+            obj = counter if target == "counter" else keithley
+            getattr(obj, attr).extend(sorted(_time(t, item) for t in text.split(";")))
+        else:
+            raise FaultSpecError(f"--sim-faults {item}: expected NAME=RATE or NAME@TIME")
+    return SimFaults(counter, keithley)

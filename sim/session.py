@@ -1,0 +1,58 @@
+"""A running simulated bench: the bench, its clock and every twin, started together."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from sim.bench import BenchParams, SimClock, SimulatedBench
+from sim.counter_twin import CounterFaults, CounterTwin
+from sim.keithley_twin import KeithleyFaults, KeithleyTwin
+
+
+@dataclass
+class SimFaults:
+    """Faults for every twin (see docs/reliability.md for the spec language)."""
+
+    counter: CounterFaults = field(default_factory=CounterFaults)
+    keithley: KeithleyFaults = field(default_factory=KeithleyFaults)
+
+
+class SimSession:
+    """Bench plus twins; ``counter_port`` and ``keithley_resource`` are what drivers open."""
+
+    def __init__(self, params: BenchParams | None = None, seed: int = 0,
+                 speed: float | None = None, faults: SimFaults | None = None,
+                 keithley_model: str = "2460", keithley_port: int = 0,
+                 counter_preset: int = 0) -> None:
+        self.params = params or BenchParams()
+        self.seed = seed
+        self.faults = faults or SimFaults()
+        self.bench = SimulatedBench(self.params, seed)
+        self.clock = SimClock(speed)
+        self.counter = CounterTwin(self.bench, self.clock, counter_preset=counter_preset,
+                                   faults=self.faults.counter, seed=seed)
+        self.keithley = KeithleyTwin(self.bench, port=keithley_port, model=keithley_model,
+                                     faults=self.faults.keithley)
+
+    @property
+    def counter_port(self) -> str:
+        return self.counter.path
+
+    @property
+    def keithley_resource(self) -> str:
+        return self.keithley.resource
+
+    def start(self) -> SimSession:
+        self.keithley.start()
+        self.counter.start()
+        return self
+
+    def stop(self) -> None:
+        self.counter.stop()
+        self.keithley.stop()
+
+    def __enter__(self) -> SimSession:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

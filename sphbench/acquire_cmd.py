@@ -1,0 +1,246 @@
+"""``sphbench acquire``: set up the instruments (real or simulated), run, summarize."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+
+from instruments.arduino_counter import ArduinoCounter
+from instruments.errors import InstrumentError
+from instruments.keithley2460 import Keithley2460, SafeState, open_resource_manager
+from sphbench.acquire import Acquisition, LiveDisplay, QuietLog, summary_lines
+from sphbench.config import BenchConfig, load_config
+from sphbench.errors import ConfigError, RunFileError
+from sphbench.plan import constant_plan, plan_from_json, plan_to_json, sweep_plan
+from sphbench.runfile import RunWriter, default_name
+from sphbench.units import parse_current, parse_current_list, parse_duration
+
+
+@dataclass
+class AcquireOptions:
+    hours: float | None = None
+    sim: bool = False
+    config: Path | None = None
+    output: Path | None = None
+    current: str | None = None
+    vlim: float | None = None
+    sweep: str | None = None
+    dwell: str | None = None
+    settle: str | None = None
+    speed: str = "1"
+    seed: int = 0
+    sets: list[str] = field(default_factory=list)
+    sim_faults: str | None = None
+    dry_run: bool = False
+    resume: Path | None = None
+    quiet: bool = False
+
+
+def build_config(o: AcquireOptions) -> BenchConfig:
+    cfg = load_config(o.config) if o.config else BenchConfig()
+    if o.current is not None:
+        cfg.current_a = parse_current(o.current, "--current")
+    if o.vlim is not None:
+        cfg.vlim_v = float(o.vlim)
+    if o.hours is not None and not (o.hours > 0 and math.isfinite(o.hours)):
+        raise ConfigError(f"--hours {o.hours:g}: must be a positive number of hours")
+    cfg.validate()
+    if not o.sim and not o.resume and (not cfg.keithley or not cfg.counter):
+        raise ConfigError("no instruments: give --config bench.toml with [instruments] keithley "
+                          "and counter, or use --sim")
+    return cfg
+
+
+def build_plan(o: AcquireOptions, cfg: BenchConfig):
+    if o.sweep is None:
+        if o.dwell or o.settle:
+            raise ConfigError("--dwell and --settle belong to --sweep")
+        return constant_plan(cfg.current_a, None if o.hours is None else o.hours * 3600.0)
+    if o.hours is not None:
+        raise ConfigError("--sweep sets its own length (dwell x steps); drop --hours")
+    if o.dwell is None:
+        raise ConfigError("--sweep needs --dwell, e.g. --dwell 30m")
+    levels = parse_current_list(o.sweep)
+    dwell = parse_duration(o.dwell, "--dwell")
+    settle = parse_duration(o.settle, "--settle") if o.settle else 0.0
+    if dwell <= 0:
+        raise ConfigError("--dwell must be longer than zero")
+    if settle >= dwell:
+        raise ConfigError(f"--settle {o.settle} must be shorter than --dwell {o.dwell}")
+    for c in levels:
+        if not 0 < c <= cfg.max_current_a:
+            raise ConfigError(f"--sweep current {c * 1e3:g} mA outside 0 to max_current_a "
+                              f"{cfg.max_current_a * 1e3:g} mA")
+    return sweep_plan(cfg.current_a, levels, dwell, settle)
+
+
+def _sim_session(o: AcquireOptions):
+    from sim.bench import BenchParams, parse_speed
+    from sim.faults import parse_fault_spec
+    from sim.session import SimSession
+
+    try:
+        speed = parse_speed(o.speed)
+    except ValueError:
+        raise ConfigError(f"--speed {o.speed}: give a positive factor or max") from None
+    values = {}
+    for item in o.sets:
+        if "=" not in item:
+            raise ConfigError(f"--set {item}: expected NAME=VALUE")
+        k, v = item.split("=", 1)
+        values[k.strip()] = v.strip()
+    keithley_model = values.pop("keithley.model", "2460")
+    try:
+        params = BenchParams().with_overrides(values)
+    except KeyError as exc:
+        raise ConfigError(f"--set {exc.args[0]}: unknown simulator parameter; see "
+                          "docs/simulator.md") from None
+    except ValueError as exc:
+        raise ConfigError(f"--set: bad value ({exc})") from None
+    try:
+        faults = parse_fault_spec(o.sim_faults) if o.sim_faults else None
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    return SimSession(params, seed=o.seed, speed=speed, faults=faults,
+                      keithley_model=keithley_model).start()
+
+
+def run_acquire(o: AcquireOptions, echo=print) -> int:
+    """The whole command; returns the exit status."""
+    resume_attrs = None
+    if o.resume is not None:
+        resume_attrs = _resume_attrs(o.resume)
+    cfg = build_config(o)
+    if resume_attrs:
+        plan = plan_from_json(json.loads(resume_attrs["plan"]))
+        o.sim = o.sim or bool(resume_attrs.get("simulated"))
+    else:
+        plan = build_plan(o, cfg)
+    session = _sim_session(o) if o.sim else None
+    try:
+        if session is not None:
+            cfg.keithley, cfg.counter = session.keithley_resource, session.counter_port
+        if o.dry_run:
+            return _dry_run(cfg, plan, echo)
+        return _run(o, cfg, plan, session, resume_attrs, echo)
+    finally:
+        if session is not None:
+            session.stop()
+
+
+def _resume_attrs(path: Path) -> dict:
+    if not path.exists():
+        raise RunFileError(f"{path}: no such file to resume")
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+            sessions = f["counter"]["session"][...] if "counter" in f else []
+            attrs["next_session"] = int(max(sessions, default=-1)) + 1
+    except OSError as exc:
+        raise RunFileError(f"{path}: cannot open ({exc})") from None
+    if attrs.get("schema") != "sphbench.run" or "plan" not in attrs:
+        raise RunFileError(f"{path}: not a run written by sphbench acquire; cannot resume")
+    if attrs.get("status") == "complete":
+        raise RunFileError(f"{path}: the run is complete; start a new one")
+    return attrs
+
+
+def _dry_run(cfg: BenchConfig, plan, echo) -> int:
+    echo("dry run: nothing will be changed")
+    rm = open_resource_manager(cfg.visa_backend)
+    src = Keithley2460(cfg.keithley, rm=rm)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            ident = src.open()
+        echo(f"  source   {cfg.keithley}: {ident}")
+        for w in caught:
+            echo(f"  warning  {w.message}")
+        echo(f"           output now {'ON' if src.output_is_on() else 'off'}")
+    finally:
+        if src.inst is not None:
+            src.inst.close()
+            src.inst = None
+        rm.close()
+    with ArduinoCounter(cfg.counter, cfg.baudrate) as counter:
+        b = counter.banner
+        echo(f"  counter  {cfg.counter}: protocol v{b.protocol}, firmware {b.firmware}, "
+             f"{b.counter_hz:g} Hz")
+    echo("  would run:")
+    for j, s in enumerate(plan):
+        dwell = "until stopped" if math.isinf(s.dwell_s) else f"{s.dwell_s / 3600:g} h"
+        echo(f"    segment {j + 1}: {s.current_a * 1e3:g} mA for {dwell}, settle {s.settle_s:g} s")
+    echo(f"  voltage limit {cfg.vlim_v:g} V, exit state {cfg.exit_state}")
+    return 0
+
+
+def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
+    path = o.resume or o.output or Path(default_name())
+    safe = SafeState(output_on=cfg.exit_state == "hold", current_a=cfg.current_a)
+    rm = open_resource_manager(cfg.visa_backend)
+    source = Keithley2460(cfg.keithley, rm=rm, safe_state=safe)
+    counter = ArduinoCounter(cfg.counter, cfg.baudrate)
+    writer = None
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            ident = source.open()
+        source.configure_current_source(cfg.vlim_v)
+        source.set_current(plan[0].current_a)
+        source.output(True)
+        banner = counter.open()
+        counter.configure_positions(cfg.position_div, cfg.position_every)
+        writer = RunWriter(path, resume=resume_attrs is not None)
+        session0, elapsed0 = 0, 0.0
+        if resume_attrs is None:
+            writer.set_attrs(
+                plan=plan_to_json(plan), config=cfg.source_text, simulated=bool(session),
+                description=cfg.description, keithley_identity=str(ident),
+                keithley_resource=cfg.keithley, counter_port=cfg.counter,
+                firmware_version=banner.firmware, protocol_version=banner.protocol,
+                command=json.dumps(o.__dict__, default=str))
+            writer.set_attrs("counter", frequency_hz=banner.counter_hz)
+            writer.set_attrs("drive", torque_constant_nm_per_a=cfg.torque_constant_nm_per_a)
+            if session is not None:
+                writer.set_attrs(sim_params=session.params.flat(), sim_seed=session.seed,
+                                 sim_speed=o.speed, sim_faults=o.sim_faults or "")
+        else:
+            session0 = resume_attrs["next_session"]
+            gap = max(time.time() - float(resume_attrs.get("last_host_time", time.time())), 0.0)
+            elapsed0 = float(resume_attrs.get("elapsed_s", 0.0)) + gap
+            writer.set_attrs(status="running")
+        acq = Acquisition(cfg, counter, source, writer, plan, session0=session0,
+                          elapsed0=elapsed0)
+        if resume_attrs is not None:
+            acq.event("resume", f"gap of about {gap:.1f} s host time; counter restarted")
+        for w in caught:
+            acq.event("warning", str(w.message))
+        display = QuietLog() if o.quiet else LiveDisplay()
+        acq.display = display
+        with display:
+            try:
+                acq.run()
+            except InstrumentError as exc:
+                writer.close("failed", str(exc))
+                writer = None
+                raise
+        writer.close(acq.end_status, acq.end_reason)
+        writer = None
+        for line in summary_lines(acq, path):
+            echo(line)
+        return 0
+    except RunFileError:
+        raise
+    except InstrumentError as exc:
+        raise ConfigError(str(exc)) from None
+    finally:
+        if writer is not None:
+            writer.close("failed", "stopped by an error")
+        source.close()
+        counter.close()
+        rm.close()

@@ -1,0 +1,120 @@
+"""``bench.toml``: where the instruments are, the drive, and a description of the bench.
+
+See ``bench.example.toml`` at the top of the repository for every key with its unit.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sphbench.errors import ConfigError
+
+MAX_CURRENT_A = 1.05  # the 1 A range; the 2460 goes to 7 A but the motor never needs it
+MAX_VLIM_V = 100.0
+
+
+@dataclass
+class BenchConfig:
+    """Attributes (SI units):
+    keithley: VISA resource of the SourceMeter.
+    counter: serial port or pyserial URL of the counter (a /dev/serial/by-id path is best).
+    baudrate: counter baud rate (bit/s).
+    visa_backend: pyvisa backend ("@py" for pyvisa-py, "@ivi" for NI-VISA).
+    current_a: nominal drive current (A).
+    vlim_v: voltage limit (V).
+    max_current_a: highest current sphbench will ever set (A).
+    exit_state: "off", or "hold" to leave the output on at the nominal current.
+    torque_constant_nm_per_a: motor torque constant k_t (N m/A), for the energy estimate.
+    counter_hz: nominal counter frequency (Hz).
+    reference: how the reference is made ("index" or "homing").
+    drive_poll_s: counter seconds between drive readings (s).
+    position_div, position_every: position samples per turn, one turn in this many.
+    description: operator, oscillator, notes.
+    """
+
+    keithley: str = ""
+    counter: str = ""
+    baudrate: int = 500000
+    visa_backend: str = "@py"
+    current_a: float = 0.08
+    vlim_v: float = 2.0
+    max_current_a: float = 0.5
+    exit_state: str = "off"
+    torque_constant_nm_per_a: float = 1.07e-3
+    counter_hz: float = 32768.0
+    reference: str = "index"
+    drive_poll_s: float = 10.0
+    position_div: int = 1
+    position_every: int = 64
+    description: dict[str, str] = field(default_factory=dict)
+    source_text: str = ""
+
+    def validate(self) -> None:
+        if not 0 < self.current_a <= self.max_current_a:
+            raise ConfigError(f"current {self.current_a:g} A: must be above 0 and at most "
+                              f"max_current_a = {self.max_current_a:g} A")
+        if self.max_current_a > MAX_CURRENT_A:
+            raise ConfigError(f"max_current_a {self.max_current_a:g} A: above the {MAX_CURRENT_A} A "
+                              "this motor setup allows")
+        if not 0.02 <= self.vlim_v <= MAX_VLIM_V:
+            raise ConfigError(f"voltage limit {self.vlim_v:g} V: must be 0.02 to {MAX_VLIM_V:g} V")
+        if self.exit_state not in ("off", "hold"):
+            raise ConfigError(f"exit_state {self.exit_state!r}: use off or hold")
+        if self.torque_constant_nm_per_a <= 0:
+            raise ConfigError("torque_constant_nm_per_a must be positive (N m/A)")
+        if self.counter_hz <= 0:
+            raise ConfigError("counter_hz must be positive (Hz)")
+        if self.drive_poll_s <= 0:
+            raise ConfigError("drive_poll_s must be positive (s)")
+        if self.reference not in ("index", "homing"):
+            raise ConfigError(f"reference {self.reference!r}: use index or homing")
+
+
+_SECTIONS = {
+    "instruments": {"keithley": str, "counter": str, "baudrate": int, "visa_backend": str},
+    "drive": {"current_a": float, "vlim_v": float, "max_current_a": float, "exit_state": str,
+              "drive_poll_s": float},
+    "motor": {"torque_constant_nm_per_a": float},
+    "counter": {"counter_hz": float, "reference": str, "position_div": int,
+                "position_every": int},
+}
+
+
+def load_config(path: Path) -> BenchConfig:
+    """Read and validate a bench.toml; every problem is one ConfigError line."""
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file (see bench.example.toml)") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read ({exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    cfg = BenchConfig(source_text=text)
+    for section, body in data.items():
+        if section == "bench":
+            if not isinstance(body, dict):
+                raise ConfigError(f"{path}: [bench] must be a table")
+            cfg.description = {str(k): str(v) for k, v in body.items()}
+            continue
+        if section not in _SECTIONS or not isinstance(body, dict):
+            raise ConfigError(f"{path}: unknown section [{section}]; known: bench, "
+                              + ", ".join(_SECTIONS))
+        for key, value in body.items():
+            kind = _SECTIONS[section].get(key)
+            if kind is None:
+                raise ConfigError(f"{path}: unknown key {key!r} in [{section}]")
+            if kind is float and isinstance(value, int | float) and not isinstance(value, bool):
+                value = float(value)
+            if not isinstance(value, kind) or isinstance(value, bool):
+                raise ConfigError(f"{path}: [{section}] {key} must be a {kind.__name__}")
+            setattr(cfg, key, value)
+    try:
+        cfg.validate()
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    return cfg
