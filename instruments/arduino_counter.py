@@ -118,13 +118,17 @@ class ArduinoCounter:
             raise InstrumentUnreachable(f"counter port {self.port}: not open")
         self.serial.write(text.strip().encode("ascii") + b"\n")
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+        reply: Reply | None = None
+        while reply is None and time.monotonic() < deadline:
             for ev in self._read_chunk():
-                if isinstance(ev, Reply):
-                    if ev.kind == "N":
-                        raise ProtocolError(f"counter refused {text!r}: {' '.join(ev.words)}")
-                    return ev
-                self._pending.append(ev)
+                if reply is None and isinstance(ev, Reply):
+                    reply = ev
+                else:
+                    self._pending.append(ev)
+        if reply is not None:
+            if reply.kind == "N":
+                raise ProtocolError(f"counter refused {text!r}: {' '.join(reply.words)}")
+            return reply
         raise InstrumentTimeout(f"counter on {self.port}: no reply to {text!r} in {timeout:g} s")
 
     def configure_positions(self, div: int, every: int) -> None:

@@ -14,7 +14,12 @@ from dataclasses import dataclass
 import pyvisa
 from pyvisa import constants
 
-from instruments.errors import InstrumentError, InstrumentTimeout, InstrumentUnreachable, WrongInstrument
+from instruments.errors import (
+    InstrumentError,
+    InstrumentTimeout,
+    InstrumentUnreachable,
+    WrongInstrument,
+)
 
 SUPPORTED = "2460"
 ACCEPTED_WITH_WARNING = ("2450", "2461")

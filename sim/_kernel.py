@@ -109,8 +109,9 @@ def integrate(
     """Integrate from t to t_end, recording crossings of phi through ref + 2 pi k / div.
 
     y is updated in place; returns (turns, t, tc, h, n_events). Time is the compensated sum
-    t + tc (tc the running rounding correction). The drive current is piecewise constant: sched_i[j] from sched_t[j] on; steps
-    never straddle a change. ev_t, ev_k receive crossing times (s) and global indices k.
+    t + tc (tc the running rounding correction). The drive current is piecewise constant,
+    sched_i[j] from sched_t[j] on; steps never straddle a change. ev_t, ev_k receive
+    crossing times (s) and global indices k.
     """
     f0 = np.empty(4)
     fnew = np.empty(4)

@@ -158,6 +158,40 @@ def acquire(
     raise typer.Exit(run_acquire(opts, echo=typer.echo))
 
 
+@app.command()
+def analyze(
+    run: Annotated[Path, typer.Argument(help="Run file (HDF5).")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+    plots: Annotated[Path | None, typer.Option(help="Directory for PNG plots.")] = None,
+    report: Annotated[Path | None, typer.Option(help="Write a self-contained HTML report.")] = None,
+    settle: Annotated[str | None, typer.Option(help="Override each segment's settle time, "
+                                               "with a unit (5m).")] = None,
+    no_model: Annotated[bool, typer.Option("--no-model", help="Skip the model prediction of "
+                                           "a simulated sweep.")] = False,
+) -> None:
+    """Chronometry, isochronism and stability of a run (paper section 4)."""
+    from sphbench.analyze import analyze_run, clean_json, format_summary, to_json
+    from sphbench.units import parse_duration
+
+    settle_s = parse_duration(settle, "--settle") if settle else None
+    result = analyze_run(run, settle_s=settle_s, predict=not no_model)
+    data = clean_json(to_json(result))
+    if plots is not None or report is not None:
+        from sphbench.plots import write_plots
+
+        files = write_plots(result, plots) if plots is not None else None
+        if report is not None:
+            from sphbench.report import write_report
+
+            write_report(result, data, report)
+        if files is not None and not as_json:
+            typer.echo(f"plots written to {plots}/")
+    if as_json:
+        typer.echo(json.dumps(data, indent=2))
+    else:
+        typer.echo(format_summary(data))
+
+
 def main() -> None:
     """Entry point: run the app, turning user errors into one-line messages."""
     try:

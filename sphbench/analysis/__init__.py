@@ -1,0 +1,1 @@
+"""Analysis of run files: cycle indexing, chronometry, isochronism and stability."""

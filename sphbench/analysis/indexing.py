@@ -1,0 +1,123 @@
+"""Cycle indexing: give every passage its cycle number, as the paper's fit needs.
+
+A gap of about k periods is k - 1 missed passages; a gap far shorter than a period is a
+spurious passage (a double trigger) and the one further from the expected time is
+rejected; a counter that goes backwards (an Uno reset) or a new session starts a new piece,
+whose cycle numbers are unknown relative to the others.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sphbench.errors import AnalysisError
+
+REJECT_BELOW = 0.5  # gaps shorter than this many periods are spurious
+
+
+@dataclass
+class Piece:
+    """A stretch of one counter session: ticks (int64) and their cycle index (int64)."""
+
+    ticks: np.ndarray
+    index: np.ndarray
+    first_event: int  # position of its first passage in the file
+
+
+@dataclass
+class Indexed:
+    """The pieces, the period estimate (ticks) and every decision made."""
+
+    pieces: list[Piece]
+    period_ticks: float
+    missed: int
+    rejected: int
+    rejected_positions: np.ndarray
+    resets: int
+
+
+def estimate_period(ticks: np.ndarray, breaks: np.ndarray) -> float:
+    """Robust period (ticks): median of the gaps near the median gap, within pieces."""
+    d = np.diff(ticks).astype(np.float64)
+    d = d[~breaks[1:]] if breaks.size else d
+    d = d[d > 0]
+    if d.size < 2:
+        raise AnalysisError("too few passages to estimate a period")
+    m = np.median(d)
+    near = d[(d > 0.75 * m) & (d < 1.25 * m)]
+    return float(np.median(near)) if near.size else float(m)
+
+
+def _piece_breaks(ticks: np.ndarray, session: np.ndarray | None) -> np.ndarray:
+    """Boolean per passage: True where a new piece starts (first passage included)."""
+    b = np.zeros(ticks.size, dtype=bool)
+    if ticks.size:
+        b[0] = True
+    b[1:] |= ticks[1:] <= ticks[:-1]
+    if session is not None:
+        b[1:] |= session[1:] != session[:-1]
+    return b
+
+
+def _resolve_spurious(t: np.ndarray, period: float) -> np.ndarray:
+    """Indices into t of passages to keep, rejecting ones closer than REJECT_BELOW periods.
+
+    Sequential only around the (rare) short gaps: of two close passages, keep the one nearer
+    to the time predicted from the last kept passage.
+    """
+    keep = np.ones(t.size, dtype=bool)
+    limit = REJECT_BELOW * period
+
+    def kept_before(j: int) -> int:
+        j -= 1
+        while j >= 0 and not keep[j]:
+            j -= 1
+        return j
+
+    for j in np.flatnonzero(np.diff(t) < limit) + 1:
+        prev = kept_before(j)
+        if prev < 0 or t[j] - t[prev] >= limit:
+            continue
+        anchor = kept_before(prev)
+        if anchor < 0:
+            keep[j] = False
+            continue
+        expect = t[anchor] + max(1, round((t[prev] - t[anchor]) / period)) * period
+        if abs(t[j] - expect) < abs(t[prev] - expect):
+            keep[prev] = False
+        else:
+            keep[j] = False
+    return np.flatnonzero(keep)
+
+
+def index_cycles(ticks: np.ndarray, session: np.ndarray | None = None,
+                 min_events: int = 3) -> Indexed:
+    """Cycle numbers for every passage; raises AnalysisError for too few events."""
+    ticks = np.asarray(ticks, dtype=np.int64)
+    if ticks.size < min_events:
+        raise AnalysisError(f"only {ticks.size} passages; at least {min_events} are needed")
+    breaks = _piece_breaks(ticks, session)
+    period = estimate_period(ticks, breaks)
+    starts = np.flatnonzero(breaks)
+    ends = np.append(starts[1:], ticks.size)
+    pieces: list[Piece] = []
+    missed = rejected = 0
+    rejected_pos: list[np.ndarray] = []
+    for a, b in zip(starts, ends):
+        t = ticks[a:b]
+        keep = _resolve_spurious(t, period) if t.size > 1 else np.arange(t.size)
+        if keep.size < t.size:
+            mask = np.ones(t.size, dtype=bool)
+            mask[keep] = False
+            rejected_pos.append(a + np.flatnonzero(mask))
+            rejected += t.size - keep.size
+        tk = t[keep]
+        steps = np.rint(np.diff(tk) / period).astype(np.int64)
+        steps = np.maximum(steps, 1)
+        missed += int(np.sum(steps - 1))
+        index = np.concatenate([[0], np.cumsum(steps)]).astype(np.int64)
+        pieces.append(Piece(tk, index, int(a)))
+    rp = np.concatenate(rejected_pos) if rejected_pos else np.zeros(0, dtype=np.int64)
+    return Indexed(pieces, period, missed, rejected, rp, len(pieces) - 1)

@@ -1,0 +1,116 @@
+"""Isochronism (paper section 4.3): rate of each constant-drive segment against the
+relative energy E% = 100 dE / E, with E proportional to the maintaining torque k_t I.
+
+The nominal rate reference T0* comes from the segments at the nominal (first) current; with
+two or more of them it is interpolated linearly in time, so a drift of the oscillator over
+the sweep is not mistaken for an energy effect.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sphbench.analysis.chronometry import fit_shared_period, piece_coordinates
+from sphbench.analysis.indexing import Indexed
+from sphbench.errors import AnalysisError
+
+DAY = 86400.0
+
+
+@dataclass
+class SegmentResult:
+    """One segment after settling: set and measured current (A), torque (N m), period (s)."""
+
+    index: int
+    set_current_a: float
+    current_a: float
+    torque_nm: float
+    period_s: float
+    period_stderr_s: float
+    events: int
+    rate_s_per_day: float = float("nan")
+    energy_percent: float = float("nan")
+    nominal: bool = False
+    compliance: bool = False
+
+
+@dataclass
+class Isochronism:
+    segments: list[SegmentResult]
+    slope: float
+    slope_stderr: float
+    intercept: float
+
+
+def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: float,
+                 seg_start, seg_end, seg_current, seg_session, settle_ticks,
+                 drive_ticks, drive_current, drive_session, drive_tripped,
+                 torque_constant: float) -> list[SegmentResult]:
+    out = []
+    pieces = piece_coordinates(ix, frequency_hz)
+    for k in range(len(seg_start)):
+        start = int(settle_ticks[k])
+        end = int(seg_end[k]) if int(seg_end[k]) >= 0 else np.iinfo(np.int64).max
+        sess = None if seg_session is None else int(seg_session[k])
+        sub = []
+        for p, q, ps in zip(ix.pieces, pieces, session_of_piece):
+            if sess is not None and ps is not None and ps != sess:
+                continue
+            sel = (p.ticks >= start) & (p.ticks <= end)
+            if np.count_nonzero(sel) >= 1:
+                sub.append(type(q)(q.t[sel], q.i[sel], q.t_origin_tick))
+        n = sum(s.t.size for s in sub)
+        if n < 3:
+            raise AnalysisError(f"segment {k + 1} ({seg_current[k] * 1e3:g} mA) has {n} passages "
+                                "after settling; shorten --settle or check the run")
+        period, _, _, sxx, dof = fit_shared_period(sub)
+        ssr = 0.0
+        for s in sub:
+            r = s.t - period * s.i
+            r = r - r.mean()
+            ssr += float(r @ r)
+        se = float(np.sqrt(ssr / dof / sxx)) if dof > 0 else float("nan")
+        cur, tripped = float(seg_current[k]), False
+        if drive_ticks is not None and drive_current is not None and drive_ticks.size:
+            sel = (drive_ticks >= start) & (drive_ticks < end)
+            if drive_session is not None and sess is not None:
+                sel &= drive_session == sess
+            if np.any(sel):
+                cur = float(np.mean(drive_current[sel]))
+                if drive_tripped is not None:
+                    tripped = bool(np.any(drive_tripped[sel]))
+        out.append(SegmentResult(k, float(seg_current[k]), cur, torque_constant * cur, period,
+                                 se, n, compliance=tripped))
+    return out
+
+
+def isochronism(results: list[SegmentResult]) -> Isochronism:
+    """Rates against the nominal segments and the linear fit rho = slope E% + b.
+
+    Segments are in time order and of equal dwell, so the drift interpolation between
+    nominal segments runs over the segment number.
+    """
+    nominal_current = results[0].set_current_a
+    nominal = [r for r in results if np.isclose(r.set_current_a, nominal_current)]
+    pos = np.arange(len(results), dtype=float)
+    nom_pos = np.array([pos[r.index] for r in nominal])
+    nom_t = np.array([r.period_s for r in nominal])
+    tau0 = float(np.mean([r.torque_nm for r in nominal]))
+    for r in results:
+        r.nominal = np.isclose(r.set_current_a, nominal_current)
+        t0 = float(np.interp(pos[r.index], nom_pos, nom_t)) if nom_pos.size > 1 else nom_t[0]
+        r.rate_s_per_day = DAY * (r.period_s - t0) / r.period_s
+        r.energy_percent = 100.0 * (r.torque_nm - tau0) / r.torque_nm
+    x = np.array([r.energy_percent for r in results])
+    y = np.array([r.rate_s_per_day for r in results])
+    if np.ptp(x) <= 0:
+        return Isochronism(results, float("nan"), float("nan"), float("nan"))
+    xm, ym = x.mean(), y.mean()
+    sxx = float(((x - xm) ** 2).sum())
+    slope = float(((x - xm) * (y - ym)).sum() / sxx)
+    b = ym - slope * xm
+    dof = x.size - 2
+    se = float(np.sqrt(((y - slope * x - b) ** 2).sum() / dof / sxx)) if dof > 0 else float("nan")
+    return Isochronism(results, slope, se, float(b))

@@ -1,0 +1,231 @@
+"""``sphbench analyze``: the whole pipeline on one run file, and its outputs."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sphbench.analysis.chronometry import Chronometry, chronometry
+from sphbench.analysis.indexing import Indexed, index_cycles
+from sphbench.analysis.isochronism import Isochronism, isochronism, segment_fits
+from sphbench.analysis.stability import AllanResult, allan, regular_phase
+from sphbench.errors import AnalysisError, RunFileError
+from sphbench.runfile import RunData, read_run
+
+
+@dataclass
+class Analysis:
+    run: RunData
+    indexed: Indexed
+    chrono: Chronometry
+    iso: Isochronism | None
+    stability: AllanResult | None
+    filled: int
+    prediction: list[dict] | None
+    notes: list[str]
+
+
+def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool = True,
+                predict: bool = True) -> Analysis:
+    run = read_run(path)
+    notes: list[str] = []
+    if run.attrs.get("status") == "running":
+        notes.append("the run did not close cleanly (killed or still running); "
+                     "analysing everything flushed")
+    ix = index_cycles(run.ticks, run.session)
+    ch = chronometry(ix, run.frequency_hz)
+    piece_session = [None if run.session is None else int(run.session[p.first_event])
+                     for p in ix.pieces]
+    iso = None
+    pred = None
+    if run.seg_start is not None and run.seg_start.size > 1:
+        if run.drive_ticks is not None and run.drive_ticks.size and run.torque_constant is None:
+            raise RunFileError(f"{path}: /drive has no torque_constant_nm_per_a attribute; "
+                               "the energy scale is unknown")
+        kt = run.torque_constant if run.torque_constant is not None else 1.0
+        if settle_s is not None:
+            settle = run.seg_start + int(round(settle_s * run.frequency_hz))
+        else:
+            settle = _settle_ticks(run)
+        segs = segment_fits(ix, piece_session, run.frequency_hz, run.seg_start, run.seg_end,
+                            run.seg_current, run.seg_session, settle, run.drive_ticks,
+                            run.drive_current, run.drive_session, run.drive_tripped, kt)
+        iso = isochronism(segs)
+        for s in segs:
+            if s.compliance:
+                notes.append(f"segment {s.index + 1} ({s.set_current_a * 1e3:g} mA) was in "
+                             "compliance: the current was limited by the voltage limit")
+        if predict and run.attrs.get("sim_params"):
+            pred = predict_segments(json.loads(run.attrs["sim_params"]),
+                                    [s.current_a for s in segs])
+    stab, filled = None, 0
+    if with_stability:
+        longest = max(range(len(ch.pieces)), key=lambda j: ch.pieces[j].t.size)
+        q = ch.pieces[longest]
+        if q.t.size >= 16:
+            x, filled = regular_phase(q.t, q.i, ch.period)
+            stab = allan(x, ch.period)
+            if filled:
+                notes.append(f"Allan deviation: {filled} missed cycles filled by linear "
+                             "interpolation in the longest piece")
+        else:
+            notes.append("too few passages for an Allan deviation")
+    return Analysis(run, ix, ch, iso, stab, filled, pred, notes)
+
+
+def _settle_ticks(run: RunData) -> np.ndarray:
+    """Settle ticks from the file's own column if present, else the segment starts."""
+    import h5py
+
+    with h5py.File(run.path, "r") as f:
+        if "segments" in f and "settle_tick" in f["segments"]:
+            return np.asarray(f["segments"]["settle_tick"][...])
+    return np.asarray(run.seg_start)
+
+
+def predict_segments(flat: dict, currents: list[float]) -> list[dict]:
+    """The model's steady-state period and rate for each segment's current (simulated runs)."""
+    from sim.bench import BenchParams
+    from sim.dynamics import Oscillator, State
+    from sim.laws import law_by_name
+    from sim.orbits import circular_phi_dot
+
+    params = BenchParams().with_overrides({k: str(v) for k, v in flat.items()
+                                           if k not in ("law",)} | {"law": flat.get("law", "design")})
+    law = law_by_name(params.law, params.flexure)
+    periods = []
+    for c in currents:
+        body = params.body.__class__(inertia=params.flexure.I,
+                                     quality_factor=params.body.quality_factor)
+        osc = Oscillator(law, body, params.motor, rtol=1e-11, atol=1e-14)
+        th = math.radians(params.theta0_deg)
+        osc.set_state(State(th, 0.0, 0.0, circular_phi_dot(law, body.inertia, th)))
+        osc.run(120.0, drive=c)
+        p = osc.run(180.0, drive=c).times
+        i = np.arange(p.size)
+        periods.append(float(np.polyfit(i, p, 1)[0]))
+    t0 = periods[0]
+    nominal = [p for p, c in zip(periods, currents) if np.isclose(c, currents[0], rtol=0.02)]
+    t0 = float(np.mean(nominal)) if nominal else t0
+    return [{"current_a": c, "period_s": p, "rate_s_per_day": 86400 * (p - t0) / p}
+            for c, p in zip(currents, periods)]
+
+
+def to_json(a: Analysis) -> dict:
+    ch, ix = a.chrono, a.indexed
+    errs = np.concatenate(ch.errors_s_per_day)
+    out = {
+        "file": str(a.run.path),
+        "events": int(a.run.ticks.size),
+        "fitted": int(ch.n),
+        "missed": int(ix.missed),
+        "rejected": int(ix.rejected),
+        "pieces": len(ix.pieces),
+        "resets": int(ix.resets),
+        "duration_s": ch.duration,
+        "period_s": ch.period,
+        "period_stderr_s": ch.period_stderr,
+        "frequency_hz": 1.0 / ch.period,
+        "error_s_per_day": {"min": float(errs.min()), "max": float(errs.max())},
+        "periods_s": _stats(ch.periods),
+        "rate_trend_s_per_day_per_day": ch.rate_trend,
+        "rate_trend_stderr": ch.rate_trend_stderr,
+        "rate_definition": "rho = 86400 (T - T0) / T, s/day, positive when T is longer",
+        "isochronism": None,
+        "adev": None,
+        "events_log": _event_counts(a.run.events),
+        "notes": a.notes,
+    }
+    if a.iso is not None:
+        out["isochronism"] = {
+            "slope_s_per_day_per_percent": a.iso.slope,
+            "slope_stderr": a.iso.slope_stderr,
+            "points": [{"current_a": s.current_a, "set_current_a": s.set_current_a,
+                        "energy_percent": s.energy_percent, "rate_s_per_day": s.rate_s_per_day,
+                        "period_s": s.period_s, "period_stderr_s": s.period_stderr_s,
+                        "events": s.events, "nominal": bool(s.nominal),
+                        "compliance": bool(s.compliance)}
+                       for s in a.iso.segments],
+            "model": a.prediction,
+        }
+    if a.stability is not None:
+        st = a.stability
+        out["adev"] = {"tau_s": st.tau.tolist(), "adev": st.adev.tolist(),
+                       "adev_lo": st.adev_lo.tolist(), "adev_hi": st.adev_hi.tolist(),
+                       "mdev": st.mdev.tolist(), "mdev_lo": st.mdev_lo.tolist(),
+                       "mdev_hi": st.mdev_hi.tolist(), "filled": a.filled}
+    return out
+
+
+def _stats(x: np.ndarray) -> dict | None:
+    if x.size == 0:
+        return None
+    return {"mean": float(x.mean()), "std": float(x.std(ddof=1)) if x.size > 1 else 0.0,
+            "min": float(x.min()), "max": float(x.max()), "count": int(x.size)}
+
+
+def _event_counts(events) -> dict:
+    out: dict[str, int] = {}
+    for _, _, kind, _ in events:
+        out[kind] = out.get(kind, 0) + 1
+    return out
+
+
+def format_summary(j: dict) -> str:
+    lines = [
+        f"run            {j['file']}",
+        f"passages       {j['events']} ({j['fitted']} fitted, {j['missed']} missed, "
+        f"{j['rejected']} rejected, {j['pieces']} piece(s))",
+        f"duration       {j['duration_s'] / 3600:.4f} h of fitted counter time",
+        f"period T*      {j['period_s'] * 1e3:.7f} ms +- {j['period_stderr_s'] * 1e9:.2f} ns"
+        f"   ({j['frequency_hz']:.7f} Hz)",
+        f"time error e_i {j['error_s_per_day']['min']:+.3f} to {j['error_s_per_day']['max']:+.3f}"
+        " s/day",
+        f"rate trend     {j['rate_trend_s_per_day_per_day']:+.4f} +- "
+        f"{j['rate_trend_stderr']:.4f} s/day per day",
+    ]
+    if j["periods_s"]:
+        p = j["periods_s"]
+        lines.append(f"periods T_i    mean {p['mean'] * 1e3:.5f} ms, std {p['std'] * 1e6:.2f} us,"
+                     f" {p['min'] * 1e3:.5f} to {p['max'] * 1e3:.5f} ms")
+    iso = j["isochronism"]
+    if iso:
+        lines.append(f"isochronism    slope {iso['slope_s_per_day_per_percent']:+.4f} +- "
+                     f"{iso['slope_stderr']:.4f} s/day per % energy")
+        model = iso.get("model") or [None] * len(iso["points"])
+        for pt, m in zip(iso["points"], model):
+            extra = f"   model {m['rate_s_per_day']:+8.3f} s/day" if m else ""
+            flag = " (nominal)" if pt["nominal"] else ""
+            flag += " COMPLIANCE" if pt["compliance"] else ""
+            lines.append(f"  {pt['current_a'] * 1e3:7.2f} mA  E% {pt['energy_percent']:+7.2f}  "
+                         f"rate {pt['rate_s_per_day']:+8.3f} s/day{extra}{flag}")
+    if j["adev"]:
+        a = j["adev"]
+        lines.append("stability      tau (s)     ADEV        MDEV")
+        for t, ad, md in zip(a["tau_s"], a["adev"], a["mdev"]):
+            lines.append(f"               {t:10.3f}  {ad:.3e}  {md:.3e}")
+    if j["events_log"]:
+        lines.append("event log      " + ", ".join(f"{k} {v}" for k, v in
+                                                   sorted(j["events_log"].items())))
+    for n in j["notes"]:
+        lines.append(f"note           {n}")
+    lines.append("rates: rho = 86400 (T - T0)/T, positive when the period is longer (slow)")
+    return "\n".join(lines)
+
+
+def clean_json(obj):
+    """JSON-safe: NaN and infinities become null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: clean_json(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [clean_json(v) for v in obj]
+    return obj
+
+
+__all__ = ["AnalysisError", "analyze_run", "to_json", "format_summary", "clean_json"]
