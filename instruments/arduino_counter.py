@@ -80,12 +80,15 @@ class ArduinoCounter:
     def _await_banner(self) -> Banner:
         deadline = time.monotonic() + self.banner_timeout
         while time.monotonic() < deadline:
-            for ev in self._read_chunk():
+            events = self._read_chunk()
+            for j, ev in enumerate(events):
                 if isinstance(ev, Banner):
                     if ev.protocol != PROTOCOL_VERSION:
                         raise ProtocolError(
                             f"counter on {self.port}: protocol v{ev.protocol}, this sphbench "
                             f"speaks v{PROTOCOL_VERSION}; flash the firmware in firmware/")
+                    # whatever followed the banner in the same read belongs to the caller
+                    self._pending.extend(events[j + 1:])
                     return ev
         self.close()
         raise InstrumentTimeout(

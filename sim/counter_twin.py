@@ -47,17 +47,17 @@ class CounterTwin:
     """A simulated Uno behind a pty; ``path`` is what the driver opens."""
 
     def __init__(self, bench: SimulatedBench, clock: SimClock, counter_preset: int = 0,
-                 faults: CounterFaults | None = None, seed: int = 0) -> None:
+                 faults: CounterFaults | None = None, seed: int = 0,
+                 link_dir: str | None = None) -> None:
         self.bench = bench
         self.clock = clock
         self.preset = counter_preset  # sim-only: start the counter near a wrap for tests
         self.faults = faults or CounterFaults()
         self._rng = np.random.default_rng([seed, 0xC0])
-        self.master, slave = os.openpty()
-        tty.setraw(slave)
-        self.path = os.ttyname(slave)
-        os.close(slave)
-        os.set_blocking(self.master, False)
+        self._io = threading.Lock()
+        self._vanished = False
+        self.link = os.path.join(link_dir, "usb-sphbench_Uno_twin_SPHB0001-if00") if link_dir else None
+        self._open_pty()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="counter-twin", daemon=True)
         self.div = 1  # position samples per turn (0 = off)
@@ -65,11 +65,45 @@ class CounterTwin:
         self.running = True
         self.resets = 0
         self.lines_sent = 0
-        self.sent_passages: list[tuple[int, float]] = []  # (tick64 since reset, t_true)
+        self.sent_passages: list[tuple[int, int, float]] = []  # (reset no., tick, t_edge) intact
+        self.produced_passages = 0
+        self.injected: dict[str, int] = {}
         self._epoch_phase = 0.0
         self._seq = 0
         self._cmd = b""
         self._next_hb = HEARTBEAT_TICKS
+
+    def _open_pty(self) -> None:
+        self.master, slave = os.openpty()
+        tty.setraw(slave)
+        self.tty = os.ttyname(slave)
+        os.close(slave)
+        os.set_blocking(self.master, False)
+        if self.link:
+            tmp = self.link + ".new"
+            if os.path.lexists(tmp):
+                os.unlink(tmp)
+            os.symlink(self.tty, tmp)
+            os.replace(tmp, self.link)
+
+    @property
+    def path(self) -> str:
+        """What a driver opens: the by-id style link if there is one, else the pty."""
+        return self.link or self.tty
+
+    def vanish(self) -> None:
+        """Unplug: the pty disappears (the driver's reads fail), the link goes away."""
+        with self._io:
+            self._vanished = True
+            if self.link and os.path.lexists(self.link):
+                os.unlink(self.link)
+            os.close(self.master)
+
+    def reappear(self) -> None:
+        """Plug back in: a new pty (likely another /dev/pts number), the link follows it."""
+        with self._io:
+            self._open_pty()
+            self._vanished = False
 
     # lifecycle ---------------------------------------------------------------
     def start(self) -> CounterTwin:
@@ -79,10 +113,13 @@ class CounterTwin:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5)
-        try:
-            os.close(self.master)
-        except OSError:
-            pass
+        if not self._vanished:
+            try:
+                os.close(self.master)
+            except OSError:
+                pass
+        if self.link and os.path.lexists(self.link):
+            os.unlink(self.link)
 
     # helpers -----------------------------------------------------------------
     def _port_open(self) -> bool:
@@ -177,74 +214,96 @@ class CounterTwin:
         bench = self.bench
         cr = bench.advance()
         grid = bench.params.grid
-        parts: list[tuple[float, str, str]] = []
+        parts: list[tuple[float, str, str, int]] = []
         if self.running:
             counter = self._counter(bench.rtc.phase(np.maximum(cr.t_edge, 0.0)))
             turn, sub = cr.index // grid, cr.index % grid
             valid = counter >= 0
             ref = valid & (sub == 0)
             for t, c in zip(cr.t_edge[ref], counter[ref]):
-                parts.append((t, "R", f"{int(c) & 0xFFFFFFFF}"))
-                self.sent_passages.append((int(c), float(t)))
+                parts.append((t, "R", f"{int(c) & 0xFFFFFFFF}", int(c)))
             if self.div:
                 sample = valid & (turn % self.every == 0) & ((sub * self.div) % grid == 0)
                 for t, c, k in zip(cr.t_edge[sample], counter[sample], cr.index[sample]):
                     pos = (int(k) * COUNTS_PER_TURN // grid) & 0xFFFFFFFF
-                    parts.append((t, "P", f"{int(c) & 0xFFFFFFFF} {pos}"))
+                    parts.append((t, "P", f"{int(c) & 0xFFFFFFFF} {pos}", 0))
             # heartbeats at every multiple of 32768 counts inside the chunk
             top = int(np.floor(bench.rtc.phase(bench.t) - self._epoch_phase))
             while self._next_hb <= top:
                 th = float(bench.rtc.time_of_phase(self._next_hb + self._epoch_phase))
                 pos = bench.encoder_count(th) & 0xFFFFFFFF
-                parts.append((th, "H", f"{self._next_hb & 0xFFFFFFFF} {pos}"))
+                parts.append((th, "H", f"{self._next_hb & 0xFFFFFFFF} {pos}", 0))
                 self._next_hb += HEARTBEAT_TICKS
         parts.sort(key=lambda x: x[0])
         out = []
-        for _, kind, fields in parts:
-            line = self._seq_line(kind, fields)
-            out.append(self._apply_faults(line))
+        for t, kind, fields, c64 in parts:
+            line, intact = self._apply_faults(self._seq_line(kind, fields))
+            out.append(line)
+            if kind == "R":
+                self.produced_passages += 1
+                if intact:
+                    self.sent_passages.append((self.resets, c64, float(t)))
         self.lines_sent += len(out)
         return b"".join(out)
 
-    def _apply_faults(self, line: bytes) -> bytes:
+    def _apply_faults(self, line: bytes) -> tuple[bytes, bool]:
+        """The line as sent and whether it went out intact."""
         f = self.faults
         if not (f.garble_rate or f.truncate_rate or f.bad_crc_rate or f.drop_rate):
-            return line
+            return line, True
         u = self._rng.random()
+        kind = None
         if u < f.drop_rate:
-            return b""
-        u -= f.drop_rate
-        if u < f.garble_rate:
+            kind, out = "drop", b""
+        elif (u := u - f.drop_rate) < f.garble_rate:
             b = bytearray(line)
-            j = int(self._rng.integers(0, max(len(b) - 1, 1)))
-            b[j] = int(self._rng.integers(0x20, 0x7F))
-            return bytes(b)
-        u -= f.garble_rate
-        if u < f.truncate_rate:
-            return line[: int(self._rng.integers(1, len(line) - 1))] + b"\n"
-        u -= f.truncate_rate
-        if u < f.bad_crc_rate:
-            return line[:-5] + b"0000\n" if not line.endswith(b"0000\n") else line[:-5] + b"FFFF\n"
-        return line
+            j = int(self._rng.integers(0, len(b) - 1))
+            new = int(self._rng.integers(0x20, 0x7F))
+            b[j] = new if new != b[j] else (new + 1 - 0x20) % 0x5F + 0x20
+            kind, out = "garble", bytes(b)
+        elif (u := u - f.garble_rate) < f.truncate_rate:
+            kind, out = "truncate", line[: int(self._rng.integers(1, len(line) - 1))] + b"\n"
+        elif u - f.truncate_rate < f.bad_crc_rate:
+            crc = line[-5:-1]
+            kind, out = "badcrc", line[:-5] + (b"0000" if crc != b"0000" else b"FFFF") + b"\n"
+        if kind is None:
+            return line, True
+        self.injected[kind] = self.injected.get(kind, 0) + 1
+        return out, False
 
     # main loop ---------------------------------------------------------------
     def _run(self) -> None:
         was_open = False
         while not self._stop.is_set():
-            is_open = self._port_open()
-            if not is_open:
-                was_open = False
-                self._stop.wait(0.01)
-                continue
-            if not was_open:
-                was_open = True
-                if not self._write(self._reset()):
+            with self._io:
+                if self._vanished:
                     was_open = False
-                    continue
-            reply = self._commands()
-            if reply and not self._write(reply):
-                was_open = False
-                continue
-            self.clock.wait_until(self.bench.t, self._stop)
-            if not self._write(self._chunk_lines()):
-                was_open = False
+                    gone = True
+                else:
+                    gone = False
+                    was_open = self._step(was_open)
+            if gone:
+                self._stop.wait(0.01)
+
+    def _step(self, was_open: bool) -> bool:
+        """One turn of the firmware's loop; returns whether the port is (still) open."""
+        if not self._port_open():
+            self._stop.wait(0.01)
+            return False
+        if not was_open and not self._write(self._reset()):
+            return False
+        f = self.faults
+        if f.reset_at and self.bench.t >= f.reset_at[0]:
+            f.reset_at.pop(0)
+            if not self._write(self._reset()):
+                return False
+        if f.noise_burst_at and self.bench.t >= f.noise_burst_at[0]:
+            f.noise_burst_at.pop(0)
+            burst = bytes(self._rng.integers(0, 256, 300, dtype=np.uint8))
+            if not self._write(burst + b"\n"):
+                return False
+        reply = self._commands()
+        if reply and not self._write(reply):
+            return False
+        self.clock.wait_until(self.bench.t, self._stop)
+        return self._write(self._chunk_lines())

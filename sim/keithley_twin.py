@@ -377,8 +377,8 @@ class KeithleyTwin:
             message = raw.decode("ascii", "replace").strip()
             if not message:
                 continue
-            if self.state.language == "TSP" and not message.upper().startswith("*LANG"):
-                continue  # TSP mode ignores SCPI
+            if self.state.language == "TSP" and not message.startswith("*"):
+                continue  # TSP mode ignores SCPI; common commands still answer
             reply = self.state.execute(message)
             if reply is not None:
                 self.queries += 1

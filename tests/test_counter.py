@@ -1,0 +1,174 @@
+"""The Arduino counter driver against its pty twin, through real pyserial."""
+
+import os
+import time
+
+import numpy as np
+import pytest
+
+from instruments.arduino_counter import ArduinoCounter
+from instruments.counter_protocol import (
+    Banner,
+    Corrupt,
+    Heartbeat,
+    LinkEvent,
+    Missing,
+    Passage,
+    PositionSample,
+    check_frame,
+    crc16,
+)
+from instruments.errors import InstrumentTimeout, ProtocolError
+from sim.bench import BenchParams, SimClock, SimulatedBench
+from sim.counter_twin import CounterFaults, CounterTwin, frame
+
+
+def collect(counter, seconds=None, passages=None):
+    out = []
+    t0 = time.monotonic()
+    while True:
+        out.extend(counter.read_events())
+        n = sum(isinstance(e, Passage) for e in out)
+        if passages is not None and n >= passages:
+            return out
+        if seconds is not None and time.monotonic() - t0 > seconds:
+            return out
+        if time.monotonic() - t0 > 30:
+            raise AssertionError("no progress")
+
+
+def twin(**kw):
+    bench = SimulatedBench(BenchParams(boot_delay=0.01, **kw.pop("bench", {})), seed=5)
+    bench.set_drive(0.08, 2.0, True)
+    return CounterTwin(bench, SimClock(kw.pop("speed", None)), **kw).start()
+
+
+def test_frame_and_crc_are_the_documented_ones():
+    assert crc16(b"123456789") == 0x31C3  # CRC-16/XMODEM check value
+    line = frame("R 7 123456")
+    assert line == b"R 7 123456*%04X\n" % crc16(b"R 7 123456")
+    assert check_frame(line[:-1]) == (b"R 7 123456", "")
+    assert check_frame(b"R 7 123457*" + line[-5:-1])[0] is None
+
+
+def test_passage_ticks_equal_ground_truth_quantised():
+    tw = twin()
+    try:
+        with ArduinoCounter(tw.path) as c:
+            assert c.banner.protocol == 1 and c.banner.counter_hz == 32768
+            evs = collect(c, passages=2000)
+        got = np.array([e.tick for e in evs if isinstance(e, Passage)])
+        truth = tw.bench.ground_truth()
+        # the hardware latches the number of RTC edges before the passage
+        expected = np.floor(tw.bench.rtc.phase(truth[:, 0])).astype(np.int64)
+        assert np.array_equal(got, expected[: got.size])
+        assert not any(isinstance(e, (Corrupt, Missing)) for e in evs)
+        hb = [e for e in evs if isinstance(e, Heartbeat)]
+        assert hb and all(e.tick % 32768 == 0 for e in hb)
+    finally:
+        tw.stop()
+
+
+def test_counter_wraps_at_32_bits_and_driver_unwraps():
+    preset = 2**32 - 3 * 32768
+    tw = twin(counter_preset=preset)
+    try:
+        with ArduinoCounter(tw.path) as c:
+            evs = collect(c, passages=60)
+        p = [e for e in evs if isinstance(e, Passage)]
+        ticks = np.array([e.tick for e in p])
+        assert ticks[0] < 2**32 < ticks[-1]
+        assert np.all(np.diff(ticks) > 0)
+        assert any(e.raw < 1_000_000 for e in p)  # the raw value did wrap
+        assert list(ticks) == [t for _, t, _ in tw.sent_passages[: len(ticks)]]
+    finally:
+        tw.stop()
+
+
+def test_corrupt_and_missing_lines_are_reported_not_dropped():
+    faults = CounterFaults(garble_rate=0.01, truncate_rate=0.01, bad_crc_rate=0.01, drop_rate=0.01)
+    tw = twin(faults=faults)
+    try:
+        with ArduinoCounter(tw.path) as c:
+            evs = collect(c, passages=3000)
+            c.command("STOP")  # replies are never faulted; drain what is in flight
+            evs += c.read_events() + collect(c, seconds=0.5)
+            corrupt = sum(isinstance(e, Corrupt) for e in evs)
+            missing = sum(e.count for e in evs if isinstance(e, Missing))
+        inj = tw.injected
+        assert corrupt == inj["garble"] + inj["truncate"] + inj["badcrc"]
+        # every line not intact leaves a sequence gap (corrupt seq lines and drops)
+        assert missing >= inj["drop"]
+        got = [e.tick for e in evs if isinstance(e, Passage)]
+        intact = [t for _, t, _ in tw.sent_passages]
+        assert got == intact[: len(got)]
+    finally:
+        tw.stop()
+
+
+def test_host_commands():
+    tw = twin()
+    try:
+        with ArduinoCounter(tw.path) as c:
+            r = c.command("VERSION")
+            assert r.kind == "V" and r.words[0] == "1"
+            c.configure_positions(8, 1)
+            with pytest.raises(ProtocolError):
+                c.configure_positions(3, 1)
+            evs = collect(c, passages=20)
+            pos = [e for e in evs if isinstance(e, PositionSample)]
+            assert len(pos) >= 8 * 10  # the first passages may predate the CONFIG
+            assert {e.position % 512 for e in pos} == {0}  # eighths of 4096 counts
+            c.command("STOP")
+            collect(c, seconds=0.3)
+            assert not any(isinstance(e, Passage) for e in collect(c, seconds=0.3))
+            c.command("START")
+            assert any(isinstance(e, Passage) for e in collect(c, passages=1))
+    finally:
+        tw.stop()
+
+
+def test_port_vanishes_and_returns_by_its_link(tmp_path):
+    tw = twin(link_dir=str(tmp_path))
+    try:
+        c = ArduinoCounter(tw.path, banner_timeout=2)
+        c.open()
+        first_tty = tw.tty
+        collect(c, passages=10)
+        tw.vanish()
+        evs = collect(c, seconds=0.5)
+        assert any(isinstance(e, LinkEvent) and e.what == "lost" for e in evs)
+        tw.reappear()
+        assert tw.tty != first_tty or os.path.exists(tw.tty)
+        evs = collect(c, passages=5)
+        kinds = [type(e).__name__ for e in evs]
+        assert "LinkEvent" in kinds and "Banner" in kinds
+        assert tw.resets == 2
+        c.close()
+    finally:
+        tw.stop()
+
+
+def test_no_banner_is_a_timeout_naming_the_port():
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    try:
+        with pytest.raises(InstrumentTimeout, match=path):
+            ArduinoCounter(path, banner_timeout=0.3).open()
+    finally:
+        os.close(slave)
+        os.close(master)
+
+
+def test_reset_mid_run_gives_a_new_banner():
+    tw = twin(faults=CounterFaults(reset_at=[5.0]))
+    try:
+        with ArduinoCounter(tw.path) as c:
+            evs = collect(c, passages=60)
+        banners = [j for j, e in enumerate(evs) if isinstance(e, Banner)]
+        assert banners
+        before = [e.tick for e in evs[: banners[0]] if isinstance(e, Passage)]
+        after = [e.tick for e in evs[banners[0]:] if isinstance(e, Passage)]
+        assert after[0] < before[-1]  # the counter started again from zero
+    finally:
+        tw.stop()
