@@ -1,0 +1,267 @@
+// sphbench counter firmware for the Arduino Uno (ATmega328P, 16 MHz).
+//
+// Timer1 counts the DS3231's 32768 Hz output on T1 (D5). The encoder's reference pulse on
+// ICP1 (D8) latches TCNT1 in hardware, so the passage time has no interrupt-latency jitter.
+// Overflows extend the 16-bit counter to 32 bits; a capture and an overflow that arrive
+// together are told apart by the captured value. Encoder A/B on INT0 (D2) and INT1 (D3)
+// keep a quadrature position count. Lines follow protocol v1 (docs/protocol.md):
+// "PAYLOAD*CCCC\n" with CCCC the CRC-16/XMODEM of PAYLOAD.
+
+#include <Arduino.h>
+#include <util/crc16.h>
+
+#define PROTOCOL_VERSION 1
+#define FIRMWARE_VERSION "1.0.0"
+#define COUNTER_HZ 32768UL
+#define BAUD 500000UL
+#define COUNTS_PER_TURN 4096L
+
+enum Kind : uint8_t { EV_REF = 'R', EV_HEART = 'H', EV_POS = 'P' };
+
+struct Event {
+  uint8_t kind;
+  uint32_t tick;
+  int32_t pos;
+};
+
+// Ring of latched events, filled by interrupts, drained by loop().
+#define RING 32
+static volatile Event ring[RING];
+static volatile uint8_t ring_head = 0;
+static volatile uint8_t ring_tail = 0;
+static volatile uint8_t ring_lost = 0;
+
+static volatile uint16_t overflows = 0;  // high word of the 32-bit counter
+static volatile int32_t position = 0;    // quadrature count since reset
+static volatile uint8_t ab_state = 0;
+static volatile int32_t next_sample = 0;  // next position that latches a sample
+static volatile bool running = true;
+
+static uint16_t seq = 0;
+static uint8_t pos_div = 1;      // samples per turn (0 = off)
+static uint16_t pos_every = 64;  // one sampled turn in this many
+static int32_t sample_step = COUNTS_PER_TURN;
+
+static void push(uint8_t kind, uint32_t tick, int32_t pos) {
+  uint8_t next = (ring_head + 1) % RING;
+  if (next == ring_tail) {  // full: loop() skips a sequence number so the host sees a gap
+    ring_lost++;
+    return;
+  }
+  ring[ring_head].kind = kind;
+  ring[ring_head].tick = tick;
+  ring[ring_head].pos = pos;
+  ring_head = next;
+}
+
+// The 32-bit counter value of a 16-bit capture taken while interrupts were off.
+static uint32_t extend(uint16_t low) {
+  uint16_t high = overflows;
+  // An overflow not yet serviced belongs to this value only if the capture came after it,
+  // that is if the captured low word is small.
+  if ((TIFR1 & _BV(TOV1)) && low < 0x8000) high++;
+  return ((uint32_t)high << 16) | low;
+}
+
+ISR(TIMER1_CAPT_vect) {
+  uint16_t low = ICR1;
+  if (running) push(EV_REF, extend(low), position);
+}
+
+ISR(TIMER1_OVF_vect) { overflows++; }
+
+// Compare A fires at TCNT1 = 0 and 0x8000: every 32768 counts, about once a second.
+ISR(TIMER1_COMPA_vect) {
+  uint16_t at = OCR1A;
+  OCR1A = at ^ 0x8000;
+  if (running) push(EV_HEART, extend(at), position);
+}
+
+// Quadrature: 00 -> 10 -> 11 -> 01 is forward.
+static const int8_t QUAD[16] = {0, -1, 1, 0, 1, 0, 0, -1, -1, 0, 0, 1, 0, 1, -1, 0};
+
+static void encoder_edge() {
+  uint8_t a = (PIND >> 2) & 1, b = (PIND >> 3) & 1;
+  uint8_t s = (a << 1) | b;
+  position += QUAD[(ab_state << 2) | s];
+  ab_state = s;
+  if (pos_div && position >= next_sample) {
+    int32_t turn = position / COUNTS_PER_TURN;
+    if (running && (turn % pos_every) == 0) {
+      uint16_t low = TCNT1;
+      push(EV_POS, extend(low), position);
+    }
+    next_sample += sample_step;
+  }
+}
+
+ISR(INT0_vect) { encoder_edge(); }
+ISR(INT1_vect) { encoder_edge(); }
+
+// Output -------------------------------------------------------------------------------
+static char line[64];
+
+static void send_line(uint8_t n) {
+  uint16_t crc = 0;
+  for (uint8_t i = 0; i < n; i++) crc = _crc_xmodem_update(crc, line[i]);
+  static const char hex[] = "0123456789ABCDEF";
+  line[n++] = '*';
+  line[n++] = hex[(crc >> 12) & 15];
+  line[n++] = hex[(crc >> 8) & 15];
+  line[n++] = hex[(crc >> 4) & 15];
+  line[n++] = hex[crc & 15];
+  line[n++] = '\n';
+  Serial.write((const uint8_t *)line, n);
+}
+
+static uint8_t put_u32(uint8_t n, uint32_t v) {
+  char tmp[11];
+  uint8_t k = 0;
+  do {
+    tmp[k++] = '0' + (v % 10);
+    v /= 10;
+  } while (v);
+  while (k) line[n++] = tmp[--k];
+  return n;
+}
+
+static void banner() {
+  uint8_t n = 0;
+  const char *head = "B " "1" " " FIRMWARE_VERSION " ";
+  while (*head) line[n++] = *head++;
+  n = put_u32(n, COUNTER_HZ);
+  line[n++] = ' ';
+  n = put_u32(n, pos_div);
+  line[n++] = ' ';
+  n = put_u32(n, pos_every);
+  send_line(n);
+}
+
+static void reply(const char *text) {
+  uint8_t n = 0;
+  while (*text && n < 40) line[n++] = *text++;
+  send_line(n);
+}
+
+// Host commands ------------------------------------------------------------------------
+static char cmd[32];
+static uint8_t cmd_len = 0;
+
+static bool word_is(const char *a, const char *b) {
+  while (*a && *b) {
+    char x = *a++, y = *b++;
+    if (x >= 'a' && x <= 'z') x -= 32;
+    if (x != y) return false;
+  }
+  return *a == *b;
+}
+
+static void handle_command() {
+  cmd[cmd_len] = 0;
+  char *w[4] = {0, 0, 0, 0};
+  uint8_t nw = 0;
+  for (char *p = cmd; *p && nw < 4;) {
+    while (*p == ' ') *p++ = 0;
+    if (!*p) break;
+    w[nw++] = p;
+    while (*p && *p != ' ') p++;
+  }
+  if (!nw) return;
+  if (word_is(w[0], "VERSION")) {
+    uint8_t n = 0;
+    const char *head = "V 1 " FIRMWARE_VERSION " ";
+    while (*head) line[n++] = *head++;
+    n = put_u32(n, COUNTER_HZ);
+    line[n++] = ' ';
+    n = put_u32(n, pos_div);
+    line[n++] = ' ';
+    n = put_u32(n, pos_every);
+    line[n++] = ' ';
+    line[n++] = running ? '1' : '0';
+    send_line(n);
+  } else if (word_is(w[0], "START")) {
+    running = true;
+    reply("K START");
+  } else if (word_is(w[0], "STOP")) {
+    running = false;
+    reply("K STOP");
+  } else if (word_is(w[0], "CONFIG") && nw == 4 && word_is(w[1], "POS")) {
+    long div = atol(w[2]), every = atol(w[3]);
+    if (div < 0 || div > 64 || every < 1 || (div && COUNTS_PER_TURN % div)) {
+      reply("N CONFIG bad-division");
+      return;
+    }
+    noInterrupts();
+    pos_div = div;
+    pos_every = every;
+    sample_step = div ? COUNTS_PER_TURN / div : COUNTS_PER_TURN;
+    next_sample = (position / sample_step + 1) * sample_step;
+    interrupts();
+    uint8_t n = 0;
+    const char *head = "K CONFIG POS ";
+    while (*head) line[n++] = *head++;
+    n = put_u32(n, div);
+    line[n++] = ' ';
+    n = put_u32(n, every);
+    send_line(n);
+  } else {
+    reply("N unknown-command");
+  }
+}
+
+void setup() {
+  Serial.begin(BAUD);
+  noInterrupts();
+  TCCR1A = 0;
+  TCNT1 = 0;
+  OCR1A = 0x8000;
+  TIFR1 = 0xFF;
+  // external clock on T1, rising edge; input capture on the rising edge with noise canceller
+  TCCR1B = _BV(ICNC1) | _BV(ICES1) | _BV(CS12) | _BV(CS11) | _BV(CS10);
+  TIMSK1 = _BV(ICIE1) | _BV(TOIE1) | _BV(OCIE1A);
+  pinMode(2, INPUT_PULLUP);
+  pinMode(3, INPUT_PULLUP);
+  pinMode(5, INPUT);
+  pinMode(8, INPUT);
+  EICRA = _BV(ISC00) | _BV(ISC10);  // any change on INT0 and INT1
+  EIMSK = _BV(INT0) | _BV(INT1);
+  ab_state = (((PIND >> 2) & 1) << 1) | ((PIND >> 3) & 1);
+  next_sample = sample_step;
+  interrupts();
+  banner();
+}
+
+void loop() {
+  while (ring_tail != ring_head) {
+    Event e;
+    noInterrupts();
+    e.kind = ring[ring_tail].kind;
+    e.tick = ring[ring_tail].tick;
+    e.pos = ring[ring_tail].pos;
+    ring_tail = (ring_tail + 1) % RING;
+    uint8_t lost = ring_lost;
+    ring_lost = 0;
+    interrupts();
+    seq += lost;
+    uint8_t n = 0;
+    line[n++] = e.kind;
+    line[n++] = ' ';
+    n = put_u32(n, seq++);
+    line[n++] = ' ';
+    n = put_u32(n, e.tick);
+    if (e.kind != EV_REF) {
+      line[n++] = ' ';
+      n = put_u32(n, (uint32_t)e.pos);
+    }
+    send_line(n);
+  }
+  while (Serial.available()) {
+    char c = Serial.read();
+    if (c == '\n' || c == '\r') {
+      if (cmd_len) handle_command();
+      cmd_len = 0;
+    } else if (cmd_len < sizeof(cmd) - 1) {
+      cmd[cmd_len++] = c;
+    }
+  }
+}
