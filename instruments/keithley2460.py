@@ -225,7 +225,9 @@ def list_visa_resources(backend: str = "@py") -> list[str]:
     try:
         rm = open_resource_manager(backend)
         try:
-            return list(rm.list_resources())
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # pyvisa-py's hints about optional packages
+                return list(rm.list_resources())
         finally:
             rm.close()
     except Exception:  # noqa: BLE001 - discovery is best effort on machines without buses

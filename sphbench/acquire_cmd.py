@@ -80,7 +80,7 @@ def build_plan(o: AcquireOptions, cfg: BenchConfig):
     return sweep_plan(cfg.current_a, levels, dwell, settle)
 
 
-def _sim_session(o: AcquireOptions):
+def _sim_session(o: AcquireOptions, keithley_port: int = 0):
     from sim.bench import BenchParams, parse_speed
     from sim.faults import parse_fault_spec
     from sim.session import SimSession
@@ -108,7 +108,7 @@ def _sim_session(o: AcquireOptions):
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     return SimSession(params, seed=o.seed, speed=speed, faults=faults,
-                      keithley_model=keithley_model).start()
+                      keithley_model=keithley_model, keithley_port=keithley_port).start()
 
 
 def run_acquire(o: AcquireOptions, echo=print) -> int:

@@ -192,6 +192,93 @@ def analyze(
         typer.echo(format_summary(data))
 
 
+@app.command("import")
+def import_(
+    log: Annotated[Path, typer.Argument(help="Text log: one counter value per line, "
+                                        "optionally 'seq value'.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Run file to write (HDF5).")],
+    frequency: Annotated[float, typer.Option(help="Counter frequency, Hz.")] = 32768.0,
+) -> None:
+    """Turn a plain text log of counter values into a run file."""
+    from sphbench.convert import import_log
+
+    if not frequency > 0:
+        raise ConfigError(f"--frequency {frequency:g}: must be a positive number of Hz")
+    n = import_log(log, output, frequency)
+    typer.echo(f"{output}: {n} passages")
+
+
+@app.command()
+def export(
+    run: Annotated[Path, typer.Argument(help="Run file (HDF5).")],
+    csv: Annotated[Path, typer.Option("--csv", help="Directory for the CSV files.")],
+) -> None:
+    """Write the core of a run file as CSV."""
+    from sphbench.convert import export_csv
+
+    for f in export_csv(run, csv):
+        typer.echo(str(f))
+
+
+@app.command()
+def instruments() -> None:
+    """List VISA resources and serial ports, and identify what answers."""
+    from instruments.arduino_counter import ArduinoCounter, list_counter_ports
+    from instruments.errors import InstrumentError
+    from instruments.keithley2460 import Keithley2460, list_visa_resources
+
+    found = False
+    for res in list_visa_resources():
+        found = True
+        try:
+            with Keithley2460(res, timeout_s=1.0) as k:
+                typer.echo(f"{res}: {k.identity}")
+        except (InstrumentError, Exception) as exc:  # noqa: BLE001 - report, keep looking
+            typer.echo(f"{res}: no SourceMeter ({str(exc)[:80]})")
+    for port in list_counter_ports():
+        found = True
+        try:
+            with ArduinoCounter(port, banner_timeout=3.0) as c:
+                b = c.banner
+                typer.echo(f"{port}: sphbench counter, protocol v{b.protocol}, firmware "
+                           f"{b.firmware}, {b.counter_hz:g} Hz")
+        except InstrumentError as exc:
+            typer.echo(f"{port}: no counter banner ({str(exc)[:80]})")
+    if not found:
+        typer.echo("no VISA resources or serial ports found (TCPIP sockets are not listed; "
+                   "give them in bench.toml)")
+
+
+@sim_app.command("serve")
+def sim_serve(
+    speed: Annotated[str, typer.Option(help="Simulated time per wall second, or max.")] = "1",
+    seed: Annotated[int, typer.Option(help="Simulator seed (integer).")] = 0,
+    set_: SetOption = None,
+    sim_faults: Annotated[str | None, typer.Option("--sim-faults", help="Faults to inject, "
+                                                   "see docs/reliability.md.")] = None,
+    port: Annotated[int, typer.Option(help="TCP port for the SCPI twin (0: any free).")] = 0,
+) -> None:
+    """Start the simulated bench and print its resource strings; Ctrl-C stops it."""
+    import signal
+    import threading
+
+    from sphbench.acquire_cmd import AcquireOptions, _sim_session
+
+    opts = AcquireOptions(sim=True, speed=speed, seed=seed, sets=set_ or [],
+                          sim_faults=sim_faults)
+    session = _sim_session(opts, keithley_port=port)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    typer.echo(f"keithley {session.keithley_resource}")
+    typer.echo(f"counter  {session.counter_port}")
+    typer.echo("simulated bench running; Ctrl-C stops it", err=True)
+    try:
+        done.wait()
+    finally:
+        session.stop()
+
+
 def main() -> None:
     """Entry point: run the app, turning user errors into one-line messages."""
     try:
