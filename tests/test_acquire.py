@@ -1,0 +1,181 @@
+"""`sphbench acquire` end to end on the simulated bench: files, kills, resume, signals."""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from sim.bench import BenchParams, SimulatedBench
+from sphbench.acquire_cmd import AcquireOptions, run_acquire
+from sphbench.analyze import analyze_run
+
+CLI = [sys.executable, "-m", "sphbench.cli"]
+
+
+def truth_ticks(n, seed=0, current=0.08, vlim=2.0):
+    """The counter values the bench produces for a constant-drive run, recomputed from the
+    seed: passages latched by the RTC, counted from the reset at t = 0."""
+    b = SimulatedBench(BenchParams(), seed)
+    b.set_drive(current, vlim, True)
+    while len(b.ground_truth()) < n:
+        b.advance()
+    gt = b.ground_truth()
+    return np.floor(b.rtc.phase(gt[:n, 1])).astype(np.int64)
+
+
+def test_simulated_run_end_to_end(tmp_path):
+    out = tmp_path / "run.h5"
+    lines = []
+    rc = run_acquire(AcquireOptions(sim=True, speed="max", hours=0.25, output=out, quiet=True,
+                                    seed=4), echo=lines.append)
+    assert rc == 0
+    with h5py.File(out, "r") as f:
+        assert f.attrs["schema"] == "sphbench.run" and f.attrs["schema_version"] == 1
+        assert f.attrs["status"] == "complete"
+        ticks = f["counter/ticks"][...]
+        assert f["counter"].attrs["frequency_hz"] == 32768
+        assert f["drive"].attrs["torque_constant_nm_per_a"] > 0
+        assert f["drive/current_a"].shape[0] > 10
+        assert f["segments/start_tick"].shape == (1,)
+        assert f["segments/end_tick"][0] >= ticks[-1]  # the last counter value seen
+        assert "KEITHLEY" in f.attrs["keithley_identity"]
+        assert f.attrs["sim_seed"] == 4
+        heart = f["counter/heartbeat/ticks"][...]
+    assert np.array_equal(ticks, truth_ticks(ticks.size, seed=4))
+    assert ticks[-1] / 32768 >= 0.25 * 3600 - 1
+    assert heart.size >= 0.25 * 3600 - 2
+    assert any("passages" in line for line in lines)
+    a = analyze_run(out, with_stability=False, predict=False)
+    assert a.indexed.missed == 0 and a.indexed.rejected == 0
+
+
+def _start(path, hours=2.0, extra=()):
+    return subprocess.Popen(CLI + ["acquire", "--sim", "--speed", "max", "--hours", str(hours),
+                                   "-o", str(path), "--quiet", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_rows(path, timeout=30.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        try:
+            # peek at a file another process is writing: without HDF5's lock; errors mean "not yet"
+            with h5py.File(path, "r", locking=False) as f:
+                if f["counter/ticks"].shape[0] > 100:
+                    return
+        except (OSError, KeyError):
+            pass
+        time.sleep(0.2)
+    raise AssertionError("the run wrote nothing")
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_kill_9_leaves_a_readable_file_with_every_flushed_event(tmp_path, trial):
+    path = tmp_path / "killed.h5"
+    p = _start(path, hours=4.0)
+    _wait_for_rows(path)
+    time.sleep(random.Random(trial).uniform(0.0, 1.5))
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    with h5py.File(path, "r") as f:
+        ticks = f["counter/ticks"][...]
+        assert f.attrs["status"] == "running"
+    assert ticks.size > 100
+    assert np.array_equal(ticks, truth_ticks(ticks.size))
+    if os.path.exists("/usr/bin/h5ls"):
+        assert subprocess.run(["h5ls", "-r", str(path)], capture_output=True).returncode == 0
+
+
+def test_resume_after_kill_marks_the_gap(tmp_path):
+    path = tmp_path / "resumed.h5"
+    p = _start(path, hours=1.0)
+    _wait_for_rows(path)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    with h5py.File(path, "r") as f:
+        before = f["counter/ticks"].shape[0]
+    r = subprocess.run(CLI + ["acquire", "--resume", str(path), "--quiet", "--speed", "max"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    with h5py.File(path, "r") as f:
+        assert f.attrs["status"] == "complete"
+        sessions = f["counter/session"][...]
+        kinds = list(f["events/kind"].asstr()[...])
+        assert f["counter/ticks"].shape[0] > before
+    assert set(sessions) == {0, 1}
+    assert "resume" in kinds
+    a = analyze_run(path, with_stability=False, predict=False)
+    assert len(a.indexed.pieces) == 2
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_cleanly(tmp_path, sig):
+    path = tmp_path / "stopped.h5"
+    p = _start(path, hours=5.0)
+    _wait_for_rows(path)
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 0, err
+    assert "Traceback" not in err
+    assert "passages" in out
+    with h5py.File(path, "r") as f:
+        assert f.attrs["status"] == "interrupted"
+        assert sig.name in f.attrs["end_reason"]
+        assert f["events/kind"].asstr()[-1] == "end"
+
+
+def run_cli(*args, timeout=60):
+    r = subprocess.run(CLI + list(args), capture_output=True, text=True, timeout=timeout)
+    return r.returncode, r.stdout, r.stderr
+
+
+@pytest.mark.parametrize("args,message", [
+    (["acquire", "--hours", "1"], "no instruments"),
+    (["acquire", "--sim", "--hours", "-1"], "--hours"),
+    (["acquire", "--sim", "--current", "9"], "current"),
+    (["acquire", "--sim", "--current", "80mm"], "--current"),
+    (["acquire", "--sim", "--vlim", "0"], "voltage limit"),
+    (["acquire", "--sim", "--sweep", "60m,80m"], "--dwell"),
+    (["acquire", "--sim", "--sweep", "60m", "--dwell", "30"], "ambiguous"),
+    (["acquire", "--sim", "--sweep", "60m", "--dwell", "1m", "--settle", "2m"], "shorter"),
+    (["acquire", "--sim", "--speed", "fast"], "--speed"),
+    (["acquire", "--sim", "--set", "nonsense=1"], "nonsense"),
+    (["acquire", "--sim", "--sim-faults", "lightning=1"], "lightning"),
+    (["acquire", "--config", "/nonexistent/bench.toml"], "no such config"),
+])
+def test_bad_acquire_input_is_one_line(args, message):
+    rc, out, err = run_cli(*args)
+    assert rc == 2
+    assert "Traceback" not in err
+    lines = [x for x in err.strip().splitlines() if x]
+    assert len(lines) == 1 and message in lines[0]
+
+
+def test_bad_config_and_unreachable_instruments(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[drive]\ncurrent_a = 'lots'\n")
+    rc, _, err = run_cli("acquire", "--config", str(bad))
+    assert rc == 2 and "current_a" in err and "Traceback" not in err
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text("[drive]\nvoltage = 3\n")
+    rc, _, err = run_cli("acquire", "--config", str(unknown))
+    assert rc == 2 and "voltage" in err
+    cfg = tmp_path / "bench.toml"
+    cfg.write_text('[instruments]\nkeithley = "TCPIP0::127.0.0.1::9::SOCKET"\n'
+                   'counter = "/dev/nonexistent-tty"\n')
+    rc, _, err = run_cli("acquire", "--config", str(cfg), "--hours", "1")
+    assert rc == 2 and "127.0.0.1" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_dry_run_changes_nothing():
+    rc, out, err = run_cli("acquire", "--sim", "--dry-run", "--hours", "1")
+    assert rc == 0, err
+    assert "MODEL 2460" in out or "2460" in out
+    assert "protocol v1" in out and "would run" in out

@@ -1,0 +1,183 @@
+"""The analysis pipeline on synthetic runs with known answers, and on bad input."""
+
+import json
+import subprocess
+import sys
+
+import allantools
+import h5py
+import numpy as np
+import pytest
+
+from sphbench.analysis.stability import allan, octave_factors
+from sphbench.analyze import analyze_run, to_json
+from tests.synthetic import F, passages, write_run
+
+CLI = [sys.executable, "-m", "sphbench.cli"]
+
+
+def reference_fit(pieces):
+    """Plain numpy: shared slope over pieces, one intercept each, by lstsq on each piece's
+    centred data. pieces: list of (cycle index array, time array in s)."""
+    x = np.concatenate([i - i.mean() for i, _ in pieces])
+    y = np.concatenate([t - t.mean() for _, t in pieces])
+    slope = np.linalg.lstsq(x[:, None], y, rcond=None)[0][0]
+    residuals = [t - t.mean() - slope * (i - i.mean()) for i, t in pieces]
+    span = sum(t[-1] - t[0] for _, t in pieces)
+    return slope, [86400.0 / span * r for r in residuals], span
+
+
+def test_recovers_period_through_missed_double_and_reset(tmp_path):
+    n, period = 20000, 0.2304
+    a = passages(n, period, seed=1)
+    b = passages(8000, period, t0=3.3, seed=2)  # after a reset: counter from near zero
+    keep_a = np.ones(n, dtype=bool)
+    keep_a[[100, 101, 102, 5000, 12345]] = False  # missed passages
+    clean_a_idx = np.flatnonzero(keep_a)
+    ta = a[keep_a]
+    doubles = np.sort(np.concatenate([ta, ta[[10, 400, 9000]] + 40]))  # double triggers
+    ticks = np.concatenate([doubles, b])
+    session = np.concatenate([np.zeros(doubles.size, int), np.ones(b.size, int)])
+    path = write_run(tmp_path / "syn.h5", ticks, session)
+    res = analyze_run(path, with_stability=False)
+    ix = res.indexed
+    assert ix.missed == 5 and ix.rejected == 3 and len(ix.pieces) == 2
+    ref_t, ref_e, span = reference_fit([
+        (clean_a_idx.astype(float), (ta - ta[0]) / F),
+        (np.arange(b.size, dtype=float), (b - b[0]) / F),
+    ])
+    ch = res.chrono
+    assert ch.period == pytest.approx(ref_t, rel=1e-12)
+    assert abs(ch.period - period) < 5 * ch.period_stderr + 1e-9
+    # e_i agree to 1e-12 of the run's time scale (86400 s/day over the span)
+    for mine, ref in zip(ch.errors_s_per_day, ref_e):
+        assert np.max(np.abs(mine - ref)) <= 1e-12 * 86400.0
+    j = to_json(res)
+    for key in ("events", "missed", "rejected", "pieces", "duration_s", "period_s",
+                "period_stderr_s", "frequency_hz", "error_s_per_day",
+                "rate_trend_s_per_day_per_day", "isochronism", "adev"):
+        assert key in j
+    assert j["events"] == ticks.size and j["pieces"] == 2
+
+
+def test_isochronism_slope_matches_plain_numpy(tmp_path):
+    period0, seg_n = 0.2304, 4000
+    currents = [0.08, 0.06, 0.07, 0.09, 0.1, 0.08]
+    slope_true = -0.6  # s/day per %
+    ticks, segments, drive = [], [], []
+    t = 1.0
+    for c in currents:
+        e_pct = 100 * (c - 0.08) / c
+        rho = slope_true * e_pct + 0.01 * np.sin(7 * c)
+        p = period0 / (1 - rho / 86400)
+        seg_t = t + p * np.arange(seg_n)
+        tk = np.floor(seg_t * F).astype(np.int64)
+        settle = tk[500]
+        segments.append((tk[0], tk[-1], c, settle))
+        drive += [(x, c, 0.1) for x in tk[::400]]
+        ticks.append(tk)
+        t = seg_t[-1] + p
+    ticks = np.concatenate(ticks)
+    path = write_run(tmp_path / "sweep.h5", ticks, segments=segments, drive=drive)
+    res = analyze_run(path, with_stability=False)
+    iso = res.iso
+    # plain numpy: per-segment polyfit after settle, rates, then the linear fit
+    periods = []
+    for _, end, _, settle in segments:
+        sel = (ticks >= settle) & (ticks <= end)
+        tt = (ticks[sel] - ticks[sel][0]) / F
+        i = np.arange(tt.size, dtype=float)
+        periods.append(np.polyfit(i - i.mean(), tt - tt.mean(), 1)[0])
+    periods = np.array(periods)
+    nominal = np.interp(np.arange(6), [0, 5], periods[[0, 5]])
+    rho = 86400 * (periods - nominal) / periods
+    tau = 1.07e-3 * np.array(currents)
+    epct = 100 * (tau - tau[[0, 5]].mean()) / tau
+    slope = np.polyfit(epct, rho, 1)[0]
+    assert iso.slope == pytest.approx(slope, rel=1e-12)
+    assert iso.slope == pytest.approx(slope_true, rel=0.02)
+    assert [s.period_s for s in iso.segments] == pytest.approx(list(periods), rel=1e-12)
+
+
+def test_allan_deviations_equal_allantools():
+    rng = np.random.default_rng(3)
+    n, tau0 = 100_000, 0.2304
+    x = np.cumsum(rng.standard_normal(n)) * 1e-7 + rng.standard_normal(n) * 3e-5
+    ms = octave_factors(n)
+    mine = allan(x, tau0, ms)
+    taus = ms * tau0
+    _, ad, _, _ = allantools.oadev(x, rate=1 / tau0, data_type="phase", taus=taus)
+    _, md, _, _ = allantools.mdev(x, rate=1 / tau0, data_type="phase", taus=taus)
+    assert np.allclose(mine.adev, ad, rtol=1e-10, atol=0)
+    assert np.allclose(mine.mdev, md, rtol=1e-10, atol=0)
+    assert np.all(mine.adev_lo < mine.adev) and np.all(mine.adev < mine.adev_hi)
+
+
+def run_cli(*args):
+    r = subprocess.run(CLI + [str(a) for a in args], capture_output=True, text=True, timeout=60)
+    return r.returncode, r.stdout, r.stderr
+
+
+def one_line_error(rc, err, *words):
+    assert rc == 2, err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    for w in words:
+        assert w in lines[0]
+
+
+def test_bad_files_are_one_line_errors(tmp_path):
+    text = tmp_path / "notes.txt"
+    text.write_text("hello\n")
+    one_line_error(*run_cli("analyze", text)[::2], "not an HDF5 file")
+    one_line_error(*run_cli("analyze", tmp_path / "missing.h5")[::2], "no such file")
+    plain = tmp_path / "plain.h5"
+    with h5py.File(plain, "w") as f:
+        f["x"] = [1, 2, 3]
+    one_line_error(*run_cli("analyze", plain)[::2], "schema")
+    newer = write_run(tmp_path / "newer.h5", passages(100))
+    with h5py.File(newer, "a") as f:
+        f.attrs["schema_version"] = 99
+    one_line_error(*run_cli("analyze", newer)[::2], "newer")
+    few = write_run(tmp_path / "few.h5", passages(2))
+    one_line_error(*run_cli("analyze", few)[::2], "passages")
+    tk = passages(1000)
+    unsettled = write_run(tmp_path / "unsettled.h5", tk,
+                          segments=[(tk[0], tk[499], 0.08, tk[499] + 10),
+                                    (tk[500], tk[-1], 0.09, tk[500])])
+    one_line_error(*run_cli("analyze", unsettled)[::2], "segment 1", "settling")
+    no_kt = write_run(tmp_path / "nokt.h5", tk, kt=None,
+                      segments=[(tk[0], tk[499], 0.08, tk[0]), (tk[500], tk[-1], 0.09, tk[500])],
+                      drive=[(tk[10], 0.08, 0.1), (tk[600], 0.09, 0.1)])
+    one_line_error(*run_cli("analyze", no_kt)[::2], "torque_constant")
+
+
+def test_import_log_then_analyze_and_export(tmp_path):
+    tk = passages(3000) % 2**32
+    log = tmp_path / "counter.log"
+    log.write_text("# old bench script\n" + "\n".join(f"{j} {v}" for j, v in enumerate(tk)))
+    out = tmp_path / "log.h5"
+    rc, o, e = run_cli("import", log, "-o", out)
+    assert rc == 0, e
+    rc, o, e = run_cli("analyze", out, "--json")
+    assert rc == 0, e
+    j = json.loads(o)
+    assert j["events"] == 3000 and j["period_s"] == pytest.approx(0.2304, rel=1e-5)
+    rc, o, e = run_cli("export", out, "--csv", tmp_path / "csv")
+    assert rc == 0, e
+    assert (tmp_path / "csv" / "counter.csv").read_text().startswith("tick,time_s")
+    bad = tmp_path / "bad.log"
+    bad.write_text("123\nabc\n")
+    one_line_error(*run_cli("import", bad, "-o", tmp_path / "x.h5")[::2], "bad.log:2")
+
+
+def test_plots_and_report(tmp_path):
+    path = write_run(tmp_path / "r.h5", passages(5000))
+    rc, o, e = run_cli("analyze", path, "--plots", tmp_path / "p", "--report", tmp_path / "r.html")
+    assert rc == 0, e
+    names = {p.name for p in (tmp_path / "p").iterdir()}
+    assert {"fig28_passages_fit.png", "fig29_time_error.png", "allan_deviation.png",
+            "period_histogram.png"} <= names
+    html = (tmp_path / "r.html").read_text()
+    assert html.count("data:image/png;base64") == len(names)
