@@ -120,6 +120,7 @@ class Keithley2460:
                 self.write(":OUTP ON")
             else:
                 self.write(":OUTP OFF")
+            self.query("*OPC?")  # the safe state is in effect before we let go
         except InstrumentError:
             pass
         finally:

@@ -67,7 +67,7 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
         longest = max(range(len(ch.pieces)), key=lambda j: ch.pieces[j].t.size)
         q = ch.pieces[longest]
         if q.t.size >= 16:
-            x, filled = regular_phase(q.t, q.i, ch.period)
+            x, filled = regular_phase(ch.residuals[longest], q.i)
             stab = allan(x, ch.period)
             if filled:
                 notes.append(f"Allan deviation: {filled} missed cycles filled by linear "
@@ -117,7 +117,6 @@ def predict_segments(flat: dict, currents: list[float]) -> list[dict]:
 
 def to_json(a: Analysis) -> dict:
     ch, ix = a.chrono, a.indexed
-    errs = np.concatenate(ch.errors_s_per_day)
     out = {
         "file": str(a.run.path),
         "events": int(a.run.ticks.size),
@@ -130,7 +129,8 @@ def to_json(a: Analysis) -> dict:
         "period_s": ch.period,
         "period_stderr_s": ch.period_stderr,
         "frequency_hz": 1.0 / ch.period,
-        "error_s_per_day": {"min": float(errs.min()), "max": float(errs.max())},
+        "error_s_per_day": {"min": float(min(e.min() for e in ch.errors_s_per_day)),
+                            "max": float(max(e.max() for e in ch.errors_s_per_day))},
         "periods_s": _stats(ch.periods),
         "rate_trend_s_per_day_per_day": ch.rate_trend,
         "rate_trend_stderr": ch.rate_trend_stderr,
@@ -162,10 +162,12 @@ def to_json(a: Analysis) -> dict:
 
 
 def _stats(x: np.ndarray) -> dict | None:
+    from sphbench.analysis._kernels import moments
+
     if x.size == 0:
         return None
-    return {"mean": float(x.mean()), "std": float(x.std(ddof=1)) if x.size > 1 else 0.0,
-            "min": float(x.min()), "max": float(x.max()), "count": int(x.size)}
+    mean, std, lo, hi = moments(x)
+    return {"mean": mean, "std": std, "min": lo, "max": hi, "count": int(x.size)}
 
 
 def _event_counts(events) -> dict:

@@ -70,6 +70,7 @@ class RunWriter:
         except OSError as exc:
             raise RunFileError(f"{path}: cannot open for writing ({exc})") from None
         self.rows_written = 0
+        self.cpu_s = 0.0  # CPU time spent appending and flushing (s), for benchmarks
 
     def _create(self) -> None:
         f = self.f
@@ -100,9 +101,11 @@ class RunWriter:
 
     # rows -------------------------------------------------------------------------
     def append(self, group: str, **row: object) -> None:
+        t0 = time.thread_time()
         cols = self._rows[group]
         for name in TABLES[group]:
             cols[name].append(row[name])
+        self.cpu_s += time.thread_time() - t0
 
     def update_last_segment_end(self, end_tick: int) -> None:
         """Set end_tick of the latest segment (pending or written)."""
@@ -122,6 +125,7 @@ class RunWriter:
 
     def flush(self) -> None:
         """Append every pending block and flush the file to disk."""
+        t0 = time.thread_time()
         try:
             for group, cols in self._rows.items():
                 n = len(next(iter(cols.values())))
@@ -140,6 +144,7 @@ class RunWriter:
             raise RunFileError(f"{self.path}: write failed ({exc}); data flushed before this "
                                "point is safe") from None
         self._last_flush = time.monotonic()
+        self.cpu_s += time.thread_time() - t0
 
     def close(self, status: str, reason: str) -> None:
         """Flush, mark the run's status and close."""
@@ -148,6 +153,8 @@ class RunWriter:
             self.f.attrs["end_reason"] = reason
             self.f.attrs["stop_utc"] = utc_now()
             self.flush()
+            self.f.attrs["writer_cpu_s"] = self.cpu_s
+            self.f.attrs["writer_rows"] = self.rows_written
         finally:
             try:
                 self.f.close()

@@ -55,58 +55,65 @@ def piece_coordinates(ix: Indexed, frequency_hz: float) -> list[PieceFit]:
     return out
 
 
-def fit_shared_period(pieces: list[PieceFit]) -> tuple[float, np.ndarray, np.ndarray, float, float]:
-    """Least squares t = T i + C_p: (T, C_p, residual sum of squares, Sxx, dof)."""
-    sxx = sxy = 0.0
-    means = []
-    for p in pieces:
-        mi, mt = float(np.mean(p.i)), float(np.mean(p.t))
-        di = p.i - mi
-        sxx += float(di @ di)
-        sxy += float(di @ (p.t - mt))
-        means.append((mi, mt))
+def _sums(pieces: list[PieceFit], scale: float) -> list[tuple]:
+    from sphbench.analysis._kernels import centred_sums
+
+    return [centred_sums(p.t, p.i, scale) for p in pieces]
+
+
+def fit_shared_period(pieces: list[PieceFit], sums: list[tuple] | None = None
+                      ) -> tuple[float, np.ndarray, np.ndarray, float, float]:
+    """Least squares t = T i + C_p: (T, C_p, piece means (i, t), Sxx, degrees of freedom)."""
+    sums = sums if sums is not None else _sums(pieces, 1.0)
+    sxx = sum(s[2] for s in sums)
+    sxy = sum(s[3] for s in sums)
     if sxx <= 0:
         raise AnalysisError("the passages span less than one cycle; nothing to fit")
     period = sxy / sxx
-    c = np.array([mt - period * mi for mi, mt in means])
+    means = np.array([(s[0], s[1]) for s in sums])
+    c = means[:, 1] - period * means[:, 0]
     n = sum(p.t.size for p in pieces)
-    return period, c, np.array(means), sxx, n - 1 - len(pieces)
+    return period, c, means, sxx, n - 1 - len(pieces)
 
 
-def rate_trend(pieces: list[PieceFit], period: float) -> tuple[float, float]:
-    """Quadratic term of t = C_p + T u + a u^2 (u centred cycle index), as s/day per day."""
+def rate_trend(pieces: list[PieceFit], period: float, sums: list[tuple]) -> tuple[float, float]:
+    """Quadratic term of t = C_p + T u + a u^2 (u centred cycle index), as s/day per day.
+
+    Normal equations from per-piece centred sums; ``sums`` must use the scale below.
+    """
     p_count = len(pieces)
     m = 2 + p_count
-    xtx = np.zeros((m, m))
-    xty = np.zeros(m)
-    scale = max(float(np.ptp(np.concatenate([q.i for q in pieces]))), 1.0) / 2
-    n = 0
-    rows = []
-    for j, q in enumerate(pieces):
-        u = (q.i - q.i.mean()) / scale
-        u2 = u * u
-        cols = [u, u2]
-        for a in range(2):
-            for b in range(2):
-                xtx[a, b] += float(cols[a] @ cols[b])
-            xtx[a, 2 + j] += float(cols[a].sum())
-            xtx[2 + j, a] = xtx[a, 2 + j]
-            xty[a] += float(cols[a] @ q.t)
-        xtx[2 + j, 2 + j] = q.t.size
-        xty[2 + j] = float(q.t.sum())
-        n += q.t.size
-        rows.append((u, u2, q.t))
+    n = sum(q.t.size for q in pieces)
     if n < m + 1:
         return float("nan"), float("nan")
+    scale = _trend_scale(pieces)
+    xtx = np.zeros((m, m))
+    xty = np.zeros(m)
+    for j, (q, s) in enumerate(zip(pieces, sums)):
+        _, _, _, _, su2, su3, su4, sut, su2t, st = s
+        nq = q.t.size
+        # columns u, u^2, one-hot piece; t centred on the piece mean (intercepts absorb it)
+        xtx[0, 0] += su2
+        xtx[0, 1] += su3
+        xtx[1, 1] += su4
+        xtx[0, 2 + j] = 0.0  # sum of centred u
+        xtx[1, 2 + j] = su2
+        xtx[2 + j, 2 + j] = nq
+        xty[0] += sut
+        xty[1] += su2t
+        xty[2 + j] = st
+    xtx[1, 0] = xtx[0, 1]
+    for j in range(p_count):
+        xtx[2 + j, 1] = xtx[1, 2 + j]
     try:
         beta = np.linalg.solve(xtx, xty)
         cov = np.linalg.inv(xtx)
     except np.linalg.LinAlgError:
         return float("nan"), float("nan")
-    ssr = 0.0
-    for j, (u, u2, t) in enumerate(rows):
-        r = t - beta[0] * u - beta[1] * u2 - beta[2 + j]
-        ssr += float(r @ r)
+    from sphbench.analysis._kernels import quadratic_ssr
+
+    ssr = sum(quadratic_ssr(q.t, q.i, s[0], s[1], scale, beta[0], beta[1], beta[2 + j])
+              for j, (q, s) in enumerate(zip(pieces, sums)))
     s2 = ssr / (n - m)
     a = beta[1] / scale**2
     a_se = np.sqrt(max(s2 * cov[1, 1], 0.0)) / scale**2
@@ -114,9 +121,14 @@ def rate_trend(pieces: list[PieceFit], period: float) -> tuple[float, float]:
     return float(a * factor), float(a_se * factor)
 
 
+def _trend_scale(pieces: list[PieceFit]) -> float:
+    return max(max(float(q.i[-1] - q.i[0]) for q in pieces), 1.0) / 2
+
+
 def chronometry(ix: Indexed, frequency_hz: float) -> Chronometry:
     pieces = piece_coordinates(ix, frequency_hz)
-    period, c, means, sxx, dof = fit_shared_period(pieces)
+    sums = _sums(pieces, _trend_scale(pieces))
+    period, c, means, sxx, dof = fit_shared_period(pieces, sums)
     residuals = [p.t - period * p.i - cj for p, cj in zip(pieces, c)]
     ssr = float(sum(r @ r for r in residuals))
     n = sum(p.t.size for p in pieces)
@@ -128,8 +140,10 @@ def chronometry(ix: Indexed, frequency_hz: float) -> Chronometry:
     if duration <= 0:
         raise AnalysisError("the run lasts no time; nothing to fit")
     errors = [DAY / duration * r for r in residuals]
-    per = [np.diff(p.t)[np.diff(p.i) == 1] for p in pieces]
+    from sphbench.analysis._kernels import consecutive_periods
+
+    per = [consecutive_periods(p.t, p.i) for p in pieces]
     periods = np.concatenate(per) if per else np.zeros(0)
-    trend, trend_se = rate_trend(pieces, period)
+    trend, trend_se = rate_trend(pieces, period, sums)
     return Chronometry(period, se_t, c, se_c, residuals, errors, duration, periods, trend,
                        trend_se, n, pieces)

@@ -40,8 +40,10 @@ class Indexed:
 
 def estimate_period(ticks: np.ndarray, breaks: np.ndarray) -> float:
     """Robust period (ticks): median of the gaps near the median gap, within pieces."""
-    d = np.diff(ticks).astype(np.float64)
-    d = d[~breaks[1:]] if breaks.size else d
+    # a strided sample of at most a million gaps is as robust and keeps month-long runs fast;
+    # gaps across a reset are negative or odd and fall outside the median window below
+    stride = max(1, ticks.size // 1_000_000)
+    d = np.diff(ticks[::stride]).astype(np.float64) / stride
     d = d[d > 0]
     if d.size < 2:
         raise AnalysisError("too few passages to estimate a period")
@@ -61,37 +63,6 @@ def _piece_breaks(ticks: np.ndarray, session: np.ndarray | None) -> np.ndarray:
     return b
 
 
-def _resolve_spurious(t: np.ndarray, period: float) -> np.ndarray:
-    """Indices into t of passages to keep, rejecting ones closer than REJECT_BELOW periods.
-
-    Sequential only around the (rare) short gaps: of two close passages, keep the one nearer
-    to the time predicted from the last kept passage.
-    """
-    keep = np.ones(t.size, dtype=bool)
-    limit = REJECT_BELOW * period
-
-    def kept_before(j: int) -> int:
-        j -= 1
-        while j >= 0 and not keep[j]:
-            j -= 1
-        return j
-
-    for j in np.flatnonzero(np.diff(t) < limit) + 1:
-        prev = kept_before(j)
-        if prev < 0 or t[j] - t[prev] >= limit:
-            continue
-        anchor = kept_before(prev)
-        if anchor < 0:
-            keep[j] = False
-            continue
-        expect = t[anchor] + max(1, round((t[prev] - t[anchor]) / period)) * period
-        if abs(t[j] - expect) < abs(t[prev] - expect):
-            keep[prev] = False
-        else:
-            keep[j] = False
-    return np.flatnonzero(keep)
-
-
 def index_cycles(ticks: np.ndarray, session: np.ndarray | None = None,
                  min_events: int = 3) -> Indexed:
     """Cycle numbers for every passage; raises AnalysisError for too few events."""
@@ -105,19 +76,15 @@ def index_cycles(ticks: np.ndarray, session: np.ndarray | None = None,
     pieces: list[Piece] = []
     missed = rejected = 0
     rejected_pos: list[np.ndarray] = []
+    from sphbench.analysis._kernels import index_piece
+
     for a, b in zip(starts, ends):
         t = ticks[a:b]
-        keep = _resolve_spurious(t, period) if t.size > 1 else np.arange(t.size)
-        if keep.size < t.size:
-            mask = np.ones(t.size, dtype=bool)
-            mask[keep] = False
-            rejected_pos.append(a + np.flatnonzero(mask))
-            rejected += t.size - keep.size
-        tk = t[keep]
-        steps = np.rint(np.diff(tk) / period).astype(np.int64)
-        steps = np.maximum(steps, 1)
-        missed += int(np.sum(steps - 1))
-        index = np.concatenate([[0], np.cumsum(steps)]).astype(np.int64)
-        pieces.append(Piece(tk, index, int(a)))
+        keep, index, lost = index_piece(t, period, REJECT_BELOW * period)
+        if index.size < t.size:
+            rejected_pos.append(a + np.flatnonzero(~keep))
+            rejected += t.size - index.size
+        missed += int(lost)
+        pieces.append(Piece(t[keep] if index.size < t.size else t, index, int(a)))
     rp = np.concatenate(rejected_pos) if rejected_pos else np.zeros(0, dtype=np.int64)
     return Indexed(pieces, period, missed, rejected, rp, len(pieces) - 1)

@@ -67,52 +67,48 @@ def octave_factors(n: int) -> np.ndarray:
 
 def oadev(x: np.ndarray, tau0: float, m: int) -> float:
     acc, count = _oadev_sum(np.ascontiguousarray(x, dtype=np.float64), int(m))
-    return float(np.sqrt(acc / (2.0 * m * m * tau0 * tau0 * count)))
+    return float(np.sqrt(acc / (2.0 * float(m) ** 2 * tau0 * tau0 * count)))
 
 
 def mdev(x: np.ndarray, tau0: float, m: int) -> float:
     acc, count = _mdev_sum(np.ascontiguousarray(x, dtype=np.float64), int(m))
-    return float(np.sqrt(acc / (2.0 * m**4 * tau0 * tau0 * count)))
+    return float(np.sqrt(acc / (2.0 * float(m) ** 4 * tau0 * tau0 * count)))
 
 
-def _interval(dev: float, edf: float) -> tuple[float, float]:
-    from scipy.stats import chi2
+def chi2_ppf(q: float, k: np.ndarray) -> np.ndarray:
+    """Chi-square quantile (scipy.special, lighter to import than scipy.stats)."""
+    from scipy.special import gammaincinv
 
-    edf = max(edf, 1.0)
-    lo = dev * np.sqrt(edf / chi2.ppf(0.84, edf))
-    hi = dev * np.sqrt(edf / chi2.ppf(0.16, edf))
-    return float(lo), float(hi)
+    return 2.0 * gammaincinv(np.asarray(k) / 2.0, q)
+
+
+def _intervals(dev: np.ndarray, edf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    edf = np.maximum(edf, 1.0)
+    return dev * np.sqrt(edf / chi2_ppf(0.84, edf)), dev * np.sqrt(edf / chi2_ppf(0.16, edf))
 
 
 def allan(x: np.ndarray, tau0: float, factors: np.ndarray | None = None) -> AllanResult:
+    """Both deviations at every factor m (tau = m tau0), one parallel pass per m."""
+    from sphbench.analysis._kernels import allan_sums
+
     x = np.ascontiguousarray(x, dtype=np.float64)
     ms = octave_factors(x.size) if factors is None else np.asarray(factors, dtype=np.int64)
-    ad, md, lo_a, hi_a, lo_m, hi_m = [], [], [], [], [], []
-    for m in ms:
-        a, b = oadev(x, tau0, m), mdev(x, tau0, m)
-        ad.append(a)
-        md.append(b)
-        # white-PM style edf: independent second differences in the record
-        edf = max((x.size - 2 * m) / m, 1.0)
-        la, ha = _interval(a, edf)
-        lm, hm = _interval(b, max((x.size - 3 * m + 1) / m, 1.0))
-        lo_a.append(la)
-        hi_a.append(ha)
-        lo_m.append(lm)
-        hi_m.append(hm)
-    return AllanResult(ms * tau0, ms, np.array(ad), np.array(lo_a), np.array(hi_a),
-                       np.array(md), np.array(lo_m), np.array(hi_m),
-                       np.full(ms.size, x.size))
+    acc_a, cnt_a, acc_m, cnt_m = allan_sums(x, ms)
+    mf = ms.astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ad = np.sqrt(acc_a / (2.0 * mf**2 * tau0 * tau0 * cnt_a))
+        md = np.sqrt(acc_m / (2.0 * mf**4 * tau0 * tau0 * cnt_m))
+    # white-PM style edf: independent second differences in the record (docs/analysis.md)
+    lo_a, hi_a = _intervals(ad, (x.size - 2 * mf) / mf)
+    lo_m, hi_m = _intervals(md, (x.size - 3 * mf + 1) / mf)
+    return AllanResult(ms * tau0, ms, ad, lo_a, hi_a, md, lo_m, hi_m, np.full(ms.size, x.size))
 
 
-def regular_phase(t: np.ndarray, i: np.ndarray, period: float) -> tuple[np.ndarray, int]:
-    """Time error on the regular cycle grid 0..i_max (s), missed cycles filled linearly.
-
-    Returns the series and how many points were filled.
-    """
-    x = t - period * i
-    full = np.arange(int(i[-1]) + 1)
-    if full.size == i.size:
-        return x - x.mean(), 0
-    filled = np.interp(full, i, x)
-    return filled - filled.mean(), int(full.size - i.size)
+def regular_phase(residual: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, int]:
+    """Time error (s) on the regular cycle grid i[0]..i[-1], missed cycles filled linearly,
+    from the fit residuals at cycle indices ``i``. Returns the series and the filled count."""
+    count = int(i[-1] - i[0]) + 1
+    if count == i.size:
+        return residual, 0
+    filled = np.interp(np.arange(count) + i[0], i, residual)
+    return filled, int(count - i.size)

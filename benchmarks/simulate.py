@@ -1,0 +1,66 @@
+"""Integrator speed and accuracy: 24 h of the driven oscillator and 2 h of a free eccentric
+orbit, each against a run with an 8x tighter tolerance.
+
+Prints wall time, periods per second and the largest passage-time difference.
+Usage: python benchmarks/simulate.py [--hours 24] [--free-hours 2] [--rtol 1e-12]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from sim.dynamics import MotorParams, Oscillator, OscillatorParams, circular_state
+from sim.laws import DesignLaw
+
+INERTIA = 1.23e-3
+
+
+def driven(hours: float, rtol: float) -> tuple[np.ndarray, float]:
+    law = DesignLaw()
+    osc = Oscillator(law, OscillatorParams(INERTIA, 100.0), MotorParams(), rtol=rtol,
+                     atol=rtol * 1e-3)
+    osc.set_state(circular_state(law, INERTIA, np.radians(4), eccentricity=0.05))
+    steps = [(3600.0 * h, 0.08 + 0.01 * ((h // 3) % 3 - 1)) for h in range(0, int(hours), 3)]
+    t0 = time.perf_counter()
+    p = osc.run(hours * 3600.0, drive=steps)
+    return p.times, time.perf_counter() - t0
+
+
+def free(hours: float, rtol: float) -> tuple[np.ndarray, float]:
+    law = DesignLaw()
+    osc = Oscillator(law, OscillatorParams(INERTIA, np.inf),
+                     MotorParams(crank_inertia=0.0, coulomb_friction=0.0), rtol=rtol,
+                     atol=rtol * 1e-3)
+    osc.set_state(circular_state(law, INERTIA, np.radians(4), eccentricity=0.05))
+    t0 = time.perf_counter()
+    p = osc.run(hours * 3600.0)
+    return p.times, time.perf_counter() - t0
+
+
+def report(name: str, fn, hours: float, rtol: float) -> None:
+    fn(0.01, rtol)  # load the compiled kernel outside the timing
+    times, wall = fn(hours, rtol)
+    ref, wall_ref = fn(hours, rtol / 8)
+    n = min(times.size, ref.size)
+    err = float(np.max(np.abs(times[:n] - ref[:n])))
+    print(f"{name}: {times.size} periods in {wall:.2f} s wall = {times.size / wall:,.0f} periods/s "
+          f"(rtol {rtol:g}); max passage-time difference against rtol {rtol / 8:g} "
+          f"({wall_ref:.1f} s): {err:.3e} s")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--hours", type=float, default=24.0)
+    ap.add_argument("--free-hours", type=float, default=2.0)
+    ap.add_argument("--rtol", type=float, default=1e-12)
+    a = ap.parse_args()
+    report("driven, eccentric start, drive steps every 3 h", driven, a.hours, a.rtol)
+    report("free orbit, 5 % eccentricity", free, a.free_hours, a.rtol)
+    print("target: >= 300,000 periods/s with passage times to 1e-9 s")
+
+
+if __name__ == "__main__":
+    main()
