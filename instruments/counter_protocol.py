@@ -107,10 +107,10 @@ def check_frame(line: bytes) -> tuple[bytes | None, str]:
     star = line.rfind(b"*")
     if star < 0 or len(line) - star != 5:
         return None, "no checksum"
-    try:
-        want = int(line[star + 1 :], 16)
-    except ValueError:
+    digits = line[star + 1 :]
+    if digits.strip(b"0123456789ABCDEF"):  # uppercase only: 'a' for 'A' is a changed byte
         return None, "bad checksum digits"
+    want = int(digits, 16)
     payload = line[:star]
     if binascii.crc_hqx(payload, 0) != want:
         return None, "checksum mismatch"

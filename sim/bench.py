@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
-from sim.dynamics import MotorParams, Oscillator, OscillatorParams, State
+from sim.dynamics import MotorParams, Oscillator, OscillatorParams, State, steady_theta
 from sim.flexure import FlexureParams
 from sim.laws import law_by_name
 from sim.orbits import circular_phi_dot
@@ -30,6 +30,9 @@ class BenchParams:
     Attributes:
         law: restoring law name (design, scissors, linear, springs).
         theta0_deg: initial tilt (degrees); the bench starts on the circular orbit there.
+            0 (the default) starts on the steady orbit that ``start_current_a`` maintains,
+            as a bench that has been running for a while.
+        start_current_a: the drive the default start is in equilibrium with (A).
         eccentricity: initial relative phi_dot deficit (0 = circular start).
         grid: encoder-grid crossings computed per turn (position samples divide it).
         reference_angle: crank angle of the reference pulse (rad).
@@ -42,7 +45,8 @@ class BenchParams:
     """
 
     law: str = "design"
-    theta0_deg: float = 3.0
+    theta0_deg: float = 0.0
+    start_current_a: float = 0.08
     eccentricity: float = 0.0
     grid: int = 8
     reference_angle: float = 0.0
@@ -115,7 +119,10 @@ class SimulatedBench:
         self.law = law_by_name(p.law, p.flexure)
         body = replace(p.body, inertia=p.flexure.I)
         self.oscillator = Oscillator(self.law, body, p.motor, rtol=p.rtol, atol=p.rtol * 1e-3)
-        theta0 = np.radians(p.theta0_deg)
+        if p.theta0_deg > 0:
+            theta0 = np.radians(p.theta0_deg)
+        else:
+            theta0 = steady_theta(self.law, body, p.motor, p.start_current_a)
         w = circular_phi_dot(self.law, body.inertia, theta0) * (1 - p.eccentricity)
         self.oscillator.set_state(State(theta0, 0.0, p.reference_angle + 0.5, w))
         self.rtc = Rtc(p.rtc, seed)
@@ -128,6 +135,7 @@ class SimulatedBench:
         self.actual_current = 0.0
         self.tripped = False
         self.blocked = False
+        self.blocked_until = -1.0
         self.truth_passages: list[np.ndarray] = []  # rows of (t_true, t_edge, tick, k)
         self.truth_drive: list[tuple[float, float, float, bool]] = []  # t, set, actual, trip
         self.grid_phase = (p.reference_angle % (2 * np.pi), p.grid)
@@ -169,12 +177,21 @@ class SimulatedBench:
             v = m.resistance * self.actual_current + m.torque_constant * self.oscillator.state.phi_dot
             return float(v + self.params.noise_v * self._rng.standard_normal())
 
+    def block_until(self, t: float) -> None:
+        """Block the crank (a jammed pin) until simulated time t (s)."""
+        with self.lock:
+            self.blocked = True
+            self.blocked_until = t
+
     # time ------------------------------------------------------------------
     def advance(self, t_end: float | None = None) -> Crossings:
         """Integrate one chunk (or to ``t_end``) and return its grid crossings."""
         with self.lock:
             p = self.params
             t1 = self.t + p.chunk if t_end is None else t_end
+            if self.blocked and t1 > self.blocked_until >= 0:
+                self.blocked = False
+                self.blocked_until = -1.0
             if self.blocked:
                 self.oscillator.set_state(replace(self.oscillator.state, phi_dot=0.0,
                                                   theta_dot=0.0, t=t1))

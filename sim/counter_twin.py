@@ -41,6 +41,12 @@ class CounterFaults:
     drop_rate: float = 0.0
     noise_burst_at: list[float] = field(default_factory=list)
     reset_at: list[float] = field(default_factory=list)
+    miss_rate: float = 0.0  # reference pulses the encoder never gives (per passage)
+    double_rate: float = 0.0  # reference pulses that trigger twice (per passage)
+    unplug_at: list[float] = field(default_factory=list)  # sim times the cable is pulled
+    unplug_wall_s: float = 1.0  # how long it stays out (wall seconds)
+    block_at: list[float] = field(default_factory=list)  # sim times the crank is blocked
+    block_s: float = 20.0  # how long it stays blocked (sim seconds)
 
 
 class CounterTwin:
@@ -68,6 +74,7 @@ class CounterTwin:
         self.sent_passages: list[tuple[int, int, float]] = []  # (reset no., tick, t_edge) intact
         self.produced_passages = 0
         self.injected: dict[str, int] = {}
+        self.injected_ticks: dict[str, list[int]] = {}  # counter values of miss/double faults
         self._epoch_phase = 0.0
         self._seq = 0
         self._cmd = b""
@@ -99,9 +106,21 @@ class CounterTwin:
                 os.unlink(self.link)
             os.close(self.master)
 
+    def _unplug(self) -> None:
+        """Called with the I/O lock held: vanish now, come back after unplug_wall_s."""
+        self._vanished = True
+        if self.link and os.path.lexists(self.link):
+            os.unlink(self.link)
+        os.close(self.master)
+        timer = threading.Timer(self.faults.unplug_wall_s, self.reappear)
+        timer.daemon = True
+        timer.start()
+
     def reappear(self) -> None:
         """Plug back in: a new pty (likely another /dev/pts number), the link follows it."""
         with self._io:
+            if self._stop.is_set() or not self._vanished:
+                return
             self._open_pty()
             self._vanished = False
 
@@ -221,7 +240,17 @@ class CounterTwin:
             valid = counter >= 0
             ref = valid & (sub == 0)
             for t, c in zip(cr.t_edge[ref], counter[ref]):
+                f = self.faults
+                if f.miss_rate and self._rng.random() < f.miss_rate:
+                    self.injected["miss"] = self.injected.get("miss", 0) + 1
+                    self.injected_ticks.setdefault("miss", []).append(int(c))
+                    continue
                 parts.append((t, "R", f"{int(c) & 0xFFFFFFFF}", int(c)))
+                if f.double_rate and self._rng.random() < f.double_rate:
+                    self.injected["double"] = self.injected.get("double", 0) + 1
+                    c2 = int(c) + 16  # a bounce half a millisecond later
+                    self.injected_ticks.setdefault("double", []).append(c2)
+                    parts.append((t + 16 / 32768, "R", f"{c2 & 0xFFFFFFFF}", c2))
             if self.div:
                 sample = valid & (turn % self.every == 0) & ((sub * self.div) % grid == 0)
                 for t, c, k in zip(cr.t_edge[sample], counter[sample], cr.index[sample]):
@@ -293,6 +322,15 @@ class CounterTwin:
         if not was_open and not self._write(self._reset()):
             return False
         f = self.faults
+        if f.unplug_at and self.bench.t >= f.unplug_at[0]:
+            f.unplug_at.pop(0)
+            self.injected["unplug"] = self.injected.get("unplug", 0) + 1
+            self._unplug()
+            return False
+        if f.block_at and self.bench.t >= f.block_at[0]:
+            f.block_at.pop(0)
+            self.injected["block"] = self.injected.get("block", 0) + 1
+            self.bench.block_until(self.bench.t + f.block_s)
         if f.reset_at and self.bench.t >= f.reset_at[0]:
             f.reset_at.pop(0)
             if not self._write(self._reset()):

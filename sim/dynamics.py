@@ -207,3 +207,30 @@ def circular_state(law, inertia: float, theta: float, eccentricity: float = 0.0)
     from sim.orbits import circular_phi_dot
 
     return State(theta, 0.0, 0.0, circular_phi_dot(law, inertia, theta) * (1.0 - eccentricity))
+
+
+def steady_theta(law, body: OscillatorParams, motor: MotorParams, current: float) -> float:
+    """Tilt (rad) of the circular orbit that the drive ``current`` (A) maintains: the crank's
+    net torque k_t i - friction balances the damping torque 4 c sin^2(theta/2) phi_dot.
+
+    Raises ValueError when the drive cannot overcome friction (the crank stalls).
+    """
+    from scipy.optimize import brentq
+
+    from sim.orbits import circular_phi_dot
+
+    omega0 = np.sqrt(law.small_angle_stiffness / body.inertia)
+    c = body.inertia * omega0 / body.quality_factor
+
+    def balance(theta: float) -> float:
+        w = circular_phi_dot(law, body.inertia, theta)
+        net = (motor.torque_constant * current - motor.coulomb_friction
+               * np.tanh(w / motor.friction_smoothing) - motor.viscous_friction * w)
+        return net - 4.0 * c * np.sin(theta / 2) ** 2 * w
+
+    lo, hi = 1e-5, 0.6
+    if balance(lo) <= 0:
+        raise ValueError(f"{current} A cannot overcome the crank's friction")
+    if balance(hi) > 0:
+        raise ValueError(f"{current} A drives the orbit beyond {np.degrees(hi):.0f} degrees")
+    return float(brentq(balance, lo, hi, xtol=1e-15))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from dataclasses import dataclass, field
 
 from sim.bench import BenchParams, SimClock, SimulatedBench
@@ -29,8 +31,12 @@ class SimSession:
         self.faults = faults or SimFaults()
         self.bench = SimulatedBench(self.params, seed)
         self.clock = SimClock(speed)
+        # a by-id style link, as udev makes for a real Uno: it follows the pty when the
+        # simulated cable is pulled and plugged back
+        self._link_dir = tempfile.mkdtemp(prefix="sphbench-serial-")
         self.counter = CounterTwin(self.bench, self.clock, counter_preset=counter_preset,
-                                   faults=self.faults.counter, seed=seed)
+                                   faults=self.faults.counter, seed=seed,
+                                   link_dir=self._link_dir)
         self.keithley = KeithleyTwin(self.bench, port=keithley_port, model=keithley_model,
                                      faults=self.faults.keithley)
 
@@ -50,6 +56,7 @@ class SimSession:
     def stop(self) -> None:
         self.counter.stop()
         self.keithley.stop()
+        shutil.rmtree(self._link_dir, ignore_errors=True)
 
     def __enter__(self) -> SimSession:
         return self.start()

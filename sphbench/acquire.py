@@ -32,6 +32,11 @@ from sphbench.runfile import RunWriter
 
 STALL_AFTER_S = 3.0  # counter seconds of heartbeats without a passage
 SILENT_AFTER_S = 3.0  # host seconds without any line
+LINK_GIVE_UP_S = 600.0  # host seconds without the counter before the run is given up
+
+
+class CounterLost(InstrumentError):
+    """The counter stayed silent past the give-up time: the run cannot go on."""
 
 
 class RunningFit:
@@ -140,6 +145,7 @@ class Acquisition:
         self._stalled = False
         self._silent = False
         self._source_lost = False
+        self.link_give_up_s = LINK_GIVE_UP_S
         self.end_status = "complete"
         self.end_reason = ""
 
@@ -198,6 +204,10 @@ class Acquisition:
                 self.stats.warn("source reconnected")
             v, i = src.measure()
             tripped = src.limit_tripped()
+            for code, message in src.errors():
+                self.stats.source_errors += 1
+                self.stats.warn(f"source reported {code} {message}")
+                self.event("source-error", f"{code} {message}")
         except InstrumentError as exc:
             self._source_problem(exc)
             return
@@ -304,6 +314,10 @@ class Acquisition:
                     self._silent = True
                     self.event("link-silent", f"no line for {SILENT_AFTER_S:g} s")
                     self.stats.warn("no line from the counter: check cable and power")
+                elif time.monotonic() - self._last_line_host > self.link_give_up_s:
+                    raise CounterLost(
+                        f"counter {self.counter.port}: nothing received for "
+                        f"{self.link_give_up_s:g} s; run stopped, file closed")
                 el = self.elapsed
                 if el >= self.duration:
                     self.end_reason = "duration reached"
@@ -326,9 +340,10 @@ class Acquisition:
             self.end_reason = str(exc)
             raise
         finally:
-            w.update_last_segment_end(self.last_tick)
-            w.set_attrs(elapsed_s=self.elapsed, last_host_time=self.last_host)
-            self.event("end", self.end_reason or self.end_status)
+            if not w.broken:
+                w.update_last_segment_end(self.last_tick)
+                w.set_attrs(elapsed_s=self.elapsed, last_host_time=self.last_host)
+                self.event("end", self.end_reason or self.end_status)
 
     def remaining(self) -> float:
         return max(self.duration - self.elapsed, 0.0)

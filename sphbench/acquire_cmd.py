@@ -111,8 +111,9 @@ def _sim_session(o: AcquireOptions, keithley_port: int = 0):
                       keithley_model=keithley_model, keithley_port=keithley_port).start()
 
 
-def run_acquire(o: AcquireOptions, echo=print) -> int:
-    """The whole command; returns the exit status."""
+def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
+    """The whole command; returns the exit status. ``session`` may be a SimSession the caller
+    started (tests use it to compare the file with the twins' ground truth)."""
     resume_attrs = None
     if o.resume is not None:
         resume_attrs = _resume_attrs(o.resume)
@@ -122,7 +123,9 @@ def run_acquire(o: AcquireOptions, echo=print) -> int:
         o.sim = o.sim or bool(resume_attrs.get("simulated"))
     else:
         plan = build_plan(o, cfg)
-    session = _sim_session(o) if o.sim else None
+    own = session is None
+    if session is None and o.sim:
+        session = _sim_session(o)
     try:
         if session is not None:
             cfg.keithley, cfg.counter = session.keithley_resource, session.counter_port
@@ -130,7 +133,7 @@ def run_acquire(o: AcquireOptions, echo=print) -> int:
             return _dry_run(cfg, plan, echo)
         return _run(o, cfg, plan, session, resume_attrs, echo)
     finally:
-        if session is not None:
+        if session is not None and own:
             session.stop()
 
 
@@ -226,6 +229,14 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
             try:
                 acq.run()
             except InstrumentError as exc:
+                source.close()  # drive to its exit state before anything else
+                writer.close("failed", str(exc))
+                writer = None
+                for line in summary_lines(acq, path):
+                    echo(line)
+                raise
+            except RunFileError as exc:
+                source.close()
                 writer.close("failed", str(exc))
                 writer = None
                 raise

@@ -62,6 +62,9 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
         if predict and run.attrs.get("sim_params"):
             pred = predict_segments(json.loads(run.attrs["sim_params"]),
                                     [s.current_a for s in segs])
+    if run.drive_tripped is not None and np.any(run.drive_tripped):
+        notes.append(f"drive in compliance in {int(np.count_nonzero(run.drive_tripped))} of "
+                     f"{run.drive_tripped.size} readings: the voltage limit held the current down")
     stab, filled = None, 0
     if with_stability:
         longest = max(range(len(ch.pieces)), key=lambda j: ch.pieces[j].t.size)
@@ -90,7 +93,7 @@ def _settle_ticks(run: RunData) -> np.ndarray:
 def predict_segments(flat: dict, currents: list[float]) -> list[dict]:
     """The model's steady-state period and rate for each segment's current (simulated runs)."""
     from sim.bench import BenchParams
-    from sim.dynamics import Oscillator, State
+    from sim.dynamics import Oscillator, State, steady_theta
     from sim.laws import law_by_name
     from sim.orbits import circular_phi_dot
 
@@ -102,7 +105,10 @@ def predict_segments(flat: dict, currents: list[float]) -> list[dict]:
         body = params.body.__class__(inertia=params.flexure.I,
                                      quality_factor=params.body.quality_factor)
         osc = Oscillator(law, body, params.motor, rtol=1e-11, atol=1e-14)
-        th = math.radians(params.theta0_deg)
+        try:
+            th = steady_theta(law, body, params.motor, c)
+        except ValueError:
+            th = math.radians(params.theta0_deg or 3.0)
         osc.set_state(State(th, 0.0, 0.0, circular_phi_dot(law, body.inertia, th)))
         osc.run(120.0, drive=c)
         p = osc.run(180.0, drive=c).times
@@ -125,6 +131,7 @@ def to_json(a: Analysis) -> dict:
         "rejected": int(ix.rejected),
         "pieces": len(ix.pieces),
         "resets": int(ix.resets),
+        "long_gaps": int(ix.long_gaps),
         "duration_s": ch.duration,
         "period_s": ch.period,
         "period_stderr_s": ch.period_stderr,
@@ -181,7 +188,8 @@ def format_summary(j: dict) -> str:
     lines = [
         f"run            {j['file']}",
         f"passages       {j['events']} ({j['fitted']} fitted, {j['missed']} missed, "
-        f"{j['rejected']} rejected, {j['pieces']} piece(s))",
+        f"{j['rejected']} rejected, {j['pieces']} piece(s): {j['resets']} reset(s), "
+        f"{j['long_gaps']} long gap(s))",
         f"duration       {j['duration_s'] / 3600:.4f} h of fitted counter time",
         f"period T*      {j['period_s'] * 1e3:.7f} ms +- {j['period_stderr_s'] * 1e9:.2f} ns"
         f"   ({j['frequency_hz']:.7f} Hz)",

@@ -7,6 +7,8 @@ without repair and holds everything up to the last flush. Ticks are kept as int6
 from __future__ import annotations
 
 import json
+import os
+import resource
 import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -21,6 +23,10 @@ from sphbench.errors import RunFileError
 SCHEMA = "sphbench.run"
 SCHEMA_VERSION = 1
 STR = h5py.string_dtype()
+CHUNK_ROWS = 4096
+# HDF5 cannot be trusted after a failed write (it may crash), so the writer refuses to
+# flush unless this much room is left beyond what the new chunks need (bytes)
+SPACE_MARGIN = 512 * 1024
 
 # group/name -> dtype
 TABLES: dict[str, dict[str, object]] = {
@@ -71,6 +77,7 @@ class RunWriter:
             raise RunFileError(f"{path}: cannot open for writing ({exc})") from None
         self.rows_written = 0
         self.cpu_s = 0.0  # CPU time spent appending and flushing (s), for benchmarks
+        self.broken = False
 
     def _create(self) -> None:
         f = self.f
@@ -83,7 +90,7 @@ class RunWriter:
             g = f.require_group(group)
             for name, dtype in cols.items():
                 g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
-                                 chunks=(4096,))
+                                 chunks=(CHUNK_ROWS,))
         f["counter"].attrs["frequency_hz"] = 32768.0
 
     # metadata -------------------------------------------------------------------
@@ -123,9 +130,49 @@ class RunWriter:
             return True
         return False
 
+    def _room(self) -> int:
+        """Bytes the file may still grow by: free disk space, and the process's file-size
+        limit if it has one."""
+        st = os.statvfs(self.path.parent if str(self.path.parent) else ".")
+        room = st.f_bavail * st.f_frsize
+        soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+        if soft != resource.RLIM_INFINITY:
+            room = min(room, soft - self.path.stat().st_size)
+        return room
+
+    def _needed(self) -> int:
+        need = SPACE_MARGIN
+        for group, cols in self._rows.items():
+            for name, values in cols.items():
+                if not values:
+                    continue
+                ds = self.f[group][name]
+                old = ds.shape[0]
+                chunks = -(-(old + len(values)) // CHUNK_ROWS) - (-(-old // CHUNK_ROWS))
+                size = 16 + max(len(str(v)) for v in values) if ds.dtype == STR else ds.dtype.itemsize
+                need += chunks * CHUNK_ROWS * ds.dtype.itemsize + len(values) * size
+        return need
+
     def flush(self) -> None:
-        """Append every pending block and flush the file to disk."""
+        """Append every pending block and flush the file to disk.
+
+        Raises RunFileError, writing nothing, when the disk (or the file-size limit) has no
+        room for the new rows: what was flushed before stays readable.
+        """
+        if self.broken:
+            raise RunFileError(f"{self.path}: an earlier write failed; nothing more is written")
         t0 = time.thread_time()
+        try:
+            room, need = self._room(), self._needed()
+        except OSError as exc:
+            self.broken = True
+            raise RunFileError(f"{self.path}: write failed ({exc}); data flushed before this "
+                               "point is safe") from None
+        if room < need:
+            self.broken = True
+            raise RunFileError(f"{self.path}: write failed: disk full ({room // 1024} KiB left, "
+                               f"{need // 1024} KiB needed); data flushed before this point is "
+                               "safe; free some space and use --resume")
         try:
             for group, cols in self._rows.items():
                 n = len(next(iter(cols.values())))
@@ -141,13 +188,23 @@ class RunWriter:
                 self.rows_written += n
             self.f.flush()
         except (OSError, ValueError) as exc:
+            self.broken = True
             raise RunFileError(f"{self.path}: write failed ({exc}); data flushed before this "
                                "point is safe") from None
         self._last_flush = time.monotonic()
         self.cpu_s += time.thread_time() - t0
 
     def close(self, status: str, reason: str) -> None:
-        """Flush, mark the run's status and close."""
+        """Flush, mark the run's status and close. After a failed write only the status is
+        recorded (the margin kept for it), never the pending rows."""
+        if self.broken:
+            try:
+                self.f.attrs["status"] = "failed"
+                self.f.attrs["end_reason"] = reason
+                self.f.close()
+            except (OSError, ValueError, RuntimeError):
+                pass
+            return
         try:
             self.f.attrs["status"] = status
             self.f.attrs["end_reason"] = reason

@@ -2,8 +2,9 @@
 
 A gap of about k periods is k - 1 missed passages; a gap far shorter than a period is a
 spurious passage (a double trigger) and the one further from the expected time is
-rejected; a counter that goes backwards (an Uno reset) or a new session starts a new piece,
-whose cycle numbers are unknown relative to the others.
+rejected; a counter that goes backwards (an Uno reset), a new session, or a gap longer than
+LONG_GAP periods (a stalled oscillator) starts a new piece, whose cycle numbers are unknown
+relative to the others.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 from sphbench.errors import AnalysisError
 
 REJECT_BELOW = 0.5  # gaps shorter than this many periods are spurious
+LONG_GAP = 50  # a gap of more periods than this (a stall) cannot be counted: new piece
 
 
 @dataclass
@@ -36,6 +38,7 @@ class Indexed:
     rejected: int
     rejected_positions: np.ndarray
     resets: int
+    long_gaps: int = 0
 
 
 def estimate_period(ticks: np.ndarray, breaks: np.ndarray) -> float:
@@ -71,6 +74,11 @@ def index_cycles(ticks: np.ndarray, session: np.ndarray | None = None,
         raise AnalysisError(f"only {ticks.size} passages; at least {min_events} are needed")
     breaks = _piece_breaks(ticks, session)
     period = estimate_period(ticks, breaks)
+    resets = int(np.count_nonzero(breaks)) - 1
+    # across a stall the oscillator's phase is lost, so its cycle count is unknowable
+    long_gap = np.zeros_like(breaks)
+    long_gap[1:] = (np.diff(ticks) > LONG_GAP * period) & ~breaks[1:]
+    breaks |= long_gap
     starts = np.flatnonzero(breaks)
     ends = np.append(starts[1:], ticks.size)
     pieces: list[Piece] = []
@@ -87,4 +95,5 @@ def index_cycles(ticks: np.ndarray, session: np.ndarray | None = None,
         missed += int(lost)
         pieces.append(Piece(t[keep] if index.size < t.size else t, index, int(a)))
     rp = np.concatenate(rejected_pos) if rejected_pos else np.zeros(0, dtype=np.int64)
-    return Indexed(pieces, period, missed, rejected, rp, len(pieces) - 1)
+    return Indexed(pieces, period, missed, rejected, rp, resets,
+                   int(np.count_nonzero(long_gap)))

@@ -1,0 +1,162 @@
+"""The fault matrix: each fault injected into a short simulated run at --speed max.
+
+For every fault: acquisition keeps going, the fault is in the event log with its tick and
+host time, nothing that arrived intact is lost or duplicated (the file is compared with
+the twin's record of what it sent), and the analysis accounts for the fault and still
+finds T* within its uncertainty of the fault-free run.
+"""
+
+import resource
+import signal
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from sim.bench import BenchParams
+from sim.faults import parse_fault_spec
+from sim.rtc import RtcParams
+from sim.session import SimSession
+from sphbench.acquire_cmd import AcquireOptions, run_acquire
+from sphbench.analyze import analyze_run, to_json
+
+HOURS = 0.2  # 720 simulated seconds
+SEED = 11
+
+
+def acquire(tmp_path, name, spec="", vlim=None):
+    faults = parse_fault_spec(spec) if spec else None
+    # no RTC compensation steps: the residuals are then white (quantisation), which is what
+    # the standard error of T* assumes; the steps' wander is not what these tests are about
+    params = BenchParams(boot_delay=0.05, rtc=RtcParams(step_ppm=0.0))
+    session = SimSession(params, seed=SEED, speed=None, faults=faults)
+    session.start()
+    out = tmp_path / f"{name}.h5"
+    try:
+        rc = run_acquire(AcquireOptions(sim=True, speed="max", hours=HOURS, output=out,
+                                        quiet=True, vlim=vlim), echo=lambda *_: None,
+                         session=session)
+    finally:
+        session.stop()
+    assert rc == 0
+    return out, session
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    out, _ = acquire(tmp_path_factory.mktemp("clean"), "clean")
+    return analyze_run(out, with_stability=False, predict=False)
+
+
+def file_passages(path):
+    with h5py.File(path, "r") as f:
+        return list(zip(f["counter/session"][...].tolist(), f["counter/ticks"][...].tolist()))
+
+
+def event_kinds(path):
+    with h5py.File(path, "r") as f:
+        kinds = list(f["events/kind"].asstr()[...])
+        host = f["events/host_time"][...]
+    assert np.all(host > 1e9)  # every event carries its host time
+    return kinds
+
+
+def is_subsequence(small, big):
+    it = iter(big)
+    return all(any(x == y for y in it) for x in small)
+
+
+CASES = [
+    # name, spec, expected event kinds, exact (no loss at all), analysis check
+    ("garbled", "garble=0.01", {"corrupt", "missing"}, True, None),
+    ("truncated", "truncate=0.01", {"corrupt", "missing"}, True, None),
+    ("bad-checksum", "badcrc=0.01", {"corrupt", "missing"}, True, None),
+    ("dropped", "drop=0.01", {"missing"}, True, None),
+    ("noise-burst", "noise@100;300", {"corrupt"}, True, None),
+    ("uno-reset", "reset@200", {"reset"}, True, "pieces"),
+    ("unplugged", "unplug@150", {"link-lost", "link-reconnected", "reset"}, False, "pieces"),
+    ("missed-pulse", "miss=0.01", set(), True, "missed"),
+    ("double-trigger", "double=0.01", set(), True, "rejected"),
+    ("stalled", "block@200", {"stall", "restart"}, True, "gap"),
+    ("keithley-timeout", "keithley-timeout@150", {"source-error"}, True, None),
+    ("keithley-drop", "keithley-drop@150", {"source-error", "source-reconnect"}, True, None),
+    ("keithley-error", "keithley-error@150", {"source-error"}, True, None),
+]
+
+
+@pytest.mark.parametrize("name,spec,kinds,exact,check", CASES, ids=[c[0] for c in CASES])
+def test_fault(tmp_path, clean, name, spec, kinds, exact, check):
+    out, session = acquire(tmp_path, name, spec)
+    got = file_passages(out)
+    sent = [(r - 1, tick) for r, tick, _ in session.counter.sent_passages]
+    assert len(set(got)) == len(got), "duplicated passages"
+    if exact:
+        # everything sent up to the last passage the run kept (the twin runs ahead of the
+        # host at --speed max; what it sent after the run's end was never read)
+        assert got == sent[: len(got)]
+    else:
+        assert is_subsequence(got, sent)
+    log = set(event_kinds(out))
+    assert kinds <= log, f"missing events {kinds - log}"
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "complete"
+    a = analyze_run(out, with_stability=False, predict=False)
+    j = to_json(a)
+    last = got[-1][1]
+
+    def injected(kind):  # injections inside the span the run kept
+        return sum(1 for t in session.counter.injected_ticks.get(kind, []) if t <= last)
+
+    if check == "pieces":
+        assert j["pieces"] == 2 and j["resets"] == 1
+    elif check == "missed":
+        assert j["missed"] == injected("miss") > 0
+    elif check == "rejected":
+        assert j["rejected"] == injected("double") > 0
+    elif check == "gap":
+        assert j["long_gaps"] == 1 and j["pieces"] == 2
+    if check != "gap":  # a stall slips the phase and restarts from rest: another orbit
+        ref = clean.chrono
+        diff = abs(a.chrono.period - ref.period)
+        assert diff <= 4 * np.hypot(a.chrono.period_stderr, ref.period_stderr)
+
+
+def test_compliance_is_logged_and_flagged(tmp_path):
+    out, _ = acquire(tmp_path, "compliance", vlim=0.1)
+    assert "compliance" in event_kinds(out)
+    a = analyze_run(out, with_stability=False, predict=False)
+    assert any("compliance" in n for n in a.notes)
+
+
+def _acquire_until_full(out, preexec=None):
+    r = subprocess.run([sys.executable, "-m", "sphbench.cli", "acquire", "--sim", "--speed", "max",
+                        "--hours", "24", "-o", str(out), "--quiet"], capture_output=True,
+                       text=True, timeout=180, preexec_fn=preexec)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    assert "write failed" in r.stderr.strip().splitlines()[-1]
+    with h5py.File(out, "r") as f:
+        assert f["counter/ticks"].shape[0] > 100
+        assert f.attrs["status"] == "failed"
+
+
+def test_disk_full_is_a_clear_error_and_keeps_what_was_flushed(tmp_path):
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)],
+                      capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        _acquire_until_full(mnt / "full.h5")
+    finally:
+        subprocess.run(["umount", str(mnt)])
+
+
+def test_file_size_limit_is_a_clear_error(tmp_path):
+    def small_limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4_000_000, 4_000_000))
+
+    _acquire_until_full(tmp_path / "limited.h5", small_limit)
