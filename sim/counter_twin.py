@@ -45,6 +45,7 @@ class CounterFaults:
     double_rate: float = 0.0  # reference pulses that trigger twice (per passage)
     unplug_at: list[float] = field(default_factory=list)  # sim times the cable is pulled
     unplug_wall_s: float = 1.0  # how long it stays out (wall seconds)
+    vanish_at: list[float] = field(default_factory=list)  # sim times the cable goes for good
     block_at: list[float] = field(default_factory=list)  # sim times the crank is blocked
     block_s: float = 20.0  # how long it stays blocked (sim seconds)
 
@@ -106,12 +107,14 @@ class CounterTwin:
                 os.unlink(self.link)
             os.close(self.master)
 
-    def _unplug(self) -> None:
+    def _unplug(self, forever: bool = False) -> None:
         """Called with the I/O lock held: vanish now, come back after unplug_wall_s."""
         self._vanished = True
         if self.link and os.path.lexists(self.link):
             os.unlink(self.link)
         os.close(self.master)
+        if forever:
+            return
         timer = threading.Timer(self.faults.unplug_wall_s, self.reappear)
         timer.daemon = True
         timer.start()
@@ -326,6 +329,11 @@ class CounterTwin:
             f.unplug_at.pop(0)
             self.injected["unplug"] = self.injected.get("unplug", 0) + 1
             self._unplug()
+            return False
+        if f.vanish_at and self.bench.t >= f.vanish_at[0]:
+            f.vanish_at.pop(0)
+            self.injected["vanish"] = self.injected.get("vanish", 0) + 1
+            self._unplug(forever=True)
             return False
         if f.block_at and self.bench.t >= f.block_at[0]:
             f.block_at.pop(0)

@@ -219,6 +219,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
             writer.set_attrs(status="running")
         acq = Acquisition(cfg, counter, source, writer, plan, session0=session0,
                           elapsed0=elapsed0)
+        acq.link_give_up_s = cfg.give_up_s
         if resume_attrs is not None:
             acq.event("resume", f"gap of about {gap:.1f} s host time; counter restarted")
         for w in caught:

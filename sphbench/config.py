@@ -31,6 +31,7 @@ class BenchConfig:
     reference: how the reference is made ("index" or "homing").
     drive_poll_s: counter seconds between drive readings (s).
     position_div, position_every: position samples per turn, one turn in this many.
+    give_up_s: host seconds without any line from the counter before the run stops (s).
     description: operator, oscillator, notes.
     """
 
@@ -48,6 +49,7 @@ class BenchConfig:
     drive_poll_s: float = 10.0
     position_div: int = 1
     position_every: int = 64
+    give_up_s: float = 600.0
     description: dict[str, str] = field(default_factory=dict)
     source_text: str = ""
 
@@ -68,6 +70,8 @@ class BenchConfig:
             raise ConfigError("counter_hz must be positive (Hz)")
         if self.drive_poll_s <= 0:
             raise ConfigError("drive_poll_s must be positive (s)")
+        if not self.give_up_s > 0:
+            raise ConfigError("give_up_s must be positive (s)")
         if self.reference not in ("index", "homing"):
             raise ConfigError(f"reference {self.reference!r}: use index or homing")
 
@@ -78,7 +82,7 @@ _SECTIONS = {
               "drive_poll_s": float},
     "motor": {"torque_constant_nm_per_a": float},
     "counter": {"counter_hz": float, "reference": str, "position_div": int,
-                "position_every": int},
+                "position_every": int, "give_up_s": float},
 }
 
 
