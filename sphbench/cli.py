@@ -292,17 +292,15 @@ def main() -> None:
     except (typer.Exit, SystemExit) as exc:
         code = getattr(exc, "exit_code", getattr(exc, "code", 0))
         sys.exit(code)
-    except Exception as exc:  # click usage errors come through here
-        import click
-
-        if isinstance(exc, click.exceptions.ClickException):
+    except Exception as exc:  # the command-line parser's usage errors come through here
+        # typer carries its own copy of click; recognise its exceptions by their interface
+        if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
             typer.echo(f"sphbench: error: {exc.format_message()}", err=True)
             sys.exit(2)
-        if isinstance(exc, click.exceptions.Abort):
+        if type(exc).__name__ == "Abort":
             typer.echo("sphbench: aborted", err=True)
             sys.exit(130)
         raise
-
 
 if __name__ == "__main__":
     main()
