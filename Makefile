@@ -29,9 +29,11 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/instruments.py
 	$(BIN)/python benchmarks/acquire.py
 	$(BIN)/python benchmarks/analyze.py
+	$(BIN)/python benchmarks/firmware.py
 
 firmware:
 	$(MAKE) -C firmware
+	$(MAKE) -C firmware/harness
 
 clean:
 	rm -rf $(VENV) demo-run.h5 demo-plots

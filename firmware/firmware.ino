@@ -8,6 +8,7 @@
 // "PAYLOAD*CCCC\n" with CCCC the CRC-16/XMODEM of PAYLOAD.
 
 #include <Arduino.h>
+#include <avr/sleep.h>
 #include <util/crc16.h>
 
 #define PROTOCOL_VERSION 1
@@ -211,27 +212,45 @@ static void handle_command() {
 
 void setup() {
   Serial.begin(BAUD);
-  noInterrupts();
-  TCCR1A = 0;
-  TCNT1 = 0;
-  OCR1A = 0x8000;
-  TIFR1 = 0xFF;
-  // external clock on T1, rising edge; input capture on the rising edge with noise canceller
-  TCCR1B = _BV(ICNC1) | _BV(ICES1) | _BV(CS12) | _BV(CS11) | _BV(CS10);
-  TIMSK1 = _BV(ICIE1) | _BV(TOIE1) | _BV(OCIE1A);
   pinMode(2, INPUT_PULLUP);
   pinMode(3, INPUT_PULLUP);
   pinMode(5, INPUT);
   pinMode(8, INPUT);
+  noInterrupts();
+  // encoder first, counter last: the position count and the counter start together
   EICRA = _BV(ISC00) | _BV(ISC10);  // any change on INT0 and INT1
+  EIFR = _BV(INTF0) | _BV(INTF1);
   EIMSK = _BV(INT0) | _BV(INT1);
   ab_state = (((PIND >> 2) & 1) << 1) | ((PIND >> 3) & 1);
   next_sample = sample_step;
+  TCCR1A = 0;
+  TCCR1B = 0;
+  TCNT1 = 0;
+  OCR1A = 0x8000;
+  TIFR1 = 0xFF;
+  TIMSK1 = _BV(ICIE1) | _BV(TOIE1) | _BV(OCIE1A);
+  // external clock on T1, rising edge; input capture on the rising edge with noise canceller
+  TCCR1B = _BV(ICNC1) | _BV(ICES1) | _BV(CS12) | _BV(CS11) | _BV(CS10);
   interrupts();
   banner();
 }
 
+// Sleep until the next interrupt when there is nothing to send or read: every event that
+// matters (capture, compare, overflow, encoder edge, UART) is an interrupt.
+static void idle() {
+  set_sleep_mode(SLEEP_MODE_IDLE);
+  noInterrupts();
+  if (ring_tail == ring_head && !Serial.available()) {
+    sleep_enable();
+    interrupts();  // the instruction after SEI runs before any interrupt: no lost wake-up
+    sleep_cpu();
+    sleep_disable();
+  }
+  interrupts();
+}
+
 void loop() {
+  idle();
   while (ring_tail != ring_head) {
     Event e;
     noInterrupts();

@@ -138,7 +138,9 @@ class SimulatedBench:
         self.blocked_until = -1.0
         self.truth_passages: list[np.ndarray] = []  # rows of (t_true, t_edge, tick, k)
         self.truth_drive: list[tuple[float, float, float, bool]] = []  # t, set, actual, trip
-        self.grid_phase = (p.reference_angle % (2 * np.pi), p.grid)
+        # (fractional) grid index and time of the latest crossings, from the start position
+        g0 = (self.oscillator.state.phi - p.reference_angle) / (2 * np.pi) * p.grid
+        self._grid = (np.array([g0]), np.array([0.0]))
 
     # drive -----------------------------------------------------------------
     def set_drive(self, setpoint: float | None = None, vlim: float | None = None,
@@ -211,6 +213,11 @@ class SimulatedBench:
                 edge = edge + shift / w
             ticks = self.rtc.ticks(np.maximum(edge, 0.0))
             out = Crossings(res_t, edge, ticks, res_k)
+            if res_k.size:
+                pi, pt = self._grid
+                keep = slice(-1, None) if pi.size else slice(0, 0)
+                self._grid = (np.concatenate([pi[keep], res_k.astype(np.float64)]),
+                              np.concatenate([pt[keep], res_t]))
             ref = res_k % p.grid == 0
             if ref.any():
                 self.truth_passages.append(
@@ -219,12 +226,21 @@ class SimulatedBench:
             self._update_current()
             return out
 
-    def encoder_count(self, t: float, last: Crossings | None = None) -> int:
-        """Encoder position (counts from the reference) at time t, from the crank state."""
+    def encoder_count(self, t: float) -> int:
+        """Encoder position (counts from the reference) at time t within the last chunk.
+
+        The crank angle between grid crossings is interpolated linearly; the firmware
+        harness places the quadrature edges the same way, so both twins agree.
+        """
         with self.lock:
-            s = self.oscillator.state
-            phi = s.phi + s.phi_dot * (t - s.t) - self.params.reference_angle
-            return int(np.floor(phi / (2 * np.pi) * COUNTS_PER_TURN))
+            idx, tt = self._grid
+            if idx.size >= 2 and tt[0] <= t <= tt[-1]:
+                g = float(np.interp(t, tt, idx))
+            else:
+                s = self.oscillator.state
+                g = (s.phi + s.phi_dot * (t - s.t) - self.params.reference_angle) / (2 * np.pi) \
+                    * self.params.grid
+            return int(np.floor(g * COUNTS_PER_TURN / self.params.grid + 1e-9))
 
     def ground_truth(self) -> np.ndarray:
         """All reference passages so far: columns t_true, t_edge, tick, grid index."""

@@ -55,10 +55,14 @@ class CounterTwin:
 
     def __init__(self, bench: SimulatedBench, clock: SimClock, counter_preset: int = 0,
                  faults: CounterFaults | None = None, seed: int = 0,
-                 link_dir: str | None = None) -> None:
+                 link_dir: str | None = None, counter_start_s: float = 0.0) -> None:
         self.bench = bench
         self.clock = clock
         self.preset = counter_preset  # sim-only: start the counter near a wrap for tests
+        # the firmware starts Timer1 this long after reset (its boot); 0 = at reset
+        self.counter_start_s = counter_start_s
+        self._pos_zero: int | None = None
+        self._t_start = 0.0
         self.faults = faults or CounterFaults()
         self._rng = np.random.default_rng([seed, 0xC0])
         self._io = threading.Lock()
@@ -183,7 +187,9 @@ class CounterTwin:
         """Uno reset: counter and sequence from zero, banner after the boot delay."""
         self._stop.wait(self.bench.params.boot_delay)
         with self.bench.lock:
-            self._epoch_phase = float(np.floor(self.bench.rtc.phase(self.bench.t))) - self.preset
+            self._t_start = self.bench.t + self.counter_start_s
+            self._epoch_phase = float(np.floor(self.bench.rtc.phase(self._t_start))) - self.preset
+            self._pos_zero = None
         self._seq = 0
         self._next_hb = HEARTBEAT_TICKS
         self.running = True
@@ -240,7 +246,10 @@ class CounterTwin:
         if self.running:
             counter = self._counter(bench.rtc.phase(np.maximum(cr.t_edge, 0.0)))
             turn, sub = cr.index // grid, cr.index % grid
-            valid = counter >= 0
+            valid = (counter >= 0) & (cr.t_edge > self._t_start)
+            if self._pos_zero is None:
+                # the firmware's position count starts at zero when it starts counting
+                self._pos_zero = bench.encoder_count(self._t_start)
             ref = valid & (sub == 0)
             for t, c in zip(cr.t_edge[ref], counter[ref]):
                 f = self.faults
@@ -257,13 +266,13 @@ class CounterTwin:
             if self.div:
                 sample = valid & (turn % self.every == 0) & ((sub * self.div) % grid == 0)
                 for t, c, k in zip(cr.t_edge[sample], counter[sample], cr.index[sample]):
-                    pos = (int(k) * COUNTS_PER_TURN // grid) & 0xFFFFFFFF
+                    pos = (int(k) * COUNTS_PER_TURN // grid - self._pos_zero) & 0xFFFFFFFF
                     parts.append((t, "P", f"{int(c) & 0xFFFFFFFF} {pos}", 0))
             # heartbeats at every multiple of 32768 counts inside the chunk
             top = int(np.floor(bench.rtc.phase(bench.t) - self._epoch_phase))
             while self._next_hb <= top:
                 th = float(bench.rtc.time_of_phase(self._next_hb + self._epoch_phase))
-                pos = bench.encoder_count(th) & 0xFFFFFFFF
+                pos = (bench.encoder_count(th) - self._pos_zero) & 0xFFFFFFFF
                 parts.append((th, "H", f"{self._next_hb & 0xFFFFFFFF} {pos}", 0))
                 self._next_hb += HEARTBEAT_TICKS
         parts.sort(key=lambda x: x[0])

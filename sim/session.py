@@ -25,7 +25,7 @@ class SimSession:
     def __init__(self, params: BenchParams | None = None, seed: int = 0,
                  speed: float | None = None, faults: SimFaults | None = None,
                  keithley_model: str = "2460", keithley_port: int = 0,
-                 counter_preset: int = 0) -> None:
+                 counter_preset: int = 0, firmware: bool = False) -> None:
         self.params = params or BenchParams()
         self.seed = seed
         self.faults = faults or SimFaults()
@@ -34,9 +34,15 @@ class SimSession:
         # a by-id style link, as udev makes for a real Uno: it follows the pty when the
         # simulated cable is pulled and plugged back
         self._link_dir = tempfile.mkdtemp(prefix="sphbench-serial-")
-        self.counter = CounterTwin(self.bench, self.clock, counter_preset=counter_preset,
-                                   faults=self.faults.counter, seed=seed,
-                                   link_dir=self._link_dir)
+        if firmware:
+            # the compiled sketch in simavr instead of the Python twin (sim/firmware_twin.py)
+            from sim.firmware_twin import FirmwareTwin
+
+            self.counter = FirmwareTwin(self.bench, self.clock, link_dir=self._link_dir)
+        else:
+            self.counter = CounterTwin(self.bench, self.clock, counter_preset=counter_preset,
+                                       faults=self.faults.counter, seed=seed,
+                                       link_dir=self._link_dir)
         self.keithley = KeithleyTwin(self.bench, port=keithley_port, model=keithley_model,
                                      faults=self.faults.keithley)
 

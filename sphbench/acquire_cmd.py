@@ -40,6 +40,7 @@ class AcquireOptions:
     dry_run: bool = False
     resume: Path | None = None
     quiet: bool = False
+    firmware: bool = False
 
 
 def build_config(o: AcquireOptions) -> BenchConfig:
@@ -107,8 +108,19 @@ def _sim_session(o: AcquireOptions, keithley_port: int = 0):
         faults = parse_fault_spec(o.sim_faults) if o.sim_faults else None
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    return SimSession(params, seed=o.seed, speed=speed, faults=faults,
-                      keithley_model=keithley_model, keithley_port=keithley_port).start()
+    counter_faults = faults and any(
+        v for k, v in vars(faults.counter).items() if k not in ("unplug_wall_s", "block_s"))
+    if o.firmware and counter_faults:
+        raise ConfigError("--firmware runs the real sketch: serial-line faults need the Python "
+                          "counter twin (drop --firmware)")
+    from sim.firmware_twin import FirmwareMissing
+
+    try:
+        return SimSession(params, seed=o.seed, speed=speed, faults=faults,
+                          keithley_model=keithley_model, keithley_port=keithley_port,
+                          firmware=o.firmware).start()
+    except FirmwareMissing as exc:
+        raise ConfigError(f"--firmware: {exc}") from None
 
 
 def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:

@@ -147,6 +147,8 @@ def acquire(
     resume: Annotated[Path | None, typer.Option(help="Continue an interrupted run file.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="Log lines instead of the live "
                                         "display.")] = False,
+    firmware: Annotated[bool, typer.Option("--firmware", help="With --sim: run the compiled "
+                                           "counter firmware in simavr.")] = False,
 ) -> None:
     """Record a chronometry run (constant drive) or an isochronism sweep into an HDF5 file."""
     from sphbench.acquire_cmd import AcquireOptions, run_acquire
@@ -154,7 +156,7 @@ def acquire(
     opts = AcquireOptions(hours=hours, sim=sim, config=config, output=output, current=current,
                           vlim=vlim, sweep=sweep, dwell=dwell, settle=settle, speed=speed,
                           seed=seed, sets=set_ or [], sim_faults=sim_faults, dry_run=dry_run,
-                          resume=resume, quiet=quiet)
+                          resume=resume, quiet=quiet, firmware=firmware)
     raise typer.Exit(run_acquire(opts, echo=typer.echo))
 
 
@@ -257,6 +259,8 @@ def sim_serve(
     sim_faults: Annotated[str | None, typer.Option("--sim-faults", help="Faults to inject, "
                                                    "see docs/reliability.md.")] = None,
     port: Annotated[int, typer.Option(help="TCP port for the SCPI twin (0: any free).")] = 0,
+    firmware: Annotated[bool, typer.Option("--firmware", help="Run the compiled counter "
+                                           "firmware in simavr.")] = False,
 ) -> None:
     """Start the simulated bench and print its resource strings; Ctrl-C stops it."""
     import signal
@@ -265,7 +269,7 @@ def sim_serve(
     from sphbench.acquire_cmd import AcquireOptions, _sim_session
 
     opts = AcquireOptions(sim=True, speed=speed, seed=seed, sets=set_ or [],
-                          sim_faults=sim_faults)
+                          sim_faults=sim_faults, firmware=firmware)
     session = _sim_session(opts, keithley_port=port)
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

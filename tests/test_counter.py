@@ -118,7 +118,8 @@ def test_host_commands():
             evs = collect(c, passages=20)
             pos = [e for e in evs if isinstance(e, PositionSample)]
             assert len(pos) >= 8 * 10  # the first passages may predate the CONFIG
-            assert {e.position % 512 for e in pos} == {0}  # eighths of 4096 counts
+            # eighths of 4096 counts, counted from where the firmware started counting
+            assert {(e.position - pos[0].position) % 512 for e in pos} == {0}
             c.command("STOP")
             collect(c, seconds=0.3)
             assert not any(isinstance(e, Passage) for e in collect(c, seconds=0.3))

@@ -1,0 +1,301 @@
+/*
+ * sphbench-avr: runs the compiled counter firmware in simavr, fed by the simulated bench.
+ *
+ *   sphbench-avr firmware.elf
+ *
+ * The firmware's UART is bridged to a pseudo-terminal whose path is printed on stdout
+ * ("PTY /dev/pts/N"), so the host driver opens it like a real Uno. When a program first
+ * opens the pty the harness prints "OPEN" and the AVR starts from reset at cycle 0.
+ *
+ * The bench's signals arrive on stdin as 32-byte binary records, in time order (little
+ * endian):
+ *   double t      time in AVR cycles since the start (fractional)
+ *   double x      kind 1: clock half-period in cycles from t on
+ *   double y      kind 1: clock phase at t, in half periods (rising edges at even values)
+ *   uint8  kind   1 = clock rate, 2 = reference pin level, 3 = encoder A/B state
+ *                 (bit 1 = A, bit 0 = B), 4 = horizon (all records up to t were sent)
+ *   uint8  value  pin level or A/B state
+ *   6 bytes pad
+ * When the firmware starts Timer1 on the external clock (its write of TCCR1B) the harness
+ * prints "COUNTING <cycle>": the counter's zero.
+ * The harness never simulates past the last horizon it was given, so AVR time and bench
+ * time stay locked. The clock edges themselves are generated here: the rising edge n
+ * falls exactly where the counter phase reaches n, so the latched count equals the bench's
+ * ground truth.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <math.h>
+#include <poll.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <simavr/avr_ioport.h>
+#include <simavr/avr_uart.h>
+#include <simavr/sim_avr.h>
+#include <simavr/sim_elf.h>
+#include <simavr/sim_irq.h>
+#include <simavr/sim_cycle_timers.h>
+
+#pragma pack(push, 1)
+typedef struct {
+  double t;
+  double x;
+  double y;
+  uint8_t kind;
+  uint8_t value;
+  uint8_t pad[6];
+} record_t;
+#pragma pack(pop)
+
+enum { K_RATE = 1, K_REF = 2, K_ENC = 3, K_HORIZON = 4 };
+
+static avr_t *avr;
+static avr_irq_t *pin_clock, *pin_ref, *pin_a, *pin_b, *uart_in;
+static int pty_master = -1;
+static double horizon = 0.0;
+
+/* clock generator: edges at t0 + k * half (k even = rising) */
+static double clk_t0 = 0.0, clk_half = 0.0, clk_next = INFINITY;
+static long clk_k = 0;
+static int clk_level = 0;
+
+/* queue of pending bench records */
+#define QMAX 65536
+static record_t queue[QMAX];
+static int q_head = 0, q_tail = 0;
+
+static uint8_t rx_buf[4096];
+static int counting = 0;
+static int rx_len = 0, rx_pos = 0, uart_xon = 1;
+
+static void fatal(const char *what) {
+  fprintf(stderr, "sphbench-avr: %s: %s\n", what, strerror(errno));
+  exit(1);
+}
+
+static int read_full(void *buf, size_t n) {
+  uint8_t *p = buf;
+  while (n) {
+    ssize_t k = read(0, p, n);
+    if (k == 0) return 0;
+    if (k < 0) {
+      if (errno == EINTR) continue;
+      fatal("stdin");
+    }
+    p += k;
+    n -= k;
+  }
+  return 1;
+}
+
+/* Read records until the queue holds everything up to a new horizon. */
+static int refill(void) {
+  record_t r;
+  while (1) {
+    if (!read_full(&r, sizeof r)) return 0;
+    if (r.kind == K_HORIZON) {
+      horizon = r.t;
+      return 1;
+    }
+    int next = (q_tail + 1) % QMAX;
+    if (next == q_head) {
+      fprintf(stderr, "sphbench-avr: record queue full\n");
+      exit(1);
+    }
+    queue[q_tail] = r;
+    q_tail = next;
+  }
+}
+
+static void apply(const record_t *r) {
+  switch (r->kind) {
+    case K_RATE:
+      /* edge k (k even: rising) falls at clk_t0 + k * half on this stretch */
+      clk_half = r->x;
+      clk_t0 = r->t - r->y * r->x;
+      clk_k = (long)ceil(r->y);
+      clk_next = clk_t0 + (double)clk_k * clk_half;
+      if (r->t == 0.0) {
+        /* the level the pin already has; no edge is counted before Timer1 is set up */
+        clk_level = ((long)floor(r->y) & 1) == 0;
+        avr_raise_irq(pin_clock, clk_level);
+      }
+      break;
+    case K_REF:
+      avr_raise_irq(pin_ref, r->value ? 1 : 0);
+      break;
+    case K_ENC:
+      avr_raise_irq(pin_a, (r->value >> 1) & 1);
+      avr_raise_irq(pin_b, r->value & 1);
+      break;
+  }
+}
+
+/* The one scheduler: at each call, apply every clock edge and record due by now, in exact
+ * time order, then come back at the next one (never past the horizon). */
+static avr_cycle_count_t tick(avr_t *a, avr_cycle_count_t when, void *param) {
+  (void)a;
+  (void)param;
+  double now = (double)when;
+  for (;;) {
+    double next_rec = q_head != q_tail ? queue[q_head].t : INFINITY;
+    double next = clk_next < next_rec ? clk_next : next_rec;
+    if (next > now) break;
+    if (clk_next <= next_rec) {
+      clk_level = !(clk_k & 1);  /* even k: rising edge */
+      avr_raise_irq(pin_clock, clk_level);
+      clk_k++;
+      clk_next = clk_t0 + (double)clk_k * clk_half;
+    } else {
+      apply(&queue[q_head]);
+      q_head = (q_head + 1) % QMAX;
+    }
+  }
+  double next_rec = q_head != q_tail ? queue[q_head].t : INFINITY;
+  double next = clk_next < next_rec ? clk_next : next_rec;
+  if (next > horizon) next = horizon;
+  avr_cycle_count_t c = (avr_cycle_count_t)ceil(next);
+  if (c <= when) c = when + 1;
+  return c;
+}
+
+/* UART: bytes from the firmware go to the pty; bytes from the pty go in when it has room */
+static void uart_out_hook(avr_irq_t *irq, uint32_t value, void *param) {
+  (void)irq;
+  (void)param;
+  uint8_t b = value;
+  if (pty_master >= 0) {
+    while (write(pty_master, &b, 1) < 0 && errno == EAGAIN) {
+      struct pollfd p = {pty_master, POLLOUT, 0};
+      poll(&p, 1, 100);
+    }
+  }
+}
+
+static void xon_hook(avr_irq_t *irq, uint32_t value, void *param) {
+  (void)irq; (void)value; (void)param;
+  uart_xon = 1;
+}
+
+static void xoff_hook(avr_irq_t *irq, uint32_t value, void *param) {
+  (void)irq; (void)value; (void)param;
+  uart_xon = 0;
+}
+
+static void feed_uart(void) {
+  if (rx_pos >= rx_len) {
+    ssize_t k = read(pty_master, rx_buf, sizeof rx_buf);
+    if (k <= 0) return;
+    rx_len = (int)k;
+    rx_pos = 0;
+  }
+  while (uart_xon && rx_pos < rx_len) avr_raise_irq(uart_in, rx_buf[rx_pos++]);
+}
+
+/* TCCR1B written: once it selects the external clock, the counter runs from zero */
+static void tccr1b_hook(avr_irq_t *irq, uint32_t value, void *param) {
+  (void)irq;
+  (void)param;
+  if (!counting && (value & 7) == 7) {
+    counting = 1;
+    printf("COUNTING %llu\n", (unsigned long long)avr->cycle);
+    fflush(stdout);
+  }
+}
+
+/* simavr's default sleep waits in real time; the bench sets the pace, so skip ahead */
+static void no_sleep(avr_t *a, avr_cycle_count_t how_long) {
+  (void)a;
+  (void)how_long;
+}
+
+static int slave_open(void) {
+  struct pollfd p = {pty_master, POLLHUP | POLLOUT, 0};
+  if (poll(&p, 1, 0) < 0) return 0;
+  return !(p.revents & POLLHUP);
+}
+
+int main(int argc, char **argv) {
+  if (argc != 2) {
+    fprintf(stderr, "usage: sphbench-avr firmware.elf\n");
+    return 2;
+  }
+  elf_firmware_t fw;
+  memset(&fw, 0, sizeof fw);
+  if (elf_read_firmware(argv[1], &fw)) {
+    fprintf(stderr, "sphbench-avr: cannot read %s\n", argv[1]);
+    return 1;
+  }
+  avr = avr_make_mcu_by_name("atmega328p");
+  if (!avr) {
+    fprintf(stderr, "sphbench-avr: simavr has no atmega328p core\n");
+    return 1;
+  }
+  avr_init(avr);
+  avr->frequency = 16000000;
+  avr->log = 0;
+  avr->sleep = no_sleep;
+  avr_load_firmware(avr, &fw);
+
+  uint32_t flags = 0;
+  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+  flags &= ~(AVR_UART_FLAG_POLL_SLEEP | AVR_UART_FLAG_STDIO);
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+  uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
+                          uart_out_hook, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON),
+                          xon_hook, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
+                          xoff_hook, NULL);
+  pin_clock = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 5);  /* T1 */
+  pin_ref = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 0);    /* ICP1 */
+  pin_a = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2);      /* INT0 */
+  pin_b = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 3);      /* INT1 */
+
+  avr_irq_register_notify(avr_iomem_getirq(avr, 0x81, NULL, 8), tccr1b_hook, NULL);
+
+  pty_master = posix_openpt(O_RDWR | O_NOCTTY);
+  if (pty_master < 0 || grantpt(pty_master) || unlockpt(pty_master)) fatal("pty");
+  /* raw mode on the slave side, as the Uno's USB serial is */
+  {
+    int s = open(ptsname(pty_master), O_RDWR | O_NOCTTY);
+    if (s < 0) fatal("pty slave");
+    struct termios tio;
+    tcgetattr(s, &tio);
+    cfmakeraw(&tio);
+    tcsetattr(s, TCSANOW, &tio);
+    close(s);
+  }
+  fcntl(pty_master, F_SETFL, O_NONBLOCK);
+  printf("PTY %s\n", ptsname(pty_master));
+  fflush(stdout);
+
+  /* the Uno starts when its port is opened (DTR reset) */
+  while (!slave_open()) usleep(2000);
+  printf("OPEN\n");
+  fflush(stdout);
+
+  if (!refill()) return 0;
+  avr_cycle_timer_register(avr, 1, tick, NULL);
+  long long steps = 0;
+  for (;;) {
+    while ((double)avr->cycle >= horizon) {
+      if (!refill()) return 0;
+      avr_cycle_timer_cancel(avr, tick, NULL);
+      avr_cycle_timer_register(avr, 1, tick, NULL);
+    }
+    int state = avr_run(avr);
+    if (state == cpu_Done || state == cpu_Crashed) {
+      fprintf(stderr, "sphbench-avr: the firmware stopped (state %d)\n", state);
+      return 1;
+    }
+    if ((++steps & 0xFFFF) == 0) feed_uart();
+  }
+}

@@ -1,0 +1,86 @@
+"""Firmware in the loop: the compiled sketch in simavr, read through the real driver.
+
+Needs firmware/build-uno/firmware.elf (make -C firmware) and the harness
+(make -C firmware/harness); .ci/run builds both, so in CI these tests always run.
+"""
+
+import time
+
+import numpy as np
+import pytest
+
+from instruments.arduino_counter import ArduinoCounter
+from instruments.counter_protocol import Corrupt, Heartbeat, Missing, Passage, PositionSample
+from sim.bench import BenchParams, SimClock, SimulatedBench
+from sim.counter_twin import CounterTwin
+from sim.firmware_twin import CPU_HZ, FirmwareTwin, default_paths
+
+pytestmark = pytest.mark.skipif(not all(p.exists() for p in default_paths()),
+                                reason="firmware or simavr harness not built")
+
+
+def bench(seed=21):
+    b = SimulatedBench(BenchParams(boot_delay=0.0), seed=seed)
+    b.set_drive(0.08, 2.0, True)
+    return b
+
+
+def read_until(counter, twin, sim_seconds, wall_limit=300):
+    events = []
+    t0 = time.monotonic()
+    while True:
+        events += counter.read_events()
+        last = [e.tick for e in events if isinstance(e, Heartbeat)]
+        if last and last[-1] >= sim_seconds * 32768:
+            return events
+        assert time.monotonic() - t0 < wall_limit, "the firmware made no progress"
+
+
+def test_every_passage_once_with_the_tick_the_hardware_latches():
+    twin = FirmwareTwin(bench(), SimClock(None), probe_wraps=True).start()
+    try:
+        with ArduinoCounter(twin.path, banner_timeout=10) as c:
+            c.configure_positions(0, 1)
+            events = read_until(c, twin, 600)  # ten simulated minutes
+        got = [e.tick for e in events if isinstance(e, Passage)]
+        assert not [e for e in events if isinstance(e, (Corrupt, Missing))]
+        expected = [t for _, t, _ in twin.sent_passages]
+        assert len(got) > 2600 + 290  # the passages and one probe at each wrap
+        assert got == expected[: len(got)]
+        low = np.array(got) % 65536
+        near_wrap = np.count_nonzero((low < 2) | (low > 65533))  # within 1.3 counts
+        assert near_wrap > 280  # captures racing an overflow, every one exact
+    finally:
+        twin.stop()
+
+
+def test_python_twin_and_firmware_send_the_same_stream():
+    fw = FirmwareTwin(bench(), SimClock(None)).start()
+    try:
+        with ArduinoCounter(fw.path, banner_timeout=10) as c:
+            c.configure_positions(0, 1)
+            fw_events = read_until(c, fw, 60)
+        start_s = fw.counting_cycle / CPU_HZ
+    finally:
+        fw.stop()
+    py = CounterTwin(bench(), SimClock(None), counter_start_s=start_s).start()
+    try:
+        with ArduinoCounter(py.path) as c:
+            c.configure_positions(0, 1)
+            py_events = read_until(c, py, 60)
+    finally:
+        py.stop()
+
+    def stream(events):
+        return [(type(e).__name__, e.seq, e.tick) for e in events
+                if isinstance(e, (Passage, Heartbeat, PositionSample)) and e.tick <= 60 * 32768]
+
+    assert stream(fw_events) == stream(py_events)
+    fw_pos = [e.position for e in fw_events if isinstance(e, Heartbeat)]
+    py_pos = [e.position for e in py_events if isinstance(e, Heartbeat)]
+    n = min(len(fw_pos), len(py_pos))
+    # Positions agree to a count or two: the firmware zeroes its position a few cycles before
+    # it starts the counter (an edge may fall between), and reads it in the compare
+    # interrupt a few cycles after the match; the Python twin uses the exact instants.
+    diff = np.array(fw_pos[:n]) - np.array(py_pos[:n])
+    assert np.max(np.abs(diff)) <= 2 and np.ptp(diff) <= 1
