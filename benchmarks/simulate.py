@@ -23,7 +23,8 @@ def driven(hours: float, rtol: float) -> tuple[np.ndarray, float]:
     osc = Oscillator(law, OscillatorParams(INERTIA, 100.0), MotorParams(), rtol=rtol,
                      atol=rtol * 1e-3)
     osc.set_state(circular_state(law, INERTIA, np.radians(4), eccentricity=0.05))
-    steps = [(3600.0 * h, 0.08 + 0.01 * ((h // 3) % 3 - 1)) for h in range(0, int(hours), 3)]
+    steps = [(3600.0 * h, 0.08 + 0.01 * ((h // 3) % 3 - 1))
+             for h in range(0, max(int(hours), 1), 3)]
     t0 = time.perf_counter()
     p = osc.run(hours * 3600.0, drive=steps)
     return p.times, time.perf_counter() - t0

@@ -53,9 +53,10 @@ def law_dv(theta, kind, coef):
 def rhs(y, current, p, kind, coef, out):
     """Accelerations for state y = (theta, theta_dot, phi, phi_dot).
 
-    p = (I, J_m, c, k_t, tau_coulomb, b_viscous, omega_eps): inertia (kg m^2), motor+crank
-    inertia on phi (kg m^2), damping coefficient c = I omega0 / Q (N m s), torque constant
-    (N m/A), Coulomb friction (N m), viscous friction (N m s), friction smoothing speed (rad/s).
+    p = (I, J_m, c, k_t, tau_coulomb, b_viscous, omega_eps, scale): inertia (kg m^2),
+    motor+crank inertia on phi (kg m^2), damping coefficient c = I omega0 / Q (N m s), torque
+    constant (N m/A), Coulomb friction (N m), viscous friction (N m s), friction smoothing
+    speed (rad/s), and a factor on the restoring torque (1 = nominal; temperature).
     """
     th, thd, phd = y[0], y[1], y[3]
     inertia, jm, c = p[0], p[1], p[2]
@@ -63,7 +64,7 @@ def rhs(y, current, p, kind, coef, out):
     s = math.sin(0.5 * th)
     s2 = s * s
     out[0] = thd
-    out[1] = (inertia * st * phd * phd - law_dv(th, kind, coef) - c * thd) / inertia
+    out[1] = (inertia * st * phd * phd - p[7] * law_dv(th, kind, coef) - c * thd) / inertia
     out[2] = phd
     drive = p[3] * current - p[4] * math.tanh(phd / p[6]) - p[5] * phd
     out[3] = (drive - 4.0 * c * s2 * phd - 2.0 * inertia * st * thd * phd) / (

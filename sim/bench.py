@@ -24,6 +24,28 @@ COUNTS_PER_TURN = 4096  # ENX10 EASY 1024IMP: 1024 lines, four edges each
 
 
 @dataclass(frozen=True)
+class ThermalParams:
+    """The lab's temperature and what it does to the springs (estimates).
+
+    Attributes:
+        amplitude_k: amplitude of the daily temperature swing (K).
+        period_s: period of the swing (s).
+        phase_rad: phase of the swing at t = 0 (rad).
+        coefficient_per_k: relative change of Young's modulus per kelvin (1/K); about
+            -2.5e-4 for spring steel, so a warmer lab means a softer spring, a longer period.
+    """
+
+    amplitude_k: float = 0.2
+    period_s: float = 86400.0
+    phase_rad: float = 0.0
+    coefficient_per_k: float = -2.5e-4
+
+    def stiffness_scale(self, t: float) -> float:
+        dt = self.amplitude_k * np.sin(2 * np.pi * t / self.period_s + self.phase_rad)
+        return 1.0 + self.coefficient_per_k * dt
+
+
+@dataclass(frozen=True)
 class BenchParams:
     """Everything that defines a simulated bench (SI units).
 
@@ -42,6 +64,7 @@ class BenchParams:
         rtol: integrator relative tolerance.
         noise_v: Keithley voltage reading noise, standard deviation (V).
         boot_delay: Uno reset-to-banner delay, in wall seconds (s).
+        flexure, body, motor, rtc, thermal: the parts' own parameters (see their classes).
     """
 
     law: str = "design"
@@ -60,6 +83,7 @@ class BenchParams:
     body: OscillatorParams = field(default_factory=OscillatorParams)
     motor: MotorParams = field(default_factory=MotorParams)
     rtc: RtcParams = field(default_factory=RtcParams)
+    thermal: ThermalParams = field(default_factory=ThermalParams)
 
     def flat(self) -> dict[str, float | str]:
         """All parameters as dotted names (``motor.torque_constant``) for run-file metadata."""
@@ -199,6 +223,7 @@ class SimulatedBench:
                                                   theta_dot=0.0, t=t1))
                 res_t, res_k = np.zeros(0), np.zeros(0, dtype=np.int64)
             else:
+                self.oscillator.stiffness_scale = p.thermal.stiffness_scale(0.5 * (self.t + t1))
                 res = self.oscillator.run(t1, drive=self.actual_current,
                                           ref=p.reference_angle, div=p.grid)
                 res_t, res_k = res.times, res.index

@@ -113,7 +113,7 @@ class Oscillator:
         m = self.motor
         self._p = np.array(
             [self.body.inertia, m.crank_inertia, c, m.torque_constant, m.coulomb_friction,
-             m.viscous_friction, m.friction_smoothing]
+             m.viscous_friction, m.friction_smoothing, 1.0]
         )
         self.damping = c
         self._y = np.zeros(4)
@@ -121,6 +121,15 @@ class Oscillator:
         self._t = 0.0
         self._tc = 0.0
         self._h = 1e-3
+
+    @property
+    def stiffness_scale(self) -> float:
+        """Factor on the restoring torque (1 nominal), e.g. the thermoelastic change of E."""
+        return float(self._p[7])
+
+    @stiffness_scale.setter
+    def stiffness_scale(self, value: float) -> None:
+        self._p[7] = float(value)
 
     # state ---------------------------------------------------------------
     def set_state(self, state: State) -> None:
@@ -145,8 +154,8 @@ class Oscillator:
         k = 0.5 * self.body.inertia * (
             s.theta_dot**2 + 4 * np.sin(s.theta / 2) ** 2 * s.phi_dot**2
         )
-        return float(k + 0.5 * self.motor.crank_inertia * s.phi_dot**2 + self.law.potential(
-            s.theta))
+        v = self.stiffness_scale * self.law.potential(s.theta)
+        return float(k + 0.5 * self.motor.crank_inertia * s.phi_dot**2 + v)
 
     def p_phi(self, state: State | None = None) -> float:
         """Generalized momentum on phi, (4 I sin^2(theta/2) + J_m) phi_dot (J s)."""
@@ -164,6 +173,8 @@ class Oscillator:
         if isinstance(drive, int | float):
             return np.array([t0]), np.array([float(drive)])
         pairs = sorted((float(a), float(b)) for a, b in drive)
+        if not pairs:
+            raise ValueError("the drive schedule is empty: give (time s, current A) pairs")
         ts = np.array([a for a, _ in pairs])
         cs = np.array([b for _, b in pairs])
         j = max(int(np.searchsorted(ts, t0, side="right")) - 1, 0)

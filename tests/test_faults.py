@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 import pytest
 
-from sim.bench import BenchParams
+from sim.bench import BenchParams, ThermalParams
 from sim.faults import parse_fault_spec
 from sim.rtc import RtcParams
 from sim.session import SimSession
@@ -28,9 +28,11 @@ SEED = 11
 
 def acquire(tmp_path, name, spec="", vlim=None, current=None, config=None, expect=0):
     faults = parse_fault_spec(spec) if spec else None
-    # no RTC compensation steps: the residuals are then white (quantisation), which is what
-    # the standard error of T* assumes; the steps' wander is not what these tests are about
-    params = BenchParams(boot_delay=0.05, rtc=RtcParams(step_ppm=0.0))
+    # no RTC compensation steps and a lab at constant temperature: the residuals are then
+    # white (quantisation), which is what the standard error of T* assumes; the wander is
+    # not what these tests are about
+    params = BenchParams(boot_delay=0.05, rtc=RtcParams(step_ppm=0.0),
+                         thermal=ThermalParams(amplitude_k=0.0))
     session = SimSession(params, seed=SEED, speed=None, faults=faults)
     session.start()
     out = tmp_path / f"{name}.h5"
