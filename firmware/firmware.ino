@@ -12,6 +12,8 @@
 #include <util/crc16.h>
 
 #define PROTOCOL_VERSION 1
+#define TEXT(x) #x
+#define AS_TEXT(x) TEXT(x)
 #define FIRMWARE_VERSION "1.0.0"
 #define COUNTER_HZ 32768UL
 #define BAUD 500000UL
@@ -126,17 +128,20 @@ static uint8_t put_u32(uint8_t n, uint32_t v) {
   return n;
 }
 
-static void banner() {
+// "<kind> 1 <firmware> 32768 <div> <every>": the banner, and the start of a version reply
+static uint8_t identity(char kind) {
   uint8_t n = 0;
-  const char *head = "B " "1" " " FIRMWARE_VERSION " ";
+  line[n++] = kind;
+  const char *head = " " AS_TEXT(PROTOCOL_VERSION) " " FIRMWARE_VERSION " ";
   while (*head) line[n++] = *head++;
   n = put_u32(n, COUNTER_HZ);
   line[n++] = ' ';
   n = put_u32(n, pos_div);
   line[n++] = ' ';
-  n = put_u32(n, pos_every);
-  send_line(n);
+  return put_u32(n, pos_every);
 }
+
+static void banner() { send_line(identity('B')); }
 
 static void reply(const char *text) {
   uint8_t n = 0;
@@ -169,14 +174,7 @@ static void handle_command() {
   }
   if (!nw) return;
   if (word_is(w[0], "VERSION")) {
-    uint8_t n = 0;
-    const char *head = "V 1 " FIRMWARE_VERSION " ";
-    while (*head) line[n++] = *head++;
-    n = put_u32(n, COUNTER_HZ);
-    line[n++] = ' ';
-    n = put_u32(n, pos_div);
-    line[n++] = ' ';
-    n = put_u32(n, pos_every);
+    uint8_t n = identity('V');
     line[n++] = ' ';
     line[n++] = running ? '1' : '0';
     send_line(n);

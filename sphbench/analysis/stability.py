@@ -1,9 +1,9 @@
 """Overlapping Allan deviation and modified Allan deviation of a time-error series.
 
-Phase data x (s) sampled every tau0 (s), averaging factors m at octaves. Fused compiled
-loops make one pass per averaging time. Confidence intervals: chi-square with the
-equivalent degrees of freedom of white phase noise estimates (Greenhall and Riley's
-simple formulas are not used; see docs/analysis.md), 68 % (1 sigma).
+Phase data x (s) sampled every tau0 (s), averaging factors m at octaves. The sums are
+compiled loops (analysis/_kernels.py), one pass per averaging time, the taus in parallel.
+Confidence intervals (68 %): chi-square with the degrees of freedom of white phase noise,
+a simple approximation (see docs/analysis.md).
 """
 
 from __future__ import annotations
@@ -11,33 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
-
-
-@njit(cache=True)
-def _oadev_sum(x, m):
-    n = x.shape[0]
-    acc = 0.0
-    for j in range(n - 2 * m):
-        d = x[j + 2 * m] - 2.0 * x[j + m] + x[j]
-        acc += d * d
-    return acc, n - 2 * m
-
-
-@njit(cache=True)
-def _mdev_sum(x, m):
-    n = x.shape[0]
-    count = n - 3 * m + 1
-    if count <= 0:
-        return 0.0, 0
-    v = 0.0
-    for i in range(m):
-        v += x[i + 2 * m] - 2.0 * x[i + m] + x[i]
-    acc = v * v
-    for j in range(count - 1):
-        v += x[j + 3 * m] - 3.0 * x[j + 2 * m] + 3.0 * x[j + m] - x[j]
-        acc += v * v
-    return acc, count
 
 
 @dataclass
@@ -63,16 +36,6 @@ def octave_factors(n: int) -> np.ndarray:
         out.append(m)
         m *= 2
     return np.array(out, dtype=np.int64)
-
-
-def oadev(x: np.ndarray, tau0: float, m: int) -> float:
-    acc, count = _oadev_sum(np.ascontiguousarray(x, dtype=np.float64), int(m))
-    return float(np.sqrt(acc / (2.0 * float(m) ** 2 * tau0 * tau0 * count)))
-
-
-def mdev(x: np.ndarray, tau0: float, m: int) -> float:
-    acc, count = _mdev_sum(np.ascontiguousarray(x, dtype=np.float64), int(m))
-    return float(np.sqrt(acc / (2.0 * float(m) ** 4 * tau0 * tau0 * count)))
 
 
 def chi2_ppf(q: float, k: np.ndarray) -> np.ndarray:
