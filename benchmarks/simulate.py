@@ -60,6 +60,7 @@ def main() -> None:
     a = ap.parse_args()
     report("driven, eccentric start, drive steps every 3 h", driven, a.hours, a.rtol)
     report("free orbit, 5 % eccentricity", free, a.free_hours, a.rtol)
+    report("free orbit, 5 % eccentricity, tighter", free, a.free_hours, a.rtol / 10)
     print("target: >= 300,000 periods/s with passage times to 1e-9 s")
 
 

@@ -12,6 +12,7 @@ import math
 import signal
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 from instruments.arduino_counter import ArduinoCounter
@@ -57,6 +58,7 @@ class RunningFit:
         self.index = 0
         self.guess = None
         self.last_period = None
+        self.recent: deque[float] = deque(maxlen=256)
 
     def add(self, tick: int) -> None:
         if self.first is None:
@@ -74,6 +76,7 @@ class RunningFit:
         self.last = tick
         if k == 1:
             self.last_period = gap
+            self.recent.append(gap)
         self._update(self.index, (tick - self.first) / self.f)
 
     def _update(self, i: float, t: float) -> None:
@@ -87,6 +90,15 @@ class RunningFit:
     @property
     def period(self) -> float | None:
         return self.cit / self.cii if self.n >= 3 and self.cii > 0 else None
+
+    @property
+    def recent_rate(self) -> float | None:
+        """Rate of the last (up to) 256 periods against the run's best fit (s/day)."""
+        p = self.period
+        if p is None or len(self.recent) < 16:
+            return None
+        t = sum(self.recent) / len(self.recent)
+        return 86400.0 * (t - p) / t
 
 
 @dataclass
@@ -411,6 +423,9 @@ class LiveDisplay:
         if acq.fit.period:
             p = acq.fit.period
             t.add_row("best-fit period", f"{p * 1e3:.6f} ms  ({1 / p:.6f} Hz)")
+        if acq.fit.recent_rate is not None:
+            t.add_row("recent rate", f"{acq.fit.recent_rate:+.3f} s/day (last 256 periods "
+                                     "against the best fit; + = slow)")
         t.add_row("drive", f"{s.current_a * 1e3:.3f} mA, {s.voltage_v:.4f} V"
                            + ("  [red]COMPLIANCE[/red]" if s.tripped else ""))
         t.add_row("faults", f"corrupt {s.corrupt}, missing {s.missing_lines}, resets {s.resets},"

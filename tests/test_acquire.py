@@ -179,3 +179,9 @@ def test_dry_run_changes_nothing():
     assert rc == 0, err
     assert "MODEL 2460" in out or "2460" in out
     assert "protocol v1" in out and "would run" in out
+
+
+def test_live_display_runs(tmp_path):
+    out = tmp_path / "live.h5"
+    assert run_acquire(AcquireOptions(sim=True, speed="max", hours=0.02, output=out),
+                       echo=lambda *_: None) == 0
