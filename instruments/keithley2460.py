@@ -216,6 +216,18 @@ class Keithley2460:
         i = float(self.query(":MEAS:CURR?"))
         return v, i
 
+    def poll(self) -> tuple[float, float, bool, bool]:
+        """One round trip: (voltage V, current A, limit tripped, error queue not empty).
+
+        The status byte's bit 2 (EAV) tells whether ``errors()`` has anything to drain.
+        """
+        reply = self.query(":MEAS:VOLT?;:MEAS:CURR?;:SOUR:CURR:VLIM:TRIP?;*STB?")
+        try:
+            v, i, trip, stb = reply.split(";")
+            return float(v), float(i), trip.strip() == "1", bool(int(stb) & 4)
+        except ValueError:
+            raise InstrumentError(f"Keithley at {self.resource}: odd poll reply {reply!r}") from None
+
     def limit_tripped(self) -> bool:
         """True when the voltage limit holds the current below its level (compliance)."""
         return self.query(":SOUR:CURR:VLIM:TRIP?").strip() == "1"

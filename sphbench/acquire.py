@@ -214,9 +214,8 @@ class Acquisition:
                 self._source_lost = False
                 self.event("source-reconnect", src.resource)
                 self.stats.warn("source reconnected")
-            v, i = src.measure()
-            tripped = src.limit_tripped()
-            for code, message in src.errors():
+            v, i, tripped, pending = src.poll()
+            for code, message in src.errors() if pending else ():
                 self.stats.source_errors += 1
                 self.stats.warn(f"source reported {code} {message}")
                 self.event("source-error", f"{code} {message}")

@@ -90,9 +90,13 @@ def test_driver_configures_sources_and_measures(twin):
         assert i == pytest.approx(0.08)
         assert 0.05 < v < 0.5
         assert not k.limit_tripped()
+        assert k.poll()[1:] == (pytest.approx(0.08), False, False)
         with pytest.raises(KeithleyError) as err:
             k.checked(":SOUR:CURR:VLIM 500")
         assert err.value.code == -222
+        k.write(":NOT:A:COMMAND")
+        assert k.poll()[3] is True  # the status byte says the error queue has something
+        assert k.errors() == [(-113, "Undefined header")]
     assert not twin.state.output  # safe state: output off
     assert not twin.bench.output_on
 
