@@ -130,9 +130,22 @@ class RunWriter:
             return True
         return False
 
+    def _check_still_there(self) -> None:
+        """A file deleted or replaced under a running writer would take every later row
+        with it when the process ends: refuse to go on writing into it."""
+        try:
+            here = os.stat(self.path)
+        except FileNotFoundError:
+            raise OSError("the file was removed while the run was writing it "
+                          "(rows up to the last flush were in it)") from None
+        fd = self.f.id.get_vfd_handle()
+        if isinstance(fd, int) and os.fstat(fd).st_ino != here.st_ino:
+            raise OSError("the file was replaced by another while the run was writing it")
+
     def _room(self) -> int:
         """Bytes the file may still grow by: free disk space, and the process's file-size
         limit if it has one."""
+        self._check_still_there()
         st = os.statvfs(self.path.parent if str(self.path.parent) else ".")
         room = st.f_bavail * st.f_frsize
         soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)

@@ -180,3 +180,18 @@ def test_file_size_limit_is_a_clear_error(tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (4_000_000, 4_000_000))
 
     _acquire_until_full(tmp_path / "limited.h5", small_limit)
+
+
+def test_run_file_removed_is_a_clear_error(tmp_path):
+    import os
+    import time
+
+    out = tmp_path / "removed.h5"
+    p = subprocess.Popen([sys.executable, "-m", "sphbench.cli", "acquire", "--sim", "--speed",
+                          "max", "--hours", "24", "-o", str(out), "--quiet"],
+                         stderr=subprocess.PIPE, text=True)
+    time.sleep(4)
+    os.unlink(out)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 2
+    assert "Traceback" not in err and "removed" in err.strip().splitlines()[-1]
