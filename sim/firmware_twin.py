@@ -74,6 +74,8 @@ class FirmwareTwin:
         self._reader = threading.Thread(target=self._read_stdout, daemon=True)
         self._feeder = threading.Thread(target=self._feed, daemon=True)
         self._edges: list[np.ndarray] = []  # reference edge times (s) sent to the AVR
+        self._resets_at: list[float] = []  # bench times of each reset
+        self._starts: list[tuple[int, float, int]] = []  # (reset no., counter start, epoch)
         self._probes: list[np.ndarray] = []
         self.resets = 0
         self.injected: dict[str, int] = {}
@@ -107,13 +109,19 @@ class FirmwareTwin:
         for raw in self.proc.stdout:
             words = raw.decode().split()
             if words[:1] == ["OPEN"]:
-                self.t_open = self.bench.t
+                # the first opening starts the AVR; a later one resets it (DTR)
+                if self.t_open is None:
+                    self.t_open = self.bench.t
                 self.resets += 1
+                self._counting.clear()
+                self._resets_at.append(self.t_open + float(words[1]) / CPU_HZ)
                 self._opened.set()
             elif words[:1] == ["COUNTING"]:
-                self.counting_cycle = int(words[1])
-                t = self.t_open + self.counting_cycle / CPU_HZ
+                self.counting_cycle = int(float(words[1]) - (self._resets_at[-1] - self.t_open)
+                                          * CPU_HZ)
+                t = self.t_open + float(words[1]) / CPU_HZ
                 self.epoch = int(np.floor(self.bench.rtc.phase(t)))
+                self._starts.append((self.resets, t, self.epoch))
                 self._counting.set()
 
     # the signals ----------------------------------------------------------------------
@@ -238,6 +246,11 @@ class FirmwareTwin:
         if not self._counting.wait(10) or not self._edges:
             return []
         te = np.sort(np.concatenate(self._edges + self._probes))
-        ticks = np.floor(self.bench.rtc.phase(te)).astype(np.int64) - self.epoch
-        ok = ticks > 0
-        return [(self.resets, int(c), float(t)) for c, t in zip(ticks[ok], te[ok])]
+        out = []
+        for reset, start, epoch in self._starts:
+            # until the next reset; the edges between a reset and its counter start are lost
+            end = self._resets_at[reset] if reset < len(self._resets_at) else np.inf
+            sel = te[(te > start) & (te < end)]
+            ticks = np.floor(self.bench.rtc.phase(sel)).astype(np.int64) - epoch
+            out += [(reset, int(c), float(t)) for c, t in zip(ticks, sel) if c > 0]
+        return out

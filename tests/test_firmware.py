@@ -84,3 +84,19 @@ def test_python_twin_and_firmware_send_the_same_stream():
     # interrupt a few cycles after the match; the Python twin uses the exact instants.
     diff = np.array(fw_pos[:n]) - np.array(py_pos[:n])
     assert np.max(np.abs(diff)) <= 2 and np.ptp(diff) <= 1
+
+
+def test_reopening_the_port_resets_the_uno():
+    twin = FirmwareTwin(bench(), SimClock(None)).start()
+    try:
+        for _ in range(2):
+            with ArduinoCounter(twin.path, banner_timeout=10) as c:
+                first = read_until(c, twin, 5)
+            time.sleep(0.2)  # the harness looks at the port every few thousand instructions
+        assert twin.resets == 2
+        ticks = [e.tick for e in first if isinstance(e, Passage)]
+        assert ticks and ticks[0] < 32768  # the counter started again from zero
+        expected = [t for r, t, _ in twin.sent_passages if r == 2]
+        assert ticks == expected[: len(ticks)]
+    finally:
+        twin.stop()

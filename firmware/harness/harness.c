@@ -5,7 +5,9 @@
  *
  * The firmware's UART is bridged to a pseudo-terminal whose path is printed on stdout
  * ("PTY /dev/pts/N"), so the host driver opens it like a real Uno. When a program first
- * opens the pty the harness prints "OPEN" and the AVR starts from reset at cycle 0.
+ * opens the pty the harness prints "OPEN 0" and the AVR starts from reset at cycle 0; every
+ * later opening resets the AVR again, as the Uno's DTR line does ("OPEN <cycle>").
+ * Cycles on stdin and stdout count from the first opening, across resets.
  *
  * The bench's signals arrive on stdin as 32-byte binary records, in time order (little
  * endian):
@@ -59,6 +61,7 @@ static avr_t *avr;
 static avr_irq_t *pin_clock, *pin_ref, *pin_a, *pin_b, *uart_in;
 static int pty_master = -1;
 static double horizon = 0.0;
+static double offset = 0.0;  /* absolute cycle = avr->cycle + offset (simavr may zero it) */
 
 /* clock generator: edges at t0 + k * half (k even = rising) */
 static double clk_t0 = 0.0, clk_half = 0.0, clk_next = INFINITY;
@@ -71,6 +74,7 @@ static record_t queue[QMAX];
 static int q_head = 0, q_tail = 0;
 
 static uint8_t rx_buf[4096];
+static uint8_t enc_state = 0;
 static int counting = 0;
 static int rx_len = 0, rx_pos = 0, uart_xon = 1;
 
@@ -131,6 +135,7 @@ static void apply(const record_t *r) {
       avr_raise_irq(pin_ref, r->value ? 1 : 0);
       break;
     case K_ENC:
+      enc_state = r->value;
       avr_raise_irq(pin_a, (r->value >> 1) & 1);
       avr_raise_irq(pin_b, r->value & 1);
       break;
@@ -142,7 +147,7 @@ static void apply(const record_t *r) {
 static avr_cycle_count_t tick(avr_t *a, avr_cycle_count_t when, void *param) {
   (void)a;
   (void)param;
-  double now = (double)when;
+  double now = (double)when + offset;
   for (;;) {
     double next_rec = q_head != q_tail ? queue[q_head].t : INFINITY;
     double next = clk_next < next_rec ? clk_next : next_rec;
@@ -160,7 +165,8 @@ static avr_cycle_count_t tick(avr_t *a, avr_cycle_count_t when, void *param) {
   double next_rec = q_head != q_tail ? queue[q_head].t : INFINITY;
   double next = clk_next < next_rec ? clk_next : next_rec;
   if (next > horizon) next = horizon;
-  avr_cycle_count_t c = (avr_cycle_count_t)ceil(next);
+  double local = ceil(next - offset);
+  avr_cycle_count_t c = local > 0 ? (avr_cycle_count_t)local : 0;
   if (c <= when) c = when + 1;
   return c;
 }
@@ -204,7 +210,7 @@ static void tccr1b_hook(avr_irq_t *irq, uint32_t value, void *param) {
   (void)param;
   if (!counting && (value & 7) == 7) {
     counting = 1;
-    printf("COUNTING %llu\n", (unsigned long long)avr->cycle);
+    printf("COUNTING %.0f\n", (double)avr->cycle + offset);
     fflush(stdout);
   }
 }
@@ -219,6 +225,22 @@ static int slave_open(void) {
   struct pollfd p = {pty_master, POLLHUP | POLLOUT, 0};
   if (poll(&p, 1, 0) < 0) return 0;
   return !(p.revents & POLLHUP);
+}
+
+/* The port was opened again: reset the AVR (the Uno's DTR auto-reset), keep bench time. */
+static void reset_avr(void) {
+  double before = (double)avr->cycle + offset;
+  avr_reset(avr);
+  offset = before - (double)avr->cycle;
+  counting = 0;
+  /* the pins keep the levels the outside world drives */
+  avr_raise_irq(pin_clock, clk_level);
+  avr_raise_irq(pin_ref, 0);
+  avr_raise_irq(pin_a, (enc_state >> 1) & 1);
+  avr_raise_irq(pin_b, enc_state & 1);
+  avr_cycle_timer_register(avr, 1, tick, NULL);
+  printf("OPEN %.0f\n", before);
+  fflush(stdout);
 }
 
 int main(int argc, char **argv) {
@@ -279,14 +301,15 @@ int main(int argc, char **argv) {
 
   /* the Uno starts when its port is opened (DTR reset) */
   while (!slave_open()) usleep(2000);
-  printf("OPEN\n");
+  printf("OPEN 0\n");
   fflush(stdout);
+  int port_open = 1;
 
   if (!refill()) return 0;
   avr_cycle_timer_register(avr, 1, tick, NULL);
   long long steps = 0;
   for (;;) {
-    while ((double)avr->cycle >= horizon) {
+    while ((double)avr->cycle + offset >= horizon) {
       if (!refill()) return 0;
       avr_cycle_timer_cancel(avr, tick, NULL);
       avr_cycle_timer_register(avr, 1, tick, NULL);
@@ -296,6 +319,11 @@ int main(int argc, char **argv) {
       fprintf(stderr, "sphbench-avr: the firmware stopped (state %d)\n", state);
       return 1;
     }
-    if ((++steps & 0xFFFF) == 0) feed_uart();
+    if ((++steps & 0xFFF) == 0) {
+      int open_now = slave_open();
+      if (open_now && !port_open) reset_avr();
+      port_open = open_now;
+      if (open_now) feed_uart();
+    }
   }
 }
