@@ -61,7 +61,8 @@ static avr_t *avr;
 static avr_irq_t *pin_clock, *pin_ref, *pin_a, *pin_b, *uart_in;
 static int pty_master = -1;
 static double horizon = 0.0;
-static double offset = 0.0;  /* absolute cycle = avr->cycle + offset (simavr may zero it) */
+static double offset = 0.0;
+static int port_open = 0;  /* a program has the pty open (the Uno's port) */  /* absolute cycle = avr->cycle + offset (simavr may zero it) */
 
 /* clock generator: edges at t0 + k * half (k even = rising) */
 static double clk_t0 = 0.0, clk_half = 0.0, clk_next = INFINITY;
@@ -176,10 +177,13 @@ static void uart_out_hook(avr_irq_t *irq, uint32_t value, void *param) {
   (void)irq;
   (void)param;
   uint8_t b = value;
-  if (pty_master >= 0) {
-    while (write(pty_master, &b, 1) < 0 && errno == EAGAIN) {
-      struct pollfd p = {pty_master, POLLOUT, 0};
-      poll(&p, 1, 100);
+  /* wait while the host is slow to read; drop the byte when nobody has the port open */
+  while (pty_master >= 0 && write(pty_master, &b, 1) < 0 && errno == EAGAIN) {
+    struct pollfd p = {pty_master, POLLOUT | POLLHUP, 0};
+    poll(&p, 1, 100);
+    if (p.revents & POLLHUP) {
+      port_open = 0;
+      break;
     }
   }
 }
@@ -303,7 +307,7 @@ int main(int argc, char **argv) {
   while (!slave_open()) usleep(2000);
   printf("OPEN 0\n");
   fflush(stdout);
-  int port_open = 1;
+  port_open = 1;
 
   if (!refill()) return 0;
   avr_cycle_timer_register(avr, 1, tick, NULL);
