@@ -185,3 +185,12 @@ def test_live_display_runs(tmp_path):
     out = tmp_path / "live.h5"
     assert run_acquire(AcquireOptions(sim=True, speed="max", hours=0.02, output=out),
                        echo=lambda *_: None) == 0
+
+
+def test_the_example_config_is_valid():
+    from pathlib import Path
+
+    from sphbench.config import load_config
+
+    cfg = load_config(Path(__file__).parent.parent / "bench.example.toml")
+    assert cfg.current_a == 0.08 and cfg.exit_state == "off" and cfg.description["operator"]
