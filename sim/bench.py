@@ -197,9 +197,8 @@ class SimulatedBench:
         """Voltage across the motor now (V): R i + k_e omega + noise."""
         with self.lock:
             m = self.params.motor
-            if not self.output_on:
-                return float(m.torque_constant * self.oscillator.state.phi_dot * 0.0
-                             + self.params.noise_v * self._rng.standard_normal())
+            if not self.output_on:  # output relay open: the instrument sees no motor
+                return float(self.params.noise_v * self._rng.standard_normal())
             v = m.resistance * self.actual_current + m.torque_constant * self.oscillator.state.phi_dot
             return float(v + self.params.noise_v * self._rng.standard_normal())
 

@@ -67,6 +67,7 @@ class CounterTwin:
         self._rng = np.random.default_rng([seed, 0xC0])
         self._io = threading.Lock()
         self._vanished = False
+        self._unplugging = threading.Event()
         self.link = os.path.join(link_dir, "usb-sphbench_Uno_twin_SPHB0001-if00") if link_dir else None
         self._open_pty()
         self._stop = threading.Event()
@@ -105,7 +106,9 @@ class CounterTwin:
 
     def vanish(self) -> None:
         """Unplug: the pty disappears (the driver's reads fail), the link goes away."""
+        self._unplugging.set()  # a write waiting for a reader must give up the port
         with self._io:
+            self._unplugging.clear()
             self._vanished = True
             if self.link and os.path.lexists(self.link):
                 os.unlink(self.link)
@@ -158,7 +161,7 @@ class CounterTwin:
         """Write all of ``data``; False when the port closed meanwhile."""
         view = memoryview(data)
         while view:
-            if self._stop.is_set():
+            if self._stop.is_set() or self._unplugging.is_set():
                 return False
             try:
                 n = os.write(self.master, view)
@@ -316,6 +319,9 @@ class CounterTwin:
     def _run(self) -> None:
         was_open = False
         while not self._stop.is_set():
+            if self._unplugging.is_set():  # let vanish() take the port first
+                self._stop.wait(0.001)
+                continue
             with self._io:
                 if self._vanished:
                     was_open = False
