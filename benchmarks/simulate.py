@@ -18,10 +18,10 @@ from sim.laws import DesignLaw
 INERTIA = 1.23e-3
 
 
-def driven(hours: float, rtol: float) -> tuple[np.ndarray, float]:
+def driven(hours: float, rtol: float, method: str) -> tuple[np.ndarray, float]:
     law = DesignLaw()
     osc = Oscillator(law, OscillatorParams(INERTIA, 100.0), MotorParams(), rtol=rtol,
-                     atol=rtol * 1e-3)
+                     atol=rtol * 1e-3, method=method)
     osc.set_state(circular_state(law, INERTIA, np.radians(4), eccentricity=0.05))
     steps = [(3600.0 * h, 0.08 + 0.01 * ((h // 3) % 3 - 1))
              for h in range(0, max(int(hours), 1), 3)]
@@ -30,11 +30,11 @@ def driven(hours: float, rtol: float) -> tuple[np.ndarray, float]:
     return p.times, time.perf_counter() - t0
 
 
-def free(hours: float, rtol: float) -> tuple[np.ndarray, float]:
+def free(hours: float, rtol: float, method: str) -> tuple[np.ndarray, float]:
     law = DesignLaw()
     osc = Oscillator(law, OscillatorParams(INERTIA, np.inf),
                      MotorParams(crank_inertia=0.0, coulomb_friction=0.0), rtol=rtol,
-                     atol=rtol * 1e-3)
+                     atol=rtol * 1e-3, method=method)
     osc.set_state(circular_state(law, INERTIA, np.radians(4), eccentricity=0.05))
     t0 = time.perf_counter()
     p = osc.run(hours * 3600.0)
@@ -42,14 +42,15 @@ def free(hours: float, rtol: float) -> tuple[np.ndarray, float]:
 
 
 def report(name: str, fn, hours: float, rtol: float) -> None:
-    fn(0.01, rtol)  # load the compiled kernel outside the timing
-    times, wall = fn(hours, rtol)
-    ref, wall_ref = fn(hours, rtol / 8)
-    n = min(times.size, ref.size)
-    err = float(np.max(np.abs(times[:n] - ref[:n])))
-    print(f"{name}: {times.size} periods in {wall:.2f} s wall = {times.size / wall:,.0f} periods/s "
-          f"(rtol {rtol:g}); max passage-time difference against rtol {rtol / 8:g} "
-          f"({wall_ref:.1f} s): {err:.3e} s")
+    for method in ("dopri", "gbs"):
+        fn(0.01, rtol, method)  # load the compiled kernel outside the timing
+        times, wall = fn(hours, rtol, method)
+        ref, wall_ref = fn(hours, rtol / 8, method)
+        n = min(times.size, ref.size)
+        err = float(np.max(np.abs(times[:n] - ref[:n])))
+        print(f"{name} [{method}]: {times.size} periods in {wall:.2f} s wall = "
+              f"{times.size / wall:,.0f} periods/s (rtol {rtol:g}); max passage-time difference "
+              f"against rtol {rtol / 8:g} ({wall_ref:.1f} s): {err:.3e} s")
 
 
 def main() -> None:

@@ -66,7 +66,10 @@ def rhs(y, current, p, kind, coef, out):
     out[0] = thd
     out[1] = (inertia * st * phd * phd - p[7] * law_dv(th, kind, coef) - c * thd) / inertia
     out[2] = phd
-    drive = p[3] * current - p[4] * math.tanh(phd / p[6]) - p[5] * phd
+    x = phd / p[6]
+    # tanh saturates to +-1 in double precision beyond |x| = 19: skip the transcendental
+    friction = p[4] * (math.tanh(x) if -19.0 < x < 19.0 else (1.0 if x > 0 else -1.0))
+    drive = p[3] * current - friction - p[5] * phd
     out[3] = (drive - 4.0 * c * s2 * phd - 2.0 * inertia * st * thd * phd) / (
         4.0 * inertia * s2 + jm
     )
@@ -193,6 +196,163 @@ def integrate(
         if not clipped:
             fac = 0.9 * en ** -0.2 if en > 0.0 else 5.0
             h = hh * min(5.0, max(0.2, fac))
+        if clipped and (t + tc) >= limit and limit < t_end:
+            js += 1
+            current = sched_i[js]
+            rhs(y, current, p, kind, coef, f0)
+    return turns, t, tc, h, n_ev
+
+
+# --- Gragg-Bulirsch-Stoer extrapolation ------------------------------------------------------
+# The harmonic sequence n_j = 2, 4, ..., 2K: K columns of Richardson extrapolation in h^2
+# give order 2K. For this smooth, nearly harmonic motion a high order pays for itself many
+# times over at the tolerances a week-long run needs.
+GBS_K = 8
+
+
+@njit(cache=True)
+def gbs_step(y, f0, H, current, p, kind, coef, ynew, err, table, z0, z1, fz):
+    """One extrapolated step of length H from (y, f0 = f(y)); ynew and an error estimate.
+
+    table is (K, 4) scratch; z0, z1, fz are (4,) scratch.
+    """
+    for j in range(GBS_K):
+        n = 2 * (j + 1)
+        h = H / n
+        for q in range(4):
+            z0[q] = y[q]
+            z1[q] = y[q] + h * f0[q]
+        for _ in range(1, n):
+            rhs(z1, current, p, kind, coef, fz)
+            for q in range(4):
+                zn = z0[q] + 2.0 * h * fz[q]
+                z0[q] = z1[q]
+                z1[q] = zn
+        rhs(z1, current, p, kind, coef, fz)
+        for q in range(4):
+            table[j, q] = 0.5 * (z1[q] + z0[q] + h * fz[q])
+        # Aitken-Neville in place: table[j - k] becomes the k-times extrapolated value
+        for k in range(1, j + 1):
+            ratio = (n / (2.0 * (j - k + 1))) ** 2 - 1.0
+            for q in range(4):
+                table[j - k, q] = table[j - k + 1, q] + (table[j - k + 1, q] - table[j - k, q]) / ratio
+    for q in range(4):
+        ynew[q] = table[0, q]
+        err[q] = table[0, q] - table[1, q]
+
+
+@njit(cache=True)
+def integrate_gbs(
+    y, turns, t, tc, t_end, h, sched_t, sched_i, p, kind, coef, ref, div, rtol, atol, floor,
+    ev_t, ev_k, max_events,
+):
+    """As ``integrate``, with extrapolated steps. Each step is made to end near the next
+    predicted crossing; the remaining fraction is closed by Newton iteration on short
+    Dormand-Prince steps, whose error is negligible over so short a span."""
+    f0 = np.empty(4)
+    fnew = np.empty(4)
+    ynew = np.empty(4)
+    err = np.empty(4)
+    table = np.empty((GBS_K, 4))
+    z0 = np.empty(4)
+    z1 = np.empty(4)
+    fz = np.empty(4)
+    k2 = np.empty(4)
+    k3 = np.empty(4)
+    k4 = np.empty(4)
+    k5 = np.empty(4)
+    k6 = np.empty(4)
+    tmp = np.empty(4)
+    yl = np.empty(4)
+    fl = np.empty(4)
+    e2 = np.empty(4)
+    n_ev = 0
+    js = 0
+    while js + 1 < sched_t.shape[0] and sched_t[js + 1] <= t:
+        js += 1
+    current = sched_i[js]
+    rhs(y, current, p, kind, coef, f0)
+    phase = (y[2] - ref) / TWO_PI * div
+    next_k = turns * div + int(math.floor(phase)) + 1
+    while t + tc < t_end and n_ev < max_events:
+        limit = t_end
+        if js + 1 < sched_t.shape[0] and sched_t[js + 1] < limit:
+            limit = sched_t[js + 1]
+        target = ref + TWO_PI * (next_k - turns * div) / div
+        hh = h
+        aimed = False
+        if y[3] > 0.0:
+            to_cross = (target - y[2]) / y[3]  # predicted time to the next crossing
+            # end a step at it (in one step or two halves): the crossing is then almost free
+            if 0.0 < to_cross <= hh:
+                hh = to_cross
+                aimed = True
+            elif 0.0 < to_cross <= 2.0 * hh:
+                hh = 0.5 * to_cross
+        clipped = False
+        if (t + tc) + hh >= limit:
+            hh = limit - (t + tc)
+            clipped = True
+            aimed = False
+        if hh <= 0.0:
+            hh = 0.0
+        gbs_step(y, f0, hh, current, p, kind, coef, ynew, err, table, z0, z1, fz)
+        en = 0.0
+        for j in range(4):
+            sc = atol + rtol * max(abs(y[j]), abs(ynew[j]), floor[j])
+            en += (err[j] / sc) ** 2
+        en = math.sqrt(en / 4.0)
+        if en > 1.0 and hh > 1e-12:
+            h = hh * max(0.2, 0.9 * en ** (-1.0 / (2 * GBS_K - 1)))
+            continue
+        rhs(ynew, current, p, kind, coef, fnew)
+        while n_ev < max_events:
+            target = ref + TWO_PI * (next_k - turns * div) / div
+            if ynew[2] < target and not (aimed and target - ynew[2] < 1e-6 * TWO_PI / div):
+                break
+            # Newton on a short signed step from whichever end is nearer the crossing
+            back = abs(target - ynew[2]) < abs(target - y[2])
+            if back:
+                base_t = hh
+                for q in range(4):
+                    tmp[q] = ynew[q]
+            else:
+                base_t = 0.0
+                for q in range(4):
+                    tmp[q] = y[q]
+            ybase = tmp.copy()
+            fb = np.empty(4)
+            rhs(ybase, current, p, kind, coef, fb)
+            dl = (target - ybase[2]) / ybase[3] if ybase[3] != 0.0 else 0.0
+            for _ in range(8):
+                dopri_step(ybase, fb, dl, current, p, kind, coef, yl, fl, e2, k2, k3, k4, k5,
+                           k6, tmp)
+                dh = (yl[2] - target) / yl[3] if yl[3] != 0.0 else 0.0
+                dl -= dh
+                if abs(dh) < 1e-15 * (1.0 + abs(dl)) or abs(dh) < 1e-14:
+                    break
+            ev_t[n_ev] = t + (tc + (base_t + dl))
+            ev_k[n_ev] = next_k
+            n_ev += 1
+            next_k += 1
+            if ynew[2] < ref + TWO_PI * (next_k - turns * div) / div:
+                break
+        yk = hh + tc
+        tn = t + yk
+        tc = yk - (tn - t)
+        t = tn
+        for j in range(4):
+            y[j] = ynew[j]
+            f0[j] = fnew[j]
+        while y[2] >= TWO_PI:
+            y[2] -= TWO_PI
+            turns += 1
+        while y[2] < 0.0:
+            y[2] += TWO_PI
+            turns -= 1
+        if not clipped and not aimed:
+            fac = 0.9 * en ** (-1.0 / (2 * GBS_K - 1)) if en > 0.0 else 4.0
+            h = hh * min(4.0, max(0.2, fac))
         if clipped and (t + tc) >= limit and limit < t_end:
             js += 1
             current = sched_i[js]

@@ -93,6 +93,9 @@ def _law_code(law) -> tuple[int, np.ndarray]:
 class Oscillator:
     """The driven oscillator, integrated in chunks; keeps its state between calls.
 
+    ``method`` is "gbs" (Gragg-Bulirsch-Stoer extrapolation of order 16, the default) or
+    "dopri" (Dormand-Prince 5(4)); both locate crossings to their own accuracy.
+
     ``drive`` is a constant current (A), a schedule of (start time s, current A) pairs,
     or a callable i(t) sampled every ``drive_sample`` seconds (piecewise constant).
     """
@@ -103,6 +106,7 @@ class Oscillator:
     rtol: float = 1e-12
     atol: float = 1e-14
     drive_sample: float = 0.01
+    method: str = "gbs"
 
     def __post_init__(self) -> None:
         self._kind, self._coef = _law_code(self.law)
@@ -199,7 +203,8 @@ class Oscillator:
         while True:
             ev_t = np.empty(cap)
             ev_k = np.empty(cap, dtype=np.int64)
-            turns, t, tc, h, n = _kernel.integrate(
+            step = _kernel.integrate_gbs if self.method == "gbs" else _kernel.integrate
+            turns, t, tc, h, n = step(
                 self._y, self._turns, self._t, self._tc, float(t_end), self._h, sched_t,
                 sched_i, self._p, self._kind, self._coef, float(ref % TWO_PI), int(div),
                 self.rtol, self.atol, floor, ev_t, ev_k, cap,
