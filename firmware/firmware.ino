@@ -141,7 +141,12 @@ static uint8_t identity(char kind) {
   return put_u32(n, pos_every);
 }
 
-static void banner() { send_line(identity('B')); }
+// The banner starts on a fresh line: whatever half line the host still holds from before
+// the reset becomes one corrupt line instead of swallowing the banner.
+static void banner() {
+  Serial.write('\n');
+  send_line(identity('B'));
+}
 
 static void reply(const char *text) {
   uint8_t n = 0;

@@ -197,7 +197,9 @@ class CounterTwin:
         self._next_hb = HEARTBEAT_TICKS
         self.running = True
         self.resets += 1
-        return self._line(f"B {PROTOCOL_VERSION} {FIRMWARE_VERSION} 32768 {self.div} {self.every}")
+        # an LF first, as the firmware does: a half line left from before cannot eat the banner
+        return b"\n" + self._line(f"B {PROTOCOL_VERSION} {FIRMWARE_VERSION} 32768 {self.div} "
+                                   f"{self.every}")
 
     def _counter(self, ticks: np.ndarray) -> np.ndarray:
         return np.floor(ticks - self._epoch_phase).astype(np.int64)

@@ -234,6 +234,7 @@ static int slave_open(void) {
 /* The port was opened again: reset the AVR (the Uno's DTR auto-reset), keep bench time. */
 static void reset_avr(void) {
   double before = (double)avr->cycle + offset;
+  tcflush(pty_master, TCOFLUSH);  /* what the old run left unread goes with the reset */
   avr_reset(avr);
   offset = before - (double)avr->cycle;
   counting = 0;
