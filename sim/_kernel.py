@@ -106,6 +106,43 @@ def dopri_step(y, f0, h, current, p, kind, coef, ynew, fnew, err, k2, k3, k4, k5
 
 
 @njit(cache=True)
+def _start(y, turns, t, sched_t, sched_i, ref, div):
+    """Schedule position, current and the next crossing index at the start of a run."""
+    js = 0
+    while js + 1 < sched_t.shape[0] and sched_t[js + 1] <= t:
+        js += 1
+    phase = (y[2] - ref) / TWO_PI * div
+    return js, sched_i[js], turns * div + int(math.floor(phase)) + 1
+
+
+@njit(cache=True)
+def _error_norm(y, ynew, err, rtol, atol, floor):
+    en = 0.0
+    for j in range(4):
+        sc = atol + rtol * max(abs(y[j]), abs(ynew[j]), floor[j])
+        en += (err[j] / sc) ** 2
+    return math.sqrt(en / 4.0)
+
+
+@njit(cache=True)
+def _accept(y, f0, ynew, fnew, turns, t, tc, hh):
+    """Take the step: compensated time update, new state, phi wrapped to [0, 2 pi)."""
+    yk = hh + tc
+    tn = t + yk
+    tc = yk - (tn - t)
+    for j in range(4):
+        y[j] = ynew[j]
+        f0[j] = fnew[j]
+    while y[2] >= TWO_PI:
+        y[2] -= TWO_PI
+        turns += 1
+    while y[2] < 0.0:
+        y[2] += TWO_PI
+        turns -= 1
+    return turns, tn, tc
+
+
+@njit(cache=True)
 def integrate(
     y, turns, t, tc, t_end, h, sched_t, sched_i, p, kind, coef, ref, div, rtol, atol, floor,
     ev_t, ev_k, max_events,
@@ -130,14 +167,8 @@ def integrate(
     yl = np.empty(4)
     fl = np.empty(4)
     n_ev = 0
-    js = 0
-    while js + 1 < sched_t.shape[0] and sched_t[js + 1] <= t:
-        js += 1
-    current = sched_i[js]
+    js, current, next_k = _start(y, turns, t, sched_t, sched_i, ref, div)
     rhs(y, current, p, kind, coef, f0)
-    # next crossing index above the current angle
-    phase = (y[2] - ref) / TWO_PI * div
-    next_k = turns * div + int(math.floor(phase)) + 1
     while t + tc < t_end and n_ev < max_events:
         limit = t_end
         if js + 1 < sched_t.shape[0] and sched_t[js + 1] < limit:
@@ -150,11 +181,7 @@ def integrate(
         if hh <= 0.0:
             hh = 0.0
         dopri_step(y, f0, hh, current, p, kind, coef, ynew, fnew, err, k2, k3, k4, k5, k6, tmp)
-        en = 0.0
-        for j in range(4):
-            sc = atol + rtol * max(abs(y[j]), abs(ynew[j]), floor[j])
-            en += (err[j] / sc) ** 2
-        en = math.sqrt(en / 4.0)
+        en = _error_norm(y, ynew, err, rtol, atol, floor)
         if en > 1.0 and hh > 1e-12:
             h = hh * max(0.2, 0.9 * en ** -0.2)
             continue
@@ -179,20 +206,7 @@ def integrate(
             ev_k[n_ev] = next_k
             n_ev += 1
             next_k += 1
-        # accept: compensated time update
-        yk = hh + tc
-        tn = t + yk
-        tc = yk - (tn - t)
-        t = tn
-        for j in range(4):
-            y[j] = ynew[j]
-            f0[j] = fnew[j]
-        while y[2] >= TWO_PI:
-            y[2] -= TWO_PI
-            turns += 1
-        while y[2] < 0.0:
-            y[2] += TWO_PI
-            turns -= 1
+        turns, t, tc = _accept(y, f0, ynew, fnew, turns, t, tc, hh)
         if not clipped:
             fac = 0.9 * en ** -0.2 if en > 0.0 else 5.0
             h = hh * min(5.0, max(0.2, fac))
@@ -266,14 +280,11 @@ def integrate_gbs(
     yl = np.empty(4)
     fl = np.empty(4)
     e2 = np.empty(4)
+    ybase = np.empty(4)
+    fb = np.empty(4)
     n_ev = 0
-    js = 0
-    while js + 1 < sched_t.shape[0] and sched_t[js + 1] <= t:
-        js += 1
-    current = sched_i[js]
+    js, current, next_k = _start(y, turns, t, sched_t, sched_i, ref, div)
     rhs(y, current, p, kind, coef, f0)
-    phase = (y[2] - ref) / TWO_PI * div
-    next_k = turns * div + int(math.floor(phase)) + 1
     while t + tc < t_end and n_ev < max_events:
         limit = t_end
         if js + 1 < sched_t.shape[0] and sched_t[js + 1] < limit:
@@ -297,11 +308,7 @@ def integrate_gbs(
         if hh <= 0.0:
             hh = 0.0
         gbs_step(y, f0, hh, current, p, kind, coef, ynew, err, table, z0, z1, fz)
-        en = 0.0
-        for j in range(4):
-            sc = atol + rtol * max(abs(y[j]), abs(ynew[j]), floor[j])
-            en += (err[j] / sc) ** 2
-        en = math.sqrt(en / 4.0)
+        en = _error_norm(y, ynew, err, rtol, atol, floor)
         if en > 1.0 and hh > 1e-12:
             h = hh * max(0.2, 0.9 * en ** (-1.0 / (2 * GBS_K - 1)))
             continue
@@ -312,17 +319,10 @@ def integrate_gbs(
                 break
             # Newton on a short signed step from whichever end is nearer the crossing
             back = abs(target - ynew[2]) < abs(target - y[2])
-            if back:
-                base_t = hh
-                for q in range(4):
-                    tmp[q] = ynew[q]
-            else:
-                base_t = 0.0
-                for q in range(4):
-                    tmp[q] = y[q]
-            ybase = tmp.copy()
-            fb = np.empty(4)
-            rhs(ybase, current, p, kind, coef, fb)
+            base_t = hh if back else 0.0
+            for q in range(4):
+                ybase[q] = ynew[q] if back else y[q]
+                fb[q] = fnew[q] if back else f0[q]
             dl = (target - ybase[2]) / ybase[3] if ybase[3] != 0.0 else 0.0
             for _ in range(8):
                 dopri_step(ybase, fb, dl, current, p, kind, coef, yl, fl, e2, k2, k3, k4, k5,
@@ -337,19 +337,7 @@ def integrate_gbs(
             next_k += 1
             if ynew[2] < ref + TWO_PI * (next_k - turns * div) / div:
                 break
-        yk = hh + tc
-        tn = t + yk
-        tc = yk - (tn - t)
-        t = tn
-        for j in range(4):
-            y[j] = ynew[j]
-            f0[j] = fnew[j]
-        while y[2] >= TWO_PI:
-            y[2] -= TWO_PI
-            turns += 1
-        while y[2] < 0.0:
-            y[2] += TWO_PI
-            turns -= 1
+        turns, t, tc = _accept(y, f0, ynew, fnew, turns, t, tc, hh)
         if not clipped and not aimed:
             fac = 0.9 * en ** (-1.0 / (2 * GBS_K - 1)) if en > 0.0 else 4.0
             h = hh * min(4.0, max(0.2, fac))
