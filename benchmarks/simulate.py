@@ -1,7 +1,8 @@
 """Integrator speed and accuracy: 24 h of the driven oscillator and 2 h of a free eccentric
 orbit, each against a run with an 8x tighter tolerance.
 
-Prints wall time, periods per second and the largest passage-time difference.
+Prints wall time, periods per second and the largest passage-time difference; for the free
+orbit also the difference from its exact solution by quadrature (sim/free_orbit.py).
 Usage: python benchmarks/simulate.py [--hours 24] [--free-hours 2] [--rtol 1e-12]
 """
 
@@ -13,6 +14,7 @@ import time
 import numpy as np
 
 from sim.dynamics import MotorParams, Oscillator, OscillatorParams, circular_state
+from sim.free_orbit import FreeOrbit
 from sim.laws import DesignLaw
 
 INERTIA = 1.23e-3
@@ -30,18 +32,29 @@ def driven(hours: float, rtol: float, method: str) -> tuple[np.ndarray, float]:
     return p.times, time.perf_counter() - t0
 
 
-def free(hours: float, rtol: float, method: str) -> tuple[np.ndarray, float]:
+def free_start():
     law = DesignLaw()
+    return law, circular_state(law, INERTIA, np.radians(4), eccentricity=0.05)
+
+
+def free(hours: float, rtol: float, method: str) -> tuple[np.ndarray, float]:
+    law, start = free_start()
     osc = Oscillator(law, OscillatorParams(INERTIA, np.inf),
                      MotorParams(crank_inertia=0.0, coulomb_friction=0.0), rtol=rtol,
                      atol=rtol * 1e-3, method=method)
-    osc.set_state(circular_state(law, INERTIA, np.radians(4), eccentricity=0.05))
+    osc.set_state(start)
     t0 = time.perf_counter()
     p = osc.run(hours * 3600.0)
     return p.times, time.perf_counter() - t0
 
 
-def report(name: str, fn, hours: float, rtol: float) -> None:
+def free_exact(hours: float) -> np.ndarray:
+    """The free orbit's passages by quadrature (sim.free_orbit), stepping nothing."""
+    law, start = free_start()
+    return FreeOrbit(law, INERTIA, start).passages(hours * 3600.0).times
+
+
+def report(name: str, fn, hours: float, rtol: float, exact: np.ndarray | None = None) -> None:
     for method in ("dopri", "gbs"):
         fn(0.01, rtol, method)  # load the compiled kernel outside the timing
         times, wall = fn(hours, rtol, method)
@@ -51,6 +64,9 @@ def report(name: str, fn, hours: float, rtol: float) -> None:
         print(f"{name} [{method}]: {times.size} periods in {wall:.2f} s wall = "
               f"{times.size / wall:,.0f} periods/s (rtol {rtol:g}); max passage-time difference "
               f"against rtol {rtol / 8:g} ({wall_ref:.1f} s): {err:.3e} s")
+        if exact is not None:
+            n = min(times.size, exact.size)
+            print(f"    against the exact solution: {np.max(np.abs(times[:n] - exact[:n])):.3e} s")
 
 
 def main() -> None:
@@ -60,8 +76,9 @@ def main() -> None:
     ap.add_argument("--rtol", type=float, default=1e-12)
     a = ap.parse_args()
     report("driven, eccentric start, drive steps every 3 h", driven, a.hours, a.rtol)
-    report("free orbit, 5 % eccentricity", free, a.free_hours, a.rtol)
-    report("free orbit, 5 % eccentricity, tighter", free, a.free_hours, a.rtol / 10)
+    exact = free_exact(a.free_hours)
+    report("free orbit, 5 % eccentricity", free, a.free_hours, a.rtol, exact)
+    report("free orbit, 5 % eccentricity, tighter", free, a.free_hours, a.rtol / 10, exact)
     print("target: >= 300,000 periods/s with passage times to 1e-9 s")
 
 
