@@ -55,7 +55,7 @@ def free_exact(hours: float) -> np.ndarray:
 
 
 def report(name: str, fn, hours: float, rtol: float, exact: np.ndarray | None = None) -> None:
-    for method in ("dopri", "gbs"):
+    for method in ("dopri", "dop853", "gbs"):
         fn(0.01, rtol, method)  # load the compiled kernel outside the timing
         times, wall = fn(hours, rtol, method)
         ref, wall_ref = fn(hours, rtol / 8, method)

@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from sim import _dop853
+
 TWO_PI = 2.0 * math.pi
 
 LAW_LINEAR = 0
@@ -33,6 +35,12 @@ E4 = 71 / 1920
 E5 = -17253 / 339200
 E6 = 22 / 525
 E7 = -1 / 40
+
+D8_A = _dop853.A
+D8_B = _dop853.B
+D8_E5 = _dop853.E5
+D8_E3 = _dop853.E3
+D8_STAGES = _dop853.N_STAGES
 
 
 @njit(cache=True)
@@ -106,6 +114,51 @@ def dopri_step(y, f0, h, current, p, kind, coef, ynew, fnew, err, k2, k3, k4, k5
 
 
 @njit(cache=True)
+def dop853_step(y, f0, h, current, p, kind, coef, ynew, fnew, err5, err3, k, tmp):
+    """One Dormand-Prince 8(5,3) step; fills ynew, fnew (FSAL) and the fifth- and third-order
+    error estimates err5, err3. k is (12, 4) scratch.
+
+    Its stability region reaches about 6 along the imaginary axis, against 1.5 for the 5(4)
+    pair: the driven steady state, stable-step-limited, needs 2 steps a period instead of 8.
+    """
+    for q in range(4):
+        k[0, q] = f0[q]
+    for i in range(1, D8_STAGES):
+        for q in range(4):
+            acc = 0.0
+            for j in range(i):
+                acc += D8_A[i, j] * k[j, q]
+            tmp[q] = y[q] + h * acc
+        rhs(tmp, current, p, kind, coef, k[i])
+    for q in range(4):
+        b = 0.0
+        e5 = 0.0
+        e3 = 0.0
+        for i in range(D8_STAGES):
+            b += D8_B[i] * k[i, q]
+            e5 += D8_E5[i] * k[i, q]
+            e3 += D8_E3[i] * k[i, q]
+        ynew[q] = y[q] + h * b
+        err5[q] = h * e5
+        err3[q] = h * e3
+    rhs(ynew, current, p, kind, coef, fnew)
+
+
+@njit(cache=True)
+def _error_norm853(y, ynew, err5, err3, rtol, atol, floor):
+    """DOP853's blend of its fifth- and third-order estimates (Hairer's rule)."""
+    s5 = 0.0
+    s3 = 0.0
+    for j in range(4):
+        sc = atol + rtol * max(abs(y[j]), abs(ynew[j]), floor[j])
+        s5 += (err5[j] / sc) ** 2
+        s3 += (err3[j] / sc) ** 2
+    if s5 == 0.0:
+        return 0.0
+    return s5 / math.sqrt((s5 + 0.01 * s3) * 4.0)
+
+
+@njit(cache=True)
 def _start(y, turns, t, sched_t, sched_i, ref, div):
     """Schedule position, current and the next crossing index at the start of a run."""
     js = 0
@@ -143,78 +196,17 @@ def _accept(y, f0, ynew, fnew, turns, t, tc, hh):
 
 
 @njit(cache=True)
-def integrate(
-    y, turns, t, tc, t_end, h, sched_t, sched_i, p, kind, coef, ref, div, rtol, atol, floor,
-    ev_t, ev_k, max_events,
-):
-    """Integrate from t to t_end, recording crossings of phi through ref + 2 pi k / div.
+def _newton_done(dh, yl, fl):
+    """Whether the crossing time is final once the correction dh (s) is applied.
 
-    y is updated in place; returns (turns, t, tc, h, n_events). Time is the compensated sum
-    t + tc (tc the running rounding correction). The drive current is piecewise constant,
-    sched_i[j] from sched_t[j] on; steps never straddle a change. ev_t, ev_k receive
-    crossing times (s) and global indices k.
+    Newton's error after the update is about (phi_ddot / 2 phi_dot) dh^2, so a correction
+    small enough makes that below 1e-18 s and saves the step that would only confirm it.
     """
-    f0 = np.empty(4)
-    fnew = np.empty(4)
-    ynew = np.empty(4)
-    err = np.empty(4)
-    k2 = np.empty(4)
-    k3 = np.empty(4)
-    k4 = np.empty(4)
-    k5 = np.empty(4)
-    k6 = np.empty(4)
-    tmp = np.empty(4)
-    yl = np.empty(4)
-    fl = np.empty(4)
-    n_ev = 0
-    js, current, next_k = _start(y, turns, t, sched_t, sched_i, ref, div)
-    rhs(y, current, p, kind, coef, f0)
-    while t + tc < t_end and n_ev < max_events:
-        limit = t_end
-        if js + 1 < sched_t.shape[0] and sched_t[js + 1] < limit:
-            limit = sched_t[js + 1]
-        hh = h
-        clipped = False
-        if (t + tc) + hh >= limit:
-            hh = limit - (t + tc)
-            clipped = True
-        if hh <= 0.0:
-            hh = 0.0
-        dopri_step(y, f0, hh, current, p, kind, coef, ynew, fnew, err, k2, k3, k4, k5, k6, tmp)
-        en = _error_norm(y, ynew, err, rtol, atol, floor)
-        if en > 1.0 and hh > 1e-12:
-            h = hh * max(0.2, 0.9 * en ** -0.2)
-            continue
-        # crossings inside the accepted step
-        while n_ev < max_events:
-            target = ref + TWO_PI * (next_k - turns * div) / div
-            if ynew[2] < target:
-                break
-            # Newton on the step length, each iterate a real Dormand-Prince step
-            span = ynew[2] - y[2]
-            s = (target - y[2]) / span if span > 0.0 else 0.5
-            hl = hh * min(max(s, 0.0), 1.0)
-            for _ in range(8):
-                dopri_step(y, f0, hl, current, p, kind, coef, yl, fl, err, k2, k3, k4, k5, k6,
-                           tmp)
-                dh = (yl[2] - target) / yl[3] if yl[3] != 0.0 else 0.0
-                hl -= dh
-                if abs(dh) < 1e-15 * (1.0 + hh) or abs(dh) < 1e-14:
-                    break
-            tt = t + (tc + hl)
-            ev_t[n_ev] = tt
-            ev_k[n_ev] = next_k
-            n_ev += 1
-            next_k += 1
-        turns, t, tc = _accept(y, f0, ynew, fnew, turns, t, tc, hh)
-        if not clipped:
-            fac = 0.9 * en ** -0.2 if en > 0.0 else 5.0
-            h = hh * min(5.0, max(0.2, fac))
-        if clipped and (t + tc) >= limit and limit < t_end:
-            js += 1
-            current = sched_i[js]
-            rhs(y, current, p, kind, coef, f0)
-    return turns, t, tc, h, n_ev
+    if abs(dh) < 1e-14:
+        return True
+    if yl[3] == 0.0:
+        return False
+    return dh * dh * abs(fl[3] / yl[3]) < 2e-18
 
 
 # --- Gragg-Bulirsch-Stoer extrapolation ------------------------------------------------------
@@ -255,14 +247,61 @@ def gbs_step(y, f0, H, current, p, kind, coef, ynew, err, table, z0, z1, fz):
         err[q] = table[0, q] - table[1, q]
 
 
+# --- the integration loop shared by both methods ----------------------------------------------
+METHOD_DOPRI = 0
+METHOD_GBS = 1
+METHOD_DOP853 = 2
+AIM_STEPS = 16  # crossings further away than this many steps are not aimed at yet
+
+
 @njit(cache=True)
-def integrate_gbs(
+def _crossing_offset(y, f0, ynew, fnew, hh, target, current, p, kind, coef, yl, fl, e2, k2, k3,
+                     k4, k5, k6, tmp):
+    """Time (s) from the start of the step (y, f0) -> (ynew, fnew) of length hh at which phi
+    reaches target: Newton on short signed Dormand-Prince steps from the nearer end, whose
+    error is negligible over so short a span. None at all when the end is already so close
+    that the linear estimate is exact to 1e-18 s, as for a step aimed at the crossing."""
+    back = abs(target - ynew[2]) < abs(target - y[2])
+    yb = ynew if back else y
+    fb = fnew if back else f0
+    base_t = hh if back else 0.0
+    dl = (target - yb[2]) / yb[3] if yb[3] != 0.0 else 0.0
+    if _newton_done(dl, yb, fb):
+        return base_t + dl
+    for _ in range(8):
+        dopri_step(yb, fb, dl, current, p, kind, coef, yl, fl, e2, k2, k3, k4, k5, k6, tmp)
+        dh = (yl[2] - target) / yl[3] if yl[3] != 0.0 else 0.0
+        dl -= dh
+        if _newton_done(dh, yl, fl):
+            break
+    return base_t + dl
+
+
+@njit(cache=True)
+def integrate(
     y, turns, t, tc, t_end, h, sched_t, sched_i, p, kind, coef, ref, div, rtol, atol, floor,
-    ev_t, ev_k, max_events,
+    ev_t, ev_k, max_events, method,
 ):
-    """As ``integrate``, with extrapolated steps. Each step is made to end near the next
-    predicted crossing; the remaining fraction is closed by Newton iteration on short
-    Dormand-Prince steps, whose error is negligible over so short a span."""
+    """Integrate from t to t_end, recording crossings of phi through ref + 2 pi k / div.
+
+    method is METHOD_DOPRI (Dormand-Prince 5(4)), METHOD_DOP853 (Dormand-Prince 8(5,3)) or
+    METHOD_GBS (extrapolation of order 2 GBS_K). y is updated in place; returns (turns, t, tc, h, n_events). Time is the
+    compensated sum t + tc (tc the running rounding correction). The drive current is
+    piecewise constant, sched_i[j] from sched_t[j] on; steps never straddle a change. ev_t,
+    ev_k receive crossing times (s) and global indices k.
+
+    When the next crossing is predicted within reach, the way to it is split into equal steps
+    no longer than h, the last one ending at the crossing: most crossings then cost nothing.
+    """
+    if method == METHOD_GBS:
+        order_exp = 1.0 / (2 * GBS_K - 1)
+        grow = 4.0
+    elif method == METHOD_DOP853:
+        order_exp = 1.0 / 8.0
+        grow = 6.0
+    else:
+        order_exp = 0.2
+        grow = 5.0
     f0 = np.empty(4)
     fnew = np.empty(4)
     ynew = np.empty(4)
@@ -280,8 +319,8 @@ def integrate_gbs(
     yl = np.empty(4)
     fl = np.empty(4)
     e2 = np.empty(4)
-    ybase = np.empty(4)
-    fb = np.empty(4)
+    e3 = np.empty(4)
+    k8 = np.empty((D8_STAGES, 4))
     n_ev = 0
     js, current, next_k = _start(y, turns, t, sched_t, sched_i, ref, div)
     rhs(y, current, p, kind, coef, f0)
@@ -293,13 +332,12 @@ def integrate_gbs(
         hh = h
         aimed = False
         if y[3] > 0.0:
-            to_cross = (target - y[2]) / y[3]  # predicted time to the next crossing
-            # end a step at it (in one step or two halves): the crossing is then almost free
-            if 0.0 < to_cross <= hh:
-                hh = to_cross
-                aimed = True
-            elif 0.0 < to_cross <= 2.0 * hh:
-                hh = 0.5 * to_cross
+            # predicted time to the next crossing, split into equal steps no longer than h
+            to_cross = (target - y[2]) / y[3]
+            if 0.0 < to_cross <= AIM_STEPS * hh:
+                n_to = math.ceil(to_cross / hh)
+                hh = to_cross / n_to
+                aimed = n_to == 1
         clipped = False
         if (t + tc) + hh >= limit:
             hh = limit - (t + tc)
@@ -307,40 +345,36 @@ def integrate_gbs(
             aimed = False
         if hh <= 0.0:
             hh = 0.0
-        gbs_step(y, f0, hh, current, p, kind, coef, ynew, err, table, z0, z1, fz)
-        en = _error_norm(y, ynew, err, rtol, atol, floor)
+        if method == METHOD_GBS:
+            gbs_step(y, f0, hh, current, p, kind, coef, ynew, err, table, z0, z1, fz)
+            en = _error_norm(y, ynew, err, rtol, atol, floor)
+        elif method == METHOD_DOP853:
+            dop853_step(y, f0, hh, current, p, kind, coef, ynew, fnew, err, e3, k8, tmp)
+            en = _error_norm853(y, ynew, err, e3, rtol, atol, floor)
+        else:
+            dopri_step(y, f0, hh, current, p, kind, coef, ynew, fnew, err, k2, k3, k4, k5, k6,
+                       tmp)
+            en = _error_norm(y, ynew, err, rtol, atol, floor)
         if en > 1.0 and hh > 1e-12:
-            h = hh * max(0.2, 0.9 * en ** (-1.0 / (2 * GBS_K - 1)))
+            h = hh * max(0.2, 0.9 * en ** -order_exp)
             continue
-        rhs(ynew, current, p, kind, coef, fnew)
+        if method == METHOD_GBS:
+            rhs(ynew, current, p, kind, coef, fnew)
         while n_ev < max_events:
             target = ref + TWO_PI * (next_k - turns * div) / div
+            # an aimed step may stop a rounding short of its crossing: count it all the same
             if ynew[2] < target and not (aimed and target - ynew[2] < 1e-6 * TWO_PI / div):
                 break
-            # Newton on a short signed step from whichever end is nearer the crossing
-            back = abs(target - ynew[2]) < abs(target - y[2])
-            base_t = hh if back else 0.0
-            for q in range(4):
-                ybase[q] = ynew[q] if back else y[q]
-                fb[q] = fnew[q] if back else f0[q]
-            dl = (target - ybase[2]) / ybase[3] if ybase[3] != 0.0 else 0.0
-            for _ in range(8):
-                dopri_step(ybase, fb, dl, current, p, kind, coef, yl, fl, e2, k2, k3, k4, k5,
-                           k6, tmp)
-                dh = (yl[2] - target) / yl[3] if yl[3] != 0.0 else 0.0
-                dl -= dh
-                if abs(dh) < 1e-15 * (1.0 + abs(dl)) or abs(dh) < 1e-14:
-                    break
-            ev_t[n_ev] = t + (tc + (base_t + dl))
+            off = _crossing_offset(y, f0, ynew, fnew, hh, target, current, p, kind, coef, yl, fl,
+                                   e2, k2, k3, k4, k5, k6, tmp)
+            ev_t[n_ev] = t + (tc + off)
             ev_k[n_ev] = next_k
             n_ev += 1
             next_k += 1
-            if ynew[2] < ref + TWO_PI * (next_k - turns * div) / div:
-                break
         turns, t, tc = _accept(y, f0, ynew, fnew, turns, t, tc, hh)
         if not clipped and not aimed:
-            fac = 0.9 * en ** (-1.0 / (2 * GBS_K - 1)) if en > 0.0 else 4.0
-            h = hh * min(4.0, max(0.2, fac))
+            fac = 0.9 * en ** -order_exp if en > 0.0 else grow
+            h = hh * min(grow, max(0.2, fac))
         if clipped and (t + tc) >= limit and limit < t_end:
             js += 1
             current = sched_i[js]

@@ -62,8 +62,8 @@ class BenchParams:
         disc_eccentricity: encoder disc eccentricity as an angle error amplitude (rad).
         chunk: simulated seconds computed per step of the bench (s).
         rtol: integrator relative tolerance.
-        method: integrator, "dopri" (cheapest near the driven steady state the bench lives
-            in, with 8 grid crossings a turn) or "gbs" (extrapolation, for eccentric orbits).
+        method: integrator (see sim.dynamics.Oscillator): "dopri" is the cheapest for the
+            bench, whose 8 grid crossings a turn match its 8 stable steps a turn.
         noise_v: Keithley voltage reading noise, standard deviation (V).
         boot_delay: Uno reset-to-banner delay, in wall seconds (s).
         flexure, body, motor, rtc, thermal: the parts' own parameters (see their classes).
@@ -145,8 +145,6 @@ class SimulatedBench:
         p = self.params
         self.law = law_by_name(p.law, p.flexure)
         body = replace(p.body, inertia=p.flexure.I)
-        if p.method not in ("dopri", "gbs"):
-            raise ValueError(f"method {p.method!r}: use dopri or gbs")
         self.oscillator = Oscillator(self.law, body, p.motor, rtol=p.rtol, atol=p.rtol * 1e-3,
                                      method=p.method)
         if p.theta0_deg > 0:

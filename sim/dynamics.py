@@ -19,6 +19,7 @@ from sim import _kernel
 from sim.laws import DesignLaw, EquatorialSprings, LinearLaw, ScissorsLaw
 
 TWO_PI = 2.0 * np.pi
+METHODS = {"dopri": _kernel.METHOD_DOPRI, "dop853": _kernel.METHOD_DOP853, "gbs": _kernel.METHOD_GBS}
 
 
 @dataclass(frozen=True)
@@ -93,8 +94,10 @@ def _law_code(law) -> tuple[int, np.ndarray]:
 class Oscillator:
     """The driven oscillator, integrated in chunks; keeps its state between calls.
 
-    ``method`` is "gbs" (Gragg-Bulirsch-Stoer extrapolation of order 16, the default) or
-    "dopri" (Dormand-Prince 5(4)); both locate crossings to their own accuracy.
+    ``method`` is "dop853" (Dormand-Prince 8(5,3), the default: the fastest on driven runs),
+    "gbs" (Gragg-Bulirsch-Stoer extrapolation of order 16: the fastest on eccentric free
+    orbits) or "dopri" (Dormand-Prince 5(4): the fastest with several crossings a turn, as
+    the bench's encoder grid). All locate crossings to their own accuracy.
 
     ``drive`` is a constant current (A), a schedule of (start time s, current A) pairs,
     or a callable i(t) sampled every ``drive_sample`` seconds (piecewise constant).
@@ -106,9 +109,11 @@ class Oscillator:
     rtol: float = 1e-12
     atol: float = 1e-14
     drive_sample: float = 0.01
-    method: str = "gbs"
+    method: str = "dop853"
 
     def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method {self.method!r}: use one of {', '.join(METHODS)}")
         self._kind, self._coef = _law_code(self.law)
         k0 = self.law.small_angle_stiffness
         self.omega0 = float(np.sqrt(k0 / self.body.inertia))
@@ -203,11 +208,11 @@ class Oscillator:
         while True:
             ev_t = np.empty(cap)
             ev_k = np.empty(cap, dtype=np.int64)
-            step = _kernel.integrate_gbs if self.method == "gbs" else _kernel.integrate
-            turns, t, tc, h, n = step(
+            method = METHODS[self.method]
+            turns, t, tc, h, n = _kernel.integrate(
                 self._y, self._turns, self._t, self._tc, float(t_end), self._h, sched_t,
                 sched_i, self._p, self._kind, self._coef, float(ref % TWO_PI), int(div),
-                self.rtol, self.atol, floor, ev_t, ev_k, cap,
+                self.rtol, self.atol, floor, ev_t, ev_k, cap, method,
             )
             self._turns, self._t, self._tc, self._h = int(turns), float(t), float(tc), float(h)
             times.append(ev_t[:n].copy())

@@ -12,19 +12,20 @@ INERTIA = 1.23e-3
 FREE = OscillatorParams(inertia=INERTIA, quality_factor=np.inf)
 
 
-def integrated(law, state, t_end, crank_inertia=0.0, method="gbs", rtol=1e-13, div=1):
+def integrated(law, state, t_end, crank_inertia=0.0, method="dop853", rtol=1e-13, div=1):
     motor = MotorParams(crank_inertia=crank_inertia, coulomb_friction=0.0)
     osc = Oscillator(law, FREE, motor, rtol=rtol, atol=rtol * 1e-3, method=method)
     osc.set_state(state)
     return osc.run(t_end, div=div)
 
 
+@pytest.mark.parametrize("method", ["dop853", "gbs", "dopri"])
 @pytest.mark.parametrize("law", [DesignLaw(), ScissorsLaw(1.83), LinearLaw(0.9145)],
                          ids=["design", "scissors", "linear"])
-def test_integrator_matches_the_exact_eccentric_orbit(law):
+def test_integrator_matches_the_exact_eccentric_orbit(law, method):
     state = circular_state(law, INERTIA, np.radians(4), eccentricity=0.05)
     exact = FreeOrbit(law, INERTIA, state).passages(600.0)
-    got = integrated(law, state, 600.0)
+    got = integrated(law, state, 600.0, method=method, rtol=1e-13 if method != "dopri" else 1e-14)
     n = min(exact.times.size, got.times.size)
     assert n > 2500 and abs(exact.times.size - got.times.size) <= 1
     assert np.array_equal(exact.index[:n], got.index[:n])
