@@ -54,7 +54,13 @@ def free_exact(hours: float) -> np.ndarray:
     return FreeOrbit(law, INERTIA, start).passages(hours * 3600.0).times
 
 
-def report(name: str, fn, hours: float, rtol: float, exact: np.ndarray | None = None) -> None:
+TARGET_RATE = 300_000.0  # periods/s
+TARGET_ERROR = 1e-9  # s
+
+
+def report(name: str, fn, hours: float, rtol: float, exact: np.ndarray | None = None) -> list:
+    """Print each method's figures; return (rate periods/s, error s, method) for each."""
+    results = []
     for method in ("dopri", "dop853", "gbs"):
         fn(0.01, rtol, method)  # load the compiled kernel outside the timing
         times, wall = fn(hours, rtol, method)
@@ -66,7 +72,21 @@ def report(name: str, fn, hours: float, rtol: float, exact: np.ndarray | None = 
               f"against rtol {rtol / 8:g} ({wall_ref:.1f} s): {err:.3e} s")
         if exact is not None:
             n = min(times.size, exact.size)
+            err = max(err, float(np.max(np.abs(times[:n] - exact[:n]))))
             print(f"    against the exact solution: {np.max(np.abs(times[:n] - exact[:n])):.3e} s")
+        results.append((times.size / wall, err, method))
+    return results
+
+
+def verdict(name: str, results: list) -> None:
+    """The fastest method within the accuracy target, and whether it meets the speed target."""
+    ok = [r for r in results if r[1] <= TARGET_ERROR]
+    if not ok:
+        print(f"{name}: no method holds {TARGET_ERROR:g} s at this tolerance")
+        return
+    rate, err, method = max(ok)
+    met = "met" if rate >= TARGET_RATE else f"NOT met ({TARGET_RATE / rate:.1f}x short)"
+    print(f"{name}: {method}, {rate:,.0f} periods/s at {err:.1e} s: target {met}")
 
 
 def main() -> None:
@@ -75,11 +95,14 @@ def main() -> None:
     ap.add_argument("--free-hours", type=float, default=2.0)
     ap.add_argument("--rtol", type=float, default=1e-12)
     a = ap.parse_args()
-    report("driven, eccentric start, drive steps every 3 h", driven, a.hours, a.rtol)
+    drv = report("driven, eccentric start, drive steps every 3 h", driven, a.hours, a.rtol)
     exact = free_exact(a.free_hours)
-    report("free orbit, 5 % eccentricity", free, a.free_hours, a.rtol, exact)
-    report("free orbit, 5 % eccentricity, tighter", free, a.free_hours, a.rtol / 10, exact)
-    print("target: >= 300,000 periods/s with passage times to 1e-9 s")
+    fr = report("free orbit, 5 % eccentricity", free, a.free_hours, a.rtol, exact)
+    fr += report("free orbit, 5 % eccentricity, tighter", free, a.free_hours, a.rtol / 10, exact)
+    print(f"target: >= {TARGET_RATE:,.0f} periods/s with passage times to {TARGET_ERROR:g} s "
+          "(error: the larger of the differences from the tighter run and the exact solution)")
+    verdict("driven", drv)
+    verdict("free orbit", fr)
 
 
 if __name__ == "__main__":
