@@ -14,9 +14,9 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
-from sim.dynamics import MotorParams, Oscillator, OscillatorParams, State, steady_theta
+from sim.dynamics import METHODS, MotorParams, Oscillator, OscillatorParams, State, steady_theta
 from sim.flexure import FlexureParams
-from sim.laws import law_by_name
+from sim.laws import LAWS, law_by_name
 from sim.orbits import circular_phi_dot
 from sim.rtc import Rtc, RtcParams
 
@@ -87,6 +87,12 @@ class BenchParams:
     motor: MotorParams = field(default_factory=MotorParams)
     rtc: RtcParams = field(default_factory=RtcParams)
     thermal: ThermalParams = field(default_factory=ThermalParams)
+
+    def __post_init__(self) -> None:
+        if self.law not in LAWS:
+            raise ValueError(f"law {self.law!r}: use one of {', '.join(LAWS)}")
+        if self.method not in METHODS:
+            raise ValueError(f"method {self.method!r}: use one of {', '.join(METHODS)}")
 
     def flat(self) -> dict[str, float | str]:
         """All parameters as dotted names (``motor.torque_constant``) for run-file metadata."""

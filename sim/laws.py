@@ -148,6 +148,9 @@ class DesignLaw:
         return np.asarray(series.coef)
 
 
+LAWS = ("design", "linear", "scissors", "springs")
+
+
 def law_by_name(name: str, params: FlexureParams | None = None):
     """The law called ``name`` (linear, scissors, springs, design) with the same small-angle
     stiffness as the flexure design built from ``params``."""
@@ -162,4 +165,4 @@ def law_by_name(name: str, params: FlexureParams | None = None):
         return ScissorsLaw(2.0 * k0)
     if name == "springs":
         return EquatorialSprings(k=2.0 * k0 / 3.0, n=3)
-    raise ValueError(f"unknown law {name!r}: use linear, scissors, springs or design")
+    raise ValueError(f"unknown law {name!r}: use one of {', '.join(LAWS)}")

@@ -57,6 +57,8 @@ CASES = [
     ["acquire", "--sim", "--sweep", "60m", "--dwell", "0m"],
     ["acquire", "--sim", "--sim-faults", "drop=7"],
     ["acquire", "--sim", "--sim-faults", "reset@soon"],
+    ["acquire", "--sim", "--set", "method=rk4", "-o", "{d}/method.h5"],
+    ["acquire", "--sim", "--set", "law=hooke", "-o", "{d}/law.h5"],
     ["design", "--set", "L=-1"],
     ["design", "--set", "nu=0.7"],
     ["design", "--set", "E=inf"],
