@@ -120,27 +120,63 @@ def dop853_step(y, f0, h, current, p, kind, coef, ynew, fnew, err5, err3, k, tmp
 
     Its stability region reaches about 6 along the imaginary axis, against 1.5 for the 5(4)
     pair: the driven steady state, stable-step-limited, needs 2 steps a period instead of 8.
+    Written out stage by stage, skipping the tableau's zeros: the generic loops cost as much
+    as the right-hand sides.
     """
     for q in range(4):
         k[0, q] = f0[q]
-    for i in range(1, D8_STAGES):
-        for q in range(4):
-            acc = 0.0
-            for j in range(i):
-                acc += D8_A[i, j] * k[j, q]
-            tmp[q] = y[q] + h * acc
-        rhs(tmp, current, p, kind, coef, k[i])
     for q in range(4):
-        b = 0.0
-        e5 = 0.0
-        e3 = 0.0
-        for i in range(D8_STAGES):
-            b += D8_B[i] * k[i, q]
-            e5 += D8_E5[i] * k[i, q]
-            e3 += D8_E3[i] * k[i, q]
-        ynew[q] = y[q] + h * b
-        err5[q] = h * e5
-        err3[q] = h * e3
+        tmp[q] = y[q] + h * (D8_A[1, 0] * k[0, q])
+    rhs(tmp, current, p, kind, coef, k[1])
+    for q in range(4):
+        tmp[q] = y[q] + h * (D8_A[2, 0] * k[0, q] + D8_A[2, 1] * k[1, q])
+    rhs(tmp, current, p, kind, coef, k[2])
+    for q in range(4):
+        tmp[q] = y[q] + h * (D8_A[3, 0] * k[0, q] + D8_A[3, 2] * k[2, q])
+    rhs(tmp, current, p, kind, coef, k[3])
+    for q in range(4):
+        tmp[q] = y[q] + h * (D8_A[4, 0] * k[0, q] + D8_A[4, 2] * k[2, q] + D8_A[4, 3] * k[3, q])
+    rhs(tmp, current, p, kind, coef, k[4])
+    for q in range(4):
+        tmp[q] = y[q] + h * (D8_A[5, 0] * k[0, q] + D8_A[5, 3] * k[3, q] + D8_A[5, 4] * k[4, q])
+    rhs(tmp, current, p, kind, coef, k[5])
+    for q in range(4):
+        tmp[q] = y[q] + h * (D8_A[6, 0] * k[0, q] + D8_A[6, 3] * k[3, q] + D8_A[6, 4] * k[4, q]
+            + D8_A[6, 5] * k[5, q])
+    rhs(tmp, current, p, kind, coef, k[6])
+    for q in range(4):
+        tmp[q] = y[q] + h * (D8_A[7, 0] * k[0, q] + D8_A[7, 3] * k[3, q] + D8_A[7, 4] * k[4, q]
+            + D8_A[7, 5] * k[5, q] + D8_A[7, 6] * k[6, q])
+    rhs(tmp, current, p, kind, coef, k[7])
+    for q in range(4):
+        tmp[q] = y[q] + h * (D8_A[8, 0] * k[0, q] + D8_A[8, 3] * k[3, q] + D8_A[8, 4] * k[4, q]
+            + D8_A[8, 5] * k[5, q] + D8_A[8, 6] * k[6, q] + D8_A[8, 7] * k[7, q])
+    rhs(tmp, current, p, kind, coef, k[8])
+    for q in range(4):
+        tmp[q] = y[q] + h * (D8_A[9, 0] * k[0, q] + D8_A[9, 3] * k[3, q] + D8_A[9, 4] * k[4, q]
+            + D8_A[9, 5] * k[5, q] + D8_A[9, 6] * k[6, q] + D8_A[9, 7] * k[7, q]
+            + D8_A[9, 8] * k[8, q])
+    rhs(tmp, current, p, kind, coef, k[9])
+    for q in range(4):
+        tmp[q] = y[q] + h * (D8_A[10, 0] * k[0, q] + D8_A[10, 3] * k[3, q] + D8_A[10, 4] * k[4, q]
+            + D8_A[10, 5] * k[5, q] + D8_A[10, 6] * k[6, q] + D8_A[10, 7] * k[7, q]
+            + D8_A[10, 8] * k[8, q] + D8_A[10, 9] * k[9, q])
+    rhs(tmp, current, p, kind, coef, k[10])
+    for q in range(4):
+        tmp[q] = y[q] + h * (D8_A[11, 0] * k[0, q] + D8_A[11, 3] * k[3, q] + D8_A[11, 4] * k[4, q]
+            + D8_A[11, 5] * k[5, q] + D8_A[11, 6] * k[6, q] + D8_A[11, 7] * k[7, q]
+            + D8_A[11, 8] * k[8, q] + D8_A[11, 9] * k[9, q] + D8_A[11, 10] * k[10, q])
+    rhs(tmp, current, p, kind, coef, k[11])
+    for q in range(4):
+        ynew[q] = y[q] + h * (D8_B[0] * k[0, q] + D8_B[5] * k[5, q] + D8_B[6] * k[6, q]
+            + D8_B[7] * k[7, q] + D8_B[8] * k[8, q] + D8_B[9] * k[9, q] + D8_B[10] * k[10, q]
+            + D8_B[11] * k[11, q])
+        err5[q] = h * (D8_E5[0] * k[0, q] + D8_E5[5] * k[5, q] + D8_E5[6] * k[6, q]
+            + D8_E5[7] * k[7, q] + D8_E5[8] * k[8, q] + D8_E5[9] * k[9, q] + D8_E5[10] * k[10, q]
+            + D8_E5[11] * k[11, q])
+        err3[q] = h * (D8_E3[0] * k[0, q] + D8_E3[5] * k[5, q] + D8_E3[6] * k[6, q]
+            + D8_E3[7] * k[7, q] + D8_E3[8] * k[8, q] + D8_E3[9] * k[9, q] + D8_E3[10] * k[10, q]
+            + D8_E3[11] * k[11, q])
     rhs(ynew, current, p, kind, coef, fnew)
 
 
