@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
+from array import array
 from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
@@ -173,8 +174,9 @@ class SimulatedBench:
         self.tripped = False
         self.blocked = False
         self.blocked_until = -1.0
-        self.truth_passages: list[np.ndarray] = []  # rows of (t_true, t_edge, tick, k)
-        self.truth_drive: list[tuple[float, float, float, bool]] = []  # t, set, actual, trip
+        # every reference passage as flat rows (t_true, t_edge, tick, k): 32 bytes a passage,
+        # so a simulated week stays small
+        self._truth = array("d")
         # (fractional) grid index and time of the latest crossings, from the start position
         g0 = (self.oscillator.state.phi - p.reference_angle) / (2 * np.pi) * p.grid
         self._grid = (np.array([g0]), np.array([0.0]))
@@ -203,8 +205,6 @@ class SimulatedBench:
             self.actual_current, self.tripped = float(limit), True
         else:
             self.actual_current, self.tripped = float(want), False
-        self.truth_drive.append((self.t, self.setpoint if self.output_on else 0.0,
-                                 self.actual_current, self.tripped))
 
     def terminal_voltage(self) -> float:
         """Voltage across the motor now (V): R i + k_e omega + noise."""
@@ -257,9 +257,9 @@ class SimulatedBench:
                               np.concatenate([pt[keep], res_t]))
             ref = res_k % p.grid == 0
             if ref.any():
-                self.truth_passages.append(
-                    np.stack([res_t[ref], edge[ref], ticks[ref].astype(float),
-                              res_k[ref].astype(float)], axis=1))
+                rows = np.stack([res_t[ref], edge[ref], ticks[ref].astype(float),
+                                 res_k[ref].astype(float)], axis=1)
+                self._truth.frombytes(rows.tobytes())
             self._update_current()
             return out
 
@@ -282,9 +282,7 @@ class SimulatedBench:
     def ground_truth(self) -> np.ndarray:
         """All reference passages so far: columns t_true, t_edge, tick, grid index."""
         with self.lock:
-            if not self.truth_passages:
-                return np.zeros((0, 4))
-            return np.concatenate(self.truth_passages)
+            return np.frombuffer(self._truth, dtype=np.float64).reshape(-1, 4).copy()
 
 
 class SimClock:

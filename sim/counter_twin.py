@@ -14,6 +14,7 @@ import os
 import select
 import threading
 import tty
+from array import array
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -77,7 +78,10 @@ class CounterTwin:
         self.running = True
         self.resets = 0
         self.lines_sent = 0
-        self.sent_passages: list[tuple[int, int, float]] = []  # (reset no., tick, t_edge) intact
+        # what was sent intact, as compact columns: a week of passages in tens of megabytes
+        self._sent_reset = array("q")
+        self._sent_tick = array("q")
+        self._sent_edge = array("d")
         self.produced_passages = 0
         self.injected: dict[str, int] = {}
         self.injected_ticks: dict[str, list[int]] = {}  # counter values of miss/double faults
@@ -288,9 +292,16 @@ class CounterTwin:
             if kind == "R":
                 self.produced_passages += 1
                 if intact:
-                    self.sent_passages.append((self.resets, c64, float(t)))
+                    self._sent_reset.append(self.resets)
+                    self._sent_tick.append(int(c64))
+                    self._sent_edge.append(float(t))
         self.lines_sent += len(out)
         return b"".join(out)
+
+    @property
+    def sent_passages(self) -> list[tuple[int, int, float]]:
+        """(reset number, tick, edge time s) of every passage sent intact."""
+        return list(zip(self._sent_reset, self._sent_tick, self._sent_edge))
 
     def _apply_faults(self, line: bytes) -> tuple[bytes, bool]:
         """The line as sent and whether it went out intact."""
