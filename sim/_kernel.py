@@ -1,9 +1,10 @@
 """Compiled integrator of the Euler-Lagrange equations (numba, cached on disk).
 
-Dormand-Prince 5(4) with adaptive steps, Kahan-compensated time, the circular angle kept
-wrapped to [0, 2 pi) with a turn counter, and crossings of the crank angle through a grid
-of reference angles located by Newton iteration on re-taken steps, so that each crossing is
-as accurate as the integrator itself. Units are SI throughout.
+Three adaptive one-step methods (Dormand-Prince 5(4), Dormand-Prince 8(5,3), Gragg-Bulirsch-
+Stoer extrapolation) share one loop: Kahan-compensated time, the circular angle kept wrapped to
+[0, 2 pi) with a turn counter, steps aimed at the crossings of the crank angle through a grid
+of reference angles, and each crossing located by Newton iteration on real steps, so that it
+is as accurate as the integrator itself. Units are SI throughout.
 """
 
 from __future__ import annotations
@@ -283,7 +284,7 @@ def gbs_step(y, f0, H, current, p, kind, coef, ynew, err, table, z0, z1, fz):
         err[q] = table[0, q] - table[1, q]
 
 
-# --- the integration loop shared by both methods ----------------------------------------------
+# --- the integration loop shared by the three methods -----------------------------------------
 METHOD_DOPRI = 0
 METHOD_GBS = 1
 METHOD_DOP853 = 2
@@ -295,7 +296,7 @@ def _crossing_offset(y, f0, ynew, fnew, hh, target, current, p, kind, coef, yl, 
                      k4, k5, k6, tmp):
     """Time (s) from the start of the step (y, f0) -> (ynew, fnew) of length hh at which phi
     reaches target: Newton on short signed Dormand-Prince steps from the nearer end, whose
-    error is negligible over so short a span. None at all when the end is already so close
+    error is negligible over so short a span; no iteration at all when the end is so close
     that the linear estimate is exact to 1e-18 s, as for a step aimed at the crossing."""
     back = abs(target - ynew[2]) < abs(target - y[2])
     yb = ynew if back else y
@@ -321,10 +322,10 @@ def integrate(
     """Integrate from t to t_end, recording crossings of phi through ref + 2 pi k / div.
 
     method is METHOD_DOPRI (Dormand-Prince 5(4)), METHOD_DOP853 (Dormand-Prince 8(5,3)) or
-    METHOD_GBS (extrapolation of order 2 GBS_K). y is updated in place; returns (turns, t, tc, h, n_events). Time is the
-    compensated sum t + tc (tc the running rounding correction). The drive current is
-    piecewise constant, sched_i[j] from sched_t[j] on; steps never straddle a change. ev_t,
-    ev_k receive crossing times (s) and global indices k.
+    METHOD_GBS (extrapolation of order 2 GBS_K). y is updated in place; returns (turns, t,
+    tc, h, n_events). Time is the compensated sum t + tc (tc the running rounding
+    correction). The drive current is piecewise constant, sched_i[j] from sched_t[j] on;
+    steps never straddle a change. ev_t, ev_k receive crossing times (s) and global indices k.
 
     When the next crossing is predicted within reach, the way to it is split into equal steps
     no longer than h, the last one ending at the crossing: most crossings then cost nothing.

@@ -79,6 +79,10 @@ class FreeOrbit:
         crank_inertia: J_m on phi (kg m^2).
         stiffness_scale: factor s on the restoring torque.
         max_nodes: most quadrature nodes on a half radial period before giving up.
+
+    A start at a turning point (theta_dot = 0) sits exactly on the anomaly scale; a start
+    mid-swing is placed by an arccosine, which costs a few digits of the start's phase when
+    it is close to a turning point.
     """
 
     law: object
