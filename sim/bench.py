@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
-from sim.dynamics import METHODS, MotorParams, Oscillator, OscillatorParams, State, steady_theta
+from sim.dynamics import MotorParams, Oscillator, OscillatorParams, State, method_code, steady_theta
 from sim.flexure import FlexureParams
 from sim.laws import LAWS, law_by_name
 from sim.orbits import circular_phi_dot
@@ -92,8 +92,7 @@ class BenchParams:
     def __post_init__(self) -> None:
         if self.law not in LAWS:
             raise ValueError(f"law {self.law!r}: use one of {', '.join(LAWS)}")
-        if self.method not in METHODS:
-            raise ValueError(f"method {self.method!r}: use one of {', '.join(METHODS)}")
+        method_code(self.method)
 
     def flat(self) -> dict[str, float | str]:
         """All parameters as dotted names (``motor.torque_constant``) for run-file metadata."""

@@ -22,6 +22,13 @@ TWO_PI = 2.0 * np.pi
 METHODS = {"dopri": _kernel.METHOD_DOPRI, "dop853": _kernel.METHOD_DOP853, "gbs": _kernel.METHOD_GBS}
 
 
+def method_code(name: str) -> int:
+    """The compiled kernel's code for the integrator ``name``; ValueError for an unknown one."""
+    if name not in METHODS:
+        raise ValueError(f"method {name!r}: use one of {', '.join(METHODS)}")
+    return METHODS[name]
+
+
 @dataclass(frozen=True)
 class MotorParams:
     """DC motor and crank on the phi axis (defaults: bench-facts estimates, 1.5 V winding).
@@ -112,8 +119,7 @@ class Oscillator:
     method: str = "dop853"
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method {self.method!r}: use one of {', '.join(METHODS)}")
+        self._method = method_code(self.method)
         self._kind, self._coef = _law_code(self.law)
         k0 = self.law.small_angle_stiffness
         self.omega0 = float(np.sqrt(k0 / self.body.inertia))
@@ -208,11 +214,10 @@ class Oscillator:
         while True:
             ev_t = np.empty(cap)
             ev_k = np.empty(cap, dtype=np.int64)
-            method = METHODS[self.method]
             turns, t, tc, h, n = _kernel.integrate(
                 self._y, self._turns, self._t, self._tc, float(t_end), self._h, sched_t,
                 sched_i, self._p, self._kind, self._coef, float(ref % TWO_PI), int(div),
-                self.rtol, self.atol, floor, ev_t, ev_k, cap, method,
+                self.rtol, self.atol, floor, ev_t, ev_k, cap, self._method,
             )
             self._turns, self._t, self._tc, self._h = int(turns), float(t), float(tc), float(h)
             times.append(ev_t[:n].copy())

@@ -23,7 +23,7 @@ point. Units are SI: rad, rad/s, s, kg m^2.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
@@ -91,8 +91,6 @@ class FreeOrbit:
     crank_inertia: float = 0.0
     stiffness_scale: float = 1.0
     max_nodes: int = 4096
-    _c: np.ndarray = field(init=False, repr=False)
-    _d: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._kind, self._coef = _law_code(self.law)
@@ -215,10 +213,14 @@ class FreeOrbit:
 
     # the solution -----------------------------------------------------------------------
     @staticmethod
-    def _eval(coef: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """coef[0] u + sum_n coef[n] sin(n u) / n."""
+    def _eval(coef: np.ndarray, u: np.ndarray, slope: bool = False):
+        """coef[0] u + sum_n coef[n] sin(n u) / n, and with ``slope`` its derivative too."""
         n = np.arange(1, coef.size)
-        return coef[0] * u + np.sin(np.multiply.outer(u, n)) @ (coef[1:] / n)
+        arg = np.multiply.outer(u, n)
+        value = coef[0] * u + np.sin(arg) @ (coef[1:] / n)
+        if not slope:
+            return value
+        return value, coef[0] + np.cos(arg) @ coef[1:]
 
     @property
     def radial_period(self) -> float:
@@ -245,21 +247,19 @@ class FreeOrbit:
         turn = TWO_PI * self._d[0]
         m = np.floor(target / turn)
         psi = target - m * turn  # the angle to go within the radial period
-        v = np.empty_like(psi)
+        t_in = np.empty_like(psi)  # time from u = 0 within the radial period
         for j in range(0, psi.size, 8192):  # in blocks: the sine table is (block, terms)
-            v[j:j + 8192] = self._invert_phi(psi[j:j + 8192])
-        t = s.t + (m * self.radial_period + (self._eval(self._c, v) - t_u0))
+            t_in[j:j + 8192] = self._eval(self._c, self._invert_phi(psi[j:j + 8192]))
+        t = s.t + (m * self.radial_period + (t_in - t_u0))
         keep = t <= t_end
         return Passages(t[keep], k[keep])
 
     def _invert_phi(self, psi: np.ndarray) -> np.ndarray:
         """u in [0, 2 pi) with phi(u) = psi, by Newton's method (phi is increasing)."""
-        d = self._d
-        n = np.arange(1, d.size)
-        v = psi / d[0]
+        v = psi / self._d[0]
         for _ in range(40):
-            arg = np.multiply.outer(v, n)
-            step = (d[0] * v + np.sin(arg) @ (d[1:] / n) - psi) / (d[0] + np.cos(arg) @ d[1:])
+            phi, rate = self._eval(self._d, v, slope=True)
+            step = (phi - psi) / rate
             v = v - step
             if np.max(np.abs(step), initial=0.0) < 1e-12:
                 break  # quadratic convergence: this last step took it to rounding

@@ -12,11 +12,11 @@ INERTIA = 1.23e-3
 FREE = OscillatorParams(inertia=INERTIA, quality_factor=np.inf)
 
 
-def integrated(law, state, t_end, crank_inertia=0.0, method="dop853", rtol=1e-13, div=1):
+def integrated(law, state, t_end, crank_inertia=0.0, method="dop853", rtol=1e-13, ref=0.0, div=1):
     motor = MotorParams(crank_inertia=crank_inertia, coulomb_friction=0.0)
     osc = Oscillator(law, FREE, motor, rtol=rtol, atol=rtol * 1e-3, method=method)
     osc.set_state(state)
-    return osc.run(t_end, div=div)
+    return osc.run(t_end, ref=ref, div=div)
 
 
 @pytest.mark.parametrize("method", ["dop853", "gbs", "dopri"])
@@ -39,10 +39,7 @@ def test_general_start_with_crank_inertia_and_several_references():
     orbit = FreeOrbit(law, INERTIA, state, crank_inertia=1e-7)
     assert orbit.theta_lo < state.theta < orbit.theta_hi
     exact = orbit.passages(120.0, ref=0.3, div=4)
-    motor = MotorParams(crank_inertia=1e-7, coulomb_friction=0.0)
-    osc = Oscillator(law, FREE, motor, rtol=1e-13, atol=1e-16)
-    osc.set_state(state)
-    got = osc.run(120.0, ref=0.3, div=4)
+    got = integrated(law, state, 120.0, crank_inertia=1e-7, ref=0.3, div=4)
     n = min(exact.times.size, got.times.size)
     assert np.array_equal(exact.index[:n], got.index[:n])
     assert exact.index[0] == 1  # phi = 1 rad lies between the references 0.3 and 0.3 + pi/2
