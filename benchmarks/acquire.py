@@ -18,7 +18,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from sim.bench import BenchParams, SimulatedBench
+from sphbench.sim.twins.bench import BenchParams, SimulatedBench
 
 
 def produced_ticks(last_tick: int, seed: int = 0) -> np.ndarray:

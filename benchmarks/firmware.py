@@ -14,10 +14,10 @@ sys.path[:] = [p for p in sys.path if not p.endswith("benchmarks")]
 import argparse  # noqa: E402
 import time  # noqa: E402
 
-from instruments.arduino_counter import ArduinoCounter  # noqa: E402
-from instruments.counter_protocol import Heartbeat, Passage  # noqa: E402
-from sim.bench import BenchParams, SimClock, SimulatedBench  # noqa: E402
-from sim.firmware_twin import FirmwareTwin  # noqa: E402
+from sphbench.instruments.arduino_counter import ArduinoCounter  # noqa: E402
+from sphbench.instruments.counter_protocol import Heartbeat, Passage  # noqa: E402
+from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench  # noqa: E402
+from sphbench.sim.twins.firmware import FirmwareTwin  # noqa: E402
 
 
 def main() -> None:

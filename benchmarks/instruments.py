@@ -16,12 +16,12 @@ import threading  # noqa: E402
 import time  # noqa: E402
 import tty  # noqa: E402
 
-from instruments.arduino_counter import ArduinoCounter  # noqa: E402
-from instruments.counter_protocol import Passage  # noqa: E402
-from instruments.keithley2460 import Keithley2460  # noqa: E402
-from sim.bench import BenchParams, SimClock, SimulatedBench  # noqa: E402
-from sim.counter_twin import CounterTwin, frame  # noqa: E402
-from sim.keithley_twin import KeithleyTwin  # noqa: E402
+from sphbench.instruments.arduino_counter import ArduinoCounter  # noqa: E402
+from sphbench.instruments.counter_protocol import Passage  # noqa: E402
+from sphbench.instruments.keithley2460 import Keithley2460  # noqa: E402
+from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench  # noqa: E402
+from sphbench.sim.twins.counter import CounterTwin, frame  # noqa: E402
+from sphbench.sim.twins.keithley import KeithleyTwin  # noqa: E402
 
 
 def driver_lines_per_second(n: int = 500_000) -> float:

@@ -13,9 +13,10 @@ import time
 
 import numpy as np
 
-from sim.dynamics import MotorParams, Oscillator, OscillatorParams, circular_state
-from sim.free_orbit import FreeOrbit
-from sim.laws import DesignLaw
+from sphbench.sim.model.dynamics import Oscillator, OscillatorParams, circular_state
+from sphbench.sim.model.free_orbit import FreeOrbit
+from sphbench.sim.model.laws import DesignLaw
+from sphbench.sim.model.motor import MotorParams
 
 INERTIA = 1.23e-3
 

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import serial
 import serial.tools.list_ports
 
-from instruments.counter_protocol import (
+from sphbench.instruments.counter_protocol import (
     PROTOCOL_VERSION,
     SEQ_MODULUS,
     Banner,
@@ -29,7 +29,7 @@ from instruments.counter_protocol import (
     Unwrapper,
     check_frame,
 )
-from instruments.errors import InstrumentTimeout, InstrumentUnreachable, ProtocolError
+from sphbench.instruments.errors import InstrumentTimeout, InstrumentUnreachable, ProtocolError
 
 DEFAULT_BAUD = 500000  # exact at 16 MHz, unlike 115200
 MAX_LINE = 256

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import pyvisa
 from pyvisa import constants
 
-from instruments.errors import (
+from sphbench.instruments.errors import (
     InstrumentError,
     InstrumentTimeout,
     InstrumentUnreachable,

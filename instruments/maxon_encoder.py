@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-LINES_PER_TURN = 1024
-COUNTS_PER_TURN = 4 * LINES_PER_TURN
+from sphbench.sim.model.quantities import COUNTS_PER_TURN, ENCODER_LINES
+
+LINES_PER_TURN = ENCODER_LINES
 
 # Gray-code order of (A, B) states going forward: 00 -> 10 -> 11 -> 01 -> 00
 _STATE = {(0, 0): 0, (1, 0): 1, (1, 1): 2, (0, 1): 3}

@@ -4,21 +4,25 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import time
 import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import h5py
-
-from instruments.arduino_counter import ArduinoCounter
-from instruments.errors import InstrumentError
-from instruments.keithley2460 import Keithley2460, SafeState, open_resource_manager
-from sphbench.acquire import Acquisition, LiveDisplay, QuietLog, summary_lines
+from sphbench.acquisition.display import LiveDisplay, QuietLog, summary_lines
+from sphbench.acquisition.engine import RunEngine
+from sphbench.acquisition.protocols import bring_up
+from sphbench.acquisition.sinks import RunFileSink
 from sphbench.config import BenchConfig, load_config
 from sphbench.errors import ConfigError, RunFileError
+from sphbench.instruments.arduino_counter import ArduinoCounter
+from sphbench.instruments.errors import InstrumentError
+from sphbench.instruments.keithley2460 import Keithley2460, SafeState, open_resource_manager
 from sphbench.plan import constant_plan, plan_from_json, plan_to_json, sweep_plan
-from sphbench.runfile import RunWriter, default_name
+from sphbench.runfile import RunWriter, default_name, read_resume_attrs
+from sphbench.simsession import start_sim_session
 from sphbench.units import parse_current, parse_current_list, parse_duration
 
 
@@ -81,54 +85,12 @@ def build_plan(o: AcquireOptions, cfg: BenchConfig):
     return sweep_plan(cfg.current_a, levels, dwell, settle)
 
 
-def _sim_session(o: AcquireOptions, keithley_port: int = 0):
-    from sim.bench import BenchParams, parse_speed
-    from sim.faults import parse_fault_spec
-    from sim.session import SimSession
-
-    try:
-        speed = parse_speed(o.speed)
-    except ValueError:
-        raise ConfigError(f"--speed {o.speed}: give a positive factor or max") from None
-    values = {}
-    for item in o.sets:
-        if "=" not in item:
-            raise ConfigError(f"--set {item}: expected NAME=VALUE")
-        k, v = item.split("=", 1)
-        values[k.strip()] = v.strip()
-    keithley_model = values.pop("keithley.model", "2460")
-    try:
-        params = BenchParams().with_overrides(values)
-    except KeyError as exc:
-        raise ConfigError(f"--set {exc.args[0]}: unknown simulator parameter; see "
-                          "docs/simulator.md") from None
-    except ValueError as exc:
-        raise ConfigError(f"--set: bad value ({exc})") from None
-    try:
-        faults = parse_fault_spec(o.sim_faults) if o.sim_faults else None
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    counter_faults = faults and any(
-        v for k, v in vars(faults.counter).items() if k not in ("unplug_wall_s", "block_s"))
-    if o.firmware and counter_faults:
-        raise ConfigError("--firmware runs the real sketch: serial-line faults need the Python "
-                          "counter twin (drop --firmware)")
-    from sim.firmware_twin import FirmwareMissing
-
-    try:
-        return SimSession(params, seed=o.seed, speed=speed, faults=faults,
-                          keithley_model=keithley_model, keithley_port=keithley_port,
-                          firmware=o.firmware).start()
-    except FirmwareMissing as exc:
-        raise ConfigError(f"--firmware: {exc}") from None
-
-
 def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
     """The whole command; returns the exit status. ``session`` may be a SimSession the caller
     started (tests use it to compare the file with the twins' ground truth)."""
     resume_attrs = None
     if o.resume is not None:
-        resume_attrs = _resume_attrs(o.resume)
+        resume_attrs = read_resume_attrs(o.resume)
     cfg = build_config(o)
     if resume_attrs:
         plan = plan_from_json(json.loads(resume_attrs["plan"]))
@@ -137,7 +99,7 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
         plan = build_plan(o, cfg)
     own = session is None
     if session is None and o.sim:
-        session = _sim_session(o)
+        session = start_sim_session(o.speed, o.seed, o.sets, o.sim_faults, o.firmware)
     try:
         if session is not None:
             cfg.keithley, cfg.counter = session.keithley_resource, session.counter_port
@@ -147,23 +109,6 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
     finally:
         if session is not None and own:
             session.stop()
-
-
-def _resume_attrs(path: Path) -> dict:
-    if not path.exists():
-        raise RunFileError(f"{path}: no such file to resume")
-    try:
-        with h5py.File(path, "r") as f:
-            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
-            sessions = f["counter"]["session"][...] if "counter" in f else []
-            attrs["next_session"] = int(max(sessions, default=-1)) + 1
-    except OSError as exc:
-        raise RunFileError(f"{path}: cannot open ({exc})") from None
-    if attrs.get("schema") != "sphbench.run" or "plan" not in attrs:
-        raise RunFileError(f"{path}: not a run written by sphbench acquire; cannot resume")
-    if attrs.get("status") == "complete":
-        raise RunFileError(f"{path}: the run is complete; start a new one")
-    return attrs
 
 
 def _dry_run(cfg: BenchConfig, plan, echo) -> int:
@@ -205,12 +150,10 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             ident = source.open()
-        source.configure_current_source(cfg.vlim_v)
-        source.set_current(plan[0].current_a)
-        source.output(True)
+        bring_up(source, cfg.vlim_v, plan[0].current_a)
         banner = counter.open()
         counter.configure_positions(cfg.position_div, cfg.position_every)
-        writer = RunWriter(path, resume=resume_attrs is not None)
+        writer = RunWriter(path, resume=resume_attrs is not None, counter_hz=banner.counter_hz)
         session0, elapsed0 = 0, 0.0
         if resume_attrs is None:
             writer.set_attrs(
@@ -219,7 +162,6 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
                 keithley_resource=cfg.keithley, counter_port=cfg.counter,
                 firmware_version=banner.firmware, protocol_version=banner.protocol,
                 command=json.dumps(o.__dict__, default=str))
-            writer.set_attrs("counter", frequency_hz=banner.counter_hz)
             writer.set_attrs("drive", torque_constant_nm_per_a=cfg.torque_constant_nm_per_a)
             if session is not None:
                 writer.set_attrs(sim_params=session.params.flat(), sim_seed=session.seed,
@@ -229,33 +171,31 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
             gap = max(time.time() - float(resume_attrs.get("last_host_time", time.time())), 0.0)
             elapsed0 = float(resume_attrs.get("elapsed_s", 0.0)) + gap
             writer.set_attrs(status="running")
-        acq = Acquisition(cfg, counter, source, writer, plan, session0=session0,
-                          elapsed0=elapsed0)
-        acq.link_give_up_s = cfg.give_up_s
-        if resume_attrs is not None:
-            acq.event("resume", f"gap of about {gap:.1f} s host time; counter restarted")
-        for w in caught:
-            acq.event("warning", str(w.message))
         display = QuietLog() if o.quiet else LiveDisplay()
-        acq.display = display
-        with display:
+        sink = RunFileSink(writer)
+        engine = RunEngine(plan, counter, source, [sink, display], counter_hz=banner.counter_hz,
+                           vlim_v=cfg.vlim_v, drive_poll_s=cfg.drive_poll_s,
+                           give_up_s=cfg.give_up_s, session0=session0, elapsed0=elapsed0)
+        if resume_attrs is not None:
+            engine.note("resume", f"gap of about {gap:.1f} s host time; counter restarted")
+        for w in caught:
+            engine.note("warning", str(w.message))
+        with display, stop_on_signals(engine):
             try:
-                acq.run()
-            except InstrumentError as exc:
+                end = engine.run()
+            except (InstrumentError, RunFileError) as exc:
                 source.close()  # drive to its exit state before anything else
+                sink.mark(engine)
                 writer.close("failed", str(exc))
                 writer = None
-                for line in summary_lines(acq, path):
-                    echo(line)
+                if isinstance(exc, InstrumentError):
+                    for line in summary_lines(engine, path):
+                        echo(line)
                 raise
-            except RunFileError as exc:
-                source.close()
-                writer.close("failed", str(exc))
-                writer = None
-                raise
-        writer.close(acq.end_status, acq.end_reason)
+        sink.mark(engine)
+        writer.close(end.status, end.reason)
         writer = None
-        for line in summary_lines(acq, path):
+        for line in summary_lines(engine, path):
             echo(line)
         return 0
     except RunFileError:
@@ -268,3 +208,16 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
         source.close()
         counter.close()
         rm.close()
+
+
+@contextmanager
+def stop_on_signals(engine: RunEngine):
+    """SIGINT and SIGTERM end the run cleanly (the engine stops after its current read)."""
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, lambda n, _f: engine.stop(signal.Signals(n).name))
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

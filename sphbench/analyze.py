@@ -15,6 +15,7 @@ from sphbench.analysis.isochronism import Isochronism, isochronism, segment_fits
 from sphbench.analysis.stability import AllanResult, allan, regular_phase
 from sphbench.errors import AnalysisError, RunFileError
 from sphbench.runfile import RunData, read_run
+from sphbench.sim.model.quantities import daily_rate
 
 
 @dataclass
@@ -42,18 +43,16 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
                      for p in ix.pieces]
     iso = None
     pred = None
-    if run.seg_start is not None and run.seg_start.size > 1:
-        if run.drive_ticks is not None and run.drive_ticks.size and run.torque_constant is None:
+    segments, drive = run.segments, run.drive
+    if segments is not None and len(segments) > 1:
+        if drive is not None and len(drive) and run.torque_constant is None:
             raise RunFileError(f"{path}: /drive has no torque_constant_nm_per_a attribute; "
                                "the energy scale is unknown")
         kt = run.torque_constant if run.torque_constant is not None else 1.0
+        settle = None
         if settle_s is not None:
-            settle = run.seg_start + int(round(settle_s * run.frequency_hz))
-        else:
-            settle = _settle_ticks(run)
-        segs = segment_fits(ix, piece_session, run.frequency_hz, run.seg_start, run.seg_end,
-                            run.seg_current, run.seg_session, settle, run.drive_ticks,
-                            run.drive_current, run.drive_session, run.drive_tripped, kt)
+            settle = segments["start_tick"] + int(round(settle_s * run.frequency_hz))
+        segs = segment_fits(ix, piece_session, run.frequency_hz, segments, drive, kt, settle)
         iso = isochronism(segs)
         for s in segs:
             if s.compliance:
@@ -62,9 +61,10 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
         if predict and run.attrs.get("sim_params"):
             pred = predict_segments(json.loads(run.attrs["sim_params"]),
                                     [s.current_a for s in segs])
-    if run.drive_tripped is not None and np.any(run.drive_tripped):
-        notes.append(f"drive in compliance in {int(np.count_nonzero(run.drive_tripped))} of "
-                     f"{run.drive_tripped.size} readings: the voltage limit held the current down")
+    tripped = drive.get("tripped") if drive is not None else None
+    if tripped is not None and np.any(tripped):
+        notes.append(f"drive in compliance in {int(np.count_nonzero(tripped))} of "
+                     f"{tripped.size} readings: the voltage limit held the current down")
     stab, filled = None, 0
     if with_stability:
         longest = max(range(len(ch.pieces)), key=lambda j: ch.pieces[j].t.size)
@@ -80,44 +80,17 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes)
 
 
-def _settle_ticks(run: RunData) -> np.ndarray:
-    """Settle ticks from the file's own column if present, else the segment starts."""
-    import h5py
-
-    with h5py.File(run.path, "r") as f:
-        if "segments" in f and "settle_tick" in f["segments"]:
-            return np.asarray(f["segments"]["settle_tick"][...])
-    return np.asarray(run.seg_start)
-
-
 def predict_segments(flat: dict, currents: list[float]) -> list[dict]:
-    """The model's steady-state period and rate for each segment's current (simulated runs)."""
-    from sim.bench import BenchParams
-    from sim.dynamics import Oscillator, State, steady_theta
-    from sim.laws import law_by_name
-    from sim.orbits import circular_phi_dot
+    """The model's steady-state period and rate for each segment's current (simulated runs),
+    from the run file's ``sim_params`` (dotted names, SI units)."""
+    from sphbench.sim.model.dynamics import steady_period
+    from sphbench.sim.model.params import model_from_flat
 
-    params = BenchParams().with_overrides({k: str(v) for k, v in flat.items()
-                                           if k not in ("law",)} | {"law": flat.get("law", "design")})
-    law = law_by_name(params.law, params.flexure)
-    periods = []
-    for c in currents:
-        body = params.body.__class__(inertia=params.flexure.I,
-                                     quality_factor=params.body.quality_factor)
-        osc = Oscillator(law, body, params.motor, rtol=1e-11, atol=1e-14)
-        try:
-            th = steady_theta(law, body, params.motor, c)
-        except ValueError:
-            th = math.radians(params.theta0_deg or 3.0)
-        osc.set_state(State(th, 0.0, 0.0, circular_phi_dot(law, body.inertia, th)))
-        osc.run(120.0, drive=c)
-        p = osc.run(180.0, drive=c).times
-        i = np.arange(p.size)
-        periods.append(float(np.polyfit(i, p, 1)[0]))
-    t0 = periods[0]
+    law, body, motor, theta0 = model_from_flat(flat)
+    periods = [steady_period(law, body, motor, c, theta_guess=theta0) for c in currents]
     nominal = [p for p, c in zip(periods, currents) if np.isclose(c, currents[0], rtol=0.02)]
-    t0 = float(np.mean(nominal)) if nominal else t0
-    return [{"current_a": c, "period_s": p, "rate_s_per_day": 86400 * (p - t0) / p}
+    t0 = float(np.mean(nominal)) if nominal else periods[0]
+    return [{"current_a": c, "period_s": p, "rate_s_per_day": float(daily_rate(p, t0))}
             for c, p in zip(currents, periods)]
 
 

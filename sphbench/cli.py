@@ -30,8 +30,8 @@ SetOption = Annotated[
 
 
 def _design_params(sets: list[str] | None, config: Path | None):
-    from sim.flexure import PARAM_NAMES, FlexureParams
     from sphbench.params import parse_sets, read_param_file
+    from sphbench.sim.model.flexure import PARAM_NAMES, FlexureParams
 
     values: dict[str, float] = {}
     if config is not None:
@@ -86,8 +86,8 @@ def orbits(
     """Circular-orbit period, isochronism defect and daily rate against theta."""
     import numpy as np
 
-    from sim.laws import law_by_name
-    from sim.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
+    from sphbench.sim.model.laws import law_by_name
+    from sphbench.sim.model.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
 
     params = _design_params(set_, None)
     if law not in ("linear", "scissors", "springs", "design"):
@@ -225,9 +225,9 @@ def export(
 @app.command()
 def instruments() -> None:
     """List VISA resources and serial ports, and identify what answers."""
-    from instruments.arduino_counter import ArduinoCounter, list_counter_ports
-    from instruments.errors import InstrumentError
-    from instruments.keithley2460 import Keithley2460, list_visa_resources
+    from sphbench.instruments.arduino_counter import ArduinoCounter, list_counter_ports
+    from sphbench.instruments.errors import InstrumentError
+    from sphbench.instruments.keithley2460 import Keithley2460, list_visa_resources
 
     found = False
     for res in list_visa_resources():
@@ -266,11 +266,9 @@ def sim_serve(
     import signal
     import threading
 
-    from sphbench.acquire_cmd import AcquireOptions, _sim_session
+    from sphbench.simsession import start_sim_session
 
-    opts = AcquireOptions(sim=True, speed=speed, seed=seed, sets=set_ or [],
-                          sim_faults=sim_faults, firmware=firmware)
-    session = _sim_session(opts, keithley_port=port)
+    session = start_sim_session(speed, seed, set_ or [], sim_faults, firmware, keithley_port=port)
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())

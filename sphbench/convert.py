@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import csv
 import re
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from sphbench.errors import RunFileError
@@ -41,9 +39,8 @@ def import_log(log: Path, out: Path, frequency_hz: float = 32768.0) -> int:
     v = np.array(values, dtype=np.int64)
     wraps = np.cumsum(np.concatenate([[0], (np.diff(v) < -(2**31)).astype(np.int64)]))
     ticks = v + wraps * 2**32
-    w = RunWriter(out)
+    w = RunWriter(out, counter_hz=float(frequency_hz))
     w.set_attrs(imported_from=str(log), simulated=False)
-    w.set_attrs("counter", frequency_hz=float(frequency_hz))
     for s, t in zip(seqs, ticks):
         w.append("counter", ticks=int(t), seq=s % 65536, host_time=np.nan, session=0)
     w.close("complete", f"imported from {log}")
@@ -51,40 +48,31 @@ def import_log(log: Path, out: Path, frequency_hz: float = 32768.0) -> int:
 
 
 def export_csv(run_path: Path, directory: Path) -> list[Path]:
-    """The core tables as CSV files in ``directory``."""
+    """The core tables as CSV files in ``directory`` (counter.csv with times in s,
+    drive.csv, segments.csv, events.csv), written from the run's pandas view."""
     run = read_run(run_path)
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    if directory.exists() and not directory.is_dir():
+        raise RunFileError(f"--csv {directory}: is a file; give a directory for the CSV files")
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunFileError(f"--csv {directory}: cannot create the directory ({exc.strerror})") from None
+    # the CSV columns of sphbench 0.1, in their order (ticks are "tick" there)
+    columns = {"counter": ["ticks", "time_s", "session"],
+               "drive": ["ticks", "current_a", "voltage_v"],
+               "segments": ["start_tick", "end_tick", "current_a"],
+               "events": ["ticks", "host_time", "kind", "detail"]}
     files = []
-
-    def write(name: str, header: list[str], cols: list[np.ndarray]) -> None:
-        path = directory / name
-        with path.open("w", newline="") as fh:
-            wr = csv.writer(fh)
-            wr.writerow(header)
-            wr.writerows(zip(*[c.tolist() for c in cols]))
+    for name, frame in run.frames().items():
+        if name == "events" and frame.empty:
+            continue
+        frame = frame[[c for c in columns[name] if c in frame.columns]].rename(
+            columns={"ticks": "tick"})
+        path = directory / f"{name}.csv"
+        try:
+            frame.to_csv(path, index=False)
+        except OSError as exc:
+            raise RunFileError(f"{path}: cannot write ({exc.strerror})") from None
         files.append(path)
-
-    f = run.frequency_hz
-    cols = [run.ticks, run.ticks / f]
-    header = ["tick", "time_s"]
-    if run.session is not None:
-        cols.append(run.session)
-        header.append("session")
-    write("counter.csv", header, cols)
-    if run.drive_ticks is not None:
-        write("drive.csv", ["tick", "current_a", "voltage_v"],
-              [run.drive_ticks, run.drive_current, run.drive_voltage])
-    if run.seg_start is not None:
-        write("segments.csv", ["start_tick", "end_tick", "current_a"],
-              [run.seg_start, run.seg_end, run.seg_current])
-    if run.events:
-        path = directory / "events.csv"
-        with path.open("w", newline="") as fh:
-            wr = csv.writer(fh)
-            wr.writerow(["tick", "host_time", "kind", "detail"])
-            wr.writerows(run.events)
-        files.append(path)
-    with h5py.File(run_path, "r"):
-        pass
     return files

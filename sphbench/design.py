@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.flexure import FlexureParams, design_torque_vector, polar_beam_restoring_torque
-from sim.laws import DesignLaw
-from sim.listing import I_AXIS, axis_m, axis_n
-from sim.orbits import circular_period, daily_rate, small_angle_period
+from sphbench.sim.model.flexure import FlexureParams, design_torque_vector, polar_beam_restoring_torque
+from sphbench.sim.model.laws import DesignLaw
+from sphbench.sim.model.listing import I_AXIS, axis_m, axis_n
+from sphbench.sim.model.orbits import circular_period, daily_rate, small_angle_period
 
 RATE_THETAS_DEG = (1.0, 2.0, 5.0, 10.0)
 TORQUE_THETAS_DEG = (1.0, 10.0)

@@ -19,6 +19,7 @@ import numpy as np
 
 from sphbench import __version__
 from sphbench.errors import RunFileError
+from sphbench.sim.model.quantities import COUNTER_HZ
 
 SCHEMA = "sphbench.run"
 SCHEMA_VERSION = 1
@@ -57,8 +58,10 @@ def default_name() -> str:
 class RunWriter:
     """Appends rows to a run file; ``flush()`` at least once a second keeps them safe."""
 
-    def __init__(self, path: Path, resume: bool = False, flush_interval: float = 1.0) -> None:
+    def __init__(self, path: Path, resume: bool = False, flush_interval: float = 1.0,
+                 counter_hz: float = COUNTER_HZ) -> None:
         self.path = Path(path)
+        self.counter_hz = counter_hz
         self.flush_interval = flush_interval
         self._last_flush = time.monotonic()
         self._rows: dict[str, dict[str, list]] = {g: {c: [] for c in cols}
@@ -91,7 +94,7 @@ class RunWriter:
             for name, dtype in cols.items():
                 g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
                                  chunks=(CHUNK_ROWS,))
-        f["counter"].attrs["frequency_hz"] = 32768.0
+        f["counter"].attrs["frequency_hz"] = float(self.counter_hz)
 
     # metadata -------------------------------------------------------------------
     def set_attrs(self, group: str = "/", **attrs: object) -> None:
@@ -233,77 +236,202 @@ class RunWriter:
 
 
 @dataclass
+class Table:
+    """One group of a run file as columns of equal length (``columns[name]`` is an array)."""
+
+    name: str
+    columns: dict[str, np.ndarray]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def get(self, name: str, default: np.ndarray | None = None) -> np.ndarray | None:
+        return self.columns.get(name, default)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.columns
+
+    def __len__(self) -> int:
+        return len(next(iter(self.columns.values()))) if self.columns else 0
+
+    def to_frame(self):
+        """The table as a pandas DataFrame (one column a dataset)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns)
+
+
+@dataclass
 class RunData:
-    """The core of a run file, as arrays (ticks int64, times s, currents A)."""
+    """A run file read into memory: the counter's passages, the drive readings and the
+    segments as named tables (ticks int64, currents A, voltages V, host times s since the
+    epoch), the file's attributes and its event log."""
 
     path: Path
     frequency_hz: float
-    ticks: np.ndarray
-    session: np.ndarray | None
-    drive_ticks: np.ndarray | None
-    drive_current: np.ndarray | None
-    drive_voltage: np.ndarray | None
-    drive_session: np.ndarray | None
-    drive_tripped: np.ndarray | None
+    counter: Table
+    drive: Table | None
+    segments: Table | None
     torque_constant: float | None
-    seg_start: np.ndarray | None
-    seg_end: np.ndarray | None
-    seg_current: np.ndarray | None
-    seg_session: np.ndarray | None
     attrs: dict
     events: list[tuple[int, float, str, str]]
 
+    @property
+    def ticks(self) -> np.ndarray:
+        """Counter value of every passage (int64)."""
+        return self.counter["ticks"]
 
-def read_run(path: Path) -> RunData:
-    """Read any file with the required core (docs/run-format.md), even one left by a crash."""
+    @property
+    def session(self) -> np.ndarray | None:
+        """Counter session of every passage (a reset or a resume starts the next one)."""
+        return self.counter.get("session")
+
+    def frames(self) -> dict:
+        """Every table as a pandas DataFrame, with the counter's times in seconds: for
+        notebooks and the CSV export."""
+        import pandas as pd
+
+        out = {}
+        c = self.counter.to_frame()
+        c.insert(1, "time_s", c["ticks"] / self.frequency_hz)
+        out["counter"] = c
+        if self.drive is not None:
+            out["drive"] = self.drive.to_frame()
+        if self.segments is not None:
+            out["segments"] = self.segments.to_frame()
+        out["events"] = pd.DataFrame(self.events, columns=["ticks", "host_time", "kind", "detail"])
+        return out
+
+
+def _open_for_reading(path: Path) -> h5py.File:
     path = Path(path)
     if not path.exists():
         raise RunFileError(f"{path}: no such file")
+    if path.is_dir():
+        raise RunFileError(f"{path}: is a directory, not a run file")
     if not h5py.is_hdf5(path):
         raise RunFileError(f"{path}: not an HDF5 file")
     try:
-        f = h5py.File(path, "r")
+        return h5py.File(path, "r")
     except OSError as exc:
         raise RunFileError(f"{path}: cannot open ({exc})") from None
-    with f:
-        schema = f.attrs.get("schema")
-        if isinstance(schema, bytes):
-            schema = schema.decode()
-        if schema != SCHEMA:
-            raise RunFileError(f"{path}: no schema attribute 'sphbench.run'; not a run file")
+
+
+def _text_attrs(obj) -> dict:
+    return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in obj.attrs.items()}
+
+
+def _check_schema(f: h5py.File, path: Path) -> None:
+    schema = f.attrs.get("schema")
+    if isinstance(schema, bytes):
+        schema = schema.decode()
+    if schema != SCHEMA:
+        raise RunFileError(f"{path}: no schema attribute 'sphbench.run'; not a run file")
+    try:
         version = int(f.attrs.get("schema_version", -1))
-        if version > SCHEMA_VERSION:
-            raise RunFileError(f"{path}: schema version {version} is newer than this sphbench "
-                               f"reads ({SCHEMA_VERSION}); upgrade sphbench")
-        if version < 1:
-            raise RunFileError(f"{path}: bad schema_version {version}")
-        if "counter" not in f or "ticks" not in f["counter"]:
-            raise RunFileError(f"{path}: no /counter/ticks dataset")
-        c = f["counter"]
-        freq = float(c.attrs.get("frequency_hz", 0))
-        if not freq > 0:
+    except (TypeError, ValueError):
+        raise RunFileError(f"{path}: bad schema_version {f.attrs.get('schema_version')!r}") from None
+    if version > SCHEMA_VERSION:
+        raise RunFileError(f"{path}: schema version {version} is newer than this sphbench "
+                           f"reads ({SCHEMA_VERSION}); upgrade sphbench")
+    if version < 1:
+        raise RunFileError(f"{path}: bad schema_version {version}")
+
+
+def _read_table(f: h5py.File, group: str, path: Path, required: tuple[str, ...] = ()) -> Table | None:
+    """A group's datasets as columns, each checked: one-dimensional, numeric where the schema
+    says so, and as long as the others. None for an absent optional group."""
+    if group not in f:
+        if required:
+            raise RunFileError(f"{path}: no /{group} group")
+        return None
+    g = f[group]
+    if not isinstance(g, h5py.Group):
+        raise RunFileError(f"{path}: /{group} is not a group")
+    schema = TABLES[group]
+    cols: dict[str, np.ndarray] = {}
+    for name in schema:
+        if name not in g:
+            if name in required:
+                raise RunFileError(f"{path}: no /{group}/{name} dataset")
+            continue
+        ds = g[name]
+        if not isinstance(ds, h5py.Dataset):
+            raise RunFileError(f"{path}: /{group}/{name} is not a dataset")
+        if ds.ndim != 1:
+            raise RunFileError(f"{path}: /{group}/{name} has shape {ds.shape}; the schema "
+                               "wants one dimension (one row per entry)")
+        want = schema[name]
+        if want is STR:
+            if ds.dtype.kind not in "SOU":
+                raise RunFileError(f"{path}: /{group}/{name} holds {ds.dtype}, not text")
+            cols[name] = np.asarray(ds.asstr()[...], dtype=object)
+            continue
+        if ds.dtype.kind not in "iuf" or (np.dtype(want).kind in "iu" and ds.dtype.kind == "f"):
+            raise RunFileError(f"{path}: /{group}/{name} holds {ds.dtype}; the schema wants "
+                               f"{np.dtype(want).name}")
+        cols[name] = np.asarray(ds[...], dtype=want)
+    lengths = {n: c.size for n, c in cols.items()}
+    if len(set(lengths.values())) > 1:
+        detail = ", ".join(f"{n} {k}" for n, k in lengths.items())
+        raise RunFileError(f"{path}: the datasets of /{group} differ in length ({detail}); "
+                           "the file is damaged")
+    return Table(group, cols)
+
+
+def read_run(path: Path) -> RunData:
+    """Read any file with the required core (docs/run-format.md), even one left by a crash.
+
+    Every way a file can fail the schema (a missing group, a dataset of the wrong shape,
+    type or length) is one RunFileError naming the dataset.
+    """
+    path = Path(path)
+    with _open_for_reading(path) as f:
+        _check_schema(f, path)
+        counter = _read_table(f, "counter", path, required=("ticks",))
+        freq = f["counter"].attrs.get("frequency_hz", 0)
+        try:
+            freq = float(freq)
+        except (TypeError, ValueError):
+            freq = 0.0
+        if not freq > 0 or not np.isfinite(freq):
             raise RunFileError(f"{path}: /counter has no positive frequency_hz attribute")
-        ticks = np.asarray(c["ticks"][...], dtype=np.int64)
-        session = np.asarray(c["session"][...]) if "session" in c else None
-
-        def opt(group: str, name: str):
-            return np.asarray(f[group][name][...]) if group in f and name in f[group] else None
-
+        drive = _read_table(f, "drive", path)
         kt = None
         if "drive" in f:
             kt = f["drive"].attrs.get("torque_constant_nm_per_a")
             kt = float(kt) if kt is not None else None
+        segments = _read_table(f, "segments", path)
+        if segments is not None and len(segments):
+            for need in ("start_tick", "end_tick", "current_a"):
+                if need not in segments:
+                    raise RunFileError(f"{path}: no /segments/{need} dataset")
+            if "settle_tick" not in segments:  # files from before the settle column
+                segments.columns["settle_tick"] = segments["start_tick"].copy()
+        elif segments is not None:
+            segments = None
         events = []
-        if "events" in f and "kind" in f["events"]:
-            e = f["events"]
-            for t, h, k, d in zip(e["ticks"][...], e["host_time"][...], e["kind"].asstr()[...],
-                                  e["detail"].asstr()[...]):
-                events.append((int(t), float(h), str(k), str(d)))
-        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
-        return RunData(
-            path, freq, ticks, session,
-            opt("drive", "ticks"), opt("drive", "current_a"), opt("drive", "voltage_v"),
-            opt("drive", "session"), opt("drive", "tripped"), kt,
-            opt("segments", "start_tick"), opt("segments", "end_tick"),
-            opt("segments", "current_a"), opt("segments", "session"), attrs, events,
-        )
+        ev = _read_table(f, "events", path)
+        if ev is not None and "kind" in ev and "ticks" in ev:
+            host = ev.get("host_time", np.full(len(ev), np.nan))
+            detail = ev.get("detail", np.full(len(ev), "", dtype=object))
+            events = [(int(t), float(h), str(k), str(d))
+                      for t, h, k, d in zip(ev["ticks"], host, ev["kind"], detail)]
+        return RunData(path, freq, counter, drive, segments, kt, _text_attrs(f), events)
+
+
+def read_resume_attrs(path: Path) -> dict:
+    """The attributes a run needs to continue (plan, elapsed time, last host time) and the
+    next counter session; a RunFileError for a file that cannot be resumed."""
+    path = Path(path)
+    if not path.exists():
+        raise RunFileError(f"{path}: no such file to resume")
+    with _open_for_reading(path) as f:
+        attrs = _text_attrs(f)
+        sessions = np.asarray(f["counter"]["session"][...]) if "counter/session" in f else []
+        attrs["next_session"] = int(max(sessions, default=-1)) + 1
+    if attrs.get("schema") != SCHEMA or "plan" not in attrs:
+        raise RunFileError(f"{path}: not a run written by sphbench acquire; cannot resume")
+    if attrs.get("status") == "complete":
+        raise RunFileError(f"{path}: the run is complete; start a new one")
+    return attrs

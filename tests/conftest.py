@@ -2,8 +2,8 @@
 
 import pytest
 
-from sim.bench import BenchParams
-from sim.session import SimSession
+from sphbench.sim.twins.bench import BenchParams
+from sphbench.sim.twins.session import SimSession
 
 
 @pytest.fixture

@@ -11,9 +11,9 @@ import h5py
 import numpy as np
 import pytest
 
-from sim.bench import BenchParams, SimulatedBench
 from sphbench.acquire_cmd import AcquireOptions, run_acquire
 from sphbench.analyze import analyze_run
+from sphbench.sim.twins.bench import BenchParams, SimulatedBench
 
 CLI = [sys.executable, "-m", "sphbench.cli"]
 

@@ -6,8 +6,8 @@ import time
 import numpy as np
 import pytest
 
-from instruments.arduino_counter import ArduinoCounter
-from instruments.counter_protocol import (
+from sphbench.instruments.arduino_counter import ArduinoCounter
+from sphbench.instruments.counter_protocol import (
     Banner,
     Corrupt,
     Heartbeat,
@@ -18,9 +18,9 @@ from instruments.counter_protocol import (
     check_frame,
     crc16,
 )
-from instruments.errors import InstrumentTimeout, ProtocolError
-from sim.bench import BenchParams, SimClock, SimulatedBench
-from sim.counter_twin import CounterFaults, CounterTwin, frame
+from sphbench.instruments.errors import InstrumentTimeout, ProtocolError
+from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench
+from sphbench.sim.twins.counter import CounterFaults, CounterTwin, frame
 
 
 def collect(counter, seconds=None, passages=None):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from instruments.maxon_encoder import (
+from sphbench.instruments.maxon_encoder import (
     COUNTS_PER_TURN,
     QuadratureDecoder,
     Reference,
@@ -11,7 +11,7 @@ from instruments.maxon_encoder import (
     direction,
     speed_profile,
 )
-from sim.encoder_twin import encoder_signals
+from sphbench.sim.twins.encoder import encoder_signals
 
 
 def test_twin_signals_decode_to_the_crank_angle():

@@ -15,12 +15,13 @@ import h5py
 import numpy as np
 import pytest
 
-from sim.bench import BenchParams, ThermalParams
-from sim.faults import parse_fault_spec
-from sim.rtc import RtcParams
-from sim.session import SimSession
 from sphbench.acquire_cmd import AcquireOptions, run_acquire
 from sphbench.analyze import analyze_run, to_json
+from sphbench.sim.model.thermal import ThermalParams
+from sphbench.sim.twins.bench import BenchParams
+from sphbench.sim.twins.faults import parse_fault_spec
+from sphbench.sim.twins.rtc import RtcParams
+from sphbench.sim.twins.session import SimSession
 
 HOURS = 0.2  # 720 simulated seconds
 SEED = 11

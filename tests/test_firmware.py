@@ -9,11 +9,11 @@ import time
 import numpy as np
 import pytest
 
-from instruments.arduino_counter import ArduinoCounter
-from instruments.counter_protocol import Corrupt, Heartbeat, Missing, Passage, PositionSample
-from sim.bench import BenchParams, SimClock, SimulatedBench
-from sim.counter_twin import CounterTwin
-from sim.firmware_twin import CPU_HZ, FirmwareTwin, default_paths
+from sphbench.instruments.arduino_counter import ArduinoCounter
+from sphbench.instruments.counter_protocol import Corrupt, Heartbeat, Missing, Passage, PositionSample
+from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench
+from sphbench.sim.twins.counter import CounterTwin
+from sphbench.sim.twins.firmware import CPU_HZ, FirmwareTwin, default_paths
 
 pytestmark = pytest.mark.skipif(not all(p.exists() for p in default_paths()),
                                 reason="firmware or simavr harness not built")

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from sim.dynamics import MotorParams, Oscillator, OscillatorParams, State, circular_state
-from sim.free_orbit import FreeOrbit, FreeOrbitError
-from sim.laws import DesignLaw, LinearLaw, ScissorsLaw
-from sim.orbits import circular_period
+from sphbench.sim.model.dynamics import Oscillator, OscillatorParams, State, circular_state
+from sphbench.sim.model.free_orbit import FreeOrbit, FreeOrbitError
+from sphbench.sim.model.laws import DesignLaw, LinearLaw, ScissorsLaw
+from sphbench.sim.model.motor import MotorParams
+from sphbench.sim.model.orbits import circular_period
 
 INERTIA = 1.23e-3
 FREE = OscillatorParams(inertia=INERTIA, quality_factor=np.inf)

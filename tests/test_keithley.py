@@ -4,10 +4,10 @@ import socket
 
 import pytest
 
-from instruments.errors import InstrumentTimeout, InstrumentUnreachable, WrongInstrument
-from instruments.keithley2460 import Keithley2460, KeithleyError, SafeState
-from sim.bench import SimulatedBench
-from sim.keithley_twin import KeithleyFaults, KeithleyTwin
+from sphbench.instruments.errors import InstrumentTimeout, InstrumentUnreachable, WrongInstrument
+from sphbench.instruments.keithley2460 import Keithley2460, KeithleyError, SafeState
+from sphbench.sim.twins.bench import SimulatedBench
+from sphbench.sim.twins.keithley import KeithleyFaults, KeithleyTwin
 
 
 @pytest.fixture

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from sim.flexure import FlexureParams, equatorial_beam_energy, equatorial_beam_torque
-from sim.laws import DesignLaw, EquatorialSprings, LinearLaw, ScissorsLaw
-from sim.listing import (
+from sphbench.sim.model.flexure import FlexureParams, equatorial_beam_energy, equatorial_beam_torque
+from sphbench.sim.model.laws import DesignLaw, EquatorialSprings, LinearLaw, ScissorsLaw
+from sphbench.sim.model.listing import (
     angular_velocity,
     axis_n,
     kinetic_energy,
@@ -13,7 +13,7 @@ from sim.listing import (
     listing_rotation,
     rotation_axis_angle,
 )
-from sim.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
+from sphbench.sim.model.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
 
 RNG = np.random.default_rng(7)
 POSITIONS = [(RNG.uniform(0.01, 1.2), RNG.uniform(-np.pi, np.pi)) for _ in range(20)]

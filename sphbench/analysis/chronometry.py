@@ -13,8 +13,7 @@ import numpy as np
 
 from sphbench.analysis.indexing import Indexed
 from sphbench.errors import AnalysisError
-
-DAY = 86400.0
+from sphbench.sim.model.quantities import SECONDS_PER_DAY
 
 
 @dataclass
@@ -117,7 +116,7 @@ def rate_trend(pieces: list[PieceFit], period: float, sums: list[tuple]) -> tupl
     s2 = ssr / (n - m)
     a = beta[1] / scale**2
     a_se = np.sqrt(max(s2 * cov[1, 1], 0.0)) / scale**2
-    factor = 2.0 * DAY * DAY / period**2
+    factor = 2.0 * SECONDS_PER_DAY * SECONDS_PER_DAY / period**2
     return float(a * factor), float(a_se * factor)
 
 
@@ -139,7 +138,7 @@ def chronometry(ix: Indexed, frequency_hz: float) -> Chronometry:
     duration = float(sum(p.t[-1] - p.t[0] for p in pieces))
     if duration <= 0:
         raise AnalysisError("the run lasts no time; nothing to fit")
-    errors = [DAY / duration * r for r in residuals]
+    errors = [SECONDS_PER_DAY / duration * r for r in residuals]
     from sphbench.analysis._kernels import consecutive_periods
 
     per = [consecutive_periods(p.t, p.i) for p in pieces]

@@ -15,8 +15,8 @@ import numpy as np
 from sphbench.analysis.chronometry import fit_shared_period, piece_coordinates
 from sphbench.analysis.indexing import Indexed
 from sphbench.errors import AnalysisError
-
-DAY = 86400.0
+from sphbench.runfile import Table
+from sphbench.sim.model.quantities import daily_rate
 
 
 @dataclass
@@ -45,9 +45,19 @@ class Isochronism:
 
 
 def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: float,
-                 seg_start, seg_end, seg_current, seg_session, settle_ticks,
-                 drive_ticks, drive_current, drive_session, drive_tripped,
-                 torque_constant: float) -> list[SegmentResult]:
+                 segments: Table, drive: Table | None, torque_constant: float,
+                 settle_ticks: np.ndarray | None = None) -> list[SegmentResult]:
+    """T* of each segment of ``segments`` (the run file's table) from its settle tick to its
+    end, with the mean measured current of ``drive`` over the same span (A) and the torque
+    k_t I (N m). ``settle_ticks`` overrides the table's own column."""
+    seg_start, seg_end = segments["start_tick"], segments["end_tick"]
+    seg_current, seg_session = segments["current_a"], segments.get("session")
+    if settle_ticks is None:
+        settle_ticks = segments["settle_tick"]
+    drive_ticks = drive.get("ticks") if drive is not None else None
+    drive_current = drive.get("current_a") if drive is not None else None
+    drive_session = drive.get("session") if drive is not None else None
+    drive_tripped = drive.get("tripped") if drive is not None else None
     out = []
     pieces = piece_coordinates(ix, frequency_hz)
     for k in range(len(seg_start)):
@@ -101,7 +111,7 @@ def isochronism(results: list[SegmentResult]) -> Isochronism:
     for r in results:
         r.nominal = np.isclose(r.set_current_a, nominal_current)
         t0 = float(np.interp(pos[r.index], nom_pos, nom_t)) if nom_pos.size > 1 else nom_t[0]
-        r.rate_s_per_day = DAY * (r.period_s - t0) / r.period_s
+        r.rate_s_per_day = float(daily_rate(r.period_s, t0))
         r.energy_percent = 100.0 * (r.torque_nm - tau0) / r.torque_nm
     x = np.array([r.energy_percent for r in results])
     y = np.array([r.rate_s_per_day for r in results])

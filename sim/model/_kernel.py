@@ -14,13 +14,14 @@ import math
 import numpy as np
 from numba import njit
 
-from sim import _dop853
+from sphbench.sim.model import _dop853
+from sphbench.sim.model.laws import COMPILED_LINEAR, COMPILED_ODD_SERIES, COMPILED_SCISSORS
 
 TWO_PI = 2.0 * math.pi
 
-LAW_LINEAR = 0
-LAW_SCISSORS = 1
-LAW_ODD_SERIES = 2
+LAW_LINEAR = COMPILED_LINEAR
+LAW_SCISSORS = COMPILED_SCISSORS
+LAW_ODD_SERIES = COMPILED_ODD_SERIES
 
 # Dormand-Prince 5(4) tableau.
 C2, C3, C4, C5 = 1 / 5, 3 / 10, 4 / 5, 8 / 9

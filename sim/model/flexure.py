@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from sim.listing import I_AXIS, axis_n, listing_rotation, rotation
+from sphbench.sim.model.listing import I_AXIS, axis_n, listing_rotation, rotation
 
 J_AXIS = np.array([0.0, 1.0, 0.0])
 K_AXIS = np.array([0.0, 0.0, 1.0])

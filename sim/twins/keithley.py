@@ -13,8 +13,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from sim.bench import SimulatedBench
-from sim.scpi import ScpiError, ScpiParser
+from sphbench.sim.twins.bench import SimulatedBench
+from sphbench.sim.twins.scpi import ScpiError, ScpiParser
 
 MAX_CURRENT_A = 7.35  # 7 A range with its 5 % over-range
 CURRENT_RANGES = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 4.0, 5.0, 7.0)

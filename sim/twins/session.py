@@ -6,9 +6,9 @@ import shutil
 import tempfile
 from dataclasses import dataclass, field
 
-from sim.bench import BenchParams, SimClock, SimulatedBench
-from sim.counter_twin import CounterFaults, CounterTwin
-from sim.keithley_twin import KeithleyFaults, KeithleyTwin
+from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench
+from sphbench.sim.twins.counter import CounterFaults, CounterTwin
+from sphbench.sim.twins.keithley import KeithleyFaults, KeithleyTwin
 
 
 @dataclass
@@ -36,7 +36,7 @@ class SimSession:
         self._link_dir = tempfile.mkdtemp(prefix="sphbench-serial-")
         if firmware:
             # the compiled sketch in simavr instead of the Python twin (sim/firmware_twin.py)
-            from sim.firmware_twin import FirmwareTwin
+            from sphbench.sim.twins.firmware import FirmwareTwin
 
             self.counter = FirmwareTwin(self.bench, self.clock, link_dir=self._link_dir)
         else:

@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim import _kernel
-from sim.laws import DesignLaw, EquatorialSprings, LinearLaw, ScissorsLaw
+from sphbench.sim.model import _kernel
+from sphbench.sim.model.laws import RestoringLaw
+from sphbench.sim.model.motor import MotorParams
 
 TWO_PI = 2.0 * np.pi
 METHODS = {"dopri": _kernel.METHOD_DOPRI, "dop853": _kernel.METHOD_DOP853, "gbs": _kernel.METHOD_GBS}
@@ -27,29 +28,6 @@ def method_code(name: str) -> int:
     if name not in METHODS:
         raise ValueError(f"method {name!r}: use one of {', '.join(METHODS)}")
     return METHODS[name]
-
-
-@dataclass(frozen=True)
-class MotorParams:
-    """DC motor and crank on the phi axis (defaults: bench-facts estimates, 1.5 V winding).
-
-    Attributes:
-        torque_constant: k_t (N m/A); also the back-EMF constant (V s/rad).
-        resistance: terminal resistance (ohm).
-        inductance: winding inductance (H).
-        coulomb_friction: dry friction torque of motor and gearless crank (N m).
-        viscous_friction: viscous friction coefficient (N m s/rad).
-        crank_inertia: rotor plus crank inertia J_m seen on phi (kg m^2).
-        friction_smoothing: speed below which Coulomb friction is smoothed (rad/s).
-    """
-
-    torque_constant: float = 1.07e-3
-    resistance: float = 1.2
-    inductance: float = 14e-6
-    coulomb_friction: float = 2.0e-5
-    viscous_friction: float = 0.0
-    crank_inertia: float = 1.0e-7
-    friction_smoothing: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -85,16 +63,10 @@ class Passages:
     index: np.ndarray
 
 
-def _law_code(law) -> tuple[int, np.ndarray]:
-    if isinstance(law, LinearLaw):
-        return _kernel.LAW_LINEAR, np.array([law.kappa])
-    if isinstance(law, ScissorsLaw):
-        return _kernel.LAW_SCISSORS, np.array([law.kappa])
-    if isinstance(law, EquatorialSprings):
-        return _kernel.LAW_SCISSORS, np.array([law.k * law.n * law.radius**2])
-    if isinstance(law, DesignLaw):
-        return _kernel.LAW_ODD_SERIES, law.odd_series()
-    raise TypeError(f"no compiled form for law {law!r}")
+def _law_code(law: RestoringLaw) -> tuple[int, np.ndarray]:
+    """The compiled kernel's (law kind, coefficients) for ``law``."""
+    kind, coef = law.compiled_form()
+    return kind, np.asarray(coef, dtype=np.float64)
 
 
 @dataclass
@@ -110,7 +82,7 @@ class Oscillator:
     or a callable i(t) sampled every ``drive_sample`` seconds (piecewise constant).
     """
 
-    law: object
+    law: RestoringLaw
     body: OscillatorParams = field(default_factory=OscillatorParams)
     motor: MotorParams = field(default_factory=MotorParams)
     rtol: float = 1e-12
@@ -230,7 +202,7 @@ class Oscillator:
 def circular_state(law, inertia: float, theta: float, eccentricity: float = 0.0) -> State:
     """Initial state on the circular orbit at ``theta`` (rad), with phi_dot scaled by
     (1 - eccentricity) to start an eccentric (non-circular) orbit."""
-    from sim.orbits import circular_phi_dot
+    from sphbench.sim.model.orbits import circular_phi_dot
 
     return State(theta, 0.0, 0.0, circular_phi_dot(law, inertia, theta) * (1.0 - eccentricity))
 
@@ -243,7 +215,7 @@ def steady_theta(law, body: OscillatorParams, motor: MotorParams, current: float
     """
     from scipy.optimize import brentq
 
-    from sim.orbits import circular_phi_dot
+    from sphbench.sim.model.orbits import circular_phi_dot
 
     omega0 = np.sqrt(law.small_angle_stiffness / body.inertia)
     c = body.inertia * omega0 / body.quality_factor
@@ -260,3 +232,23 @@ def steady_theta(law, body: OscillatorParams, motor: MotorParams, current: float
     if balance(hi) > 0:
         raise ValueError(f"{current} A drives the orbit beyond {np.degrees(hi):.0f} degrees")
     return float(brentq(balance, lo, hi, xtol=1e-15))
+
+
+def steady_period(law: RestoringLaw, body: OscillatorParams, motor: MotorParams, current: float,
+                  theta_guess: float | None = None, settle_s: float = 120.0,
+                  measure_s: float = 180.0) -> float:
+    """Period (s) of the orbit that the drive ``current`` (A) maintains: started on the
+    circular orbit at the steady tilt (or ``theta_guess``, rad, where no steady orbit
+    exists), run ``settle_s`` then fitted over ``measure_s`` seconds of passages."""
+    from sphbench.sim.model.orbits import circular_phi_dot
+
+    osc = Oscillator(law, body, motor, rtol=1e-11, atol=1e-14)
+    try:
+        th = steady_theta(law, body, motor, current)
+    except ValueError:
+        th = theta_guess if theta_guess is not None else float(np.radians(3.0))
+    osc.set_state(State(th, 0.0, 0.0, circular_phi_dot(law, body.inertia, th)))
+    osc.run(settle_s, drive=current)
+    p = osc.run(settle_s + measure_s, drive=current).times
+    i = np.arange(p.size)
+    return float(np.polyfit(i, p, 1)[0])

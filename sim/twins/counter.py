@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.bench import COUNTS_PER_TURN, SimClock, SimulatedBench
+from sphbench.sim.twins.bench import COUNTS_PER_TURN, SimClock, SimulatedBench
 
 PROTOCOL_VERSION = 1
 FIRMWARE_VERSION = "1.0.0"

@@ -15,35 +15,14 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
-from sim.dynamics import MotorParams, Oscillator, OscillatorParams, State, method_code, steady_theta
-from sim.flexure import FlexureParams
-from sim.laws import LAWS, law_by_name
-from sim.orbits import circular_phi_dot
-from sim.rtc import Rtc, RtcParams
-
-COUNTS_PER_TURN = 4096  # ENX10 EASY 1024IMP: 1024 lines, four edges each
-
-
-@dataclass(frozen=True)
-class ThermalParams:
-    """The lab's temperature and what it does to the springs (estimates).
-
-    Attributes:
-        amplitude_k: amplitude of the daily temperature swing (K).
-        period_s: period of the swing (s).
-        phase_rad: phase of the swing at t = 0 (rad).
-        coefficient_per_k: relative change of Young's modulus per kelvin (1/K); about
-            -2.5e-4 for spring steel, so a warmer lab means a softer spring, a longer period.
-    """
-
-    amplitude_k: float = 0.2
-    period_s: float = 86400.0
-    phase_rad: float = 0.0
-    coefficient_per_k: float = -2.5e-4
-
-    def stiffness_scale(self, t: float) -> float:
-        dt = self.amplitude_k * np.sin(2 * np.pi * t / self.period_s + self.phase_rad)
-        return 1.0 + self.coefficient_per_k * dt
+from sphbench.sim.model.dynamics import Oscillator, OscillatorParams, State, method_code, steady_theta
+from sphbench.sim.model.flexure import FlexureParams
+from sphbench.sim.model.laws import LAWS, law_by_name
+from sphbench.sim.model.motor import MotorParams, limited_current, terminal_voltage
+from sphbench.sim.model.orbits import circular_phi_dot
+from sphbench.sim.model.quantities import COUNTS_PER_TURN
+from sphbench.sim.model.thermal import ThermalParams
+from sphbench.sim.twins.rtc import Rtc, RtcParams
 
 
 @dataclass(frozen=True)
@@ -63,7 +42,7 @@ class BenchParams:
         disc_eccentricity: encoder disc eccentricity as an angle error amplitude (rad).
         chunk: simulated seconds computed per step of the bench (s).
         rtol: integrator relative tolerance.
-        method: integrator (see sim.dynamics.Oscillator): "dopri" is the cheapest for the
+        method: integrator (see sphbench.sim.model.dynamics.Oscillator): "dopri" is the cheapest for the
             bench, whose 8 grid crossings a turn match its 8 stable steps a turn.
         noise_v: Keithley voltage reading noise, standard deviation (V).
         boot_delay: Uno reset-to-banner delay, in wall seconds (s).
@@ -194,25 +173,18 @@ class SimulatedBench:
             self._update_current()
 
     def _update_current(self) -> None:
-        m = self.params.motor
-        w = self.oscillator.state.phi_dot
-        want = self.setpoint if self.output_on else 0.0
-        emf = m.torque_constant * w
-        need = m.resistance * want + emf
-        if self.output_on and abs(need) > self.vlim:
-            limit = np.sign(want) * max((self.vlim - np.sign(want) * emf) / m.resistance, 0.0)
-            self.actual_current, self.tripped = float(limit), True
-        else:
-            self.actual_current, self.tripped = float(want), False
+        self.actual_current, self.tripped = limited_current(
+            self.params.motor, self.setpoint, self.vlim, self.output_on,
+            self.oscillator.state.phi_dot)
 
     def terminal_voltage(self) -> float:
-        """Voltage across the motor now (V): R i + k_e omega + noise."""
+        """Voltage across the motor now (V): R i + k_e omega + reading noise."""
         with self.lock:
-            m = self.params.motor
+            noise = float(self.params.noise_v * self._rng.standard_normal())
             if not self.output_on:  # output relay open: the instrument sees no motor
-                return float(self.params.noise_v * self._rng.standard_normal())
-            v = m.resistance * self.actual_current + m.torque_constant * self.oscillator.state.phi_dot
-            return float(v + self.params.noise_v * self._rng.standard_normal())
+                return noise
+            return terminal_voltage(self.params.motor, self.actual_current,
+                                    self.oscillator.state.phi_dot) + noise
 
     def block_until(self, t: float) -> None:
         """Block the crank (a jammed pin) until simulated time t (s)."""

@@ -9,12 +9,50 @@ laws is ``-dV n`` and for the flexure design carries the small off-axis parts.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.polynomial import chebyshev
 
-from sim.flexure import FlexureParams, design_torque_vector
-from sim.listing import axis_n, listing_rotation
+from sphbench.sim.model.flexure import FlexureParams, design_torque_vector
+from sphbench.sim.model.listing import axis_n, listing_rotation
+
+# How the compiled integrator (sim.model._kernel) evaluates dV: kind codes of compiled_form()
+COMPILED_LINEAR = 0  # dV = c[0] theta
+COMPILED_SCISSORS = 1  # dV = c[0] / 2 sin(theta)
+COMPILED_ODD_SERIES = 2  # dV = theta sum_k c[k] theta^(2k)
+
+
+@runtime_checkable
+class RestoringLaw(Protocol):
+    """What the model needs of a restoring law. Angles in rad, torques in N m, energies in J.
+
+    A law is central when its potential depends on the tilt theta alone; ``torque_vector``
+    gives the full torque, off-axis parts included, for laws (the flexure design) that are
+    central only to first order.
+    """
+
+    def dV(self, theta: np.ndarray) -> np.ndarray:
+        """dV/dtheta (N m): the generalized restoring torque on theta is -dV."""
+        ...
+
+    def potential(self, theta: np.ndarray) -> np.ndarray:
+        """V(theta) (J), zero at theta = 0."""
+        ...
+
+    def torque_vector(self, theta: float, phi: float) -> np.ndarray:
+        """The torque on the sphere at position (theta, phi), in fixed axes (N m)."""
+        ...
+
+    @property
+    def small_angle_stiffness(self) -> float:
+        """d2V/dtheta2 at theta = 0 (N m/rad)."""
+        ...
+
+    def compiled_form(self) -> tuple[int, np.ndarray]:
+        """(kind, coefficients) of dV for the compiled integrator: one of the COMPILED_*
+        codes of this module and its coefficient array."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -37,6 +75,9 @@ class LinearLaw:
         """d2V/dtheta2 at 0 (N m/rad)."""
         return self.kappa
 
+    def compiled_form(self) -> tuple[int, np.ndarray]:
+        return COMPILED_LINEAR, np.array([self.kappa])
+
 
 @dataclass(frozen=True)
 class ScissorsLaw:
@@ -56,6 +97,9 @@ class ScissorsLaw:
     @property
     def small_angle_stiffness(self) -> float:
         return 0.5 * self.kappa
+
+    def compiled_form(self) -> tuple[int, np.ndarray]:
+        return COMPILED_SCISSORS, np.array([self.kappa])
 
 
 @dataclass(frozen=True)
@@ -102,6 +146,10 @@ class EquatorialSprings:
     def small_angle_stiffness(self) -> float:
         return 0.5 * self.k * self.n * self.radius**2
 
+    def compiled_form(self) -> tuple[int, np.ndarray]:
+        # exactly a scissors law: V = (k N R^2 / 2) (1 - cos theta) (tested)
+        return COMPILED_SCISSORS, np.array([self.k * self.n * self.radius**2])
+
 
 @dataclass(frozen=True)
 class DesignLaw:
@@ -136,6 +184,9 @@ class DesignLaw:
         h = 1e-4
         return float(self.dV(h) / h)
 
+    def compiled_form(self) -> tuple[int, np.ndarray]:
+        return COMPILED_ODD_SERIES, self.odd_series()
+
     def odd_series(self, max_theta: float = 0.6, degree: int = 10) -> np.ndarray:
         """Coefficients a_k with dV(theta) = theta * sum_k a_k theta^(2k) on |theta| <= max_theta.
 
@@ -151,7 +202,7 @@ class DesignLaw:
 LAWS = ("design", "linear", "scissors", "springs")
 
 
-def law_by_name(name: str, params: FlexureParams | None = None):
+def law_by_name(name: str, params: FlexureParams | None = None) -> RestoringLaw:
     """The law called ``name`` (linear, scissors, springs, design) with the same small-angle
     stiffness as the flexure design built from ``params``."""
     params = params or FlexureParams()

@@ -16,15 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.bench import COUNTS_PER_TURN, SimClock, SimulatedBench
-from sim.rtc import COMPENSATION_INTERVAL_S
+from sphbench.sim.twins.bench import COUNTS_PER_TURN, SimClock, SimulatedBench
+from sphbench.sim.twins.rtc import COMPENSATION_INTERVAL_S
 
 CPU_HZ = 16_000_000.0
 PULSE_S = 20e-6  # width of the reference pulse
 RECORD = np.dtype([("t", "<f8"), ("x", "<f8"), ("y", "<f8"), ("kind", "u1"), ("value", "u1"),
                    ("pad", "V6")])
 K_RATE, K_REF, K_ENC, K_HORIZON = 1, 2, 3, 4
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]  # the repository (sim/twins/firmware.py)
 
 
 class FirmwareMissing(RuntimeError):

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from sim import _kernel
-from sim.dynamics import Passages, State, _law_code
+from sphbench.sim.model import _kernel
+from sphbench.sim.model.dynamics import Passages, State, _law_code
 
 TWO_PI = 2.0 * math.pi
 

@@ -9,9 +9,9 @@ Example: ``drop=1e-3,garble=1e-3,reset@2h,unplug@30m;5h``.
 
 from __future__ import annotations
 
-from sim.counter_twin import CounterFaults
-from sim.keithley_twin import KeithleyFaults
-from sim.session import SimFaults
+from sphbench.sim.twins.counter import CounterFaults
+from sphbench.sim.twins.keithley import KeithleyFaults
+from sphbench.sim.twins.session import SimFaults
 
 RATES = {"garble": "garble_rate", "truncate": "truncate_rate", "badcrc": "bad_crc_rate",
          "drop": "drop_rate", "miss": "miss_rate", "double": "double_rate"}

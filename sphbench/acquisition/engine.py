@@ -1,0 +1,207 @@
+"""The run engine: follows the drive plan, reads the counter, polls the source, and hands
+every row and record to its subscribers.
+
+Timing comes from counter ticks: elapsed time, segment changes and drive polls are all
+counted in counter seconds. Host time (the injected clock) is metadata, and measures only
+how long the counter has been silent. Signals belong to the command layer, which calls
+:meth:`RunEngine.stop`.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+from sphbench.acquisition.protocols import Clock, CurrentSource, PassageCounter, SystemClock, bring_up
+from sphbench.acquisition.reducer import Output, Record, RunReducer
+from sphbench.instruments.errors import InstrumentError, InstrumentUnreachable
+from sphbench.plan import Step, plan_duration, step_at, step_start
+
+log = logging.getLogger(__name__)
+
+SILENT_AFTER_S = 3.0  # host seconds without any line before the link is called silent
+LINK_GIVE_UP_S = 600.0  # host seconds without the counter before the run is given up
+
+
+class CounterLost(InstrumentError):
+    """The counter stayed silent past the give-up time: the run cannot go on."""
+
+
+class Subscriber(Protocol):
+    """Receives every output of the engine, and a call between reads (``idle``)."""
+
+    def emit(self, out: Output) -> None:
+        ...
+
+    def idle(self, engine: RunEngine) -> None:
+        ...
+
+
+@dataclass(frozen=True)
+class RunEnd:
+    """How the run ended: ``status`` complete, interrupted or failed, and why."""
+
+    status: str
+    reason: str
+
+
+class RunEngine:
+    """One run of ``plan`` (drive steps), timed by ``counter``, driven through ``source``
+    (None: no drive control). ``vlim_v`` is the source's voltage limit (V), ``drive_poll_s``
+    the counter seconds between source readings, ``give_up_s`` the host seconds of silence
+    after which the run stops. ``session0`` and ``elapsed0`` (s) continue a resumed run."""
+
+    def __init__(self, plan: Sequence[Step], counter: PassageCounter,
+                 source: CurrentSource | None, subscribers: Sequence[Subscriber] = (), *,
+                 counter_hz: float = 32768.0, vlim_v: float = 2.0, drive_poll_s: float = 10.0,
+                 give_up_s: float = LINK_GIVE_UP_S, session0: int = 0, elapsed0: float = 0.0,
+                 clock: Clock | None = None,
+                 bring_up_source: Callable[[CurrentSource, float, float], None] = bring_up) -> None:
+        self.plan = list(plan)
+        self.duration = plan_duration(self.plan)
+        self.counter = counter
+        self.source = source
+        self.subscribers = list(subscribers)
+        self.clock = clock or SystemClock()
+        self.vlim_v = vlim_v
+        self.drive_poll_s = drive_poll_s
+        self.give_up_s = give_up_s
+        self.bring_up_source = bring_up_source
+        self.reducer = RunReducer(counter_hz, session0=session0, elapsed0=elapsed0,
+                                  now0=self.clock.wall())
+        self._stop_reason: str | None = None
+        self._next_poll = 0.0
+        self._last_line = self.clock.monotonic()
+        self._silent = False
+        self._source_lost = False
+
+    # what the display and the summary read ---------------------------------------
+    @property
+    def stats(self):
+        return self.reducer.stats
+
+    @property
+    def fit(self):
+        return self.reducer.fit
+
+    @property
+    def elapsed(self) -> float:
+        """Counter seconds since the run began (s)."""
+        return self.reducer.elapsed
+
+    def remaining(self) -> float:
+        return max(self.duration - self.elapsed, 0.0)
+
+    def step_info(self) -> tuple[int, Step, float]:
+        """(segment index, its step, counter seconds into it)."""
+        j = max(self.reducer.segment, 0)
+        return j, self.plan[j], self.elapsed - step_start(self.plan, j)
+
+    # control -----------------------------------------------------------------------
+    def stop(self, reason: str) -> None:
+        """Ask the run to end after the current read (safe from a signal handler)."""
+        self._stop_reason = reason
+
+    def note(self, kind: str, detail: str = "", level: int = logging.INFO,
+             message: str | None = None) -> None:
+        """Put an entry in the run's event log (the command layer's resume, warnings)."""
+        self._emit([self.reducer.record(kind, detail, self.clock.wall(), level, message)])
+
+    def _emit(self, outputs: list[Output]) -> None:
+        for out in outputs:
+            if isinstance(out, Record):
+                log.log(out.level, "%s", out.message or f"{out.kind} {out.detail}".strip())
+            for s in self.subscribers:
+                s.emit(out)
+
+    # drive -------------------------------------------------------------------------
+    def _enter_step(self, j: int) -> None:
+        step = self.plan[j]
+        if self.source is not None:
+            try:
+                self.source.set_current(step.current_a)
+            except InstrumentError as exc:
+                self._source_problem(exc)
+        self._emit(self.reducer.enter_segment(j, step, self.clock.wall()))
+
+    def _source_problem(self, exc: Exception) -> None:
+        self._emit(self.reducer.on_source_error(str(exc), self.clock.wall()))
+        if isinstance(exc, InstrumentUnreachable):
+            self._source_lost = True
+
+    def _poll_source(self) -> None:
+        src = self.source
+        if src is None:
+            return
+        now = self.clock.wall
+        try:
+            if self._source_lost:
+                src.close()
+                src.open()
+                self.bring_up_source(src, self.vlim_v, self.plan[max(self.reducer.segment, 0)].current_a)
+                self._source_lost = False
+                self.note("source-reconnect", src.resource, logging.WARNING, "source reconnected")
+            v, i, tripped, pending = src.poll()
+            for code, message in src.errors() if pending else ():
+                self._emit(self.reducer.on_source_error(f"{code} {message}", now(), reported=True))
+        except InstrumentError as exc:
+            self._source_problem(exc)
+            return
+        self._emit(self.reducer.on_drive(v, i, tripped, self.vlim_v, now()))
+
+    # main loop ---------------------------------------------------------------------
+    def run(self) -> RunEnd:
+        """Run to the plan's end, a stop() or a lost counter (raised as CounterLost after the
+        end is recorded). Instrument errors propagate after the end is recorded."""
+        end = RunEnd("complete", "")
+        self._enter_step(step_at(self.plan, self.elapsed))
+        self._poll_source()
+        try:
+            end = self._loop()
+        except InstrumentError as exc:
+            end = RunEnd("failed", str(exc))
+            raise
+        finally:
+            self._emit(self.reducer.end(end.reason or end.status, self.clock.wall()))
+            self.end = end
+        return end
+
+    def _loop(self) -> RunEnd:
+        red = self.reducer
+        clock = self.clock
+        while self._stop_reason is None:
+            events = self.counter.read_events()
+            if events:
+                self._last_line = clock.monotonic()
+                now = clock.wall()
+                if self._silent:
+                    self._silent = False
+                    self.note("link-alive")
+                out: list[Output] = []
+                for ev in events:
+                    out.extend(red.on_counter(ev, now))
+                self._emit(out)
+            else:
+                quiet = clock.monotonic() - self._last_line
+                if not self._silent and quiet > SILENT_AFTER_S:
+                    self._silent = True
+                    self.note("link-silent", f"no line for {SILENT_AFTER_S:g} s", logging.WARNING,
+                              "no line from the counter: check cable and power")
+                elif quiet > self.give_up_s:
+                    raise CounterLost(
+                        f"counter {self.counter.port}: nothing received for "
+                        f"{self.give_up_s:g} s; run stopped, file closed")
+            el = red.elapsed
+            if el >= self.duration:
+                return RunEnd("complete", "duration reached")
+            j = step_at(self.plan, el)
+            if j != red.segment:
+                self._enter_step(j)
+            if el >= self._next_poll:
+                self._next_poll = el + self.drive_poll_s
+                self._poll_source()
+            for s in self.subscribers:
+                s.idle(self)
+        return RunEnd("interrupted", f"stopped by {self._stop_reason}")

@@ -1,0 +1,236 @@
+"""The pure part of a run: events in; rows, log records and statistics out.
+
+Nothing here reads a clock, a port or a file. The engine passes host time in (``now``, s
+since the epoch, metadata only); elapsed time is counted in counter ticks, and a counter
+reset is bridged with the host time between the last tick before it and the banner.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import dataclass, field
+
+from sphbench.acquisition.fit import RunningFit
+from sphbench.instruments.counter_protocol import (
+    Banner,
+    Corrupt,
+    Heartbeat,
+    LinkEvent,
+    Missing,
+    Passage,
+    PositionSample,
+)
+from sphbench.plan import Step
+
+STALL_AFTER_S = 3.0  # counter seconds of heartbeats without a passage
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    """One row for a table of the run file (docs/run-format.md): ``table`` and its columns."""
+
+    table: str
+    values: dict
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentEnd:
+    """The latest segment ended at counter value ``end_tick``."""
+
+    end_tick: int
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    """An entry of the run's event log: what happened, when (counter tick, host time s),
+    in which counter session; ``level`` is a logging level and ``message`` the plain text
+    for a person (None for routine entries)."""
+
+    kind: str
+    detail: str
+    ticks: int
+    host_time: float
+    session: int
+    level: int = logging.INFO
+    message: str | None = None
+
+
+Output = Row | SegmentEnd | Record
+
+
+@dataclass
+class Stats:
+    """What happened so far, for the display and the summary (currents A, voltages V)."""
+
+    passages: int = 0
+    heartbeats: int = 0
+    positions: int = 0
+    corrupt: int = 0
+    missing_lines: int = 0
+    resets: int = 0
+    link_losses: int = 0
+    reconnects: int = 0
+    compliance: int = 0
+    source_errors: int = 0
+    current_a: float = math.nan
+    voltage_v: float = math.nan
+    tripped: bool = False
+    warnings: list[str] = field(default_factory=list)
+    warning_count: int = 0
+
+    def warn(self, text: str) -> None:
+        self.warning_count += 1
+        self.warnings.append(text)
+        del self.warnings[:-5]
+
+
+class RunReducer:
+    """Turns the run's inputs into outputs; keeps the counts and the running fit.
+
+    ``session0`` and ``elapsed0`` (counter seconds) continue a resumed run.
+    """
+
+    def __init__(self, counter_hz: float, session0: int = 0, elapsed0: float = 0.0,
+                 stall_after_s: float = STALL_AFTER_S, now0: float = math.nan) -> None:
+        self.f = counter_hz
+        self.session = session0
+        self.stats = Stats()
+        self.fit = RunningFit(counter_hz)
+        self.stall_after_s = stall_after_s
+        self.last_tick = 0
+        self.last_host = now0  # host time of the latest tick (s since the epoch)
+        self._session_first: int | None = None
+        self._session_base = elapsed0
+        self._last_passage_elapsed = elapsed0
+        self._stalled = False
+        self.segment = -1
+
+    @property
+    def elapsed(self) -> float:
+        """Counter seconds since the run began, resets bridged with host time."""
+        if self._session_first is None:
+            return self._session_base
+        return self._session_base + (self.last_tick - self._session_first) / self.f
+
+    def record(self, kind: str, detail: str, now: float, level: int = logging.INFO,
+               message: str | None = None) -> Record:
+        """An event-log entry at the latest tick; a message at WARNING counts as a warning."""
+        if message is not None and level >= logging.WARNING:
+            self.stats.warn(message)
+        return Record(kind, detail, self.last_tick, now, self.session, level, message)
+
+    # counter ---------------------------------------------------------------------
+    def _tick(self, tick: int, now: float) -> None:
+        if self._session_first is None:
+            self._session_first = tick
+        self.last_tick = tick
+        self.last_host = now
+
+    def on_counter(self, ev: object, now: float) -> list[Output]:
+        """One event from the counter driver."""
+        s = self.stats
+        W = logging.WARNING
+        if isinstance(ev, Passage):
+            self._tick(ev.tick, now)
+            s.passages += 1
+            self.fit.add(ev.tick)
+            self._last_passage_elapsed = self.elapsed
+            out: list[Output] = [Row("counter", {"ticks": ev.tick, "seq": ev.seq,
+                                                 "host_time": ev.host_time,
+                                                 "session": self.session})]
+            if self._stalled:
+                self._stalled = False
+                out.append(self.record("restart", "passages again", now, W,
+                                       "oscillator running again"))
+            return out
+        if isinstance(ev, Heartbeat):
+            self._tick(ev.tick, now)
+            s.heartbeats += 1
+            out = [Row("counter/heartbeat", {"ticks": ev.tick, "position": ev.position,
+                                             "host_time": ev.host_time, "session": self.session})]
+            if not self._stalled and self.elapsed - self._last_passage_elapsed > self.stall_after_s:
+                self._stalled = True
+                out.append(self.record("stall", "heartbeats but no passage", now, W,
+                                       "oscillator stalled: heartbeats arrive, passages do not"))
+            return out
+        if isinstance(ev, PositionSample):
+            self._tick(ev.tick, now)
+            s.positions += 1
+            return [Row("counter/position", {"ticks": ev.tick, "position": ev.position,
+                                             "host_time": ev.host_time, "session": self.session})]
+        if isinstance(ev, Banner):
+            if self._session_first is None:
+                return []  # the banner of the session we are in
+            s.resets += 1
+            gap = now - self.last_host if math.isfinite(self.last_host) else 0.0
+            self._session_base = self.elapsed + max(gap, 0.0)
+            self.session += 1
+            self._session_first = None
+            self.fit.restart()
+            self.last_tick = 0
+            return [self.record("reset", f"counter restarted from zero, firmware {ev.firmware}",
+                                now, W, "counter reset (banner); new piece")]
+        if isinstance(ev, Corrupt):
+            s.corrupt += 1
+            return [self.record("corrupt", f"{ev.reason}: {ev.line[:80]!r}", now, W,
+                                f"corrupt line ({ev.reason})")]
+        if isinstance(ev, Missing):
+            s.missing_lines += ev.count
+            return [self.record("missing", f"{ev.count} line(s) before seq {ev.seq}", now, W,
+                                f"{ev.count} line(s) missing")]
+        if isinstance(ev, LinkEvent):
+            if ev.what == "lost":
+                s.link_losses += 1
+                text = "counter link lost; reconnecting"
+            else:
+                s.reconnects += 1
+                text = f"counter reconnected on {ev.detail}"
+            return [self.record(f"link-{ev.what}", ev.detail, now, W, text)]
+        return []  # replies to commands belong to whoever sent them
+
+    # drive ------------------------------------------------------------------------
+    def enter_segment(self, index: int, step: Step, now: float) -> list[Output]:
+        """Segment ``index`` of the plan starts at the latest tick."""
+        out: list[Output] = []
+        if self.segment >= 0:
+            out.append(SegmentEnd(self.last_tick))
+        self.segment = index
+        settle = self.last_tick + int(round(step.settle_s * self.f))
+        out.append(Row("segments", {"start_tick": self.last_tick, "end_tick": -1,
+                                    "current_a": step.current_a, "settle_tick": settle,
+                                    "session": self.session}))
+        out.append(self.record("segment", json.dumps({"index": index,
+                                                      "current_a": step.current_a,
+                                                      "settle_s": step.settle_s}), now))
+        return out
+
+    def on_drive(self, voltage_v: float, current_a: float, tripped: bool, vlim_v: float,
+                 now: float) -> list[Output]:
+        """One reading of the source."""
+        s = self.stats
+        out: list[Output] = []
+        s.voltage_v, s.current_a = voltage_v, current_a
+        if tripped and not s.tripped:
+            s.compliance += 1
+            out.append(self.record("compliance", f"limit {vlim_v:g} V, measured {voltage_v:.4g} V "
+                                   f"{current_a:.4g} A", now, logging.WARNING,
+                                   f"compliance: voltage limit {vlim_v:g} V reached"))
+        elif s.tripped and not tripped:
+            out.append(self.record("compliance-end", "", now))
+        s.tripped = tripped
+        out.append(Row("drive", {"ticks": self.last_tick, "current_a": current_a,
+                                 "voltage_v": voltage_v, "tripped": int(tripped),
+                                 "host_time": now, "session": self.session}))
+        return out
+
+    def on_source_error(self, text: str, now: float, reported: bool = False) -> list[Output]:
+        """A driver error (``reported`` False) or an entry of the instrument's error queue."""
+        self.stats.source_errors += 1
+        message = f"source reported {text}" if reported else f"source: {text}"
+        return [self.record("source-error", text, now, logging.WARNING, message)]
+
+    def end(self, reason: str, now: float) -> list[Output]:
+        """The run ends: close the last segment, log why."""
+        return [SegmentEnd(self.last_tick), self.record("end", reason, now)]

@@ -1,0 +1,35 @@
+"""Subscribers of the run engine that keep what it produces: the run file."""
+
+from __future__ import annotations
+
+from sphbench.acquisition.reducer import Output, Record, Row, SegmentEnd
+from sphbench.runfile import RunWriter
+
+
+class RunFileSink:
+    """Writes every row and record into a :class:`~sphbench.runfile.RunWriter` and flushes it
+    at the writer's interval, with the run's elapsed counter time and last host time."""
+
+    def __init__(self, writer: RunWriter) -> None:
+        self.writer = writer
+
+    def emit(self, out: Output) -> None:
+        w = self.writer
+        if w.broken:
+            return  # after a failed write nothing more goes in; the engine is told by flush
+        if isinstance(out, Row):
+            w.append(out.table, **out.values)
+        elif isinstance(out, Record):
+            w.append("events", ticks=out.ticks, host_time=out.host_time, session=out.session,
+                     kind=out.kind, detail=out.detail)
+        elif isinstance(out, SegmentEnd):
+            w.update_last_segment_end(out.end_tick)
+
+    def idle(self, engine) -> None:
+        if self.writer.maybe_flush():
+            self.mark(engine)
+
+    def mark(self, engine) -> None:
+        """Store how far the run has come (for --resume)."""
+        if not self.writer.broken:
+            self.writer.set_attrs(elapsed_s=engine.elapsed, last_host_time=engine.reducer.last_host)
