@@ -20,6 +20,7 @@ from sphbench.instruments.errors import (
     InstrumentUnreachable,
     WrongInstrument,
 )
+from sphbench.instruments.settings import Setting, boolean, in_range, one_of, parse_bool, parse_quoted
 
 SUPPORTED = "2460"
 ACCEPTED_WITH_WARNING = ("2450", "2461")
@@ -186,29 +187,61 @@ class Keithley2460:
         if errs:
             raise KeithleyError(self.resource, errs[0][0], errs[0][1], command)
 
+    # settings: one row each (instruments/settings.py) ----------------------------------
+    source_function = Setting(":SOUR:FUNC?", ":SOUR:FUNC {}", one_of("CURR", "VOLT"), "",
+                              "what the output sources", parse=str.strip)
+    source_current = Setting(":SOUR:CURR?", ":SOUR:CURR {:.9g}",
+                             in_range(-MAX_CURRENT_A, MAX_CURRENT_A), "A", "source level")
+    source_current_range_auto = Setting(":SOUR:CURR:RANG:AUTO?", ":SOUR:CURR:RANG:AUTO {:d}",
+                                        boolean, "", "source range chosen by the instrument",
+                                        parse=parse_bool)
+    voltage_limit = Setting(":SOUR:CURR:VLIM?", ":SOUR:CURR:VLIM {:.9g}",
+                            in_range(0.02, MAX_VOLTAGE_V), "V",
+                            "the highest voltage the current source may apply")
+    voltage_limit_tripped = Setting(":SOUR:CURR:VLIM:TRIP?", "", unit="",
+                            doc="the voltage limit holds the current below its level",
+                            parse=parse_bool)
+    sense_function = Setting(":SENS:FUNC?", ':SENS:FUNC "{}"', one_of("VOLT", "CURR"), "",
+                             "what the meter measures", parse=parse_quoted)
+    voltage_range_auto = Setting(":SENS:VOLT:RANG:AUTO?", ":SENS:VOLT:RANG:AUTO {:d}", boolean,
+                                 "", "measurement range chosen by the instrument",
+                                 parse=parse_bool)
+    voltage_nplc = Setting(":SENS:VOLT:NPLC?", ":SENS:VOLT:NPLC {:.9g}", in_range(0.01, 10.0),
+                           "PLC", "integration time of a voltage reading, in power-line cycles")
+    output_enabled = Setting(":OUTP?", ":OUTP {}", boolean, "", "the output relay",
+                             parse=parse_bool, render=lambda on: "ON" if on else "OFF")
+
+    SETTINGS = ("source_function", "source_current_range_auto", "voltage_limit",
+                "sense_function", "voltage_range_auto", "voltage_nplc", "source_current",
+                "output_enabled", "voltage_limit_tripped")
+
     # sourcing ----------------------------------------------------------------------
     def configure_current_source(self, vlim: float, nplc: float = 1.0) -> None:
         """Source current (auto range) with voltage limit ``vlim`` (V); measure voltage."""
-        if not 0.02 <= vlim <= MAX_VOLTAGE_V:
-            raise ValueError(f"voltage limit {vlim} V outside 0.02 to {MAX_VOLTAGE_V} V")
-        for cmd in (":SOUR:FUNC CURR", ":SOUR:CURR:RANG:AUTO 1", f":SOUR:CURR:VLIM {vlim:.9g}",
-                    ':SENS:FUNC "VOLT"', ":SENS:VOLT:RANG:AUTO 1", f":SENS:VOLT:NPLC {nplc:.9g}"):
-            self.checked(cmd)
+        self.source_function = "CURR"
+        self.source_current_range_auto = True
+        self.voltage_limit = vlim
+        self.sense_function = "VOLT"
+        self.voltage_range_auto = True
+        self.voltage_nplc = nplc
 
     def set_current(self, amps: float) -> None:
         """Source level (A)."""
-        if abs(amps) > MAX_CURRENT_A:
-            raise ValueError(f"current {amps} A beyond the 2460's {MAX_CURRENT_A} A")
-        self.checked(f":SOUR:CURR {amps:.9g}")
+        self.source_current = amps
 
     def set_vlim(self, volts: float) -> None:
-        self.checked(f":SOUR:CURR:VLIM {volts:.9g}")
+        """Voltage limit (V)."""
+        self.voltage_limit = volts
 
     def output(self, on: bool) -> None:
-        self.checked(f":OUTP {'ON' if on else 'OFF'}")
+        self.output_enabled = on
 
     def output_is_on(self) -> bool:
-        return self.query(":OUTP?").strip() == "1"
+        return self.output_enabled
+
+    def limit_tripped(self) -> bool:
+        """True when the voltage limit holds the current below its level (compliance)."""
+        return self.voltage_limit_tripped
 
     def measure(self) -> tuple[float, float]:
         """Measured (voltage V, current A); each reading selects its function first."""
@@ -227,10 +260,6 @@ class Keithley2460:
             return float(v), float(i), trip.strip() == "1", bool(int(stb) & 4)
         except ValueError:
             raise InstrumentError(f"Keithley at {self.resource}: odd poll reply {reply!r}") from None
-
-    def limit_tripped(self) -> bool:
-        """True when the voltage limit holds the current below its level (compliance)."""
-        return self.query(":SOUR:CURR:VLIM:TRIP?").strip() == "1"
 
 
 def list_visa_resources(backend: str = "@py") -> list[str]:

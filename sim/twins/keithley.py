@@ -11,6 +11,7 @@ import socket
 import socketserver
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from sphbench.sim.twins.bench import SimulatedBench
@@ -72,6 +73,83 @@ def _none(params: list[str]) -> None:
 def fmt(value: float) -> str:
     """A number as the 2400 family prints it: ``-1.375422E-11``."""
     return f"{value:.6E}"
+
+
+@dataclass(frozen=True)
+class Param:
+    """A setting the twin only remembers and reports: its header (short and long forms as in
+    the manual), the attribute of the state, how a value is read and written back, and
+    whether a change reaches the simulated bench (``couples``)."""
+
+    header: str
+    attr: str
+    parse: Callable[[str], object]
+    render: Callable[[object], str]
+    couples: bool = False
+    doc: str = ""
+
+
+def numeric(lo: float, hi: float, default: float) -> Callable[[str], float]:
+    """A parameter parser for numbers from lo to hi (MIN, MAX and DEF accepted)."""
+    return lambda text: _number(text, lo, hi, default)
+
+
+def choice(**words: str) -> Callable[[str], str]:
+    """A parameter parser for words (long and short forms) onto canonical values."""
+
+    def parse(text: str) -> str:
+        word = text.strip().strip("'\"").upper()
+        if word not in words:
+            raise ScpiError(-224, word)
+        return words[word]
+
+    return parse
+
+
+def render_bool(value: object) -> str:
+    return str(int(bool(value)))
+
+
+PARAMETERS = (
+    Param(":SOURce:FUNCtion[:MODE]", "source_func", choice(CURR="CURR", CURRENT="CURR",
+          VOLT="VOLT", VOLTAGE="VOLT"), str, couples=True, doc="source function"),
+    Param(":SOURce:CURRent:RANGe:AUTO", "range_auto", _boolean, render_bool,
+          doc="automatic current source range"),
+    Param(":SOURce:CURRent:VLIMit[:LEVel]", "vlim", numeric(0.02, 105.0, 21.0), fmt,
+          couples=True, doc="voltage limit of the current source (V)"),
+    Param(":SOURce:VOLTage[:LEVel][:IMMediate][:AMPLitude]", "vlevel",
+          numeric(-105.0, 105.0, 0.0), fmt, doc="voltage source level (V); not sourced"),
+    Param(":SOURce:VOLTage:ILIMit[:LEVel]", "ilim", numeric(1e-9, 7.35, 1.05e-4), fmt,
+          doc="current limit of the voltage source (A)"),
+    Param(":OUTPut[:STATe]", "output", _boolean, render_bool, couples=True,
+          doc="output relay: the motor sees the source only when ON"),
+    Param(":SENSe:VOLTage[:DC]:NPLCycles", "nplc", numeric(0.01, 10.0, 1.0), fmt,
+          doc="integration time (power-line cycles)"),
+    Param(":SENSe:CURRent[:DC]:NPLCycles", "nplc", numeric(0.01, 10.0, 1.0), fmt,
+          doc="integration time (power-line cycles)"),
+    Param(":SENSe:VOLTage[:DC]:RANGe:AUTO", "sense_auto", _boolean, render_bool,
+          doc="automatic measurement range"),
+    Param(":SENSe:CURRent[:DC]:RANGe:AUTO", "sense_auto", _boolean, render_bool,
+          doc="automatic measurement range"),
+)
+
+# (header, method of KeithleyState) for what needs code: the physics, the buffer, the status
+HANDLERS = (
+    ("*IDN?", "_idn"), ("*LANG?", "_lang_q"), ("*LANG", "_lang"), ("*RST", "_rst"),
+    ("*CLS", "_cls"), ("*OPC?", "_one_q"), ("*OPC", "_nothing"), ("*WAI", "_nothing"),
+    ("*ESR?", "_zero_q"), ("*STB?", "_stb"), (":STATus:PRESet", "_nothing"),
+    (":SYSTem:ERRor[:NEXT]?", "_err_next"), (":SYSTem:ERRor:COUNt?", "_err_count"),
+    (":SYSTem:CLEar", "_err_clear"),
+    (":SOURce:CURRent[:LEVel][:IMMediate][:AMPLitude]", "_level"),
+    (":SOURce:CURRent[:LEVel][:IMMediate][:AMPLitude]?", "_level_q"),
+    (":SOURce:CURRent:RANGe", "_range"), (":SOURce:CURRent:RANGe?", "_range_q"),
+    (":SOURce:CURRent:VLIMit[:LEVel]:TRIPped?", "_tripped"),
+    (":SENSe:FUNCtion[:ON]", "_sense_func"), (":SENSe:FUNCtion[:ON]?", "_sense_func_q"),
+    (":READ?", "_read"), (":FETCh?", "_fetch"), (":MEASure?", "_meas_any"),
+    (":MEASure:VOLTage[:DC]?", "_meas_volt"), (":MEASure:CURRent[:DC]?", "_meas_curr"),
+    (":TRACe:ACTual?", "_trace_actual"), (":TRACe:POINts?", "_trace_points"),
+    (":TRACe:CLEar", "_trace_clear"), (":TRACe:DATA?", "_trace_data"),
+)
 
 
 class KeithleyState:
@@ -147,181 +225,158 @@ class KeithleyState:
             raise ScpiError(-224, f"unknown buffer {params[0]!r}")
 
     def _register(self) -> None:
+        """The command set: the plain settings from PARAMETERS, then the handlers coupled to
+        the physics, the buffer or the status system."""
         p = self.parser
-        add = p.add
+        for row in PARAMETERS:
+            p.add(row.header, self._setter(row))
+            p.add(row.header + "?", self._getter(row))
+        for header, name in HANDLERS:
+            p.add(header, getattr(self, name))
 
-        def idn(a):
-            _none(a)
-            return f"KEITHLEY INSTRUMENTS,MODEL {self.model},{self.serial},1.7.16a"
+    def _setter(self, row: Param):
+        def set_(a: list[str]) -> None:
+            setattr(self, row.attr, row.parse(_one(a)))
+            if row.couples:
+                self._sync()
 
-        def lang_q(a):
-            return self.language
+        return set_
 
-        def lang(a):
-            word = _one(a).upper()
-            if word not in ("SCPI", "TSP", "SCPI2400"):
-                raise ScpiError(-224, word)
-            self.language = word  # takes effect after a power cycle on the real instrument
+    def _getter(self, row: Param):
+        return lambda a: row.render(getattr(self, row.attr))
 
-        add("*IDN?", idn)
-        add("*LANG?", lang_q)
-        add("*LANG", lang)
-        add("*RST", lambda a: (_none(a), self.reset())[0])
-        add("*CLS", lambda a: (_none(a), self.errors.clear())[0])
-        add("*OPC?", lambda a: "1")
-        add("*OPC", lambda a: None)
-        add("*WAI", lambda a: None)
-        add("*ESR?", lambda a: "0")
-        add("*STB?", lambda a: "4" if self.errors else "0")
-        add(":STATus:PRESet", lambda a: None)
+    # handlers with code of their own ---------------------------------------------------
+    def _idn(self, a):
+        _none(a)
+        return f"KEITHLEY INSTRUMENTS,MODEL {self.model},{self.serial},1.7.16a"
 
-        def err_next(a):
-            with self.lock:
-                if not self.errors:
-                    return '0,"No error"'
-                code, msg = self.errors.pop(0)
-                return f'{code},"{msg}"'
+    def _lang_q(self, a):
+        return self.language
 
-        add(":SYSTem:ERRor[:NEXT]?", err_next)
-        add(":SYSTem:ERRor:COUNt?", lambda a: str(len(self.errors)))
-        add(":SYSTem:CLEar", lambda a: self.errors.clear())
+    def _lang(self, a):
+        word = _one(a).upper()
+        if word not in ("SCPI", "TSP", "SCPI2400"):
+            raise ScpiError(-224, word)
+        self.language = word  # takes effect after a power cycle on the real instrument
 
-        def sour_func(a):
-            word = _one(a).upper()
-            if word in ("CURR", "CURRENT"):
-                self.source_func = "CURR"
-            elif word in ("VOLT", "VOLTAGE"):
-                self.source_func = "VOLT"
-            else:
-                raise ScpiError(-224, word)
-            self._sync()
+    def _rst(self, a):
+        _none(a)
+        self.reset()
 
-        add(":SOURce:FUNCtion[:MODE]", sour_func)
-        add(":SOURce:FUNCtion[:MODE]?", lambda a: self.source_func)
+    def _cls(self, a):
+        _none(a)
+        self.errors.clear()
 
-        def curr(a):
-            top = MAX_CURRENT_A if self.range_auto else self.range * 1.05
-            self.level = _number(_one(a), -top, top, 0.0)
-            self._sync()
+    def _stb(self, a):
+        return "4" if self.errors else "0"
 
-        add(":SOURce:CURRent[:LEVel][:IMMediate][:AMPLitude]", curr)
-        add(":SOURce:CURRent[:LEVel][:IMMediate][:AMPLitude]?", lambda a: fmt(self.level))
+    def _err_next(self, a):
+        with self.lock:
+            if not self.errors:
+                return '0,"No error"'
+            code, msg = self.errors.pop(0)
+            return f'{code},"{msg}"'
 
-        def rang(a):
-            value = _number(_one(a), -7.0, 7.0, 1e-1)
-            self.range = next(r for r in CURRENT_RANGES if r >= abs(value) * (1 - 1e-9))
-            self.range_auto = False
-            if abs(self.level) > self.range * 1.05:
-                self.level = 0.0
-                raise ScpiError(-221, "level exceeds new range")
+    def _err_count(self, a):
+        return str(len(self.errors))
 
-        add(":SOURce:CURRent:RANGe", rang)
-        add(":SOURce:CURRent:RANGe?", lambda a: fmt(self.range))
+    def _err_clear(self, a):
+        self.errors.clear()
 
-        def rang_auto(a):
-            self.range_auto = _boolean(_one(a))
+    def _level(self, a):
+        top = MAX_CURRENT_A if self.range_auto else self.range * 1.05
+        self.level = _number(_one(a), -top, top, 0.0)
+        self._sync()
 
-        add(":SOURce:CURRent:RANGe:AUTO", rang_auto)
-        add(":SOURce:CURRent:RANGe:AUTO?", lambda a: str(int(self.range_auto)))
+    def _level_q(self, a):
+        return fmt(self.level)
 
-        def vlim(a):
-            self.vlim = _number(_one(a), 0.02, 105.0, 2.1e1)
-            self._sync()
+    def _range(self, a):
+        value = _number(_one(a), -7.0, 7.0, 1e-1)
+        self.range = next(r for r in CURRENT_RANGES if r >= abs(value) * (1 - 1e-9))
+        self.range_auto = False
+        if abs(self.level) > self.range * 1.05:
+            self.level = 0.0
+            raise ScpiError(-221, "level exceeds new range")
 
-        add(":SOURce:CURRent:VLIMit[:LEVel]", vlim)
-        add(":SOURce:CURRent:VLIMit[:LEVel]?", lambda a: fmt(self.vlim))
-        add(":SOURce:CURRent:VLIMit[:LEVel]:TRIPped?",
-            lambda a: str(int(self.output and self.bench.tripped)))
+    def _range_q(self, a):
+        return fmt(self.range)
 
-        def vlev(a):
-            self.vlevel = _number(_one(a), -105.0, 105.0, 0.0)
+    def _tripped(self, a):
+        return str(int(self.output and self.bench.tripped))
 
-        add(":SOURce:VOLTage[:LEVel][:IMMediate][:AMPLitude]", vlev)
-        add(":SOURce:VOLTage[:LEVel][:IMMediate][:AMPLitude]?", lambda a: fmt(self.vlevel))
+    def _sense_func(self, a):
+        word = _one(a).upper().split(":")[0]
+        if word in ("VOLT", "VOLTAGE"):
+            self.sense_func = "VOLT"
+        elif word in ("CURR", "CURRENT"):
+            self.sense_func = "CURR"
+        elif word in ("RES", "RESISTANCE"):
+            raise ScpiError(-221, "resistance not supported by this twin")
+        else:
+            raise ScpiError(-224, word)
 
-        def ilim(a):
-            self.ilim = _number(_one(a), 1e-9, 7.35, 1.05e-4)
+    def _sense_func_q(self, a):
+        return f'"{self.sense_func}:DC"'
 
-        add(":SOURce:VOLTage:ILIMit[:LEVel]", ilim)
-        add(":SOURce:VOLTage:ILIMit[:LEVel]?", lambda a: fmt(self.ilim))
+    def _read(self, a):
+        self._check_buffer(a)
+        self._measure()
+        return self._elements(a, self.buffer[-1])
 
-        def outp(a):
-            self.output = _boolean(_one(a))
-            self._sync()
+    def _fetch(self, a):
+        self._check_buffer(a)
+        if not self.buffer:
+            raise ScpiError(-221, "buffer empty")
+        return self._elements(a, self.buffer[-1])
 
-        add(":OUTPut[:STATe]", outp)
-        add(":OUTPut[:STATe]?", lambda a: str(int(self.output)))
-
-        def sens_func(a):
-            word = _one(a).upper().split(":")[0]
-            if word in ("VOLT", "VOLTAGE"):
-                self.sense_func = "VOLT"
-            elif word in ("CURR", "CURRENT"):
-                self.sense_func = "CURR"
-            elif word in ("RES", "RESISTANCE"):
-                raise ScpiError(-221, "resistance not supported by this twin")
-            else:
-                raise ScpiError(-224, word)
-
-        add(":SENSe:FUNCtion[:ON]", sens_func)
-        add(":SENSe:FUNCtion[:ON]?", lambda a: f'"{self.sense_func}:DC"')
-
-        def nplc(a):
-            self.nplc = _number(_one(a), 0.01, 10.0, 1.0)
-
-        for f in ("VOLTage", "CURRent"):
-            add(f":SENSe:{f}[:DC]:NPLCycles", nplc)
-            add(f":SENSe:{f}[:DC]:NPLCycles?", lambda a: fmt(self.nplc))
-            add(f":SENSe:{f}[:DC]:RANGe:AUTO", lambda a: setattr(self, "sense_auto",
-                                                                _boolean(_one(a))))
-            add(f":SENSe:{f}[:DC]:RANGe:AUTO?", lambda a: str(int(self.sense_auto)))
-
-        def read(a):
+    def _meas(self, func: str | None):
+        def run(a):
             self._check_buffer(a)
+            if func:
+                self.sense_func = func
             self._measure()
             return self._elements(a, self.buffer[-1])
 
-        add(":READ?", read)
+        return run
 
-        def fetch(a):
-            self._check_buffer(a)
-            if not self.buffer:
-                raise ScpiError(-221, "buffer empty")
-            return self._elements(a, self.buffer[-1])
+    _meas_any = property(lambda self: self._meas(None))
+    _meas_volt = property(lambda self: self._meas("VOLT"))
+    _meas_curr = property(lambda self: self._meas("CURR"))
 
-        add(":FETCh?", fetch)
+    def _trace_actual(self, a):
+        return str(len(self.buffer))
 
-        def meas(func):
-            def run(a):
-                self._check_buffer(a)
-                if func:
-                    self.sense_func = func
-                self._measure()
-                return self._elements(a, self.buffer[-1])
+    def _trace_points(self, a):
+        return "100000"
 
-            return run
+    def _trace_clear(self, a):
+        self.buffer.clear()
 
-        add(":MEASure?", meas(None))
-        add(":MEASure:VOLTage[:DC]?", meas("VOLT"))
-        add(":MEASure:CURRent[:DC]?", meas("CURR"))
-        add(":TRACe:ACTual?", lambda a: str(len(self.buffer)))
-        add(":TRACe:POINts?", lambda a: "100000")
-        add(":TRACe:CLEar", lambda a: self.buffer.clear())
+    def _trace_data(self, a):
+        if len(a) < 2:
+            raise ScpiError(-109)
+        try:
+            start, end = int(a[0]), int(a[1])
+        except ValueError:
+            raise ScpiError(-104) from None
+        if not 1 <= start <= end <= len(self.buffer):
+            raise ScpiError(-222, f"index {start}..{end} outside 1..{len(self.buffer)}")
+        self._check_buffer(a[2:3])
+        rows = self.buffer[start - 1 : end]
+        return ",".join(self._elements(a[2:], r) for r in rows)
 
-        def trace_data(a):
-            if len(a) < 2:
-                raise ScpiError(-109)
-            try:
-                start, end = int(a[0]), int(a[1])
-            except ValueError:
-                raise ScpiError(-104) from None
-            if not 1 <= start <= end <= len(self.buffer):
-                raise ScpiError(-222, f"index {start}..{end} outside 1..{len(self.buffer)}")
-            self._check_buffer(a[2:3])
-            rows = self.buffer[start - 1 : end]
-            return ",".join(self._elements(a[2:], r) for r in rows)
+    @staticmethod
+    def _nothing(a):
+        return None
 
-        add(":TRACe:DATA?", trace_data)
+    @staticmethod
+    def _one_q(a):
+        return "1"
+
+    @staticmethod
+    def _zero_q(a):
+        return "0"
 
     def execute(self, message: str) -> str | None:
         with self.lock, self.bench.lock:
