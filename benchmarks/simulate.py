@@ -55,8 +55,11 @@ def free_exact(hours: float) -> np.ndarray:
     return FreeOrbit(law, INERTIA, start).passages(hours * 3600.0).times
 
 
-TARGET_RATE = 300_000.0  # periods/s
+# targets (issue "Restructure", item 8): the driven day at 300,000 periods/s; the free orbit,
+# whose accepted path is the exact quadrature, holds the integrator to 30,000 periods/s
 TARGET_ERROR = 1e-9  # s
+TARGETS = {"driven": 300_000.0, "free orbit (integrator)": 30_000.0,
+           "free orbit (exact quadrature)": 30_000.0}  # periods/s
 
 
 def report(name: str, fn, hours: float, rtol: float, exact: np.ndarray | None = None) -> list:
@@ -80,14 +83,23 @@ def report(name: str, fn, hours: float, rtol: float, exact: np.ndarray | None = 
 
 
 def verdict(name: str, results: list) -> None:
-    """The fastest method within the accuracy target, and whether it meets the speed target."""
+    """The fastest method within the accuracy target, and whether it meets its speed target."""
+    target = TARGETS[name]
     ok = [r for r in results if r[1] <= TARGET_ERROR]
     if not ok:
         print(f"{name}: no method holds {TARGET_ERROR:g} s at this tolerance")
         return
     rate, err, method = max(ok)
-    met = "met" if rate >= TARGET_RATE else f"NOT met ({TARGET_RATE / rate:.1f}x short)"
-    print(f"{name}: {method}, {rate:,.0f} periods/s at {err:.1e} s: target {met}")
+    met = "met" if rate >= target else f"NOT met ({target / rate:.1f}x short)"
+    print(f"{name}: {method}, {rate:,.0f} periods/s at {err:.1e} s: target {target:,.0f} {met}")
+
+
+def exact_rate(hours: float) -> tuple[float, int]:
+    """Passages a second of the exact quadrature (the accepted free-orbit path)."""
+    free_exact(0.01)
+    t0 = time.perf_counter()
+    n = free_exact(hours).size
+    return n / (time.perf_counter() - t0), n
 
 
 def main() -> None:
@@ -100,10 +112,14 @@ def main() -> None:
     exact = free_exact(a.free_hours)
     fr = report("free orbit, 5 % eccentricity", free, a.free_hours, a.rtol, exact)
     fr += report("free orbit, 5 % eccentricity, tighter", free, a.free_hours, a.rtol / 10, exact)
-    print(f"target: >= {TARGET_RATE:,.0f} periods/s with passage times to {TARGET_ERROR:g} s "
-          "(error: the larger of the differences from the tighter run and the exact solution)")
+    rate, n = exact_rate(a.free_hours)
+    print(f"free orbit by exact quadrature: {n} periods at {rate:,.0f} periods/s (no stepping; "
+          "exact to rounding)")
+    print(f"targets: passage times to {TARGET_ERROR:g} s (error: the larger of the differences "
+          "from the tighter run and the exact solution)")
     verdict("driven", drv)
-    verdict("free orbit", fr)
+    verdict("free orbit (integrator)", fr)
+    verdict("free orbit (exact quadrature)", [(rate, 0.0, "quadrature")])
 
 
 if __name__ == "__main__":

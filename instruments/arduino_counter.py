@@ -9,6 +9,7 @@ number on another path) when it returns.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 
@@ -30,6 +31,8 @@ from sphbench.instruments.counter_protocol import (
     check_frame,
 )
 from sphbench.instruments.errors import InstrumentTimeout, InstrumentUnreachable, ProtocolError
+
+log = logging.getLogger(__name__)
 
 DEFAULT_BAUD = 500000  # exact at 16 MHz, unlike 115200
 MAX_LINE = 256
@@ -87,6 +90,8 @@ class ArduinoCounter:
                         raise ProtocolError(
                             f"counter on {self.port}: protocol v{ev.protocol}, this sphbench "
                             f"speaks v{PROTOCOL_VERSION}; flash the firmware in firmware/")
+                    log.info("counter on %s: protocol v%d, firmware %s, %g Hz", self.port,
+                             ev.protocol, ev.firmware, ev.counter_hz)
                     # whatever followed the banner in the same read belongs to the caller
                     self._pending.extend(events[j + 1:])
                     return ev
@@ -161,6 +166,7 @@ class ArduinoCounter:
                 self.close()
                 continue
             now = self.clock()
+            log.warning("counter reconnected on %s", port)
             return [LinkEvent("reconnected", port, now), banner]
         time.sleep(0.1)
         return []
@@ -185,6 +191,7 @@ class ArduinoCounter:
         except (serial.SerialException, OSError) as exc:
             self.close()
             self._expect = None
+            log.warning("counter on %s lost: %s", self.port, exc)
             return [LinkEvent("lost", str(exc), self.clock())]
         if not data:
             return []

@@ -8,6 +8,7 @@ raised as :class:`KeithleyError`. Leaving the context puts the output in the saf
 
 from __future__ import annotations
 
+import logging
 import warnings
 from dataclasses import dataclass
 
@@ -21,6 +22,8 @@ from sphbench.instruments.errors import (
     WrongInstrument,
 )
 from sphbench.instruments.settings import Setting, boolean, in_range, one_of, parse_bool, parse_quoted
+
+log = logging.getLogger(__name__)
 
 SUPPORTED = "2460"
 ACCEPTED_WITH_WARNING = ("2450", "2461")
@@ -109,6 +112,7 @@ class Keithley2460:
                 f"Keithley at {self.resource} is in {lang} mode; switch it to SCPI (MENU > "
                 "System > Settings > Command Set > SCPI, or send *LANG SCPI) and power-cycle it")
         self.write("*CLS")
+        log.info("source %s: %s", self.resource, self.identity)
         return self.identity
 
     def close(self) -> None:
@@ -178,6 +182,7 @@ class Keithley2460:
             if code == 0:
                 break
             out.append((code, msg.strip().strip('"')))
+            log.warning("source %s reported %d %s", self.resource, code, out[-1][1])
         return out
 
     def checked(self, command: str) -> None:

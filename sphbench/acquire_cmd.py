@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import signal
 import time
@@ -24,6 +25,8 @@ from sphbench.plan import constant_plan, plan_from_json, plan_to_json, sweep_pla
 from sphbench.runfile import RunWriter, default_name, read_resume_attrs
 from sphbench.simsession import start_sim_session
 from sphbench.units import parse_current, parse_current_list, parse_duration
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -160,6 +163,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
                 plan=plan_to_json(plan), config=cfg.source_text, simulated=bool(session),
                 description=cfg.description, keithley_identity=str(ident),
                 keithley_resource=cfg.keithley, counter_port=cfg.counter,
+                reference=cfg.reference,
                 firmware_version=banner.firmware, protocol_version=banner.protocol,
                 command=json.dumps(o.__dict__, default=str))
             writer.set_attrs("drive", torque_constant_nm_per_a=cfg.torque_constant_nm_per_a)
@@ -171,6 +175,8 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
             gap = max(time.time() - float(resume_attrs.get("last_host_time", time.time())), 0.0)
             elapsed0 = float(resume_attrs.get("elapsed_s", 0.0)) + gap
             writer.set_attrs(status="running")
+        log.info("run %s: %s, plan %s", path, "resumed" if resume_attrs else "started",
+                 plan_to_json(plan))
         display = QuietLog() if o.quiet else LiveDisplay()
         sink = RunFileSink(writer)
         engine = RunEngine(plan, counter, source, [sink, display], counter_hz=banner.counter_hz,
@@ -194,6 +200,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
                 raise
         sink.mark(engine)
         writer.close(end.status, end.reason)
+        log.info("run %s ended %s: %s", path, end.status, end.reason)
         writer = None
         for line in summary_lines(engine, path):
             echo(line)

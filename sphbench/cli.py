@@ -29,23 +29,6 @@ SetOption = Annotated[
 ]
 
 
-def _design_params(sets: list[str] | None, config: Path | None):
-    from sphbench.params import parse_sets, read_param_file
-    from sphbench.sim.model.flexure import PARAM_NAMES, FlexureParams
-
-    values: dict[str, float] = {}
-    if config is not None:
-        values.update(read_param_file(config, PARAM_NAMES))
-    values.update(parse_sets(sets or [], PARAM_NAMES))
-    params = FlexureParams().with_overrides(**values)
-    for name in PARAM_NAMES:
-        if name != "g" and getattr(params, name) <= 0:
-            raise ConfigError(f"parameter {name} must be positive (SI units), got {getattr(params, name)}")
-    if params.nu >= 0.5:
-        raise ConfigError("parameter nu (Poisson ratio) must be below 0.5")
-    return params
-
-
 @app.command()
 def design(
     set_: SetOption = None,
@@ -60,7 +43,7 @@ def design(
     """Design numbers of the flexure oscillator (paper section 3.2) from the analytical model."""
     from sphbench import design as dz
 
-    params = _design_params(set_, config)
+    params = dz.design_params(set_, config)
     result = dz.compute(params)
     if plots is not None:
         dz.write_plots(params, plots)
@@ -84,39 +67,11 @@ def orbits(
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
 ) -> None:
     """Circular-orbit period, isochronism defect and daily rate against theta."""
-    import numpy as np
+    from sphbench import design as dz
 
-    from sphbench.sim.model.laws import law_by_name
-    from sphbench.sim.model.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
-
-    params = _design_params(set_, None)
-    if law not in ("linear", "scissors", "springs", "design"):
-        raise ConfigError(f"--law {law}: unknown law; use linear, scissors, springs or design")
-    try:
-        degs = [float(x) for x in theta.split(",") if x.strip()]
-    except ValueError:
-        raise ConfigError(f"--theta {theta}: give degrees separated by commas, e.g. 1,2,5") from None
-    if not degs or any(not 0 < d < 90 for d in degs):
-        raise ConfigError(f"--theta {theta}: each angle must lie between 0 and 90 degrees")
-    chosen = law_by_name(law, params)
-    t0 = small_angle_period(chosen, params.I)
-    th = np.radians(degs)
-    period = circular_period(chosen, params.I, th)
-    rows = [
-        {"theta_deg": d, "period_s": float(p), "defect": float(e), "rate_s_per_day": float(r)}
-        for d, p, e, r in zip(
-            degs, period, isochronism_defect(period, t0), daily_rate(period, t0)
-        )
-    ]
-    if as_json:
-        typer.echo(json.dumps(rows, indent=2))
-        return
-    typer.echo(f"law {law}: small-angle period {t0 * 1e3:.6f} ms; rate = 86400 (T - T0)/T")
-    for r in rows:
-        typer.echo(
-            f"  theta {r['theta_deg']:6.2f} deg  T {r['period_s'] * 1e3:.6f} ms  "
-            f"defect {r['defect']:+.3e}  rate {r['rate_s_per_day']:+9.3f} s/day"
-        )
+    params = dz.design_params(set_, None)
+    t0, rows = dz.orbit_table(law, dz.parse_thetas(theta), params)
+    typer.echo(json.dumps(rows, indent=2) if as_json else dz.format_orbits(law, t0, rows))
 
 
 @app.command()

@@ -7,12 +7,16 @@ from pathlib import Path
 
 import numpy as np
 
-from sphbench.sim.model.flexure import FlexureParams, design_torque_vector, polar_beam_restoring_torque
-from sphbench.sim.model.laws import DesignLaw
+from sphbench.errors import ConfigError
+from sphbench.params import parse_sets, read_param_file
+from sphbench.sim.model.flexure import PARAM_NAMES, FlexureParams, design_torque_vector, polar_beam_restoring_torque
+from sphbench.sim.model.laws import LAWS, DesignLaw, law_by_name
 from sphbench.sim.model.listing import I_AXIS, axis_m, axis_n
-from sphbench.sim.model.orbits import circular_period, daily_rate, small_angle_period
+from sphbench.sim.model.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
 
 RATE_THETAS_DEG = (1.0, 2.0, 5.0, 10.0)
+# a ratio T/T0 - 1 this close to zero is rounding: the law is isochronous there
+ROUNDING = 8 * np.finfo(float).eps
 TORQUE_THETAS_DEG = (1.0, 10.0)
 PHI_DEG = np.arange(1.0, 361.0)
 
@@ -197,4 +201,58 @@ def format_report(r: dict) -> str:
         f"  stiffness 0.5-10 deg: rms residual scissors fit {fit['scissors_rms_residual']:.3e},"
         f" linear fit {fit['linear_rms_residual']:.3e} N m/rad"
     )
+    return "\n".join(lines)
+
+
+def design_params(sets: list[str] | None = None, config: Path | None = None) -> FlexureParams:
+    """Table 1 with the overrides of a parameter file and ``--set NAME=VALUE`` (SI units);
+    every bad name or value is one ConfigError."""
+    values: dict[str, float] = {}
+    if config is not None:
+        values.update(read_param_file(config, PARAM_NAMES))
+    values.update(parse_sets(sets or [], PARAM_NAMES))
+    params = FlexureParams().with_overrides(**values)
+    try:
+        params.check()
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    return params
+
+
+def parse_thetas(text: str) -> list[float]:
+    """Tilt angles in degrees from ``1,2,5``; each between 0 and 90."""
+    try:
+        degs = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"--theta {text}: give degrees separated by commas, e.g. 1,2,5") from None
+    if not degs or any(not 0 < d < 90 for d in degs):
+        raise ConfigError(f"--theta {text}: each angle must lie between 0 and 90 degrees")
+    return degs
+
+
+def orbit_table(law_name: str, thetas_deg: list[float], params: FlexureParams) -> tuple[float, list[dict]]:
+    """(small-angle period s, rows) of the circular orbits of ``law_name`` at each tilt:
+    period (s), isochronism defect T/T0 - 1 and rate (s/day). A defect within rounding of
+    zero is reported as exactly 0 (the scissors law is isochronous)."""
+    if law_name not in LAWS:
+        raise ConfigError(f"--law {law_name}: unknown law; use {', '.join(LAWS)}")
+    law = law_by_name(law_name, params)
+    t0 = small_angle_period(law, params.I)
+    period = circular_period(law, params.I, np.radians(thetas_deg))
+    rows = []
+    for d, p, e, r in zip(thetas_deg, period, isochronism_defect(period, t0), daily_rate(period, t0)):
+        exact = abs(e) < ROUNDING
+        rows.append({"theta_deg": d, "period_s": float(p), "defect": 0.0 if exact else float(e),
+                     "rate_s_per_day": 0.0 if exact else float(r)})
+    return t0, rows
+
+
+def format_orbits(law_name: str, t0: float, rows: list[dict]) -> str:
+    """The orbits table as text; zeros print as 0, never -0.000."""
+    lines = [f"law {law_name}: small-angle period {t0 * 1e3:.6f} ms; rate = 86400 (T - T0)/T"]
+    for r in rows:
+        defect = "0" if r["defect"] == 0 else f"{r['defect']:+.3e}"
+        rate = "0" if r["rate_s_per_day"] == 0 else f"{r['rate_s_per_day']:+9.3f}"
+        lines.append(f"  theta {r['theta_deg']:6.2f} deg  T {r['period_s'] * 1e3:.6f} ms  "
+                     f"defect {defect:>10}  rate {rate:>9} s/day")
     return "\n".join(lines)

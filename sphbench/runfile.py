@@ -7,6 +7,7 @@ without repair and holds everything up to the last flush. Ticks are kept as int6
 from __future__ import annotations
 
 import json
+import logging
 import os
 import resource
 import time
@@ -20,6 +21,8 @@ import numpy as np
 from sphbench import __version__
 from sphbench.errors import RunFileError
 from sphbench.sim.model.quantities import COUNTER_HZ
+
+log = logging.getLogger(__name__)
 
 SCHEMA = "sphbench.run"
 SCHEMA_VERSION = 1
@@ -186,6 +189,8 @@ class RunWriter:
                                "point is safe") from None
         if room < need:
             self.broken = True
+            log.error("%s: disk full (%d KiB left, %d KiB needed)", self.path, room // 1024,
+                      need // 1024)
             raise RunFileError(f"{self.path}: write failed: disk full ({room // 1024} KiB left, "
                                f"{need // 1024} KiB needed); data flushed before this point is "
                                "safe; free some space and use --resume")

@@ -14,6 +14,7 @@ import pytest
 from sphbench.acquire_cmd import AcquireOptions, run_acquire
 from sphbench.analyze import analyze_run
 from sphbench.sim.twins.bench import BenchParams, SimulatedBench
+from tests.waiting import wait_for_rows
 
 CLI = [sys.executable, "-m", "sphbench.cli"]
 
@@ -61,25 +62,11 @@ def _start(path, hours=2.0, extra=()):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_for_rows(path, timeout=30.0):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        try:
-            # peek at a file another process is writing: without HDF5's lock; errors mean "not yet"
-            with h5py.File(path, "r", locking=False) as f:
-                if f["counter/ticks"].shape[0] > 100:
-                    return
-        except (OSError, KeyError):
-            pass
-        time.sleep(0.2)
-    raise AssertionError("the run wrote nothing")
-
-
 @pytest.mark.parametrize("trial", range(3))
 def test_kill_9_leaves_a_readable_file_with_every_flushed_event(tmp_path, trial):
     path = tmp_path / "killed.h5"
     p = _start(path, hours=4.0)
-    _wait_for_rows(path)
+    wait_for_rows(path)
     time.sleep(random.Random(trial).uniform(0.0, 1.5))
     p.send_signal(signal.SIGKILL)
     p.wait()
@@ -95,7 +82,7 @@ def test_kill_9_leaves_a_readable_file_with_every_flushed_event(tmp_path, trial)
 def test_resume_after_kill_marks_the_gap(tmp_path):
     path = tmp_path / "resumed.h5"
     p = _start(path, hours=1.0)
-    _wait_for_rows(path)
+    wait_for_rows(path)
     p.send_signal(signal.SIGKILL)
     p.wait()
     with h5py.File(path, "r") as f:
@@ -118,7 +105,7 @@ def test_resume_after_kill_marks_the_gap(tmp_path):
 def test_signal_stops_cleanly(tmp_path, sig):
     path = tmp_path / "stopped.h5"
     p = _start(path, hours=5.0)
-    _wait_for_rows(path)
+    wait_for_rows(path)
     p.send_signal(sig)
     out, err = p.communicate(timeout=30)
     assert p.returncode == 0, err

@@ -23,17 +23,22 @@ from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench
 from sphbench.sim.twins.counter import CounterFaults, CounterTwin, frame
 
 
-def collect(counter, seconds=None, passages=None):
+def collect(counter, seconds=None, passages=None, until=None):
+    """Events until ``passages`` passages, an event for which ``until`` is true, or (to show
+    that nothing comes) ``seconds`` of wall time."""
     out = []
     t0 = time.monotonic()
     while True:
-        out.extend(counter.read_events())
+        new = counter.read_events()
+        out.extend(new)
+        if until is not None and any(until(e) for e in new):
+            return out
         n = sum(isinstance(e, Passage) for e in out)
         if passages is not None and n >= passages:
             return out
         if seconds is not None and time.monotonic() - t0 > seconds:
             return out
-        if time.monotonic() - t0 > 30:
+        if time.monotonic() - t0 > 120:
             raise AssertionError("no progress")
 
 
@@ -112,16 +117,21 @@ def test_host_commands():
         with ArduinoCounter(tw.path) as c:
             r = c.command("VERSION")
             assert r.kind == "V" and r.words[0] == "1"
+            # stop the stream, so that every line after START's reply was made with the new
+            # CONFIG: the twin runs ahead of the host by whatever the pty holds
+            c.command("STOP")
+            c.read_events()  # what was in flight before the STOP reply
             c.configure_positions(8, 1)
             with pytest.raises(ProtocolError):
                 c.configure_positions(3, 1)
+            c.command("START")
             evs = collect(c, passages=20)
             pos = [e for e in evs if isinstance(e, PositionSample)]
-            assert len(pos) >= 8 * 10  # the first passages may predate the CONFIG
+            assert len(pos) >= 8 * 19  # eight a turn, every turn
             # eighths of 4096 counts, counted from where the firmware started counting
             assert {(e.position - pos[0].position) % 512 for e in pos} == {0}
             c.command("STOP")
-            collect(c, seconds=0.3)
+            c.read_events()  # in flight before the reply
             assert not any(isinstance(e, Passage) for e in collect(c, seconds=0.3))
             c.command("START")
             assert any(isinstance(e, Passage) for e in collect(c, passages=1))
@@ -137,7 +147,7 @@ def test_port_vanishes_and_returns_by_its_link(tmp_path):
         first_tty = tw.tty
         collect(c, passages=10)
         tw.vanish()
-        evs = collect(c, seconds=0.5)
+        evs = collect(c, until=lambda e: isinstance(e, LinkEvent) and e.what == "lost")
         assert any(isinstance(e, LinkEvent) and e.what == "lost" for e in evs)
         tw.reappear()
         assert tw.tty != first_tty or os.path.exists(tw.tty)

@@ -22,6 +22,7 @@ from sphbench.sim.twins.bench import BenchParams
 from sphbench.sim.twins.faults import parse_fault_spec
 from sphbench.sim.twins.rtc import RtcParams
 from sphbench.sim.twins.session import SimSession
+from tests.waiting import wait_for_rows
 
 HOURS = 0.2  # 720 simulated seconds
 SEED = 11
@@ -185,13 +186,12 @@ def test_file_size_limit_is_a_clear_error(tmp_path):
 
 def test_run_file_removed_is_a_clear_error(tmp_path):
     import os
-    import time
 
     out = tmp_path / "removed.h5"
     p = subprocess.Popen([sys.executable, "-m", "sphbench.cli", "acquire", "--sim", "--speed",
                           "max", "--hours", "24", "-o", str(out), "--quiet"],
                          stderr=subprocess.PIPE, text=True)
-    time.sleep(4)
+    wait_for_rows(out)
     os.unlink(out)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 2

@@ -96,10 +96,12 @@ def test_python_twin_and_firmware_send_the_same_stream():
 def test_reopening_the_port_resets_the_uno():
     twin = FirmwareTwin(bench(), SimClock(None)).start()
     try:
-        for _ in range(2):
+        for k in range(2):
             with ArduinoCounter(twin.path, banner_timeout=10) as c:
                 first = read_until(c, twin, 5)
-            time.sleep(0.2)  # the harness looks at the port every few thousand instructions
+            # the harness looks at the port every few thousand instructions: reopen once it
+            # has seen the close, whatever the machine's load
+            assert twin.wait_closed(k + 1)
         assert twin.resets == 2
         ticks = [e.tick for e in first if isinstance(e, Passage)]
         assert ticks and ticks[0] < 32768  # the counter started again from zero

@@ -172,6 +172,14 @@ static avr_cycle_count_t tick(avr_t *a, avr_cycle_count_t when, void *param) {
   return c;
 }
 
+/* the host closed the port: say so once, with the cycle, so that a client can wait for it */
+static void note_closed(void) {
+  if (!port_open) return;
+  port_open = 0;
+  printf("CLOSED %.0f\n", (double)avr->cycle + offset);
+  fflush(stdout);
+}
+
 /* UART: bytes from the firmware go to the pty; bytes from the pty go in when it has room */
 static void uart_out_hook(avr_irq_t *irq, uint32_t value, void *param) {
   (void)irq;
@@ -182,7 +190,7 @@ static void uart_out_hook(avr_irq_t *irq, uint32_t value, void *param) {
     struct pollfd p = {pty_master, POLLOUT | POLLHUP, 0};
     poll(&p, 1, 100);
     if (p.revents & POLLHUP) {
-      port_open = 0;
+      note_closed();
       break;
     }
   }
@@ -327,6 +335,7 @@ int main(int argc, char **argv) {
     if ((++steps & 0xFFF) == 0) {
       int open_now = slave_open();
       if (open_now && !port_open) reset_avr();
+      if (!open_now) note_closed();
       port_open = open_now;
       if (open_now) feed_uart();
     }

@@ -80,6 +80,16 @@ class FlexureParams:
                 raise KeyError(name)
         return replace(self, **{k: float(v) for k, v in values.items()})
 
+    def check(self) -> None:
+        """Raise ValueError naming the first parameter no beam can have: lengths, radius,
+        modulus, inertia and mass must be positive, the Poisson ratio below 0.5."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name != "g" and not value > 0:
+                raise ValueError(f"parameter {f.name} must be positive (SI units), got {value}")
+        if self.nu >= 0.5:
+            raise ValueError("parameter nu (Poisson ratio) must be below 0.5")
+
 
 PARAM_NAMES = tuple(f.name for f in fields(FlexureParams))
 

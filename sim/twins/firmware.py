@@ -78,6 +78,8 @@ class FirmwareTwin:
         self._starts: list[tuple[int, float, int]] = []  # (reset no., counter start, epoch)
         self._probes: list[np.ndarray] = []
         self.resets = 0
+        self.closes = 0  # times the harness saw the host close the port
+        self._closed = threading.Condition()
         self.injected: dict[str, int] = {}
         self.injected_ticks: dict[str, list[int]] = {}
         self._last_count: int | None = None
@@ -116,6 +118,10 @@ class FirmwareTwin:
                 self._counting.clear()
                 self._resets_at.append(self.t_open + float(words[1]) / CPU_HZ)
                 self._opened.set()
+            elif words[:1] == ["CLOSED"]:
+                with self._closed:
+                    self.closes += 1
+                    self._closed.notify_all()
             elif words[:1] == ["COUNTING"]:
                 self.counting_cycle = int(float(words[1]) - (self._resets_at[-1] - self.t_open)
                                           * CPU_HZ)
@@ -123,6 +129,12 @@ class FirmwareTwin:
                 self.epoch = int(np.floor(self.bench.rtc.phase(t)))
                 self._starts.append((self.resets, t, self.epoch))
                 self._counting.set()
+
+    def wait_closed(self, count: int, timeout: float = 60.0) -> bool:
+        """Wait until the harness has seen the port closed ``count`` times (a reopen after
+        that resets the AVR, as DTR does); False on timeout."""
+        with self._closed:
+            return self._closed.wait_for(lambda: self.closes >= count, timeout)
 
     # the signals ----------------------------------------------------------------------
     def _cycles(self, t: np.ndarray) -> np.ndarray:
