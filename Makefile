@@ -17,9 +17,11 @@ demo: $(STAMP)
 	$(BIN)/sphbench acquire --sim --speed max --hours 24 -o demo-run.h5 --quiet
 	$(BIN)/sphbench analyze demo-run.h5 --plots demo-plots
 
+# the suite runs on both cores (pytest-xdist); tests synchronise on the protocol, never on
+# the clock, so a loaded machine makes them slower, not flaky
 test: $(STAMP)
 	$(BIN)/ruff check sphbench instruments sim tests benchmarks
-	$(BIN)/pytest
+	$(BIN)/pytest -n 2
 
 lint: $(STAMP)
 	$(BIN)/ruff check sphbench instruments sim tests benchmarks

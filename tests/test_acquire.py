@@ -14,6 +14,7 @@ import pytest
 from sphbench.acquire_cmd import AcquireOptions, run_acquire
 from sphbench.analyze import analyze_run
 from sphbench.sim.twins.bench import BenchParams, SimulatedBench
+from tests.cli import run_cli
 from tests.waiting import wait_for_rows
 
 CLI = [sys.executable, "-m", "sphbench.cli"]
@@ -115,11 +116,6 @@ def test_signal_stops_cleanly(tmp_path, sig):
         assert f.attrs["status"] == "interrupted"
         assert sig.name in f.attrs["end_reason"]
         assert f["events/kind"].asstr()[-1] == "end"
-
-
-def run_cli(*args, timeout=60):
-    r = subprocess.run(CLI + list(args), capture_output=True, text=True, timeout=timeout)
-    return r.returncode, r.stdout, r.stderr
 
 
 @pytest.mark.parametrize("args,message", [

@@ -1,8 +1,6 @@
 """The analysis pipeline on synthetic runs with known answers, and on bad input."""
 
 import json
-import subprocess
-import sys
 
 import allantools
 import h5py
@@ -11,9 +9,8 @@ import pytest
 
 from sphbench.analysis.stability import allan, octave_factors
 from sphbench.analyze import analyze_run, to_json
+from tests.cli import run_cli
 from tests.synthetic import F, passages, write_run
-
-CLI = [sys.executable, "-m", "sphbench.cli"]
 
 
 def reference_fit(pieces):
@@ -111,11 +108,6 @@ def test_allan_deviations_equal_allantools():
     assert np.allclose(mine.adev, ad, rtol=1e-10, atol=0)
     assert np.allclose(mine.mdev, md, rtol=1e-10, atol=0)
     assert np.all(mine.adev_lo < mine.adev) and np.all(mine.adev < mine.adev_hi)
-
-
-def run_cli(*args):
-    r = subprocess.run(CLI + [str(a) for a in args], capture_output=True, text=True, timeout=60)
-    return r.returncode, r.stdout, r.stderr
 
 
 def one_line_error(rc, err, *words):

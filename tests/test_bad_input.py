@@ -1,13 +1,10 @@
 """The bad-input catalogue: every command, given nonsense, ends with one line and a
 non-zero status, never a traceback."""
 
-import subprocess
-import sys
-
 import h5py
 import pytest
 
-CLI = [sys.executable, "-m", "sphbench.cli"]
+from tests.cli import run_cli
 
 
 @pytest.fixture(scope="module")
@@ -72,9 +69,9 @@ CASES = [
 @pytest.mark.parametrize("args", CASES, ids=[" ".join(c)[:60] for c in CASES])
 def test_one_line_and_nonzero(files, args):
     argv = [a.format(d=files) for a in args]
-    r = subprocess.run(CLI + argv, capture_output=True, text=True, timeout=60)
-    assert r.returncode != 0
-    assert "Traceback" not in r.stderr
-    lines = [x for x in r.stderr.strip().splitlines() if x.strip()]
-    assert len(lines) == 1, r.stderr
+    rc, _, err = run_cli(*argv)
+    assert rc != 0
+    assert "Traceback" not in err
+    lines = [x for x in err.strip().splitlines() if x.strip()]
+    assert len(lines) == 1, err
     assert lines[0].startswith("sphbench: error:")

@@ -27,13 +27,14 @@ def collect(counter, seconds=None, passages=None, until=None):
     """Events until ``passages`` passages, an event for which ``until`` is true, or (to show
     that nothing comes) ``seconds`` of wall time."""
     out = []
+    n = 0
     t0 = time.monotonic()
     while True:
         new = counter.read_events()
         out.extend(new)
         if until is not None and any(until(e) for e in new):
             return out
-        n = sum(isinstance(e, Passage) for e in out)
+        n += sum(isinstance(e, Passage) for e in new)
         if passages is not None and n >= passages:
             return out
         if seconds is not None and time.monotonic() - t0 > seconds:

@@ -1,17 +1,14 @@
 """`sphbench design` and `sphbench orbits` from the command line."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
-CLI = [sys.executable, "-m", "sphbench.cli"]
+from tests.cli import run_cli
 
 
 def run(*args):
-    r = subprocess.run(CLI + [str(a) for a in args], capture_output=True, text=True, timeout=120)
-    return r.returncode, r.stdout, r.stderr
+    return run_cli(*args)
 
 
 def test_design_json_has_the_documented_keys():

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import binascii
 import errno
+import logging
 import os
-import select
 import threading
 import tty
 from array import array
@@ -20,6 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sphbench.sim.twins.bench import COUNTS_PER_TURN, SimClock, SimulatedBench
+from sphbench.sim.twins.ttywatch import PortWatch
+
+log = logging.getLogger(__name__)
 
 PROTOCOL_VERSION = 1
 FIRMWARE_VERSION = "1.0.0"
@@ -89,12 +92,16 @@ class CounterTwin:
         self._seq = 0
         self._cmd = b""
         self._next_hb = HEARTBEAT_TICKS
+        self._opened = False
+        self.backlog_bytes = 0  # unread bytes below which the next chunk is written
 
     def _open_pty(self) -> None:
         self.master, slave = os.openpty()
         tty.setraw(slave)
         self.tty = os.ttyname(slave)
-        os.close(slave)
+        # the twin keeps the slave side: through it the kernel tells of every opening,
+        # closing and read by the host, and how much the host has not read yet
+        self.watch = PortWatch(slave, self.tty)
         os.set_blocking(self.master, False)
         if self.link:
             tmp = self.link + ".new"
@@ -116,14 +123,18 @@ class CounterTwin:
             self._vanished = True
             if self.link and os.path.lexists(self.link):
                 os.unlink(self.link)
-            os.close(self.master)
+            self._close_pty()
+
+    def _close_pty(self) -> None:
+        os.close(self.master)
+        self.watch.close()
 
     def _unplug(self, forever: bool = False) -> None:
         """Called with the I/O lock held: vanish now, come back after unplug_wall_s."""
         self._vanished = True
         if self.link and os.path.lexists(self.link):
             os.unlink(self.link)
-        os.close(self.master)
+        self._close_pty()
         if forever:
             return
         timer = threading.Timer(self.faults.unplug_wall_s, self.reappear)
@@ -145,21 +156,29 @@ class CounterTwin:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=5)
+        self._thread.join(timeout=30)
+        if self._thread.is_alive():
+            # closing its descriptors under a running thread would hand their numbers to the
+            # next pty opened in this process; leave them to the process's end instead
+            log.warning("counter twin did not stop within 30 s; its pty stays open")
+            return
         if not self._vanished:
             try:
-                os.close(self.master)
+                self._close_pty()
             except OSError:
                 pass
         if self.link and os.path.lexists(self.link):
             os.unlink(self.link)
 
     # helpers -----------------------------------------------------------------
-    def _port_open(self) -> bool:
-        p = select.poll()
-        p.register(self.master, select.POLLHUP | select.POLLOUT)
-        ev = p.poll(0)
-        return not (ev and ev[0][1] & select.POLLHUP)
+    def _port_events(self) -> None:
+        """Take in what the host did to the port: a closing drops what it had not read (a
+        USB port keeps nothing while closed); an opening asks for a reset (DTR)."""
+        events = self.watch.poll()
+        if "close" in events:
+            self.watch.discard()
+        if "open" in events:
+            self._opened = True
 
     def _write(self, data: bytes) -> bool:
         """Write all of ``data``; False when the port closed meanwhile."""
@@ -171,10 +190,9 @@ class CounterTwin:
                 n = os.write(self.master, view)
                 view = view[n:]
             except BlockingIOError:
-                r = select.poll()
-                r.register(self.master, select.POLLOUT | select.POLLHUP)
-                ev = r.poll(200)
-                if ev and ev[0][1] & select.POLLHUP and not ev[0][1] & select.POLLOUT:
+                self.watch.wait(0.05)
+                self._port_events()
+                if not self.watch.is_open or self._opened:
                     return False
             except OSError as exc:
                 if exc.errno in (errno.EIO, errno.EBADF):
@@ -198,7 +216,8 @@ class CounterTwin:
             self._epoch_phase = float(np.floor(self.bench.rtc.phase(self._t_start))) - self.preset
             self._pos_zero = None
         self._seq = 0
-        self._next_hb = HEARTBEAT_TICKS
+        # the first multiple of 32768 counts after the start value (0, or a test's preset)
+        self._next_hb = (self.preset // HEARTBEAT_TICKS + 1) * HEARTBEAT_TICKS
         self.running = True
         self.resets += 1
         # an LF first, as the firmware does: a half line left from before cannot eat the banner
@@ -347,11 +366,15 @@ class CounterTwin:
 
     def _step(self, was_open: bool) -> bool:
         """One turn of the firmware's loop; returns whether the port is (still) open."""
-        if not self._port_open():
-            self._stop.wait(0.01)
+        self._port_events()
+        if not self.watch.is_open:
+            self.watch.wait(0.01)
             return False
-        if not was_open and not self._write(self._reset()):
-            return False
+        if not was_open or self._opened:
+            self._opened = False
+            self.watch.discard()
+            if not self._write(self._reset()):
+                return False
         f = self.faults
         if f.unplug_at and self.bench.t >= f.unplug_at[0]:
             f.unplug_at.pop(0)
@@ -379,5 +402,11 @@ class CounterTwin:
         reply = self._commands()
         if reply and not self._write(reply):
             return False
+        if self.watch.unread() > self.backlog_bytes:
+            # a USB link holds a few lines, not seconds of them: the next chunk waits until
+            # the host has read this one, so a command it sends acts within a chunk of the
+            # last tick it read (and a drive change lands where the host thinks it does)
+            self.watch.wait(0.05)
+            return True
         self.clock.wait_until(self.bench.t, self._stop)
         return self._write(self._chunk_lines())
