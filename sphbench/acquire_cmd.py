@@ -15,7 +15,7 @@ from pathlib import Path
 from sphbench.acquisition.display import LiveDisplay, QuietLog, summary_lines
 from sphbench.acquisition.engine import RunEngine
 from sphbench.acquisition.protocols import bring_up
-from sphbench.acquisition.sinks import RunFileSink
+from sphbench.acquisition.sinks import LogSink, RunFileSink
 from sphbench.config import BenchConfig, load_config
 from sphbench.errors import ConfigError, RunFileError
 from sphbench.instruments.arduino_counter import ArduinoCounter
@@ -179,7 +179,8 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
                  plan_to_json(plan))
         display = QuietLog() if o.quiet else LiveDisplay()
         sink = RunFileSink(writer)
-        engine = RunEngine(plan, counter, source, [sink, display], counter_hz=banner.counter_hz,
+        engine = RunEngine(plan, counter, source, [sink, LogSink(), display],
+                           counter_hz=banner.counter_hz,
                            vlim_v=cfg.vlim_v, drive_poll_s=cfg.drive_poll_s,
                            give_up_s=cfg.give_up_s, session0=session0, elapsed0=elapsed0)
         if resume_attrs is not None:

@@ -8,11 +8,12 @@ import math
 import re
 
 from sphbench.errors import ConfigError
+from sphbench.sim.model.quantities import SECONDS_PER_DAY
 
 _CURRENT = {"": 1.0, "a": 1.0, "m": 1e-3, "ma": 1e-3, "u": 1e-6, "ua": 1e-6, "µ": 1e-6,
             "µa": 1e-6}
 _DURATION = {"s": 1.0, "sec": 1.0, "m": 60.0, "min": 60.0, "h": 3600.0, "hr": 3600.0,
-             "d": 86400.0, "day": 86400.0}
+             "d": SECONDS_PER_DAY, "day": SECONDS_PER_DAY}
 _NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-zµ]*)\s*$")
 
 

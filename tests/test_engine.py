@@ -306,3 +306,19 @@ def test_the_engine_imports_no_transport_no_twin_and_no_compiled_model():
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_the_log_is_a_subscriber_with_the_records_levels(caplog):
+    import logging
+
+    from sphbench.acquisition.sinks import LogSink
+
+    script = [passages(0, 3), [Missing(3, 5, 2, 0.0)], passages(5 * PERIOD, 2, seq0=5)]
+    clock = FakeClock()
+    e = RunEngine(constant_plan(0.08, 6 * PERIOD / HZ - 1e-6), FakeCounter(clock, script), None,
+                  [LogSink()], counter_hz=HZ, clock=clock)
+    with caplog.at_level(logging.INFO, logger="sphbench.acquisition"):
+        e.run()
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert warnings == ["2 line(s) missing"]
+    assert any(r.getMessage().startswith("end ") for r in caplog.records)

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sphbench.sim.model.quantities import SECONDS_PER_DAY
+
 
 @dataclass(frozen=True)
 class ThermalParams:
@@ -20,7 +22,7 @@ class ThermalParams:
     """
 
     amplitude_k: float = 0.2
-    period_s: float = 86400.0
+    period_s: float = SECONDS_PER_DAY
     phase_rad: float = 0.0
     coefficient_per_k: float = -2.5e-4
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sphbench.sim.model.quantities import SECONDS_PER_DAY
+
 COMPENSATION_INTERVAL_S = 64.0
 
 
@@ -45,7 +47,7 @@ class Rtc:
         n = max(n, 2 * have, 64)
         p = self.params
         t = np.arange(have, n) * COMPENSATION_INTERVAL_S
-        y = 1e-6 * (p.offset_ppm + p.drift_ppm_per_day * t / 86400.0
+        y = 1e-6 * (p.offset_ppm + p.drift_ppm_per_day * t / SECONDS_PER_DAY
                     + p.step_ppm * self._rng.standard_normal(n - have))
         self._y = np.concatenate([self._y, y])
         inc = p.nominal_hz * COMPENSATION_INTERVAL_S * (1.0 + y)

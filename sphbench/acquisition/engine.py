@@ -15,11 +15,9 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from sphbench.acquisition.protocols import Clock, CurrentSource, PassageCounter, SystemClock, bring_up
-from sphbench.acquisition.reducer import Output, Record, RunReducer
+from sphbench.acquisition.reducer import Output, RunReducer
 from sphbench.instruments.errors import InstrumentError, InstrumentUnreachable
 from sphbench.plan import Step, plan_duration, step_at, step_start
-
-log = logging.getLogger(__name__)
 
 SILENT_AFTER_S = 3.0  # host seconds without any line before the link is called silent
 LINK_GIVE_UP_S = 600.0  # host seconds without the counter before the run is given up
@@ -111,8 +109,6 @@ class RunEngine:
 
     def _emit(self, outputs: list[Output]) -> None:
         for out in outputs:
-            if isinstance(out, Record):
-                log.log(out.level, "%s", out.message or f"{out.kind} {out.detail}".strip())
             for s in self.subscribers:
                 s.emit(out)
 

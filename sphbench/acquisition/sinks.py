@@ -1,6 +1,8 @@
-"""Subscribers of the run engine that keep what it produces: the run file."""
+"""Subscribers of the run engine that keep what it produces: the run file and the log."""
 
 from __future__ import annotations
+
+import logging
 
 from sphbench.acquisition.reducer import Output, Record, Row, SegmentEnd
 from sphbench.runfile import RunWriter
@@ -33,3 +35,18 @@ class RunFileSink:
         """Store how far the run has come (for --resume)."""
         if not self.writer.broken:
             self.writer.set_attrs(elapsed_s=engine.elapsed, last_host_time=engine.reducer.last_host)
+
+
+class LogSink:
+    """Every record of the event log as a ``logging`` record of ``logger`` (default
+    ``sphbench.acquisition``), at the record's level: the plain message where there is one."""
+
+    def __init__(self, logger: logging.Logger | None = None) -> None:
+        self.log = logger or logging.getLogger("sphbench.acquisition")
+
+    def emit(self, out: Output) -> None:
+        if isinstance(out, Record):
+            self.log.log(out.level, "%s", out.message or f"{out.kind} {out.detail}".strip())
+
+    def idle(self, engine) -> None:
+        pass
