@@ -157,6 +157,19 @@ static void reply(const char *text) {
 // Host commands ------------------------------------------------------------------------
 static char cmd[32];
 static uint8_t cmd_len = 0;
+static bool cmd_overflow = false;  // the line was longer than cmd holds: refuse it whole
+
+// a decimal number made of digits only (atol would read "abc" as 0)
+static bool parse_number(const char *w, long *out) {
+  if (!*w) return false;
+  long v = 0;
+  for (; *w; w++) {
+    if (*w < '0' || *w > '9' || v > 100000L) return false;
+    v = v * 10 + (*w - '0');
+  }
+  *out = v;
+  return true;
+}
 
 static bool word_is(const char *a, const char *b) {
   while (*a && *b) {
@@ -190,8 +203,12 @@ static void handle_command() {
     running = false;
     reply("K STOP");
   } else if (word_is(w[0], "CONFIG") && nw == 4 && word_is(w[1], "POS")) {
-    long div = atol(w[2]), every = atol(w[3]);
-    if (div < 0 || div > 64 || every < 1 || (div && COUNTS_PER_TURN % div)) {
+    long div, every;
+    if (!parse_number(w[2], &div) || !parse_number(w[3], &every)) {
+      reply("N CONFIG bad-number");
+      return;
+    }
+    if (div > 64 || every < 1 || every > 65535 || (div && COUNTS_PER_TURN % div)) {
       reply("N CONFIG bad-division");
       return;
     }
@@ -280,10 +297,14 @@ void loop() {
   while (Serial.available()) {
     char c = Serial.read();
     if (c == '\n' || c == '\r') {
-      if (cmd_len) handle_command();
+      if (cmd_overflow) reply("N line-too-long");
+      else if (cmd_len) handle_command();
       cmd_len = 0;
+      cmd_overflow = false;
     } else if (cmd_len < sizeof(cmd) - 1) {
       cmd[cmd_len++] = c;
+    } else {
+      cmd_overflow = true;
     }
   }
 }

@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_BAUD = 500000  # exact at 16 MHz, unlike 115200
 MAX_LINE = 256
+BANNER_PROBE_S = 1.0  # s without a banner after opening before asking VERSION
 
 Event = Banner | Passage | Heartbeat | PositionSample | Reply | Corrupt | Missing | LinkEvent
 
@@ -81,10 +82,29 @@ class ArduinoCounter:
         self._buf = b""
 
     def _await_banner(self) -> Banner:
-        deadline = time.monotonic() + self.banner_timeout
+        start = time.monotonic()
+        deadline = start + self.banner_timeout
+        asked = False
         while time.monotonic() < deadline:
+            if not asked and time.monotonic() - start > min(BANNER_PROBE_S, self.banner_timeout / 2):
+                # no banner: a board whose auto-reset is disabled sends none, and one sent
+                # in the instant between the port's opening and pyserial's flush of its input
+                # is lost; the VERSION reply says the same
+                asked = True
+                self._send("VERSION")
             events = self._read_chunk()
             for j, ev in enumerate(events):
+                if isinstance(ev, Reply) and ev.kind == "V" and len(ev.words) >= 5:
+                    try:
+                        w = ev.words
+                        ev = Banner(int(w[0]), w[1], float(w[2]), int(w[3]), int(w[4]),
+                                    ev.host_time)
+                    except ValueError:
+                        continue
+                    self._expect = None  # the sequence goes on from wherever it is
+                    self._unwrap.reset()
+                    self.banner = ev
+                    log.warning("counter on %s sent no banner; identified by VERSION", self.port)
                 if isinstance(ev, Banner):
                     if ev.protocol != PROTOCOL_VERSION:
                         raise ProtocolError(
@@ -122,9 +142,7 @@ class ArduinoCounter:
 
         Events arriving meanwhile are kept and returned by the next ``read_events``.
         """
-        if self.serial is None:
-            raise InstrumentUnreachable(f"counter port {self.port}: not open")
-        self.serial.write(text.strip().encode("ascii") + b"\n")
+        self._send(text)
         deadline = time.monotonic() + timeout
         reply: Reply | None = None
         while reply is None and time.monotonic() < deadline:
@@ -138,6 +156,14 @@ class ArduinoCounter:
                 raise ProtocolError(f"counter refused {text!r}: {' '.join(reply.words)}")
             return reply
         raise InstrumentTimeout(f"counter on {self.port}: no reply to {text!r} in {timeout:g} s")
+
+    def _send(self, text: str) -> None:
+        if self.serial is None:
+            raise InstrumentUnreachable(f"counter port {self.port}: not open")
+        try:
+            self.serial.write(text.strip().encode("ascii") + b"\n")
+        except (serial.SerialException, OSError) as exc:
+            raise InstrumentUnreachable(f"counter port {self.port}: write failed ({exc})") from None
 
     def configure_positions(self, div: int, every: int) -> None:
         """Position samples at ``div`` points of one turn in every ``every`` turns (0 = off)."""

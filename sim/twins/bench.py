@@ -273,6 +273,12 @@ class SimClock:
             return float("inf")
         return (time.monotonic() - self._w0) * self.speed
 
+    def delay_until(self, t_sim: float) -> float:
+        """Wall seconds until simulated time ``t_sim`` is due (0 at max speed)."""
+        if self.speed is None:
+            return 0.0
+        return t_sim / self.speed - (time.monotonic() - self._w0)
+
     def wait_until(self, t_sim: float, stop: threading.Event) -> None:
         if self.speed is None:
             return

@@ -27,6 +27,8 @@ log = logging.getLogger(__name__)
 PROTOCOL_VERSION = 1
 FIRMWARE_VERSION = "1.0.0"
 HEARTBEAT_TICKS = 32768
+DEFAULT_DIV, DEFAULT_EVERY = 1, 64  # position samples after a reset (as the firmware)
+MAX_COMMAND = 31  # characters of a command line the firmware keeps; longer ones are refused
 
 
 def frame(payload: str) -> bytes:
@@ -76,8 +78,8 @@ class CounterTwin:
         self._open_pty()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="counter-twin", daemon=True)
-        self.div = 1  # position samples per turn (0 = off)
-        self.every = 64  # sample one turn in this many
+        self.div = DEFAULT_DIV  # position samples per turn (0 = off)
+        self.every = DEFAULT_EVERY  # sample one turn in this many
         self.running = True
         self.resets = 0
         self.lines_sent = 0
@@ -216,6 +218,7 @@ class CounterTwin:
             self._epoch_phase = float(np.floor(self.bench.rtc.phase(self._t_start))) - self.preset
             self._pos_zero = None
         self._seq = 0
+        self.div, self.every = DEFAULT_DIV, DEFAULT_EVERY  # a reset forgets CONFIG POS
         # the first multiple of 32768 counts after the start value (0, or a test's preset)
         self._next_hb = (self.preset // HEARTBEAT_TICKS + 1) * HEARTBEAT_TICKS
         self.running = True
@@ -236,6 +239,10 @@ class CounterTwin:
         out = b""
         while b"\n" in self._cmd:
             raw, self._cmd = self._cmd.split(b"\n", 1)
+            raw = raw.rstrip(b"\r")
+            if len(raw) > MAX_COMMAND:
+                out += self._line("N line-too-long")
+                continue
             words = raw.strip().decode("ascii", "replace").split()
             if not words:
                 continue
@@ -250,19 +257,20 @@ class CounterTwin:
                 self.running = False
                 out += self._line("K STOP")
             elif cmd == "CONFIG" and len(words) == 4 and words[1].upper() == "POS":
-                try:
-                    div, every = int(words[2]), int(words[3])
-                except ValueError:
+                if not (words[2].isdigit() and words[3].isdigit()):
                     out += self._line("N CONFIG bad-number")
                     continue
+                div, every = int(words[2]), int(words[3])
                 grid = self.bench.params.grid
-                if div < 0 or every < 1 or (div and grid % div):
-                    out += self._line(f"N CONFIG div-must-divide-{grid}")
+                # the firmware takes any division of 4096 up to 64; the twin computes `grid`
+                # crossings a turn (--set grid=64 for the finest)
+                if div > 64 or not 1 <= every <= 65535 or (div and grid % div):
+                    out += self._line("N CONFIG bad-division")
                 else:
                     self.div, self.every = div, every
                     out += self._line(f"K CONFIG POS {div} {every}")
             else:
-                out += self._line(f"N {cmd} unknown-command")
+                out += self._line("N unknown-command")
         return out
 
     def _chunk_lines(self) -> bytes:
@@ -408,5 +416,10 @@ class CounterTwin:
             # last tick it read (and a drive change lands where the host thinks it does)
             self.watch.wait(0.05)
             return True
-        self.clock.wait_until(self.bench.t, self._stop)
+        delay = self.clock.delay_until(self.bench.t)
+        if delay > 0:
+            # wait for the chunk's time, but wake for a command: a Uno answers in
+            # milliseconds, not at the next half second
+            self.watch.wait(min(delay, 0.05))
+            return True
         return self._write(self._chunk_lines())

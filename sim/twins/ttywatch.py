@@ -18,6 +18,7 @@ import struct
 import termios
 
 IN_ACCESS = 0x001
+IN_MODIFY = 0x002
 IN_CLOSE_WRITE = 0x008
 IN_CLOSE_NOWRITE = 0x010
 IN_OPEN = 0x020
@@ -30,7 +31,8 @@ class PortWatch:
     """Opens and reads of the pty slave ``slave_fd`` (at ``path``) by other processes.
 
     ``opens`` counts the openings seen so far; :meth:`poll` returns the events since the
-    last call in order, each ``"open"``, ``"close"`` or ``"read"``.
+    last call in order, each ``"open"``, ``"close"``, ``"read"`` or ``"write"`` (the host
+    wrote a command).
     """
 
     def __init__(self, slave_fd: int, path: str) -> None:
@@ -39,7 +41,7 @@ class PortWatch:
         self.fd = _libc.inotify_init1(IN_NONBLOCK)
         if self.fd < 0:
             raise OSError(ctypes.get_errno(), "inotify_init1 failed")
-        mask = IN_OPEN | IN_CLOSE_WRITE | IN_CLOSE_NOWRITE | IN_ACCESS
+        mask = IN_OPEN | IN_CLOSE_WRITE | IN_CLOSE_NOWRITE | IN_ACCESS | IN_MODIFY
         if _libc.inotify_add_watch(self.fd, path.encode(), mask) < 0:
             err = ctypes.get_errno()
             os.close(self.fd)
@@ -48,7 +50,7 @@ class PortWatch:
         self.opens = 0
 
     def poll(self) -> list[str]:
-        """Events since the last call: "open", "close" or "read" (several reads coalesce)."""
+        """Events since the last call (several reads or writes in a row coalesce)."""
         try:
             data = os.read(self.fd, 65536)
         except BlockingIOError:
@@ -67,6 +69,8 @@ class PortWatch:
                 out.append("close")
             if mask & IN_ACCESS:
                 out.append("read")
+            if mask & IN_MODIFY:
+                out.append("write")
         return out
 
     def wait(self, timeout_s: float) -> None:
