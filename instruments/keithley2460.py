@@ -91,7 +91,9 @@ class Keithley2460:
         except pyvisa.errors.VisaIOError as exc:
             raise InstrumentUnreachable(f"Keithley at {self.resource}: cannot open ({exc.description})") from None
         except ValueError as exc:
-            raise InstrumentUnreachable(f"Keithley at {self.resource}: bad resource string ({exc})") from None
+            raise InstrumentUnreachable(
+                f"Keithley at {self.resource}: cannot open ({exc}); check the resource string, "
+                "the cable and, for USB, docs/bench.md (pyusb, libusb, the udev rule)") from None
         idn = self.query("*IDN?")
         parts = [p.strip() for p in idn.split(",")]
         if len(parts) < 4 or "KEITHLEY" not in parts[0].upper():

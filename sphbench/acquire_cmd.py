@@ -21,6 +21,7 @@ from sphbench.errors import ConfigError, RunFileError
 from sphbench.instruments.arduino_counter import ArduinoCounter
 from sphbench.instruments.errors import InstrumentError
 from sphbench.instruments.keithley2460 import Keithley2460, SafeState, open_resource_manager
+from sphbench.paths import output_file
 from sphbench.plan import constant_plan, plan_from_json, plan_to_json, sweep_plan
 from sphbench.runfile import RunWriter, default_name, read_resume_attrs
 from sphbench.simsession import start_sim_session
@@ -100,6 +101,11 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
         o.sim = o.sim or bool(resume_attrs.get("simulated"))
     else:
         plan = build_plan(o, cfg)
+    if o.resume is None and o.output is not None and not o.dry_run:
+        # before any instrument is touched: a bad -o is a one-line error at once
+        output_file(o.output, "-o")
+        if o.output.exists():
+            raise RunFileError(f"{o.output}: exists; choose another -o or use --resume")
     own = session is None
     if session is None and o.sim:
         session = start_sim_session(o.speed, o.seed, o.sets, o.sim_faults, o.firmware)
@@ -158,6 +164,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
         counter.configure_positions(cfg.position_div, cfg.position_every)
         writer = RunWriter(path, resume=resume_attrs is not None, counter_hz=banner.counter_hz)
         session0, elapsed0 = 0, 0.0
+        before = int(resume_attrs.get("passages_before", 0)) if resume_attrs else 0
         if resume_attrs is None:
             writer.set_attrs(
                 plan=plan_to_json(plan), config=cfg.source_text, simulated=bool(session),
@@ -196,14 +203,14 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
                 writer.close("failed", str(exc))
                 writer = None
                 if isinstance(exc, InstrumentError):
-                    for line in summary_lines(engine, path):
+                    for line in summary_lines(engine, path, before):
                         echo(line)
                 raise
         sink.mark(engine)
         writer.close(end.status, end.reason)
         log.info("run %s ended %s: %s", path, end.status, end.reason)
         writer = None
-        for line in summary_lines(engine, path):
+        for line in summary_lines(engine, path, before):
             echo(line)
         return 0
     except RunFileError:

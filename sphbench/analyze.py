@@ -44,7 +44,10 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
     iso = None
     pred = None
     segments, drive = run.segments, run.drive
-    if segments is not None and len(segments) > 1:
+    if segments is not None and len(segments) > 1 and not is_sweep(segments["current_a"]):
+        notes.append(f"{len(segments)} segments at one drive current (a resumed or restarted "
+                     "run): one chronometry run with gaps, no isochronism sweep")
+    elif segments is not None and len(segments) > 1:
         if drive is not None and len(drive) and run.torque_constant is None:
             raise RunFileError(f"{path}: /drive has no torque_constant_nm_per_a attribute; "
                                "the energy scale is unknown")
@@ -78,6 +81,13 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
         else:
             notes.append("too few passages for an Allan deviation")
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes)
+
+
+def is_sweep(currents: np.ndarray, rtol: float = 1e-6) -> bool:
+    """True when the segments' set currents (A) differ: an isochronism sweep, not a run at
+    one drive that was resumed or cut into pieces."""
+    c = np.asarray(currents, dtype=float)
+    return bool(c.size > 1 and np.ptp(c) > rtol * max(float(np.max(np.abs(c))), 1e-12))
 
 
 def predict_segments(flat: dict, currents: list[float]) -> list[dict]:
@@ -157,40 +167,49 @@ def _event_counts(events) -> dict:
     return out
 
 
+def _num(value, fmt: str, scale: float = 1.0) -> str:
+    """A number for the summary, or n/a where the analysis has none (null in the JSON)."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    return format(value * scale, fmt)
+
+
 def format_summary(j: dict) -> str:
     lines = [
         f"run            {j['file']}",
         f"passages       {j['events']} ({j['fitted']} fitted, {j['missed']} missed, "
         f"{j['rejected']} rejected, {j['pieces']} piece(s): {j['resets']} reset(s), "
         f"{j['long_gaps']} long gap(s))",
-        f"duration       {j['duration_s'] / 3600:.4f} h of fitted counter time",
-        f"period T*      {j['period_s'] * 1e3:.7f} ms +- {j['period_stderr_s'] * 1e9:.2f} ns"
-        f"   ({j['frequency_hz']:.7f} Hz)",
-        f"time error e_i {j['error_s_per_day']['min']:+.3f} to {j['error_s_per_day']['max']:+.3f}"
-        " s/day",
-        f"rate trend     {j['rate_trend_s_per_day_per_day']:+.4f} +- "
-        f"{j['rate_trend_stderr']:.4f} s/day per day",
+        f"duration       {_num(j['duration_s'], '.4f', 1 / 3600)} h of fitted counter time",
+        f"period T*      {_num(j['period_s'], '.7f', 1e3)} ms +- "
+        f"{_num(j['period_stderr_s'], '.2f', 1e9)} ns   ({_num(j['frequency_hz'], '.7f')} Hz)",
+        f"time error e_i {_num(j['error_s_per_day']['min'], '+.3f')} to "
+        f"{_num(j['error_s_per_day']['max'], '+.3f')} s/day",
+        f"rate trend     {_num(j['rate_trend_s_per_day_per_day'], '+.4f')} +- "
+        f"{_num(j['rate_trend_stderr'], '.4f')} s/day per day",
     ]
     if j["periods_s"]:
         p = j["periods_s"]
-        lines.append(f"periods T_i    mean {p['mean'] * 1e3:.5f} ms, std {p['std'] * 1e6:.2f} us,"
-                     f" {p['min'] * 1e3:.5f} to {p['max'] * 1e3:.5f} ms")
+        lines.append(f"periods T_i    mean {_num(p['mean'], '.5f', 1e3)} ms, std "
+                     f"{_num(p['std'], '.2f', 1e6)} us, {_num(p['min'], '.5f', 1e3)} to "
+                     f"{_num(p['max'], '.5f', 1e3)} ms")
     iso = j["isochronism"]
     if iso:
-        lines.append(f"isochronism    slope {iso['slope_s_per_day_per_percent']:+.4f} +- "
-                     f"{iso['slope_stderr']:.4f} s/day per % energy")
+        lines.append(f"isochronism    slope {_num(iso['slope_s_per_day_per_percent'], '+.4f')} +- "
+                     f"{_num(iso['slope_stderr'], '.4f')} s/day per % energy")
         model = iso.get("model") or [None] * len(iso["points"])
         for pt, m in zip(iso["points"], model):
-            extra = f"   model {m['rate_s_per_day']:+8.3f} s/day" if m else ""
+            extra = f"   model {_num(m['rate_s_per_day'], '+8.3f')} s/day" if m else ""
             flag = " (nominal)" if pt["nominal"] else ""
             flag += " COMPLIANCE" if pt["compliance"] else ""
-            lines.append(f"  {pt['current_a'] * 1e3:7.2f} mA  E% {pt['energy_percent']:+7.2f}  "
-                         f"rate {pt['rate_s_per_day']:+8.3f} s/day{extra}{flag}")
+            lines.append(f"  {_num(pt['current_a'], '7.2f', 1e3)} mA  E% "
+                         f"{_num(pt['energy_percent'], '+7.2f')}  rate "
+                         f"{_num(pt['rate_s_per_day'], '+8.3f')} s/day{extra}{flag}")
     if j["adev"]:
         a = j["adev"]
         lines.append("stability      tau (s)     ADEV        MDEV")
         for t, ad, md in zip(a["tau_s"], a["adev"], a["mdev"]):
-            lines.append(f"               {t:10.3f}  {ad:.3e}  {md:.3e}")
+            lines.append(f"               {_num(t, '10.3f')}  {_num(ad, '.3e')}  {_num(md, '.3e')}")
     if j["events_log"]:
         lines.append("event log      " + ", ".join(f"{k} {v}" for k, v in
                                                    sorted(j["events_log"].items())))

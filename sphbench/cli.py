@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 
 from sphbench.errors import ConfigError, SphbenchError
+from sphbench.instruments.errors import InstrumentError
 
 app = typer.Typer(
     help="Acquisition and analysis for a spherical oscillator time base.",
@@ -42,8 +43,11 @@ def design(
 ) -> None:
     """Design numbers of the flexure oscillator (paper section 3.2) from the analytical model."""
     from sphbench import design as dz
+    from sphbench.paths import output_dir
 
     params = dz.design_params(set_, config)
+    if plots is not None:
+        output_dir(plots, "--plots")
     result = dz.compute(params)
     if plots is not None:
         dz.write_plots(params, plots)
@@ -128,9 +132,14 @@ def analyze(
 ) -> None:
     """Chronometry, isochronism and stability of a run (paper section 4)."""
     from sphbench.analyze import analyze_run, clean_json, format_summary, to_json
+    from sphbench.paths import output_dir, output_file
     from sphbench.units import parse_duration
 
     settle_s = parse_duration(settle, "--settle") if settle else None
+    if plots is not None:
+        output_dir(plots, "--plots")
+    if report is not None:
+        output_file(report, "--report")
     result = analyze_run(run, settle_s=settle_s, predict=not no_model)
     data = clean_json(to_json(result))
     if plots is not None or report is not None:
@@ -186,12 +195,16 @@ def instruments() -> None:
 
     found = False
     for res in list_visa_resources():
+        if res.upper().startswith("ASRL"):
+            # a serial port: probed once below, for the counter (opening a Uno's port resets
+            # it, and the 2460 has no serial interface)
+            continue
         found = True
         try:
             with Keithley2460(res, timeout_s=1.0) as k:
                 typer.echo(f"{res}: {k.identity}")
         except (InstrumentError, Exception) as exc:  # noqa: BLE001 - report, keep looking
-            typer.echo(f"{res}: no SourceMeter ({str(exc)[:80]})")
+            typer.echo(f"{res}: no SourceMeter ({exc})")
     for port in list_counter_ports():
         found = True
         try:
@@ -200,7 +213,7 @@ def instruments() -> None:
                 typer.echo(f"{port}: sphbench counter, protocol v{b.protocol}, firmware "
                            f"{b.firmware}, {b.counter_hz:g} Hz")
         except InstrumentError as exc:
-            typer.echo(f"{port}: no counter banner ({str(exc)[:80]})")
+            typer.echo(f"{port}: no sphbench counter ({exc})")
     if not found:
         typer.echo("no VISA resources or serial ports found (TCPIP sockets are not listed; "
                    "give them in bench.toml)")
@@ -241,6 +254,9 @@ def main() -> None:
     try:
         app(standalone_mode=False)
     except SphbenchError as exc:
+        typer.echo(f"sphbench: error: {exc}", err=True)
+        sys.exit(2)
+    except InstrumentError as exc:  # an instrument that cannot be reached or answers wrong
         typer.echo(f"sphbench: error: {exc}", err=True)
         sys.exit(2)
     except KeyboardInterrupt:

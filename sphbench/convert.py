@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.errors import RunFileError
+from sphbench.paths import output_dir, output_file
 from sphbench.runfile import RunWriter, read_run
 
 _LINE = re.compile(r"^\s*(?:(\d+)[\s,;]+)?(\d+)\s*$")
@@ -25,6 +26,7 @@ def import_log(log: Path, out: Path, frequency_hz: float = 32768.0) -> int:
         raise RunFileError(f"{log}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise RunFileError(f"{log}: cannot read as text ({exc})") from None
+    out = output_file(out, "-o", overwrite=False)
     seqs, values = [], []
     for n, line in enumerate(text.splitlines(), 1):
         if not line.strip() or line.lstrip().startswith("#"):
@@ -51,13 +53,7 @@ def export_csv(run_path: Path, directory: Path) -> list[Path]:
     """The core tables as CSV files in ``directory`` (counter.csv with times in s,
     drive.csv, segments.csv, events.csv), written from the run's pandas view."""
     run = read_run(run_path)
-    directory = Path(directory)
-    if directory.exists() and not directory.is_dir():
-        raise RunFileError(f"--csv {directory}: is a file; give a directory for the CSV files")
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RunFileError(f"--csv {directory}: cannot create the directory ({exc.strerror})") from None
+    directory = output_dir(directory, "--csv")
     # the CSV columns of sphbench 0.1, in their order (ticks are "tick" there)
     columns = {"counter": ["ticks", "time_s", "session"],
                "drive": ["ticks", "current_a", "voltage_v"],

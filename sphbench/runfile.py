@@ -435,6 +435,7 @@ def read_resume_attrs(path: Path) -> dict:
         attrs = _text_attrs(f)
         sessions = np.asarray(f["counter"]["session"][...]) if "counter/session" in f else []
         attrs["next_session"] = int(max(sessions, default=-1)) + 1
+        attrs["passages_before"] = int(f["counter/ticks"].shape[0]) if "counter/ticks" in f else 0
     if attrs.get("schema") != SCHEMA or "plan" not in attrs:
         raise RunFileError(f"{path}: not a run written by sphbench acquire; cannot resume")
     if attrs.get("status") == "complete":

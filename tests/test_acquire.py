@@ -1,5 +1,6 @@
 """`sphbench acquire` end to end on the simulated bench: files, kills, resume, signals."""
 
+import json
 import os
 import random
 import signal
@@ -98,8 +99,16 @@ def test_resume_after_kill_marks_the_gap(tmp_path):
         assert f["counter/ticks"].shape[0] > before
     assert set(sessions) == {0, 1}
     assert "resume" in kinds
+    assert "in the whole run" in r.stdout and "(whole run)" in r.stdout
     a = analyze_run(path, with_stability=False, predict=False)
     assert len(a.indexed.pieces) == 2
+    # one drive for the whole run: a chronometry run with a gap, not an isochronism sweep
+    rc, out, err = run_cli("analyze", path, "--json")
+    assert rc == 0, err
+    j = json.loads(out)
+    assert j["isochronism"] is None and any("one drive current" in n for n in j["notes"])
+    rc, out, err = run_cli("analyze", path)
+    assert rc == 0 and "period T*" in out, err
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

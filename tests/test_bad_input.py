@@ -1,10 +1,14 @@
 """The bad-input catalogue: every command, given nonsense, ends with one line and a
 non-zero status, never a traceback."""
 
+import shutil
+
 import h5py
+import numpy as np
 import pytest
 
 from tests.cli import run_cli
+from tests.synthetic import passages, write_run
 
 
 @pytest.fixture(scope="module")
@@ -16,7 +20,39 @@ def files(tmp_path_factory):
         f["x"] = [1]
     (d / "bad.toml").write_text("L = [1, 2\n")
     (d / "names.toml").write_text("wingspan = 3\n")
+    (d / "afile").write_text("a file where a directory belongs\n")
+    (d / "log.txt").write_text("100\n7650\n15200\n")
+    good = write_run(d / "good.h5", passages(200))
+    # every way a dataset can break the schema
+    damage = {
+        "ticks2d": lambda f: _replace(f, "counter/ticks", np.zeros((200, 2), dtype=np.int64)),
+        "ticksfloat": lambda f: _replace(f, "counter/ticks", np.linspace(0, 1e6, 200)),
+        "tickstext": lambda f: _replace(f, "counter/ticks", np.array([b"x"] * 200)),
+        "sessionshort": lambda f: _replace(f, "counter/session", np.zeros(50, dtype=np.int32)),
+        "nofreq": lambda f: f["counter"].attrs.__delitem__("frequency_hz"),
+        "textfreq": lambda f: f["counter"].attrs.__setitem__("frequency_hz", "fast"),
+        "countergroup": lambda f: (f.__delitem__("counter"), f.create_dataset("counter", data=[1])),
+        "eventsnum": lambda f: _replace(f, "events/kind", np.zeros(0)),
+        "drive2d": lambda f: _replace(f, "drive/current_a", np.zeros((3, 3))),
+        "segnocurrent": lambda f: (_add_segments(f), f["segments"].__delitem__("current_a")),
+        "badversion": lambda f: f.attrs.__setitem__("schema_version", "one"),
+    }
+    for name, change in damage.items():
+        shutil.copy(good, d / f"{name}.h5")
+        with h5py.File(d / f"{name}.h5", "a") as f:
+            change(f)
     return d
+
+
+def _replace(f, name, data):
+    del f[name]
+    f[name] = data
+
+
+def _add_segments(f):
+    for col, value in (("start_tick", 0), ("end_tick", 10**6), ("current_a", 0.08),
+                       ("settle_tick", 0), ("session", 0)):
+        _replace(f, f"segments/{col}", np.array([value, value]))
 
 
 CASES = [
@@ -63,6 +99,34 @@ CASES = [
     ["orbits", "--law", "hooke"],
     ["sim", "serve", "--speed", "-1"],
     ["analyze", "{d}/plain.h5", "--settle", "5"],
+    # every path argument of every command, pointing somewhere it cannot go
+    ["analyze", "{d}/good.h5", "--plots", "{d}/afile"],
+    ["analyze", "{d}/good.h5", "--plots", "{d}/afile/sub"],
+    ["analyze", "{d}/good.h5", "--report", "{d}/nodir/r.html"],
+    ["analyze", "{d}/good.h5", "--report", "{d}"],
+    ["export", "{d}/good.h5", "--csv", "{d}/afile"],
+    ["export", "{d}/good.h5", "--csv", "{d}/afile/sub"],
+    ["import", "{d}/log.txt", "-o", "{d}/good.h5"],
+    ["import", "{d}/log.txt", "-o", "{d}/nodir/x.h5"],
+    ["import", "{d}/log.txt", "-o", "{d}"],
+    ["import", "{d}", "-o", "{d}/y.h5"],
+    ["acquire", "--sim", "-o", "{d}/nodir/x.h5"],
+    ["acquire", "--sim", "-o", "{d}/good.h5"],
+    ["acquire", "--sim", "-o", "{d}"],
+    ["acquire", "--resume", "{d}/folder.h5"],
+    ["acquire", "--resume", "{d}/good.h5"],
+    ["acquire", "--config", "{d}"],
+    ["design", "--config", "{d}"],
+    ["design", "--plots", "{d}/afile"],
+    ["orbits", "--set", "L=long"],
+    # an instrument that is not there, on the dry run too
+    ["acquire", "--config", "bench.example.toml", "--dry-run"],
+    # every dataset of the schema with a wrong shape, type or length
+    *[["analyze", "{d}/" + name + ".h5"] for name in (
+        "ticks2d", "ticksfloat", "tickstext", "sessionshort", "nofreq", "textfreq",
+        "countergroup", "eventsnum", "drive2d", "segnocurrent", "badversion")],
+    ["export", "{d}/ticks2d.h5", "--csv", "{d}/csv2"],
+    ["acquire", "--resume", "{d}/ticks2d.h5"],
 ]
 
 

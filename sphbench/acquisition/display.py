@@ -19,16 +19,18 @@ def fmt_duration(seconds: float) -> str:
     return f"{s // 86400}d {s % 86400 // 3600:02d}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
-def summary_lines(engine, path) -> list[str]:
-    """The end-of-run summary."""
+def summary_lines(engine, path, passages_before: int = 0) -> list[str]:
+    """The end-of-run summary; ``passages_before`` are those a resumed file already held."""
     s = engine.stats
     period = engine.fit.period
     end = getattr(engine, "end", None)
     lines = [
         f"run file       {path}",
         f"ended          {end.status}: {end.reason}" if end else "ended          (not started)",
-        f"counter time   {fmt_duration(engine.elapsed)}",
-        f"passages       {s.passages}   heartbeats {s.heartbeats}   position samples {s.positions}",
+        f"counter time   {fmt_duration(engine.elapsed)}" + ("  (whole run)" if passages_before else ""),
+        f"passages       {s.passages}" + (f" this part, {s.passages + passages_before} in the whole run"
+                                          if passages_before else "")
+        + f"   heartbeats {s.heartbeats}   position samples {s.positions}",
         f"faults         corrupt lines {s.corrupt}, missing lines {s.missing_lines}, resets "
         f"{s.resets}, link losses {s.link_losses}, reconnects {s.reconnects}, compliance "
         f"{s.compliance}, source errors {s.source_errors}",
