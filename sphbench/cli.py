@@ -26,7 +26,8 @@ app.add_typer(sim_app, name="sim")
 
 SetOption = Annotated[
     list[str] | None,
-    typer.Option("--set", help="Override a parameter, NAME=VALUE in SI units (repeatable)."),
+    typer.Option("--set", help="Override a parameter, NAME=VALUE in SI units; lengths, moduli "
+                 "and masses may carry a unit (L=112mm, E=210GPa). Repeatable."),
 ]
 
 
@@ -86,15 +87,15 @@ def acquire(
     config: Annotated[Path | None, typer.Option(help="Bench configuration (bench.toml).")] = None,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Run file (HDF5); "
                                                 "default run-<UTC start>.h5.")] = None,
-    current: Annotated[str | None, typer.Option(help="Drive current: amperes (0.08) or mA "
-                                                "with m (80m).")] = None,
+    current: Annotated[str | None, typer.Option(help="Drive current: amperes (0.08, 0.08A) "
+                                                "or mA (80m, 80mA).")] = None,
     vlim: Annotated[float | None, typer.Option(help="Source voltage limit, volts.")] = None,
     sweep: Annotated[str | None, typer.Option(help="Isochronism sweep currents, e.g. "
-                                              "60m,70m,80m (A, or mA with m).")] = None,
-    dwell: Annotated[str | None, typer.Option(help="Time per sweep step with a unit: 30m "
-                                              "(minutes), 90s, 2h.")] = None,
+                                              "60m,70m,80m or 60mA,70mA (A, or mA).")] = None,
+    dwell: Annotated[str | None, typer.Option(help="Time per sweep step with a unit: 30m or "
+                                              "30min (minutes), 90s, 2h, 1d.")] = None,
     settle: Annotated[str | None, typer.Option(help="Settling time at the start of each step, "
-                                               "with a unit (5m).")] = None,
+                                               "with a unit (5m, 5min, 300s).")] = None,
     speed: Annotated[str, typer.Option(help="Simulated time per wall second (times real "
                                        "time), or max.")] = "1",
     seed: Annotated[int, typer.Option(help="Simulator seed (integer).")] = 0,

@@ -9,7 +9,13 @@ import numpy as np
 
 from sphbench.errors import ConfigError
 from sphbench.params import parse_sets, read_param_file
-from sphbench.sim.model.flexure import PARAM_NAMES, FlexureParams, design_torque_vector, polar_beam_restoring_torque
+from sphbench.sim.model.flexure import (
+    PARAM_NAMES,
+    PARAM_UNITS,
+    FlexureParams,
+    design_torque_vector,
+    polar_beam_restoring_torque,
+)
 from sphbench.sim.model.laws import LAWS, DesignLaw, law_by_name
 from sphbench.sim.model.listing import I_AXIS, axis_m, axis_n
 from sphbench.sim.model.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
@@ -130,18 +136,27 @@ def write_plots(p: FlexureParams, directory: Path) -> list[Path]:
         ax.set(xlabel="phi (deg)", ylabel="N m/rad",
                title=f"Fig. {12 + j}: one equatorial beam, about {ax_name}, theta = 1 deg")
         save(fig, f"fig{12 + j}_one_beam_{ax_name}.png")
+    def about_its_mean(ax, k: np.ndarray, label: str | None = None) -> None:
+        # a stiffness constant to the ppm: its variation in ppm of its mean, not an axis
+        # offset like 1e-9+5.4140598e-1 that nobody can read
+        mean = float(np.mean(k))
+        ax.plot(PHI_DEG, 1e6 * (k - mean) / mean, label=label)
+        ax.set(xlabel="phi (deg)", ylabel=f"ppm of the mean, {mean:.6f} N m/rad")
+
     for j, ax_name in enumerate(axes):
         fig, ax = plt.subplots(figsize=(6, 3.5))
-        ax.plot(PHI_DEG, eq1[j], label="theta = 1 deg")
-        if j:
+        if j == 0:
+            about_its_mean(ax, eq1[0])
+        else:
+            ax.plot(PHI_DEG, eq1[j], label="theta = 1 deg")
             ax.plot(PHI_DEG, eq10[j], label="theta = 10 deg")
-        ax.legend()
-        ax.set(xlabel="phi (deg)", ylabel="N m/rad",
-               title=f"Fig. {15 + j}: three equatorial beams, about {ax_name}")
+            ax.legend()
+            ax.set(xlabel="phi (deg)", ylabel="N m/rad")
+        ax.set_title(f"Fig. {15 + j}: three equatorial beams, about {ax_name}")
         save(fig, f"fig{15 + j}_three_beams_{ax_name}.png")
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(PHI_DEG, all1[0])
-    ax.set(xlabel="phi (deg)", ylabel="N m/rad", title="Fig. 18: four beams about n, theta = 1 deg")
+    about_its_mean(ax, all1[0])
+    ax.set_title("Fig. 18: four beams about n, theta = 1 deg")
     save(fig, "fig18_four_beams_n.png")
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(PHI_DEG, 1e6 * (all1[0] - all1[0].min()) / all1[0].min())
@@ -210,7 +225,7 @@ def design_params(sets: list[str] | None = None, config: Path | None = None) -> 
     values: dict[str, float] = {}
     if config is not None:
         values.update(read_param_file(config, PARAM_NAMES))
-    values.update(parse_sets(sets or [], PARAM_NAMES))
+    values.update(parse_sets(sets or [], PARAM_NAMES, PARAM_UNITS))
     params = FlexureParams().with_overrides(**values)
     try:
         params.check()

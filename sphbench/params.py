@@ -8,10 +8,14 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from sphbench.errors import ConfigError
+from sphbench.units import parse_quantity
 
 
-def parse_value(name: str, text: str) -> float:
-    """A finite float for parameter ``name`` from ``text``; a ConfigError otherwise."""
+def parse_value(name: str, text: str, unit: str | None = None) -> float:
+    """A finite float for parameter ``name`` from ``text``, with ``unit`` (SI) if the
+    parameter has one (``112mm``); a ConfigError otherwise."""
+    if unit is not None:
+        return parse_quantity(name, text, unit)
     try:
         value = float(text)
     except ValueError:
@@ -21,8 +25,10 @@ def parse_value(name: str, text: str) -> float:
     return value
 
 
-def parse_sets(items: Iterable[str], allowed: Iterable[str]) -> dict[str, float]:
-    """``NAME=VALUE`` strings to a dict, checking each name against ``allowed``."""
+def parse_sets(items: Iterable[str], allowed: Iterable[str],
+               units: dict[str, str] | None = None) -> dict[str, float]:
+    """``NAME=VALUE`` strings to a dict, checking each name against ``allowed``; a name
+    with a unit in ``units`` may carry it (SI prefixes allowed)."""
     allowed = tuple(allowed)
     out: dict[str, float] = {}
     for item in items:
@@ -31,7 +37,7 @@ def parse_sets(items: Iterable[str], allowed: Iterable[str]) -> dict[str, float]
         name, text = (s.strip() for s in item.split("=", 1))
         if name not in allowed:
             raise ConfigError(f"--set {name}: unknown parameter; known: {', '.join(allowed)}")
-        out[name] = parse_value(name, text)
+        out[name] = parse_value(name, text, units.get(name) if units else None)
     return out
 
 

@@ -4,6 +4,8 @@ options as the user typed them, checked, into a running SimSession."""
 from __future__ import annotations
 
 from sphbench.errors import ConfigError
+from sphbench.sim.model.flexure import PARAM_UNITS
+from sphbench.units import parse_quantity
 
 
 def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = None,
@@ -28,8 +30,11 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
     for item in sets or []:
         if "=" not in item:
             raise ConfigError(f"--set {item}: expected NAME=VALUE")
-        k, v = item.split("=", 1)
-        values[k.strip()] = v.strip()
+        k, v = (s.strip() for s in item.split("=", 1))
+        group, _, name = k.partition(".")
+        if group == "flexure" and name in PARAM_UNITS:
+            v = repr(parse_quantity(k, v, PARAM_UNITS[name]))
+        values[k] = v
     keithley_model = values.pop("keithley.model", "2460")
     try:
         params = BenchParams().with_overrides(values)
@@ -37,7 +42,8 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
         raise ConfigError(f"--set {exc.args[0]}: unknown simulator parameter; see "
                           "docs/simulator.md") from None
     except ValueError as exc:
-        raise ConfigError(f"--set: bad value ({exc})") from None
+        raise ConfigError(f"--set: bad value ({exc}); give numbers in SI units (flexure.* "
+                          "also take a unit: flexure.L=112mm)") from None
     try:
         faults = parse_fault_spec(sim_faults) if sim_faults else None
     except ValueError as exc:

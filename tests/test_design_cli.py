@@ -65,3 +65,12 @@ def test_every_option_help_names_its_unit_or_kind():
     rc, out, _ = run("acquire", "--help")
     for word in ("hours", "volts", "mA", "minutes", "real time"):
         assert word in out
+
+
+def test_an_isochronous_law_prints_exact_zeros():
+    rc, out, err = run("orbits", "--law", "scissors")
+    assert rc == 0, err
+    assert "-0.000" not in out and "e-16" not in out
+    assert all(" 0 s/day" in line for line in out.splitlines()[1:])
+    rc, out, _ = run("orbits", "--law", "scissors", "--json")
+    assert {r["defect"] for r in json.loads(out)} == {0.0}

@@ -92,6 +92,8 @@ class FlexureParams:
 
 
 PARAM_NAMES = tuple(f.name for f in fields(FlexureParams))
+PARAM_UNITS = {"I": "kg m^2", "L": "m", "Lp": "m", "r": "m", "Ly": "m", "Lz": "m", "E": "Pa",
+               "nu": "", "mass": "kg", "g": "m/s^2"}  # the SI unit of each parameter
 
 
 @dataclass(frozen=True)
