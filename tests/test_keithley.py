@@ -160,3 +160,102 @@ def test_unreachable_resource():
     s.close()
     with pytest.raises(InstrumentUnreachable, match=str(port)):
         Keithley2460(f"TCPIP0::127.0.0.1::{port}::SOCKET", timeout_s=0.5).open()
+
+
+def test_pymeasure_keithley2450_reads_every_property_with_an_empty_error_queue(twin):
+    """Every readable property of PyMeasure's Keithley2450, one by one; after each the error
+    queue must be empty. The mean/max/min/std helpers index the statistics reply as a list;
+    the 2450 answers one number, so PyMeasure itself cannot read those from a real one."""
+    pymeasure = pytest.importorskip("pymeasure.instruments.keithley")
+    import warnings
+
+    k = pymeasure.Keithley2450(twin.resource, read_termination="\n", write_termination="\n",
+                               timeout=2000)
+    k.ask(":READ?")  # something in the buffer for the buffer properties
+    cls = type(k)
+    names = sorted(n for n in dir(cls) if isinstance(getattr(cls, n, None), property))
+    helpers = {f"{s}_{q}" for s in ("mean", "max", "min", "std")
+               for q in ("voltage", "current", "resistance")}
+    bad = []
+    for name in names:
+        if name in helpers or name in ("error",):
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            getattr(k, name)
+        reply = k.ask(":SYST:ERR?")
+        if not reply.startswith("0,"):
+            bad.append((name, reply))
+    assert len(names) - len(helpers) > 35
+    assert bad == []
+    k.wires = 4
+    assert k.wires == 4
+    k.beep(1000, 0.1)
+    k.use_rear_terminals()
+    assert k.ask(":ROUT:TERM?") == "REAR"
+    k.use_front_terminals()
+    k.compliance_current = 0.01
+    assert k.compliance_current == pytest.approx(0.01)
+    k.current_filter_type = "MOV"
+    assert k.current_filter_type == "MOV"
+    assert k.ask(":SYST:ERR?").startswith("0,")
+    k.adapter.close()
+
+
+def test_standard_event_status_per_ieee_488_2(twin):
+    r = Raw(twin.port)
+    assert r.ask("*ESR?") == "0"
+    r.send(":BOGus")  # command error -113: CME, bit 5
+    assert r.ask("*ESR?") == "32"
+    assert r.ask("*ESR?") == "0"  # reading clears it
+    r.send(":SOUR:CURR 99")  # execution error -222: EXE, bit 4
+    r.send("*ESE 16")
+    assert r.ask("*ESE?") == "16"
+    assert int(r.ask("*STB?")) & 32  # ESB: an enabled event is set
+    r.send("*SRE 32")
+    assert int(r.ask("*STB?")) & 64  # MSS follows the enabled summary bits
+    r.send("*CLS")
+    assert r.ask("*ESR?") == "0" and r.ask("*STB?") == "0"
+    assert r.errors() == []
+
+
+def test_what_qcodes_keithley2450_exercises(twin):
+    """The behaviours QCoDeS's driver tests use, as raw SCPI: function switching, sense count,
+    NPLC, source delay, line frequency, buffer elements, 4-wire sense, a sweep into the
+    buffer read back with :TRACe:DATA?."""
+    r = Raw(twin.port)
+    r.send("*RST")
+    assert r.ask(":SOUR:FUNC?") == "VOLT" and r.ask(":SENS:FUNC?") == '"CURR:DC"'
+    r.send(":SOUR:FUNC CURR")
+    r.send(':SENS:FUNC "RES"')
+    assert r.ask(":SENS:FUNC?") == '"RES"'
+    r.send(':SENS:FUNC "VOLT"')
+    r.send(":SENS:COUNT 5")
+    assert r.ask(":SENS:COUN?") == "5"
+    r.send(":SENS:VOLT:NPLC 0.5")
+    assert float(r.ask(":SENS:VOLT:NPLC?")) == 0.5
+    r.send(":SOUR:CURR:DEL 0.02")
+    assert float(r.ask(":SOUR:CURR:DEL?")) == pytest.approx(0.02)
+    assert r.ask(":SYST:LFR?") in ("50", "60")
+    r.send(":SENS:RES:RSEN ON")
+    assert r.ask(":SENS:RES:RSEN?") == "1"
+    r.send(":SOUR:CURR:VLIM 2;:OUTP ON")
+    r.send(":TRAC:CLE")
+    r.send(':SOUR:SWE:CURR:LIN 0.01, 0.1, 10, 0, 1, BEST, OFF, OFF, "defbuffer1"')
+    r.send(":INIT;*WAI")
+    assert r.ask(":TRAC:ACT:END?") == "10"
+    rows = r.ask(":TRACe:DATA? 1, 10, 'defbuffer1', READ, SOUR").split(",")
+    sources = [float(x) for x in rows[1::2]]
+    assert sources == pytest.approx([0.01 * k for k in range(1, 11)])
+    assert all(float(v) > 0 for v in rows[0::2])  # the motor's voltage rises with the current
+    assert r.errors() == []
+
+
+def test_docs_scpi_lists_every_command_the_twin_answers():
+    from pathlib import Path
+
+    from sphbench.sim.twins.keithley import scpi_rows
+
+    page = (Path(__file__).parent.parent / "docs" / "scpi.md").read_text()
+    missing = [header for header, _, _ in scpi_rows() if header not in page]
+    assert not missing, f"docs/scpi.md lacks {missing}; regenerate the table"

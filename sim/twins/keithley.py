@@ -78,11 +78,12 @@ def fmt(value: float) -> str:
 @dataclass(frozen=True)
 class Param:
     """A setting the twin only remembers and reports: its header (short and long forms as in
-    the manual), the attribute of the state, how a value is read and written back, and
-    whether a change reaches the simulated bench (``couples``)."""
+    the manual), the attribute of the state, its value after *RST, how a value is read and
+    written back, and whether a change reaches the simulated bench (``couples``)."""
 
     header: str
     attr: str
+    default: object
     parse: Callable[[str], object]
     render: Callable[[object], str]
     couples: bool = False
@@ -94,14 +95,30 @@ def numeric(lo: float, hi: float, default: float) -> Callable[[str], float]:
     return lambda text: _number(text, lo, hi, default)
 
 
-def choice(**words: str) -> Callable[[str], str]:
-    """A parameter parser for words (long and short forms) onto canonical values."""
+def integer(lo: int, hi: int, default: int) -> Callable[[str], int]:
+    """A parameter parser for whole numbers from lo to hi."""
+    def parse(text: str) -> int:
+        value = _number(text, lo, hi, default)
+        if value != int(value):
+            raise ScpiError(-224, f"{text} is not a whole number")
+        return int(value)
+
+    return parse
+
+
+def choice(*words: str) -> Callable[[str], str]:
+    """A parameter parser for words given by their long form with the short form in
+    capitals (``FRONt`` takes FRON and FRONT); the short form is what queries return."""
+    forms = {}
+    for w in words:
+        short = "".join(ch for ch in w if ch.isupper() or ch.isdigit())
+        forms[short] = forms[w.upper()] = short
 
     def parse(text: str) -> str:
         word = text.strip().strip("'\"").upper()
-        if word not in words:
+        if word not in forms:
             raise ScpiError(-224, word)
-        return words[word]
+        return forms[word]
 
     return parse
 
@@ -110,34 +127,103 @@ def render_bool(value: object) -> str:
     return str(int(bool(value)))
 
 
+def _ranges(func: str, lo: float, hi: float, default: float, what: str) -> tuple[Param, ...]:
+    return (Param(f":SENSe:{func}[:DC]:RANGe[:UPPer]", f"{what}_range", default,
+                  numeric(lo, hi, default), fmt, doc=f"{what} measurement range"),)
+
+
+def _sense(func: str, name: str) -> tuple[Param, ...]:
+    """The settings each measure function has of its own (CURRent, VOLTage, RESistance)."""
+    return (
+        Param(f":SENSe:{func}[:DC]:NPLCycles", f"{name}_nplc", 1.0, numeric(0.01, 10.0, 1.0), fmt,
+              doc="integration time (power-line cycles)"),
+        Param(f":SENSe:{func}[:DC]:RANGe:AUTO", f"{name}_range_auto", True, _boolean,
+              render_bool, doc="automatic measurement range"),
+        Param(f":SENSe:{func}[:DC]:AZERo[:STATe]", f"{name}_autozero", True, _boolean,
+              render_bool, doc="automatic zero"),
+        Param(f":SENSe:{func}[:DC]:AVERage[:STATe]", f"{name}_filter", False, _boolean,
+              render_bool, doc="averaging filter on"),
+        Param(f":SENSe:{func}[:DC]:AVERage:TCONtrol", f"{name}_filter_type", "REP",
+              choice("REPeat", "MOVing"), str, doc="filter type"),
+        Param(f":SENSe:{func}[:DC]:AVERage:COUNt", f"{name}_filter_count", 10,
+              integer(1, 100, 10), str, doc="readings averaged"),
+    )
+
+
+def _source(func: str, name: str) -> tuple[Param, ...]:
+    return (
+        Param(f":SOURce:{func}:DELay", f"{name}_delay", 0.0, numeric(0.0, 10000.0, 0.0), fmt,
+              doc="source delay (s)"),
+        Param(f":SOURce:{func}:DELay:AUTO", f"{name}_delay_auto", True, _boolean, render_bool,
+              doc="automatic source delay"),
+        Param(f":SOURce:{func}:READ:BACK", f"{name}_readback", True, _boolean, render_bool,
+              doc="measured, not programmed, source value in readings"),
+        Param(f":OUTPut[1]:{func}:SMODe", f"{name}_off_mode", "NORM",
+              choice("NORMal", "HIMPedance", "ZERO", "GUARd"), str,
+              doc="what the output does when switched off"),
+    )
+
+
 PARAMETERS = (
-    Param(":SOURce:FUNCtion[:MODE]", "source_func", choice(CURR="CURR", CURRENT="CURR",
-          VOLT="VOLT", VOLTAGE="VOLT"), str, couples=True, doc="source function"),
-    Param(":SOURce:CURRent:RANGe:AUTO", "range_auto", _boolean, render_bool,
+    Param(":SOURce:FUNCtion[:MODE]", "source_func", "VOLT",
+          choice("CURRent", "VOLTage"), str, couples=True, doc="source function"),
+    Param(":SOURce:CURRent:RANGe:AUTO", "range_auto", True, _boolean, render_bool,
           doc="automatic current source range"),
-    Param(":SOURce:CURRent:VLIMit[:LEVel]", "vlim", numeric(0.02, 105.0, 21.0), fmt,
+    Param(":SOURce:CURRent:VLIMit[:LEVel]", "vlim", 21.0, numeric(0.02, 105.0, 21.0), fmt,
           couples=True, doc="voltage limit of the current source (V)"),
-    Param(":SOURce:VOLTage[:LEVel][:IMMediate][:AMPLitude]", "vlevel",
+    Param(":SOURce:VOLTage[:LEVel][:IMMediate][:AMPLitude]", "vlevel", 0.0,
           numeric(-105.0, 105.0, 0.0), fmt, doc="voltage source level (V); not sourced"),
-    Param(":SOURce:VOLTage:ILIMit[:LEVel]", "ilim", numeric(1e-9, 7.35, 1.05e-4), fmt,
+    Param(":SOURce:VOLTage:ILIMit[:LEVel]", "ilim", 1.05e-4, numeric(1e-9, 7.35, 1.05e-4), fmt,
           doc="current limit of the voltage source (A)"),
-    Param(":OUTPut[:STATe]", "output", _boolean, render_bool, couples=True,
+    Param(":SOURce:VOLTage:RANGe", "vrange", 2.0e-1, numeric(-105.0, 105.0, 0.2), fmt,
+          doc="voltage source range (V)"),
+    Param(":SOURce:VOLTage:RANGe:AUTO", "vrange_auto", True, _boolean, render_bool,
+          doc="automatic voltage source range"),
+    *_source("CURRent", "current"),
+    *_source("VOLTage", "voltage"),
+    Param(":OUTPut[1][:STATe]", "output", False, _boolean, render_bool, couples=True,
           doc="output relay: the motor sees the source only when ON"),
-    Param(":SENSe:VOLTage[:DC]:NPLCycles", "nplc", numeric(0.01, 10.0, 1.0), fmt,
-          doc="integration time (power-line cycles)"),
-    Param(":SENSe:CURRent[:DC]:NPLCycles", "nplc", numeric(0.01, 10.0, 1.0), fmt,
-          doc="integration time (power-line cycles)"),
-    Param(":SENSe:VOLTage[:DC]:RANGe:AUTO", "sense_auto", _boolean, render_bool,
-          doc="automatic measurement range"),
-    Param(":SENSe:CURRent[:DC]:RANGe:AUTO", "sense_auto", _boolean, render_bool,
-          doc="automatic measurement range"),
+    *_sense("CURRent", "current"),
+    *_sense("VOLTage", "voltage"),
+    *_sense("RESistance", "resistance"),
+    *_ranges("CURRent", -7.35, 7.35, 1.05e-4, "current"),
+    *_ranges("VOLTage", -210.0, 210.0, 21.0, "voltage"),
+    *_ranges("RESistance", 0.0, 210e6, 2.1e5, "resistance"),
+    Param(":SENSe:RESistance:RSENse", "four_wire", False, _boolean, render_bool,
+          doc="4-wire sense (the physics ignores it; the twin reports it)"),
+    Param(":SENSe:COUNt", "sense_count", 1, integer(1, 300000, 1), str,
+          doc="readings per trigger"),
+    Param(":TRACe:POINts", "buffer_points", 100000, integer(10, 6875000, 100000), str,
+          doc="capacity of defbuffer1"),
+    Param(":ROUTe:TERMinals", "terminals", "FRON", choice("FRONt", "REAR"), str,
+          doc="front or rear terminals"),
+    Param(":DISPlay:LIGHt:STATe", "display_light", "ON50",
+          choice("ON100", "ON75", "ON50", "ON25", "OFF", "BLACkout"), str,
+          doc="front panel brightness"),
+    Param(":FORMat[:DATA]", "data_format", "ASC", choice("ASCii", "REAL", "SREal"), str,
+          doc="data format (the twin always answers in ASCII)"),
+    Param("*ESE", "ese", 0, integer(0, 255, 0), str, doc="standard event status enable mask"),
+    Param("*SRE", "sre", 0, integer(0, 255, 0), str, doc="service request enable mask"),
+    Param(":STATus:MEASurement:ENABle", "meas_enable", 0, integer(0, 65535, 0), str,
+          doc="measurement event enable mask"),
 )
 
 # (header, method of KeithleyState) for what needs code: the physics, the buffer, the status
 HANDLERS = (
     ("*IDN?", "_idn"), ("*LANG?", "_lang_q"), ("*LANG", "_lang"), ("*RST", "_rst"),
     ("*CLS", "_cls"), ("*OPC?", "_one_q"), ("*OPC", "_nothing"), ("*WAI", "_nothing"),
-    ("*ESR?", "_zero_q"), ("*STB?", "_stb"), (":STATus:PRESet", "_nothing"),
+    ("*ESR?", "_esr_q"), ("*STB?", "_stb"), (":STATus:PRESet", "_nothing"),
+    ("*TRG", "_nothing"), ("*OPT?", "_options"), (":INITiate[:IMMediate]", "_initiate"),
+    (":ABORt", "_nothing"), (":SENSe:AZERo:ONCE", "_nothing"),
+    (":SYSTem:BEEPer[:IMMediate]", "_beep"), (":SYSTem:LFRequency?", "_line_frequency"),
+    (":TRACe:STATistics:AVERage?", "_stat_mean"), (":TRACe:STATistics:MAXimum?", "_stat_max"),
+    (":TRACe:STATistics:MINimum?", "_stat_min"), (":TRACe:STATistics:STDDev?", "_stat_std"),
+    (":TRACe:ACTual:END?", "_trace_actual"), (":TRACe:ACTual:STARt?", "_trace_start"),
+    (":SOURce:SWEep:CURRent:LINear", "_sweep_linear"),
+    (":SOURce:SWEep:VOLTage:LINear", "_sweep_linear"),
+    (":SOURce:LIST:CURRent", "_list"), (":SOURce:LIST:VOLTage", "_list"),
+    (":SOURce:LIST:CURRent:APPend", "_list_append"), (":SOURce:LIST:VOLTage:APPend", "_list_append"),
+    (":SOURce:SWEep:CURRent:LIST", "_sweep_list"), (":SOURce:SWEep:VOLTage:LIST", "_sweep_list"),
     (":SYSTem:ERRor[:NEXT]?", "_err_next"), (":SYSTem:ERRor:COUNt?", "_err_count"),
     (":SYSTem:CLEar", "_err_clear"),
     (":SOURce:CURRent[:LEVel][:IMMediate][:AMPLitude]", "_level"),
@@ -147,7 +233,7 @@ HANDLERS = (
     (":SENSe:FUNCtion[:ON]", "_sense_func"), (":SENSe:FUNCtion[:ON]?", "_sense_func_q"),
     (":READ?", "_read"), (":FETCh?", "_fetch"), (":MEASure?", "_meas_any"),
     (":MEASure:VOLTage[:DC]?", "_meas_volt"), (":MEASure:CURRent[:DC]?", "_meas_curr"),
-    (":TRACe:ACTual?", "_trace_actual"), (":TRACe:POINts?", "_trace_points"),
+    (":TRACe:ACTual?", "_trace_actual"),
     (":TRACe:CLEar", "_trace_clear"), (":TRACe:DATA?", "_trace_data"),
 )
 
@@ -164,27 +250,31 @@ class KeithleyState:
         self.lock = threading.RLock()
         self.errors: list[tuple[int, str]] = []
         self.parser = ScpiParser(self.push_error)
+        self.esr = 0  # standard event status register
         self.t0 = time.monotonic()
         self.reset()
         self._register()
 
     def reset(self) -> None:
-        self.source_func = "CURR"
+        """*RST: every setting to the instrument's default."""
+        for row in PARAMETERS:
+            setattr(self, row.attr, row.default)
         self.level = 0.0
         self.range = 1e-1
-        self.range_auto = True
-        self.vlim = 2.0  # the 2460's default is 21 V; sphbench always sets it
-        self.vlevel = 0.0
-        self.ilim = 1.05e-4
-        self.output = False
-        self.sense_func = "VOLT"
-        self.nplc = 1.0
-        self.sense_auto = True
+        self.sense_func = "CURR"
+        self.sweep: list[float] = []  # source values of a configured sweep or list
+        self.source_list: list[float] = []
         self.buffer: list[tuple[float, float, float]] = []
         self.bench.set_drive(setpoint=0.0, vlim=self.vlim, output=False)
 
     def push_error(self, code: int, message: str) -> None:
+        """Queue an error and set its bit of the standard event register (IEEE 488.2):
+        -1xx command error (CME, bit 5), -2xx execution (EXE, bit 4), -3xx device (DDE,
+        bit 3), -4xx query (QYE, bit 2)."""
         with self.lock:
+            for lo, bit in ((-199, 5), (-299, 4), (-399, 3), (-499, 2)):
+                if lo <= code <= lo + 99:
+                    self.esr |= 1 << bit
             if len(self.errors) >= QUEUE_DEPTH - 1:
                 self.errors[-1:] = [(-350, "Queue overflow")]
             else:
@@ -196,11 +286,16 @@ class KeithleyState:
 
     def _measure(self, func: str | None = None) -> float:
         func = func or self.sense_func
+        sourcing = self.output and self.source_func == "CURR"
+        current = self.bench.actual_current if sourcing else 0.0
         if func == "CURR":
-            value = self.bench.actual_current if self.output else 0.0
+            value = current
+        elif func == "RES":
+            # V / I of whatever the terminals see; 9.9e37 is the instrument's overflow
+            value = self.bench.terminal_voltage() / current if current else 9.9e37
         else:
             value = self.bench.terminal_voltage()
-        src = self.level if self.output else 0.0
+        src = (self.level if self.source_func == "CURR" else self.vlevel) if self.output else 0.0
         self.buffer.append((value, src, time.monotonic() - self.t0))
         if len(self.buffer) > 100000:
             del self.buffer[:50000]
@@ -216,6 +311,8 @@ class KeithleyState:
                 out.append(fmt(row[1]))
             elif name in ("REL", "RELATIVE"):
                 out.append(fmt(row[2]))
+            elif name == "UNIT":
+                out.append({"CURR": "Amp DC", "RES": "Ohm"}.get(self.sense_func, "Volt DC"))
             else:
                 raise ScpiError(-224, f"unknown buffer element {name}")
         return ",".join(out)
@@ -266,9 +363,92 @@ class KeithleyState:
     def _cls(self, a):
         _none(a)
         self.errors.clear()
+        self.esr = 0
+
+    def _esr_q(self, a):
+        """Read and clear the standard event status register."""
+        value, self.esr = self.esr, 0
+        return str(value)
+
+    def _options(self, a):
+        return "0"
+
+    def _beep(self, a):
+        if len(a) != 2:
+            raise ScpiError(-109 if len(a) < 2 else -108)
+        _number(a[0], 20.0, 8000.0, 1000.0)
+        _number(a[1], 0.001, 100.0, 1.0)
+
+    def _line_frequency(self, a):
+        return "50"
+
+    def _values(self) -> list[float]:
+        if not self.buffer:
+            raise ScpiError(-230, "buffer empty")
+        return [r[0] for r in self.buffer]
+
+    def _stat_mean(self, a):
+        v = self._values()
+        return fmt(sum(v) / len(v))
+
+    def _stat_max(self, a):
+        return fmt(max(self._values()))
+
+    def _stat_min(self, a):
+        return fmt(min(self._values()))
+
+    def _stat_std(self, a):
+        v = self._values()
+        m = sum(v) / len(v)
+        return fmt((sum((x - m) ** 2 for x in v) / max(len(v) - 1, 1)) ** 0.5)
+
+    def _trace_start(self, a):
+        return "1" if self.buffer else "0"
+
+    def _sweep_linear(self, a):
+        """start, stop, points[, delay, count, range, fail abort, dual, buffer]"""
+        if len(a) < 3:
+            raise ScpiError(-109)
+        start, stop = _number(a[0], -210.0, 210.0, 0.0), _number(a[1], -210.0, 210.0, 0.0)
+        n = int(_number(a[2], 2, 1e6, 2))
+        self.sweep = [start + (stop - start) * k / (n - 1) for k in range(n)]
+
+    def _list(self, a):
+        if not a:
+            raise ScpiError(-109)
+        self.source_list = [_number(x, -210.0, 210.0, 0.0) for x in a]
+
+    def _list_append(self, a):
+        self.source_list = self.source_list + [_number(x, -210.0, 210.0, 0.0) for x in a]
+
+    def _sweep_list(self, a):
+        self.sweep = list(self.source_list)
+
+    def _initiate(self, a):
+        """Run the trigger model: a configured sweep (each point sourced and measured), or
+        sense_count readings at the present level, into defbuffer1."""
+        if self.sweep:
+            level, vlevel, points, self.sweep = self.level, self.vlevel, self.sweep, []
+            for value in points:
+                if self.source_func == "CURR":
+                    self.level = value
+                    self._sync()
+                else:
+                    self.vlevel = value
+                self._measure()
+            self.level, self.vlevel = level, vlevel
+            self._sync()
+            return
+        for _ in range(self.sense_count):
+            self._measure()
 
     def _stb(self, a):
-        return "4" if self.errors else "0"
+        """Status byte: EAV (bit 2) while the error queue holds something, ESB (bit 5) when
+        an enabled standard event is set, MSS (bit 6) when an enabled bit is set."""
+        stb = (4 if self.errors else 0) | (32 if self.esr & self.ese else 0)
+        if stb & self.sre:
+            stb |= 64
+        return str(stb)
 
     def _err_next(self, a):
         with self.lock:
@@ -312,12 +492,12 @@ class KeithleyState:
         elif word in ("CURR", "CURRENT"):
             self.sense_func = "CURR"
         elif word in ("RES", "RESISTANCE"):
-            raise ScpiError(-221, "resistance not supported by this twin")
+            self.sense_func = "RES"
         else:
             raise ScpiError(-224, word)
 
     def _sense_func_q(self, a):
-        return f'"{self.sense_func}:DC"'
+        return '"RES"' if self.sense_func == "RES" else f'"{self.sense_func}:DC"'
 
     def _read(self, a):
         self._check_buffer(a)
@@ -347,13 +527,12 @@ class KeithleyState:
     def _trace_actual(self, a):
         return str(len(self.buffer))
 
-    def _trace_points(self, a):
-        return "100000"
-
     def _trace_clear(self, a):
         self.buffer.clear()
 
     def _trace_data(self, a):
+        if not a:  # older clients ask for the whole buffer
+            a = ["1", str(len(self.buffer))]
         if len(a) < 2:
             raise ScpiError(-109)
         try:
@@ -441,3 +620,50 @@ class KeithleyTwin:
                     continue
                 wfile.write(reply.encode("ascii") + b"\n")
                 wfile.flush()
+
+
+HANDLER_DOCS = {
+    "_idn": "identity: KEITHLEY INSTRUMENTS,MODEL <model>,<serial>,1.7.16a",
+    "_lang_q": "command set (SCPI; TSP mode ignores SCPI commands)",
+    "_lang": "choose SCPI, TSP or SCPI2400 (takes effect after a power cycle)",
+    "_rst": "every setting to its default, output off", "_cls": "clear errors and *ESR",
+    "_one_q": "1 (operations complete at once)", "_nothing": "accepted, nothing to do",
+    "_esr_q": "standard event register, cleared by reading (CME 32, EXE 16, DDE 8, QYE 4)",
+    "_stb": "status byte: EAV 4 (errors queued), ESB 32, MSS 64 per *ESE and *SRE",
+    "_options": "0 (no options)", "_initiate": "a configured sweep, or :SENS:COUN readings, into defbuffer1",
+    "_beep": "checks frequency and duration", "_line_frequency": "50",
+    "_stat_mean": "mean of the buffer's readings", "_stat_max": "largest reading",
+    "_stat_min": "smallest reading", "_stat_std": "standard deviation of the readings",
+    "_trace_actual": "readings in the buffer", "_trace_start": "index of the first reading",
+    "_sweep_linear": "start, stop, points: the next :INIT sources and measures each point",
+    "_list": "source values of a list sweep", "_list_append": "more values for the list",
+    "_sweep_list": "the list becomes the next :INIT's sweep",
+    "_err_next": "oldest error, 0,\"No error\" when empty", "_err_count": "errors queued",
+    "_err_clear": "empty the error queue",
+    "_level": "current source level (A); the simulated motor gets it when the output is on",
+    "_level_q": "current source level (A)", "_range": "current source range (A), auto off",
+    "_range_q": "current source range (A)",
+    "_tripped": "1 while the voltage limit holds the current below its level",
+    "_sense_func": "measure VOLT, CURR or RES", "_sense_func_q": "\"VOLT:DC\", \"CURR:DC\" or \"RES\"",
+    "_read": "measure (motor voltage, current, or V/I) into the buffer; elements READ, SOUR, REL, UNIT",
+    "_fetch": "the latest reading again", "_meas_any": "measure the sense function",
+    "_meas_volt": "measure voltage (V)", "_meas_curr": "measure current (A)",
+    "_trace_clear": "empty the buffer", "_trace_data": "readings start..end with chosen elements",
+}
+
+
+def scpi_rows() -> list[tuple[str, str, str]]:
+    """(header, range or values, what the twin does) of every command, for docs/scpi.md."""
+    rows = []
+    for row in PARAMETERS:
+        default = fmt(row.default) if isinstance(row.default, float) else str(row.default)
+        rows.append((f"`{row.header}` / `?`", f"default {default}", row.doc))
+    for header, name in HANDLERS:
+        rows.append((f"`{header}`", "", HANDLER_DOCS.get(name, "")))
+    return rows
+
+
+if __name__ == "__main__":  # python -m sphbench.sim.twins.keithley > docs/scpi-table.md
+    print("| command | range, default | what the twin does |\n| --- | --- | --- |")
+    for header, rng, doc in scpi_rows():
+        print(f"| {header} | {rng} | {doc} |")
