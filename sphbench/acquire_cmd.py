@@ -6,13 +6,21 @@ import json
 import logging
 import math
 import signal
+import sys
 import time
 import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sphbench.acquisition.display import LiveDisplay, QuietLog, summary_lines
+from sphbench.acquisition.display import (
+    LiveDisplay,
+    Quiet,
+    RunLog,
+    StatusLog,
+    status_line,
+    summary_lines,
+)
 from sphbench.acquisition.engine import RunEngine
 from sphbench.acquisition.protocols import bring_up
 from sphbench.acquisition.sinks import LogSink, RunFileSink
@@ -155,6 +163,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
     source = Keithley2460(cfg.keithley, rm=rm, safe_state=safe)
     counter = ArduinoCounter(cfg.counter, cfg.baudrate)
     writer = None
+    run_log = None
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -182,11 +191,21 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
             gap = max(time.time() - float(resume_attrs.get("last_host_time", time.time())), 0.0)
             elapsed0 = float(resume_attrs.get("elapsed_s", 0.0)) + gap
             writer.set_attrs(status="running")
+        # a panel only on a terminal; piped, under nohup or systemd: plain lines
+        plain = o.quiet or not sys.stderr.isatty()
+        display = Quiet() if plain else LiveDisplay()
+        run_log = RunLog(Path(path).with_suffix(".log"), sys.stdout if plain else None)
+        run_log.__enter__()
         log.info("run %s: %s, plan %s", path, "resumed" if resume_attrs else "started",
                  plan_to_json(plan))
-        display = QuietLog() if o.quiet else LiveDisplay()
+        log.info("source %s: %s", cfg.keithley, ident)
+        log.info("counter %s: protocol v%d, firmware %s, %g Hz", cfg.counter, banner.protocol,
+                 banner.firmware, banner.counter_hz)
+        if cfg.description:
+            log.info("bench: %s", json.dumps(cfg.description))
         sink = RunFileSink(writer)
-        engine = RunEngine(plan, counter, source, [sink, LogSink(), display],
+        status = StatusLog(wall_every_s=60.0 if plain else math.inf)
+        engine = RunEngine(plan, counter, source, [sink, LogSink(), status, display],
                            counter_hz=banner.counter_hz,
                            vlim_v=cfg.vlim_v, drive_poll_s=cfg.drive_poll_s,
                            give_up_s=cfg.give_up_s, session0=session0, elapsed0=elapsed0)
@@ -202,12 +221,14 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
                 sink.mark(engine)
                 writer.close("failed", str(exc))
                 writer = None
+                log.error("run %s ended failed: %s", path, exc)
                 if isinstance(exc, InstrumentError):
                     for line in summary_lines(engine, path, before):
                         echo(line)
                 raise
         sink.mark(engine)
         writer.close(end.status, end.reason)
+        log.info("%s", status_line(engine))
         log.info("run %s ended %s: %s", path, end.status, end.reason)
         writer = None
         for line in summary_lines(engine, path, before):
@@ -220,6 +241,8 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
     finally:
         if writer is not None:
             writer.close("failed", "stopped by an error")
+        if run_log is not None:
+            run_log.__exit__(None, None, None)
         source.close()
         counter.close()
         rm.close()

@@ -34,8 +34,11 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
                 predict: bool = True) -> Analysis:
     run = read_run(path)
     notes: list[str] = []
-    if run.attrs.get("status") == "running":
-        notes.append("the run did not close cleanly (killed or still running); "
+    if run.in_progress:
+        notes.append("the run is still being recorded: this analysis is as of its last flush "
+                     "(within a second of now)")
+    elif run.attrs.get("status") == "running":
+        notes.append("the run did not close cleanly (killed, or its machine stopped); "
                      "analysing everything flushed")
     ix = index_cycles(run.ticks, run.session)
     ch = chronometry(ix, run.frequency_hz)
@@ -125,6 +128,8 @@ def to_json(a: Analysis) -> dict:
         "rate_trend_s_per_day_per_day": ch.rate_trend,
         "rate_trend_stderr": ch.rate_trend_stderr,
         "rate_definition": "rho = 86400 (T - T0) / T, s/day, positive when T is longer",
+        "in_progress": bool(a.run.in_progress),
+        "status": a.run.attrs.get("status"),
         "isochronism": None,
         "adev": None,
         "events_log": _event_counts(a.run.events),
@@ -175,8 +180,12 @@ def _num(value, fmt: str, scale: float = 1.0) -> str:
 
 
 def format_summary(j: dict) -> str:
+    status = j.get("status") or "unknown"
+    if j.get("in_progress"):
+        status += " (still being recorded: as of the last flush)"
     lines = [
         f"run            {j['file']}",
+        f"status         {status}",
         f"passages       {j['events']} ({j['fitted']} fitted, {j['missed']} missed, "
         f"{j['rejected']} rejected, {j['pieces']} piece(s): {j['resets']} reset(s), "
         f"{j['long_gaps']} long gap(s))",

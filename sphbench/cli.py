@@ -18,10 +18,11 @@ from sphbench.instruments.errors import InstrumentError
 app = typer.Typer(
     help="Acquisition and analysis for a spherical oscillator time base.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,  # --install-completion, --show-completion
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain help: flags shown as flags, not as taking a <bool>
 )
-sim_app = typer.Typer(help="The simulated bench.", no_args_is_help=True)
+sim_app = typer.Typer(help="The simulated bench.", no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(sim_app, name="sim")
 
 SetOption = Annotated[
@@ -29,6 +30,22 @@ SetOption = Annotated[
     typer.Option("--set", help="Override a parameter, NAME=VALUE in SI units; lengths, moduli "
                  "and masses may carry a unit (L=112mm, E=210GPa). Repeatable."),
 ]
+
+
+def _version(value: bool) -> None:
+    if value:
+        from sphbench import __version__
+
+        typer.echo(f"sphbench {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """Acquisition and analysis for a spherical oscillator time base."""
 
 
 @app.command()

@@ -6,6 +6,7 @@ without repair and holds everything up to the last flush. Ticks are kept as int6
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import os
@@ -280,6 +281,7 @@ class RunData:
     torque_constant: float | None
     attrs: dict
     events: list[tuple[int, float, str, str]]
+    in_progress: bool = False  # a writer still has the file open (read as of its last flush)
 
     @property
     def ticks(self) -> np.ndarray:
@@ -317,9 +319,32 @@ def _open_for_reading(path: Path) -> h5py.File:
     if not h5py.is_hdf5(path):
         raise RunFileError(f"{path}: not an HDF5 file")
     try:
-        return h5py.File(path, "r")
+        # read-only and without HDF5's lock: a run being written can be read as of its last
+        # flush, and the writer is never disturbed (nothing is written, no lock is taken)
+        return h5py.File(path, "r", locking=False)
     except OSError as exc:
         raise RunFileError(f"{path}: cannot open ({exc})") from None
+
+
+def writer_active(path: Path) -> bool:
+    """True while a process has the run file open for writing: the HDF5 library holds an
+    exclusive lock on it for as long as the writer has it open (a killed writer's lock goes
+    with its process)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
 
 
 def _text_attrs(obj) -> dict:
@@ -384,13 +409,34 @@ def _read_table(f: h5py.File, group: str, path: Path, required: tuple[str, ...] 
     return Table(group, cols)
 
 
-def read_run(path: Path) -> RunData:
-    """Read any file with the required core (docs/run-format.md), even one left by a crash.
+def read_run(path: Path, attempts: int = 5) -> RunData:
+    """Read any file with the required core (docs/run-format.md), even one left by a crash,
+    or one that ``sphbench acquire`` is still writing (as of its last flush; ``in_progress``
+    says so).
 
     Every way a file can fail the schema (a missing group, a dataset of the wrong shape,
     type or length) is one RunFileError naming the dataset.
     """
     path = Path(path)
+    live = writer_active(path)
+    for attempt in range(attempts if live else 1):
+        try:
+            run = _read_run(path)
+            run.in_progress = live and writer_active(path)
+            return run
+        except RunFileError:
+            if not live or attempt == attempts - 1:
+                raise
+        except (OSError, KeyError, ValueError) as exc:
+            # the writer changed the file under the read (it flushes every second)
+            if not live or attempt == attempts - 1:
+                raise RunFileError(f"{path}: being written and could not be read consistently "
+                                   f"({exc}); try again") from None
+        time.sleep(0.2)
+    raise AssertionError("unreachable")
+
+
+def _read_run(path: Path) -> RunData:
     with _open_for_reading(path) as f:
         _check_schema(f, path)
         counter = _read_table(f, "counter", path, required=("ticks",))
@@ -431,6 +477,9 @@ def read_resume_attrs(path: Path) -> dict:
     path = Path(path)
     if not path.exists():
         raise RunFileError(f"{path}: no such file to resume")
+    if writer_active(path):
+        raise RunFileError(f"{path}: another sphbench acquire is recording it; stop that one "
+                           "first (Ctrl-C or kill), then --resume")
     with _open_for_reading(path) as f:
         attrs = _text_attrs(f)
         sessions = np.asarray(f["counter"]["session"][...]) if "counter/session" in f else []

@@ -111,6 +111,38 @@ def test_resume_after_kill_marks_the_gap(tmp_path):
     assert rc == 0 and "period T*" in out, err
 
 
+def test_a_run_analysed_while_it_is_recorded_then_after(tmp_path):
+    """Two processes, no environment variable: the analysis reads the live file as of its
+    last flush (in_progress true, passages growing), then the closed one (false)."""
+    env = {k: v for k, v in os.environ.items() if k != "HDF5_USE_FILE_LOCKING"}
+    path = tmp_path / "live.h5"
+    p = subprocess.Popen(CLI + ["acquire", "--sim", "--speed", "20", "--hours", "2", "-o",
+                                str(path), "--quiet"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        counts = []
+        for rows in (50, 120):
+            wait_for_rows(path, rows)
+            r = subprocess.run(CLI + ["analyze", str(path), "--json"], capture_output=True,
+                               text=True, env=env, timeout=120)
+            assert r.returncode == 0, r.stderr
+            j = json.loads(r.stdout)
+            assert j["in_progress"] is True and j["status"] == "running"
+            counts.append(j["events"])
+        text = subprocess.run(CLI + ["analyze", str(path)], capture_output=True, text=True,
+                              env=env, timeout=120).stdout
+        assert "still being recorded" in text
+    finally:
+        p.send_signal(signal.SIGINT)
+        p.communicate(timeout=60)
+    rc, out, err = run_cli("analyze", path, "--json")
+    assert rc == 0, err
+    j = json.loads(out)
+    assert j["in_progress"] is False and j["status"] == "interrupted"
+    counts.append(j["events"])
+    assert counts == sorted(counts) and counts[0] > 50
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_cleanly(tmp_path, sig):
     path = tmp_path / "stopped.h5"

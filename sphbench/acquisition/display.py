@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import logging
 import math
-import sys
 import time
 
 from sphbench.acquisition.reducer import Output
@@ -99,25 +98,107 @@ class LiveDisplay:
         self.live.update(t)
 
 
-class QuietLog:
-    """--quiet: the engine's warnings as ``sphbench: warning: ...`` lines on stderr."""
+class UtcFormatter(logging.Formatter):
+    """``2026-12-15 10:15:00Z INFO message``: host time in UTC, for the run's log."""
 
-    def __init__(self, stream=None) -> None:
-        self.handler = logging.StreamHandler(stream or sys.stderr)
-        self.handler.setLevel(logging.WARNING)
-        self.handler.setFormatter(logging.Formatter("sphbench: warning: %(message)s"))
-        self._logger = logging.getLogger("sphbench.acquisition")
+    converter = time.gmtime
 
-    def __enter__(self) -> QuietLog:
-        self._logger.addHandler(self.handler)
+    def __init__(self) -> None:
+        super().__init__("%(asctime)sZ %(levelname)s %(message)s", "%Y-%m-%d %H:%M:%S")
+
+
+class _PipeHandler(logging.StreamHandler):
+    """A stream that may go away (``sphbench acquire ... | head``): the run goes on, its
+    file log too; only these lines stop."""
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        self.stream = None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.stream is not None:
+            super().emit(record)
+
+    def flush(self) -> None:
+        if self.stream is not None:
+            try:
+                super().flush()
+            except OSError:
+                self.stream = None
+
+
+class RunLog:
+    """The run's log: every line of the ``sphbench`` loggers at INFO and above into
+    ``RUN.log`` beside ``RUN.h5`` (appended to on --resume), and with ``stream`` (--quiet, or
+    output that is not a terminal) the same lines there."""
+
+    def __init__(self, path, stream=None) -> None:
+        self.handlers: list[logging.Handler] = [logging.FileHandler(path, encoding="utf-8")]
+        if stream is not None:
+            self.handlers.append(_PipeHandler(stream))
+        for h in self.handlers:
+            h.setFormatter(UtcFormatter())
+            h.setLevel(logging.INFO)
+        self._logger = logging.getLogger("sphbench")
+
+    def __enter__(self) -> RunLog:
         self._level = self._logger.level
-        if self._logger.getEffectiveLevel() > logging.WARNING:
-            self._logger.setLevel(logging.WARNING)
+        if self._logger.getEffectiveLevel() > logging.INFO:
+            self._logger.setLevel(logging.INFO)
+        for h in self.handlers:
+            self._logger.addHandler(h)
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._logger.removeHandler(self.handler)
+        for h in self.handlers:
+            self._logger.removeHandler(h)
+            h.close()
         self._logger.setLevel(self._level)
+
+
+class StatusLog:
+    """A status line in the log every ``counter_every_s`` of counter time (and at least every
+    ``wall_every_s`` of host time, for --quiet): elapsed, passages, period, rate, drive."""
+
+    def __init__(self, counter_every_s: float = 600.0, wall_every_s: float = math.inf) -> None:
+        self.counter_every_s = counter_every_s
+        self.wall_every_s = wall_every_s
+        self._next_counter = counter_every_s
+        self._next_wall = time.monotonic() + wall_every_s
+        self.log = logging.getLogger("sphbench.acquisition.status")
+
+    def emit(self, out: Output) -> None:
+        pass
+
+    def idle(self, engine) -> None:
+        el = engine.elapsed
+        now = time.monotonic()  # the reader's pace, not the run's timing
+        if el < self._next_counter and now < self._next_wall:
+            return
+        while self._next_counter <= el:
+            self._next_counter += self.counter_every_s
+        self._next_wall = now + self.wall_every_s
+        self.log.info("%s", status_line(engine))
+
+
+def status_line(engine) -> str:
+    """One line of how the run is doing."""
+    s, fit = engine.stats, engine.fit
+    period = f"{fit.period * 1e3:.6f} ms" if fit.period else "n/a"
+    rate = f"{fit.recent_rate:+.3f} s/day" if fit.recent_rate is not None else "n/a"
+    return (f"status: counter time {fmt_duration(engine.elapsed)}, passages {s.passages}, "
+            f"period {period}, recent rate {rate}, drive {s.current_a * 1e3:.3f} mA "
+            f"{s.voltage_v:.4f} V, faults: corrupt {s.corrupt} missing {s.missing_lines} "
+            f"resets {s.resets} reconnects {s.reconnects} compliance {s.compliance}")
+
+
+class Quiet:
+    """No panel: what a person sees is the run's log (RunLog's stream)."""
+
+    def __enter__(self) -> Quiet:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
 
     def emit(self, out: Output) -> None:
         pass

@@ -1,0 +1,5 @@
+"""``python -m sphbench``: the command line."""
+
+from sphbench.cli import main
+
+main()

@@ -1,0 +1,49 @@
+"""The log of an unattended run, and the command line's conventions."""
+
+import subprocess
+import sys
+
+from tests.cli import run_cli
+
+CLI = [sys.executable, "-m", "sphbench"]
+
+
+def test_every_run_writes_its_log_beside_its_file_and_quiet_prints_the_same(tmp_path):
+    out = tmp_path / "live.h5"
+    r = subprocess.run(CLI + ["acquire", "--sim", "--speed", "max", "--hours", "0.35", "-o",
+                              str(out), "--quiet", "--sim-faults", "reset@600"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    log = (tmp_path / "live.log").read_text().splitlines()
+    text = "\n".join(log)
+    for what in ("started, plan", "KEITHLEY INSTRUMENTS", "protocol v1", "segment",
+                 "counter reset", "status: counter time 0d 00:10:00", "ended complete"):
+        assert what in text, what
+    assert all(line[:4] == "2026" or line[:2] == "20" for line in log)  # UTC stamps
+    assert [line for line in r.stdout.splitlines() if line[:2] == "20"] == log
+    assert "Traceback" not in r.stderr
+
+
+def test_piped_output_is_plain_lines_never_panel_frames(tmp_path):
+    out = tmp_path / "piped.h5"
+    r = subprocess.run(CLI + ["acquire", "--sim", "--speed", "max", "--hours", "0.05", "-o",
+                              str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "╭" not in r.stdout + r.stderr and "elapsed (counter)" not in r.stderr
+    assert "ended complete" in r.stdout and "passages" in r.stdout
+
+
+def test_version_module_entry_point_completion_and_flags_as_flags():
+    from sphbench import __version__
+
+    rc, out, _ = run_cli("--version")
+    assert rc == 0 and out.strip() == f"sphbench {__version__}"
+    r = subprocess.run(CLI + ["--version"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and __version__ in r.stdout
+    rc, out, _ = run_cli("--help")
+    assert "--install-completion" in out
+    rc, out, _ = run_cli("analyze", "--help")
+    flags = [line for line in out.splitlines() if line.strip().startswith(("--json", "--no-model"))]
+    assert flags and all("<bool>" not in line for line in flags)
+    rc, _, err = run_cli("analyze", "x.h5", "--json", "true")
+    assert rc == 2 and "true" in err  # a flag takes no value
