@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/acquire.py
 	$(BIN)/python benchmarks/analyze.py
 	$(BIN)/python benchmarks/firmware.py
+	$(BIN)/python benchmarks/dashboard.py
 
 firmware:
 	$(MAKE) -C firmware

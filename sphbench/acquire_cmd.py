@@ -57,6 +57,7 @@ class AcquireOptions:
     resume: Path | None = None
     quiet: bool = False
     firmware: bool = False
+    watch: int | None = None  # port of the live dashboard, or None
 
 
 def build_config(o: AcquireOptions) -> BenchConfig:
@@ -213,6 +214,13 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
             engine.note("resume", f"gap of about {gap:.1f} s host time; counter restarted")
         for w in caught:
             engine.note("warning", str(w.message))
+        dashboard = None
+        if o.watch is not None:
+            from sphbench.dashboard.server import Dashboard
+
+            writer.flush()  # the dashboard reads the file from its first second
+            dashboard = Dashboard(path, port=o.watch).start()
+            log.info("dashboard on %s", dashboard.url)
         with display, stop_on_signals(engine):
             try:
                 end = engine.run()
@@ -226,6 +234,8 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
                     for line in summary_lines(engine, path, before):
                         echo(line)
                 raise
+        if dashboard is not None:
+            dashboard.stop()
         sink.mark(engine)
         writer.close(end.status, end.reason)
         log.info("%s", status_line(engine))

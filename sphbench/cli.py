@@ -126,6 +126,8 @@ def acquire(
                                         "display.")] = False,
     firmware: Annotated[bool, typer.Option("--firmware", help="With --sim: run the compiled "
                                            "counter firmware in simavr.")] = False,
+    watch: Annotated[int | None, typer.Option("--watch", help="Also serve the live dashboard "
+                                              "on this port (e.g. 8050) of 127.0.0.1.")] = None,
 ) -> None:
     """Record a chronometry run (constant drive) or an isochronism sweep into an HDF5 file."""
     from sphbench.acquire_cmd import AcquireOptions, run_acquire
@@ -133,7 +135,7 @@ def acquire(
     opts = AcquireOptions(hours=hours, sim=sim, config=config, output=output, current=current,
                           vlim=vlim, sweep=sweep, dwell=dwell, settle=settle, speed=speed,
                           seed=seed, sets=set_ or [], sim_faults=sim_faults, dry_run=dry_run,
-                          resume=resume, quiet=quiet, firmware=firmware)
+                          resume=resume, quiet=quiet, firmware=firmware, watch=watch)
     raise typer.Exit(run_acquire(opts, echo=typer.echo))
 
 
@@ -174,6 +176,23 @@ def analyze(
         typer.echo(json.dumps(data, indent=2))
     else:
         typer.echo(format_summary(data))
+
+
+@app.command()
+def watch(
+    run: Annotated[Path, typer.Argument(help="Run file (HDF5), being recorded or finished.")],
+    port: Annotated[int, typer.Option(help="TCP port of the dashboard.")] = 8050,
+    host: Annotated[str, typer.Option(help="Address to listen on (loopback by default; "
+                                      "0.0.0.0 to let other machines see it).")] = "127.0.0.1",
+) -> None:
+    """A live web dashboard of a run: rate, e_i, stability, periods, drive, events."""
+    from sphbench.dashboard.server import Dashboard
+    from sphbench.runfile import read_run
+
+    read_run(run)  # a file that is not a run is a one-line error here, not in the browser
+    d = Dashboard(run, host=host, port=port)
+    typer.echo(f"sphbench watch: {d.url} (Ctrl-C stops it)")
+    d.run()
 
 
 @app.command("import")

@@ -1,0 +1,87 @@
+"""The dashboard's one page: plotly.js draws what /api/live returns, every few seconds."""
+
+PAGE = """<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<title>sphbench watch: {{FILE}}</title>
+<script src="/plotly.min.js"></script>
+<style>
+ body { font-family: system-ui, sans-serif; margin: 1em 2em; color: #222; }
+ h1 { font-size: 1.3em; margin: 0 0 .3em 0; }
+ #status { font-size: 1.05em; margin-bottom: .6em; }
+ .badge { padding: .1em .5em; border-radius: .3em; color: #fff; }
+ .live { background: #2a7; } .done { background: #777; } .dead { background: #c63; }
+ .grid { display: grid; grid-template-columns: 1fr 1fr; gap: .6em; }
+ .plot { height: 300px; border: 1px solid #ddd; }
+ table { border-collapse: collapse; font-size: .85em; }
+ td, th { border-bottom: 1px solid #eee; padding: .15em .6em; text-align: left; vertical-align: top; }
+ .cols { display: grid; grid-template-columns: 1fr 1fr; gap: 1em; margin-top: .8em; }
+</style></head>
+<body>
+<h1>sphbench watch &mdash; <code>{{FILE}}</code></h1>
+<div id="status">loading&hellip;</div>
+<div class="grid">
+ <div id="rate" class="plot"></div><div id="error" class="plot"></div>
+ <div id="stability" class="plot"></div><div id="histogram" class="plot"></div>
+ <div id="drive" class="plot"></div><div id="temperature" class="plot" style="display:none"></div>
+</div>
+<div class="cols">
+ <div><h2>Run</h2><table id="meta"></table></div>
+ <div><h2>Events</h2><table id="events"></table></div>
+</div>
+<script>
+const L = (title, x, y, extra) => Object.assign({title: {text: title}, margin: {t: 40, l: 70, r: 20, b: 45},
+  xaxis: {title: {text: x}}, yaxis: {title: {text: y}}}, extra || {});
+const C = {displayModeBar: false, responsive: true};
+function mark(id, n) { document.getElementById(id).dataset.points = n; }
+function esc(s) { return String(s).replace(/[&<>]/g, c => ({'&': '&amp;', '<': '&lt;', '>': '&gt;'}[c])); }
+async function refresh() {
+  let d;
+  try { d = await (await fetch('/api/live')).json(); } catch (e) { return; }
+  const s = d.status;
+  const state = s.in_progress ? ['live', 'recording'] :
+      (s.status === 'running' ? ['dead', 'not closed cleanly'] : ['done', s.status || '?']);
+  const hours = (s.counter_time_s / 3600).toFixed(3);
+  const faults = Object.entries(s.faults).map(([k, v]) => k + ' ' + v).join(', ') || 'none';
+  document.getElementById('status').innerHTML =
+    `<span class="badge ${state[0]}">${state[1]}</span> counter time ${hours} h &middot; ` +
+    `passages ${s.passages} (missed ${s.missed}, rejected ${s.rejected}, pieces ${s.pieces}) &middot; ` +
+    `T* ${s.period_s ? (s.period_s * 1e3).toFixed(6) + ' ms' : 'n/a'} &middot; faults: ${esc(faults)}`;
+  Plotly.react('rate', [{x: d.rate.t.map(t => t / 3600), y: d.rate.rate, mode: 'lines', name: 'rate'}],
+    L('Rate, moving window of 256 periods', 'counter time (h)', 's/day (+ = slow)'), C);
+  mark('rate', d.rate.t.length);
+  Plotly.react('error', [{x: d.error.t.map(t => t / 3600), y: d.error.e, mode: 'lines', name: 'e_i'}],
+    L('Time error e_i (paper fig. 29)', 'counter time (h)', 'e_i (s/day)'), C);
+  mark('error', d.error.t.length);
+  if (d.stability) {
+    const st = d.stability;
+    Plotly.react('stability', [{x: st.tau_s, y: st.adev, mode: 'lines+markers', name: 'ADEV',
+      error_y: {type: 'data', symmetric: false, array: st.hi.map((h, i) => h - st.adev[i]),
+                arrayminus: st.lo.map((l, i) => st.adev[i] - l)}},
+      {x: st.tau_s, y: st.mdev, mode: 'lines+markers', name: 'MDEV'}],
+      L('Stability', 'tau (s)', 'sigma_y(tau)', {xaxis: {type: 'log', title: {text: 'tau (s)'}},
+        yaxis: {type: 'log', title: {text: 'sigma_y(tau)'}}}), C);
+    mark('stability', st.tau_s.length);
+  }
+  const h = d.histogram;
+  Plotly.react('histogram', [{x: h.ticks, y: h.count, type: 'bar', name: 'periods'}],
+    L('Periods T_i', '', 'count',
+      {xaxis: {dtick: 1, title: {text: 'counter ticks (one tick = 30.5 us)'}}}), C);
+  mark('histogram', h.ticks.length);
+  const th = d.drive.t.map(t => t / 3600);
+  Plotly.react('drive', [{x: th, y: d.drive.current_a.map(i => i * 1e3), name: 'current (mA)'},
+    {x: th, y: d.drive.voltage_v, name: 'voltage (V)', yaxis: 'y2'}],
+    L('Drive', 'counter time (h)', 'mA', {yaxis2: {title: {text: 'V'}, overlaying: 'y', side: 'right',
+      tickformat: '.4f'}}), C);
+  mark('drive', d.drive.t.length);
+  document.getElementById('meta').innerHTML = Object.entries(d.metadata).map(
+    ([k, v]) => `<tr><th>${esc(k)}</th><td>${esc(typeof v === 'object' ? JSON.stringify(v) : v)}</td></tr>`).join('');
+  document.getElementById('events').innerHTML = '<tr><th>t (h)</th><th>kind</th><th>detail</th></tr>' +
+    d.events.slice().reverse().map(e => `<tr><td>${(e[0] / 3600).toFixed(4)}</td>` +
+      `<td>${esc(e[1])}</td><td>${esc(e[2]).slice(0, 80)}</td></tr>`).join('');
+  document.body.dataset.ready = '1';
+}
+refresh();
+setInterval(refresh, 3000);
+</script>
+</body></html>
+"""
