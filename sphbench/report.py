@@ -1,32 +1,142 @@
-"""A self-contained HTML report: the summary and every plot, embedded as data URIs."""
+"""A self-contained HTML report a lab would file: the run's metadata, the results as tables,
+the plots (embedded as data URIs), the notes and the configuration. One file, no assets."""
 
 from __future__ import annotations
 
 import base64
 import html
+import json
 import tempfile
 from pathlib import Path
 
-from sphbench.analyze import format_summary
+from sphbench import __version__
 from sphbench.errors import RunFileError
 from sphbench.plots import write_plots
 
+STYLE = """
+body { font-family: system-ui, sans-serif; max-width: 64em; margin: 2em auto; color: #222; }
+h1 { font-size: 1.5em; } h2 { font-size: 1.15em; border-bottom: 1px solid #ccc; margin-top: 1.6em; }
+table { border-collapse: collapse; margin: .4em 0; font-size: .92em; }
+th, td { border-bottom: 1px solid #e4e4e4; padding: .2em .8em; text-align: left; }
+td.n { text-align: right; font-variant-numeric: tabular-nums; }
+pre { background: #f4f4f4; padding: .8em; overflow-x: auto; font-size: .85em; }
+figure { margin: 1em 0; } img { max-width: 100%; } figcaption { color: #555; font-size: .9em; }
+.note { background: #fff7e0; padding: .3em .6em; margin: .2em 0; }
+"""
+
+
+def _e(v) -> str:
+    return html.escape("" if v is None else str(v))
+
+
+def _rows(pairs) -> str:
+    return "".join(f"<tr><th>{_e(k)}</th><td>{_e(v)}</td></tr>" for k, v in pairs)
+
+
+def _num(v, fmt: str, scale: float = 1.0) -> str:
+    return "n/a" if v is None else format(v * scale, fmt)
+
+
+def metadata(attrs: dict) -> list[tuple[str, str]]:
+    """What the run file says of where, when and with what it was recorded."""
+    desc = attrs.get("description")
+    try:
+        desc = json.loads(desc) if isinstance(desc, str) and desc else desc
+    except ValueError:
+        pass
+    rows = [("start (UTC)", attrs.get("start_utc")), ("end (UTC)", attrs.get("stop_utc")),
+            ("status", attrs.get("status")), ("ended because", attrs.get("end_reason"))]
+    if isinstance(desc, dict):
+        rows += [(f"bench: {k}", v) for k, v in desc.items()]
+    rows += [("source", attrs.get("keithley_identity")),
+             ("source resource", attrs.get("keithley_resource")),
+             ("counter port", attrs.get("counter_port")),
+             ("counter firmware", attrs.get("firmware_version")),
+             ("counter protocol", attrs.get("protocol_version")),
+             ("reference", attrs.get("reference")),
+             ("recorded by", f"sphbench {attrs.get('sphbench_version', '?')}"),
+             ("reported by", f"sphbench {__version__}"),
+             ("simulated", "yes" if attrs.get("simulated") else "no")]
+    if attrs.get("simulated"):
+        rows += [("simulator seed", attrs.get("sim_seed")), ("simulator speed", attrs.get("sim_speed")),
+                 ("injected faults", attrs.get("sim_faults") or "none")]
+    if attrs.get("imported_from"):
+        rows.append(("imported from", attrs.get("imported_from")))
+    return [(k, v) for k, v in rows if v not in (None, "")]
+
+
+def results(d: dict) -> list[tuple[str, str]]:
+    rows = [("passages", f"{d['events']} ({d['fitted']} fitted, {d['missed']} missed, "
+                         f"{d['rejected']} rejected)"),
+            ("pieces", f"{d['pieces']} ({d['resets']} resets, {d['long_gaps']} long gaps)"),
+            ("fitted counter time", f"{_num(d['duration_s'], '.4f', 1 / 3600)} h"),
+            ("best-fit period T*", f"{_num(d['period_s'], '.7f', 1e3)} ms "
+                                   f"± {_num(d['period_stderr_s'], '.2f', 1e9)} ns"),
+            ("frequency", f"{_num(d['frequency_hz'], '.7f')} Hz"),
+            ("time error e_i", f"{_num(d['error_s_per_day']['min'], '+.3f')} to "
+                               f"{_num(d['error_s_per_day']['max'], '+.3f')} s/day"),
+            ("rate trend", f"{_num(d['rate_trend_s_per_day_per_day'], '+.4f')} ± "
+                           f"{_num(d['rate_trend_stderr'], '.4f')} s/day per day")]
+    p = d.get("periods_s")
+    if p:
+        rows.append(("periods T_i", f"mean {_num(p['mean'], '.5f', 1e3)} ms, std "
+                                    f"{_num(p['std'], '.2f', 1e6)} us"))
+    rows.append(("rates", d["rate_definition"]))
+    return rows
+
+
+def _table(head: list[str], body: list[list[str]]) -> str:
+    h = "".join(f"<th>{_e(x)}</th>" for x in head)
+    b = "".join("<tr>" + "".join(f'<td class="n">{_e(x)}</td>' for x in row) + "</tr>"
+                for row in body)
+    return f"<table><tr>{h}</tr>{b}</table>"
+
 
 def write_report(analysis, data: dict, path: Path) -> None:
+    """The report of ``analysis`` (its JSON ``data``) as one self-contained HTML file."""
+    attrs = analysis.run.attrs
     with tempfile.TemporaryDirectory() as tmp:
         files = write_plots(analysis, Path(tmp))
         images = "\n".join(
             f'<figure><img alt="{f.stem}" src="data:image/png;base64,'
             f'{base64.b64encode(f.read_bytes()).decode()}"><figcaption>{f.stem}</figcaption>'
             "</figure>" for f in files)
-    page = f"""<!doctype html>
-<html><head><meta charset="utf-8"><title>sphbench report: {html.escape(data['file'])}</title>
-<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}
-pre{{background:#f4f4f4;padding:1em}} img{{max-width:100%}}</style></head>
-<body><h1>sphbench analysis</h1><pre>{html.escape(format_summary(data))}</pre>
-{images}</body></html>
-"""
+    parts = [f"<h1>sphbench run report</h1><p><code>{_e(data['file'])}</code></p>",
+             f"<h2>Run</h2><table>{_rows(metadata(attrs))}</table>",
+             f"<h2>Results</h2><table>{_rows(results(data))}</table>"]
+    iso = data.get("isochronism")
+    if iso:
+        body = [[_num(p["current_a"], ".2f", 1e3), _num(p["energy_percent"], "+.2f"),
+                 _num(p["rate_s_per_day"], "+.3f"), _num(p["period_s"], ".7f", 1e3),
+                 str(p["events"]), "yes" if p["nominal"] else "",
+                 "yes" if p["compliance"] else ""] for p in iso["points"]]
+        parts.append("<h2>Isochronism</h2><p>slope "
+                     f"{_num(iso['slope_s_per_day_per_percent'], '+.4f')} ± "
+                     f"{_num(iso['slope_stderr'], '.4f')} s/day per % energy</p>"
+                     + _table(["current (mA)", "E%", "rate (s/day)", "T* (ms)", "passages",
+                               "nominal", "compliance"], body))
+    adev = data.get("adev")
+    if adev:
+        body = [[_num(t, ".3f"), _num(a, ".3e"), f"{_num(lo, '.3e')} – {_num(hi, '.3e')}",
+                 _num(m, ".3e")] for t, a, lo, hi, m in zip(
+                     adev["tau_s"], adev["adev"], adev["adev_lo"], adev["adev_hi"], adev["mdev"])]
+        parts.append("<h2>Stability</h2>" + _table(["tau (s)", "ADEV", "68 % interval", "MDEV"],
+                                                    body))
+    if data.get("events_log"):
+        parts.append("<h2>Event log</h2>" + _table(
+            ["kind", "count"], [[k, str(v)] for k, v in sorted(data["events_log"].items())]))
+    if data.get("notes"):
+        parts.append("<h2>Notes</h2>" + "".join(f'<p class="note">{_e(n)}</p>'
+                                                for n in data["notes"]))
+    parts.append(f"<h2>Plots</h2>{images}")
+    if attrs.get("config"):
+        parts.append(f"<h2>Configuration</h2><pre>{_e(attrs['config'])}</pre>")
+    if attrs.get("plan"):
+        parts.append(f"<h2>Drive plan</h2><pre>{_e(attrs['plan'])}</pre>")
+    page = (f'<!doctype html>\n<html lang="en"><head><meta charset="utf-8">'
+            f"<title>sphbench report: {_e(data['file'])}</title><style>{STYLE}</style></head>"
+            f"<body>{''.join(parts)}</body></html>\n")
     try:
-        Path(path).write_text(page)
+        Path(path).write_text(page, encoding="utf-8")
     except OSError as exc:
         raise RunFileError(f"{path}: cannot write the report ({exc})") from None

@@ -133,3 +133,28 @@ def test_the_page_in_a_real_browser_holds_data(served, tmp_path):
 
     img = matplotlib.image.imread(shot)
     assert img.shape[0] > 1000 and np.std(img) > 0.05  # not a blank canvas
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
+def test_the_report_is_one_self_contained_page_a_browser_renders(tmp_path):
+    from tests.cli import run_cli
+
+    report = tmp_path / "sweep.html"
+    rc, _, err = run_cli("analyze", ROOT / "data_samples" / "sweep.h5", "--report", report)
+    assert rc == 0, err
+    page = report.read_text()
+    assert "http://" not in page and "https://" not in page  # nothing to fetch
+    for section in ("Run", "Results", "Isochronism", "Stability", "Plots"):
+        assert f"<h2>{section}</h2>" in page
+    for fact in ("KEITHLEY INSTRUMENTS", "counter firmware", "simulator seed", "sphbench 0."):
+        assert fact in page
+    args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1200,1800"]
+    dom = subprocess.run(args + ["--dump-dom", report.as_uri()], capture_output=True,
+                         text=True, timeout=120).stdout
+    assert dom.count('src="data:image/png;base64,') >= 5
+    shot = tmp_path / "report.png"
+    subprocess.run(args + [f"--screenshot={shot}", report.as_uri()], capture_output=True,
+                   timeout=120)
+    import matplotlib.image
+
+    assert np.std(matplotlib.image.imread(shot)) > 0.05
