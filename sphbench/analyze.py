@@ -139,8 +139,14 @@ def to_json(a: Analysis) -> dict:
         out["isochronism"] = {
             "slope_s_per_day_per_percent": a.iso.slope,
             "slope_stderr": a.iso.slope_stderr,
+            "residual_rms_s_per_day": a.iso.residual_rms,
+            "slope_e0_s_per_day_per_percent": a.iso.slope_e0,
+            "slope_e0_stderr": a.iso.slope_e0_stderr,
+            "residual_e0_rms_s_per_day": a.iso.residual_e0_rms,
             "points": [{"current_a": s.current_a, "set_current_a": s.set_current_a,
-                        "energy_percent": s.energy_percent, "rate_s_per_day": s.rate_s_per_day,
+                        "energy_percent": s.energy_percent,
+                        "energy_percent_e0": s.energy_percent_e0,
+                        "rate_s_per_day": s.rate_s_per_day,
                         "period_s": s.period_s, "period_stderr_s": s.period_stderr_s,
                         "events": s.events, "nominal": bool(s.nominal),
                         "compliance": bool(s.compliance)}
@@ -205,7 +211,11 @@ def format_summary(j: dict) -> str:
     iso = j["isochronism"]
     if iso:
         lines.append(f"isochronism    slope {_num(iso['slope_s_per_day_per_percent'], '+.4f')} +- "
-                     f"{_num(iso['slope_stderr'], '.4f')} s/day per % energy")
+                     f"{_num(iso['slope_stderr'], '.4f')} s/day per % energy (E% = 100 dE/E, "
+                     f"rms residual {_num(iso.get('residual_rms_s_per_day'), '.3f')} s/day)")
+        lines.append(f"               slope {_num(iso.get('slope_e0_s_per_day_per_percent'), '+.4f')}"
+                     f" +- {_num(iso.get('slope_e0_stderr'), '.4f')} against 100 dE/E0 (rms "
+                     f"residual {_num(iso.get('residual_e0_rms_s_per_day'), '.3f')} s/day)")
         model = iso.get("model") or [None] * len(iso["points"])
         for pt, m in zip(iso["points"], model):
             extra = f"   model {_num(m['rate_s_per_day'], '+8.3f')} s/day" if m else ""

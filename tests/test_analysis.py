@@ -173,3 +173,32 @@ def test_plots_and_report(tmp_path):
             "period_histogram.png"} <= names
     html = (tmp_path / "r.html").read_text()
     assert html.count("data:image/png;base64") == len(names)
+
+
+def test_a_spurious_passage_opening_a_piece_is_the_one_rejected():
+    """A double trigger 16 ticks before the first genuine passage: the genuine one stays."""
+    from sphbench.analysis.chronometry import chronometry
+    from sphbench.analysis.indexing import index_cycles
+
+    tk = passages(4000)
+    clean = chronometry(index_cycles(tk), F)
+    bounced = np.concatenate([[tk[0] - 16], tk])
+    ix = index_cycles(bounced)
+    assert ix.rejected == 1 and list(ix.rejected_positions) == [0]
+    assert chronometry(ix, F).period == clean.period
+    after = np.concatenate([tk[:1], [tk[0] + 16], tk[1:]])  # the bounce after it: also right
+    ix = index_cycles(after)
+    assert list(ix.rejected_positions) == [1]
+
+
+def test_energy_against_e0_shows_which_fit_is_linear():
+    from pathlib import Path
+
+    j = to_json(analyze_run(Path(__file__).parent.parent / "data_samples" / "sweep.h5",
+                            with_stability=False, predict=False))
+    iso = j["isochronism"]
+    assert iso["slope_e0_s_per_day_per_percent"] == pytest.approx(-0.669, abs=0.002)
+    assert iso["residual_e0_rms_s_per_day"] < 0.01 < 1.0 < iso["residual_rms_s_per_day"]
+    for pt in iso["points"]:
+        e, e0 = pt["energy_percent"] / 100, pt["energy_percent_e0"] / 100
+        assert e == pytest.approx(e0 / (1 + e0), abs=1e-12)  # dE/E = (dE/E0) / (1 + dE/E0)

@@ -118,7 +118,8 @@ def _kept_before(keep, j):
 def index_piece(ticks, period, limit):
     """Cycle indexing of one piece (see indexing.py): returns (keep mask, cycle index of the
     kept passages, missed count). Of two passages closer than ``limit`` ticks, the one
-    further from the time predicted by the passage before them is rejected."""
+    further from the time predicted by the passage before them is rejected; at the start of
+    a piece, where nothing comes before, the one out of phase with the passage after them."""
     n = ticks.shape[0]
     keep = np.ones(n, dtype=np.bool_)
     for j in range(1, n):
@@ -129,7 +130,17 @@ def index_piece(ticks, period, limit):
             continue
         anchor = _kept_before(keep, prev)
         if anchor < 0:
-            keep[j] = False
+            # the pair opens the piece: keep the one in phase with the passage after them
+            nxt = j + 1
+            if nxt < n and ticks[nxt] - ticks[j] >= limit:
+                fp = (ticks[nxt] - ticks[prev]) / period
+                fj = (ticks[nxt] - ticks[j]) / period
+                if abs(fp - np.rint(fp)) < abs(fj - np.rint(fj)):
+                    keep[j] = False
+                else:
+                    keep[prev] = False
+            else:
+                keep[j] = False
             continue
         k = max(1.0, np.rint((ticks[prev] - ticks[anchor]) / period))
         expect = ticks[anchor] + k * period

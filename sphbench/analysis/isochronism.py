@@ -32,16 +32,23 @@ class SegmentResult:
     events: int
     rate_s_per_day: float = float("nan")
     energy_percent: float = float("nan")
+    energy_percent_e0: float = float("nan")
     nominal: bool = False
     compliance: bool = False
 
 
 @dataclass
 class Isochronism:
+    """The fits of rate (s/day) against energy: against E% (paper) and against dE/E0 (%)."""
+
     segments: list[SegmentResult]
     slope: float
     slope_stderr: float
     intercept: float
+    residual_rms: float = float("nan")
+    slope_e0: float = float("nan")
+    slope_e0_stderr: float = float("nan")
+    residual_e0_rms: float = float("nan")
 
 
 def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: float,
@@ -96,9 +103,26 @@ def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: 
     return out
 
 
-def isochronism(results: list[SegmentResult]) -> Isochronism:
-    """Rates against the nominal segments and the linear fit rho = slope E% + b.
+def line_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float]:
+    """Least squares y = slope x + b: (slope, its standard error, b, rms residual)."""
+    if x.size < 2 or np.ptp(x) <= 0:
+        return float("nan"), float("nan"), float("nan"), float("nan")
+    xm, ym = x.mean(), y.mean()
+    sxx = float(((x - xm) ** 2).sum())
+    slope = float(((x - xm) * (y - ym)).sum() / sxx)
+    b = float(ym - slope * xm)
+    r = y - slope * x - b
+    dof = x.size - 2
+    se = float(np.sqrt((r @ r) / dof / sxx)) if dof > 0 else float("nan")
+    return slope, se, b, float(np.sqrt(np.mean(r * r)))
 
+
+def isochronism(results: list[SegmentResult]) -> Isochronism:
+    """Rates against the nominal segments and the linear fits rho = slope E% + b.
+
+    E% is the paper's 100 dE/E, divided by each segment's own E (the headline); beside it
+    100 dE/E0, divided by the nominal E0, against which a rate linear in energy stays a
+    straight line. Each fit reports its rms residual, so a reader sees which one is linear.
     Segments are in time order and of equal dwell, so the drift interpolation between
     nominal segments runs over the segment number.
     """
@@ -113,14 +137,8 @@ def isochronism(results: list[SegmentResult]) -> Isochronism:
         t0 = float(np.interp(pos[r.index], nom_pos, nom_t)) if nom_pos.size > 1 else nom_t[0]
         r.rate_s_per_day = float(daily_rate(r.period_s, t0))
         r.energy_percent = 100.0 * (r.torque_nm - tau0) / r.torque_nm
-    x = np.array([r.energy_percent for r in results])
+        r.energy_percent_e0 = 100.0 * (r.torque_nm - tau0) / tau0
     y = np.array([r.rate_s_per_day for r in results])
-    if np.ptp(x) <= 0:
-        return Isochronism(results, float("nan"), float("nan"), float("nan"))
-    xm, ym = x.mean(), y.mean()
-    sxx = float(((x - xm) ** 2).sum())
-    slope = float(((x - xm) * (y - ym)).sum() / sxx)
-    b = ym - slope * xm
-    dof = x.size - 2
-    se = float(np.sqrt(((y - slope * x - b) ** 2).sum() / dof / sxx)) if dof > 0 else float("nan")
-    return Isochronism(results, slope, se, float(b))
+    slope, se, b, rms = line_fit(np.array([r.energy_percent for r in results]), y)
+    slope0, se0, _, rms0 = line_fit(np.array([r.energy_percent_e0 for r in results]), y)
+    return Isochronism(results, slope, se, b, rms, slope0, se0, rms0)
