@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.analysis.chronometry import Chronometry, chronometry
-from sphbench.analysis.indexing import Indexed, index_cycles
+from sphbench.analysis.indexing import Indexed, Piece, index_cycles
 from sphbench.analysis.isochronism import Isochronism, isochronism, segment_fits
 from sphbench.analysis.stability import AllanResult, allan, regular_phase
 from sphbench.errors import AnalysisError, RunFileError
@@ -28,6 +28,7 @@ class Analysis:
     filled: int
     prediction: list[dict] | None
     notes: list[str]
+    trend: Chronometry | None = None  # the part the rate trend and stability describe
 
 
 def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool = True,
@@ -46,6 +47,7 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
                      for p in ix.pieces]
     iso = None
     pred = None
+    trend_ch = ch  # what the rate trend and the stability describe
     segments, drive = run.segments, run.drive
     if segments is not None and len(segments) > 1 and not is_sweep(segments["current_a"]):
         notes.append(f"{len(segments)} segments at one drive current (a resumed or restarted "
@@ -60,6 +62,8 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
             settle = segments["start_tick"] + int(round(settle_s * run.frequency_hz))
         segs = segment_fits(ix, piece_session, run.frequency_hz, segments, drive, kt, settle)
         iso = isochronism(segs)
+        trend_ch, trend_note = _steady_part(ix, run, segs, settle)
+        notes.append(trend_note)
         for s in segs:
             if s.compliance:
                 notes.append(f"segment {s.index + 1} ({s.set_current_a * 1e3:g} mA) was in "
@@ -73,17 +77,40 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
                      f"{tripped.size} readings: the voltage limit held the current down")
     stab, filled = None, 0
     if with_stability:
-        longest = max(range(len(ch.pieces)), key=lambda j: ch.pieces[j].t.size)
-        q = ch.pieces[longest]
+        longest = max(range(len(trend_ch.pieces)), key=lambda j: trend_ch.pieces[j].t.size)
+        q = trend_ch.pieces[longest]
         if q.t.size >= 16:
-            x, filled = regular_phase(ch.residuals[longest], q.i)
-            stab = allan(x, ch.period)
+            x, filled = regular_phase(trend_ch.residuals[longest], q.i)
+            stab = allan(x, trend_ch.period)
             if filled:
                 notes.append(f"Allan deviation: {filled} missed cycles filled by linear "
                              "interpolation in the longest piece")
         else:
             notes.append("too few passages for an Allan deviation")
-    return Analysis(run, ix, ch, iso, stab, filled, pred, notes)
+    return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch)
+
+
+def _steady_part(ix: Indexed, run: RunData, segs, settle) -> tuple[Chronometry, str]:
+    """The chronometry of the longest constant-drive segment after settling: a trend or a
+    stability across drive steps would measure the steps, not the oscillator."""
+    best = max(segs, key=lambda s: s.events)
+    k = best.index
+    table = run.segments
+    start = int(settle[k]) if settle is not None else int(table["settle_tick"][k])
+    end = int(table["end_tick"][k]) if int(table["end_tick"][k]) >= 0 else np.iinfo(np.int64).max
+    sess = None if table.get("session") is None else int(table["session"][k])
+    pieces = []
+    for p in ix.pieces:
+        if sess is not None and run.session is not None and int(run.session[p.first_event]) != sess:
+            continue
+        sel = (p.ticks >= start) & (p.ticks <= end)
+        if np.count_nonzero(sel) >= 3:
+            pieces.append(Piece(p.ticks[sel], p.index[sel], p.first_event))
+    sub = Indexed(pieces, ix.period_ticks, 0, 0, np.zeros(0, dtype=np.int64), 0, 0)
+    note = (f"sweep: the rate trend and the stability are those of segment {k + 1} "
+            f"({best.set_current_a * 1e3:g} mA) after settling, the longest at one drive; "
+            "across the drive steps they would measure the steps")
+    return chronometry(sub, run.frequency_hz), note
 
 
 def is_sweep(currents: np.ndarray, rtol: float = 1e-6) -> bool:
@@ -125,8 +152,8 @@ def to_json(a: Analysis) -> dict:
         "error_s_per_day": {"min": float(min(e.min() for e in ch.errors_s_per_day)),
                             "max": float(max(e.max() for e in ch.errors_s_per_day))},
         "periods_s": _stats(ch.periods),
-        "rate_trend_s_per_day_per_day": ch.rate_trend,
-        "rate_trend_stderr": ch.rate_trend_stderr,
+        "rate_trend_s_per_day_per_day": (a.trend or ch).rate_trend,
+        "rate_trend_stderr": (a.trend or ch).rate_trend_stderr,
         "rate_definition": "rho = 86400 (T - T0) / T, s/day, positive when T is longer",
         "in_progress": bool(a.run.in_progress),
         "status": a.run.attrs.get("status"),

@@ -32,13 +32,20 @@ def write_plots(a, directory: Path) -> list[Path]:
         files.append(path)
 
     step = max(1, ch.n // 20000)  # keep plots light for month-long runs
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for j, (q, c) in enumerate(zip(ch.pieces, ch.intercepts)):
-        ax.plot(q.i[::step], q.t[::step], ".", ms=2, label=f"piece {j + 1}" if j < 5 else None)
+    # passages on their fitted line, and below what the line hides: the residual
+    # t_i - T* i - C in ms (hundreds of thousands of points on a straight line show nothing)
+    fig, (ax, rx) = plt.subplots(2, 1, figsize=(7, 6), sharex=True,
+                                 gridspec_kw={"height_ratios": [2, 1]})
+    for j, (q, c, r) in enumerate(zip(ch.pieces, ch.intercepts, ch.residuals)):
+        label = f"piece {j + 1}" if j < 5 else None
+        ax.plot(q.i[::step], q.t[::step], ".", ms=2, label=label)
         ii = np.array([q.i[0], q.i[-1]])
         ax.plot(ii, ch.period * ii + c, "k-", lw=0.8)
-    ax.set(xlabel="cycle index i", ylabel="t_i (s, from the piece's first passage)",
+        rx.plot(q.i[::step], 1e3 * r[::step], ".", ms=1)
+    ax.set(ylabel="t_i (s, from the piece's first passage)",
            title=f"Passages and linear fit, T* = {ch.period * 1e3:.6f} ms (cf. paper fig. 28)")
+    rx.set(xlabel="cycle index i", ylabel="t_i - T* i - C (ms)")
+    rx.axhline(0, color="k", lw=0.6)
     save(fig, "fig28_passages_fit.png")
 
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -54,7 +61,12 @@ def write_plots(a, directory: Path) -> list[Path]:
         fig, ax = plt.subplots(figsize=(6, 4))
         x = np.array([s.energy_percent for s in a.iso.segments])
         y = np.array([s.rate_s_per_day for s in a.iso.segments])
-        ax.plot(x, y, "o", label="measured")
+        # the rate's error bar from the segment's T* uncertainty, rho' = 86400 T0 / T^2
+        err = np.array([86400.0 * s.period_stderr_s / s.period_s for s in a.iso.segments])
+        ax.errorbar(x, y, yerr=err, fmt="o", capsize=3, label="measured")
+        for s, xi, yi in zip(a.iso.segments, x, y):
+            ax.annotate(f"{s.current_a * 1e3:.0f} mA", (xi, yi), textcoords="offset points",
+                        xytext=(4, 6), fontsize=8)
         if np.isfinite(a.iso.slope):
             xx = np.linspace(x.min(), x.max(), 2)
             ax.plot(xx, a.iso.slope * xx + a.iso.intercept, "-",
@@ -73,15 +85,24 @@ def write_plots(a, directory: Path) -> list[Path]:
                     fmt="o-", ms=3, label="overlapping ADEV")
         ax.errorbar(st.tau, st.mdev, yerr=[st.mdev - st.mdev_lo, st.mdev_hi - st.mdev],
                     fmt="s-", ms=3, label="modified ADEV")
-        ax.set(xscale="log", yscale="log", xlabel="tau (s)", ylabel="deviation",
-               title="Stability of the time-error series")
+        ax.set(xscale="log", yscale="log", xlabel="averaging time tau (s)",
+               ylabel="sigma_y(tau), fractional frequency",
+               title="Stability of the time-error series (68 % intervals)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend()
         save(fig, "allan_deviation.png")
 
     if ch.periods.size:
         fig, ax = plt.subplots(figsize=(6, 4))
-        ax.hist(ch.periods * 1e3, bins=80)
-        ax.set(xlabel="period T_i (ms)", ylabel="count", title="Periods between passages")
+        # one bin a counter tick (30.5 us): the periods are whole numbers of ticks
+        tick = 1.0 / a.run.frequency_hz
+        k = np.rint(ch.periods / tick)
+        lo, hi = int(k.min()), int(k.max())
+        if hi - lo > 400:  # a stall or a gap: the core of the distribution
+            lo, hi = (int(v) for v in np.percentile(k, [0.5, 99.5]))
+        edges = (np.arange(lo, hi + 2) - 0.5) * tick * 1e3
+        ax.hist(ch.periods * 1e3, bins=edges)
+        ax.set(xlabel=f"period T_i (ms); bins are counter ticks ({tick * 1e6:.1f} us)",
+               ylabel="count", title="Periods between passages")
         save(fig, "period_histogram.png")
     return files

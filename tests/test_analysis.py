@@ -202,3 +202,14 @@ def test_energy_against_e0_shows_which_fit_is_linear():
     for pt in iso["points"]:
         e, e0 = pt["energy_percent"] / 100, pt["energy_percent_e0"] / 100
         assert e == pytest.approx(e0 / (1 + e0), abs=1e-12)  # dE/E = (dE/E0) / (1 + dE/E0)
+
+
+def test_a_sweep_never_reports_a_trend_or_stability_across_its_drive_steps():
+    from pathlib import Path
+
+    j = to_json(analyze_run(Path(__file__).parent.parent / "data_samples" / "sweep.h5",
+                            predict=False))
+    assert any(n.startswith("sweep: the rate trend and the stability") for n in j["notes"])
+    # across the steps the trend was -1700 s/day per day: the steps, not the oscillator
+    assert abs(j["rate_trend_s_per_day_per_day"]) < 100
+    assert j["adev"]["tau_s"][-1] < 5 * 60  # one segment of five minutes
