@@ -67,6 +67,7 @@ class ArduinoCounter:
     # connection ------------------------------------------------------------
     def open(self) -> Banner:
         """Open the port and wait for the banner (the Uno resets when its port opens)."""
+        self._pending = []  # nothing read before this opening belongs to it
         self._open_port(self.port)
         return self._await_banner()
 

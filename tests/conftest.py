@@ -9,7 +9,7 @@ from sphbench.sim.twins.session import SimSession
 @pytest.fixture
 def session(tmp_path):
     """A fast simulated bench (speed max) with twins; yields the SimSession."""
-    s = SimSession(BenchParams(boot_delay=0.01), seed=3, speed=None)
+    s = SimSession(BenchParams(boot_delay=0.05), seed=3, speed=None)
     s.counter.link = None
     s.start()
     yield s
@@ -17,5 +17,5 @@ def session(tmp_path):
 
 
 def make_session(**kw) -> SimSession:
-    params = kw.pop("params", BenchParams(boot_delay=0.01))
+    params = kw.pop("params", BenchParams(boot_delay=0.05))
     return SimSession(params, **kw).start()

@@ -44,7 +44,7 @@ def collect(counter, seconds=None, passages=None, until=None):
 
 
 def twin(**kw):
-    bench = SimulatedBench(BenchParams(boot_delay=0.01, **kw.pop("bench", {})), seed=5)
+    bench = SimulatedBench(BenchParams(boot_delay=0.05, **kw.pop("bench", {})), seed=5)
     bench.set_drive(0.08, 2.0, True)
     return CounterTwin(bench, SimClock(kw.pop("speed", None)), **kw).start()
 

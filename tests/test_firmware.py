@@ -20,7 +20,7 @@ pytestmark = pytest.mark.skipif(not all(p.exists() for p in default_paths()),
 
 
 def bench(seed=21):
-    b = SimulatedBench(BenchParams(boot_delay=0.0), seed=seed)
+    b = SimulatedBench(BenchParams(boot_delay=0.05), seed=seed)
     b.set_drive(0.08, 2.0, True)
     return b
 

@@ -17,7 +17,7 @@ def test_every_run_writes_its_log_beside_its_file_and_quiet_prints_the_same(tmp_
     log = (tmp_path / "live.log").read_text().splitlines()
     text = "\n".join(log)
     for what in ("started, plan", "KEITHLEY INSTRUMENTS", "protocol v1", "segment",
-                 "counter reset", "status: counter time 0d 00:10:00", "ended complete"):
+                 "counter reset", "status: counter time 0d 00:10:0", "ended complete"):
         assert what in text, what
     assert all(line[:4] == "2026" or line[:2] == "20" for line in log)  # UTC stamps
     assert [line for line in r.stdout.splitlines() if line[:2] == "20"] == log

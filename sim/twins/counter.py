@@ -182,6 +182,7 @@ class CounterTwin:
         if "open" in events:
             self._opened = True
 
+
     def _write(self, data: bytes) -> bool:
         """Write all of ``data``; False when the port closed meanwhile."""
         view = memoryview(data)
