@@ -185,6 +185,9 @@ static void uart_out_hook(avr_irq_t *irq, uint32_t value, void *param) {
   (void)irq;
   (void)param;
   uint8_t b = value;
+  /* a closed USB port keeps nothing: what the firmware sends until the harness has seen the
+     next opening (and reset the AVR for it) is dropped, never left for the next session */
+  if (!port_open) return;
   /* wait while the host is slow to read; drop the byte when nobody has the port open */
   while (pty_master >= 0 && write(pty_master, &b, 1) < 0 && errno == EAGAIN) {
     struct pollfd p = {pty_master, POLLOUT | POLLHUP, 0};
