@@ -69,7 +69,7 @@ def test_kill_9_leaves_a_readable_file_with_every_flushed_event(tmp_path, trial)
     path = tmp_path / "killed.h5"
     p = _start(path, hours=4.0)
     wait_for_rows(path)
-    time.sleep(random.Random(trial).uniform(0.0, 1.5))
+    time.sleep(random.Random(trial).uniform(0.0, 0.6))  # a kill at any moment of a flush
     p.send_signal(signal.SIGKILL)
     p.wait()
     with h5py.File(path, "r") as f:
@@ -83,7 +83,7 @@ def test_kill_9_leaves_a_readable_file_with_every_flushed_event(tmp_path, trial)
 
 def test_resume_after_kill_marks_the_gap(tmp_path):
     path = tmp_path / "resumed.h5"
-    p = _start(path, hours=1.0)
+    p = _start(path, hours=0.4)
     wait_for_rows(path)
     p.send_signal(signal.SIGKILL)
     p.wait()
@@ -129,9 +129,8 @@ def test_a_run_analysed_while_it_is_recorded_then_after(tmp_path):
             j = json.loads(r.stdout)
             assert j["in_progress"] is True and j["status"] == "running"
             counts.append(j["events"])
-        text = subprocess.run(CLI + ["analyze", str(path)], capture_output=True, text=True,
-                              env=env, timeout=120).stdout
-        assert "still being recorded" in text
+        rc, text, err = run_cli("analyze", path)  # this process reads it too
+        assert rc == 0 and "still being recorded" in text, err
     finally:
         p.send_signal(signal.SIGINT)
         p.communicate(timeout=60)

@@ -119,7 +119,7 @@ def test_acquire_watch_serves_a_run_while_it_is_recorded(tmp_path):
 def test_the_page_in_a_real_browser_holds_data(served, tmp_path):
     url, _ = served
     args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1400,1300",
-            "--virtual-time-budget=15000"]
+            "--virtual-time-budget=6000"]
     dom = subprocess.run(args + ["--dump-dom", url + "/"], capture_output=True, text=True,
                          timeout=120).stdout
     assert 'data-ready="1"' in dom

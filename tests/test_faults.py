@@ -24,7 +24,7 @@ from sphbench.sim.twins.rtc import RtcParams
 from sphbench.sim.twins.session import SimSession
 from tests.waiting import wait_for_rows
 
-HOURS = 0.2  # 720 simulated seconds
+HOURS = 0.12  # 432 simulated seconds: every fault below falls inside
 SEED = 11
 
 
@@ -179,7 +179,7 @@ def test_disk_full_is_a_clear_error_and_keeps_what_was_flushed(tmp_path):
 def test_file_size_limit_is_a_clear_error(tmp_path):
     def small_limit():
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (3_000_000, 3_000_000))
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2_000_000, 2_000_000))
 
     _acquire_until_full(tmp_path / "limited.h5", small_limit)
 

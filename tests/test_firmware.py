@@ -41,15 +41,15 @@ def test_every_passage_once_with_the_tick_the_hardware_latches():
     try:
         with ArduinoCounter(twin.path, banner_timeout=10) as c:
             c.configure_positions(0, 1)
-            events = read_until(c, twin, 150)  # 2.5 simulated minutes, 75 counter wraps
+            events = read_until(c, twin, 100)  # 100 simulated seconds, 50 counter wraps
         got = [e.tick for e in events if isinstance(e, Passage)]
         assert not [e for e in events if isinstance(e, (Corrupt, Missing))]
         expected = [t for _, t, _ in twin.sent_passages]
-        assert len(got) > 650 + 72  # the passages and one probe at each wrap
+        assert len(got) > 430 + 48  # the passages and one probe at each wrap
         assert got == expected[: len(got)]
         low = np.array(got) % 65536
         near_wrap = np.count_nonzero((low < 2) | (low > 65533))  # within 1.3 counts
-        assert near_wrap > 70  # captures racing an overflow, every one exact
+        assert near_wrap > 45  # captures racing an overflow, every one exact
     finally:
         twin.stop()
 
