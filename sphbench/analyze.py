@@ -271,7 +271,7 @@ def clean_json(obj):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
         return {k: clean_json(v) for k, v in obj.items()}
-    if isinstance(obj, list):
+    if isinstance(obj, list | tuple):
         return [clean_json(v) for v in obj]
     return obj
 

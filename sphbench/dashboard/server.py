@@ -7,6 +7,7 @@ import logging
 import threading
 from pathlib import Path
 
+from sphbench.analyze import clean_json
 from sphbench.dashboard.live import LiveRun
 from sphbench.dashboard.page import PAGE
 
@@ -38,11 +39,11 @@ def make_app(path: Path):
     def api_live(request):
         with lock:
             live.refresh()
-            body = json.dumps(_clean(live.payload()))
+            body = json.dumps(clean_json(live.payload()))
         return Response(body, media_type="application/json")
 
     def api_summary(request):
-        from sphbench.analyze import analyze_run, clean_json, to_json
+        from sphbench.analyze import analyze_run, to_json
 
         with lock:
             data = clean_json(to_json(analyze_run(path, predict=False)))
@@ -50,18 +51,6 @@ def make_app(path: Path):
 
     return Starlette(routes=[Route("/", page), Route("/plotly.min.js", script),
                              Route("/api/live", api_live), Route("/api/summary", api_summary)])
-
-
-def _clean(obj):
-    import math
-
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    return obj
 
 
 class Dashboard:
