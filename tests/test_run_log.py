@@ -1,5 +1,6 @@
 """The log of an unattended run, and the command line's conventions."""
 
+import re
 import subprocess
 import sys
 
@@ -19,7 +20,8 @@ def test_every_run_writes_its_log_beside_its_file_and_quiet_prints_the_same(tmp_
     for what in ("started, plan", "KEITHLEY INSTRUMENTS", "protocol v1", "segment",
                  "counter reset", "status: counter time 0d 00:10:0", "ended complete"):
         assert what in text, what
-    assert all(line[:4] == "2026" or line[:2] == "20" for line in log)  # UTC stamps
+    stamp = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\dZ (INFO|WARNING|ERROR) ")
+    assert all(stamp.match(line) for line in log), [x for x in log if not stamp.match(x)][:3]
     assert [line for line in r.stdout.splitlines() if line[:2] == "20"] == log
     assert "Traceback" not in r.stderr
 
