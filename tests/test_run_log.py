@@ -12,7 +12,7 @@ CLI = [sys.executable, "-m", "sphbench"]
 def test_every_run_writes_its_log_beside_its_file_and_quiet_prints_the_same(tmp_path):
     out = tmp_path / "live.h5"
     r = subprocess.run(CLI + ["acquire", "--sim", "--speed", "max", "--hours", "0.35", "-o",
-                              str(out), "--quiet", "--sim-faults", "reset@600"],
+                              str(out), "--quiet", "--sim-faults", "reset@300"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     log = (tmp_path / "live.log").read_text().splitlines()
