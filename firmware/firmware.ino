@@ -4,20 +4,25 @@
 // ICP1 (D8) latches TCNT1 in hardware, so the passage time has no interrupt-latency jitter.
 // Overflows extend the 16-bit counter to 32 bits; a capture and an overflow that arrive
 // together are told apart by the captured value. Encoder A/B on INT0 (D2) and INT1 (D3)
-// keep a quadrature position count. Lines follow protocol v1 (docs/protocol.md):
+// keep a quadrature position count. Every 64 s of counts the loop reads the DS3231's
+// temperature over I2C (SDA A4, SCL A5), off the interrupts' path: a slow or silent sensor
+// can never delay a latch. Lines follow protocol v2 (docs/protocol.md):
 // "PAYLOAD*CCCC\n" with CCCC the CRC-16/XMODEM of PAYLOAD.
 
 #include <Arduino.h>
 #include <avr/sleep.h>
 #include <util/crc16.h>
 
-#define PROTOCOL_VERSION 1
+#define PROTOCOL_VERSION 2
 #define TEXT(x) #x
 #define AS_TEXT(x) TEXT(x)
-#define FIRMWARE_VERSION "1.0.0"
+#define FIRMWARE_VERSION "1.1.0"
 #define COUNTER_HZ 32768UL
 #define BAUD 500000UL
 #define COUNTS_PER_TURN 4096L
+#define DS3231_ADDRESS 0x68
+#define DS3231_TEMPERATURE 0x11  // MSB, then LSB: a 10-bit two's complement, 0.25 C steps
+#define TEMPERATURE_MASK 0x1FFFFFUL  // a reading at every multiple of 64 * 32768 counts
 
 enum Kind : uint8_t { EV_REF = 'R', EV_HEART = 'H', EV_POS = 'P' };
 
@@ -39,6 +44,8 @@ static volatile int32_t position = 0;    // quadrature count since reset
 static volatile uint8_t ab_state = 0;
 static volatile int32_t next_sample = 0;  // next position that latches a sample
 static volatile bool running = true;
+static volatile bool temperature_due = false;  // set by the heartbeat, served by loop()
+static volatile uint32_t temperature_tick = 0;
 
 static uint16_t seq = 0;
 static uint8_t pos_div = 1;      // samples per turn (0 = off)
@@ -77,7 +84,13 @@ ISR(TIMER1_OVF_vect) { overflows++; }
 ISR(TIMER1_COMPA_vect) {
   uint16_t at = OCR1A;
   OCR1A = at ^ 0x8000;
-  if (running) push(EV_HEART, extend(at), position);
+  if (!running) return;
+  uint32_t tick = extend(at);
+  push(EV_HEART, tick, position);
+  if ((tick & TEMPERATURE_MASK) == 0) {
+    temperature_tick = tick;
+    temperature_due = true;
+  }
 }
 
 // Quadrature: 00 -> 10 -> 11 -> 01 is forward.
@@ -151,6 +164,87 @@ static void banner() {
 static void reply(const char *text) {
   uint8_t n = 0;
   while (*text && n < 40) line[n++] = *text++;
+  send_line(n);
+}
+
+// DS3231 temperature over I2C ------------------------------------------------------------
+// A TWI master at 100 kHz. Each step's completion is signalled by the TWI interrupt, whose
+// handler only notes it (the bus stays held until the loop goes on), and every wait has a
+// bound: an absent sensor or a stuck bus costs a few milliseconds of the loop and gives
+// "ERR", never a hang. Nothing here runs in an interrupt that latches a passage.
+static volatile bool twi_done = false;
+
+ISR(TWI_vect) {
+  TWCR &= ~(_BV(TWIE) | _BV(TWINT));  // writing TWINT as 0 leaves the bus as it is
+  twi_done = true;
+}
+
+// Start a step (TWCR bits besides TWINT, TWEN and TWIE) and wait for the status it ends in.
+static bool twi_step(uint8_t bits, uint8_t status, uint8_t also = 0xFF) {
+  twi_done = false;
+  TWCR = _BV(TWINT) | _BV(TWEN) | _BV(TWIE) | bits;
+  for (uint16_t n = 0; !twi_done; n++)
+    if (n == 30000) return false;
+  uint8_t got = TWSR & 0xF8;
+  return got == status || got == also;
+}
+
+static void twi_stop() {
+  TWCR = _BV(TWINT) | _BV(TWEN) | _BV(TWSTO);
+  for (uint16_t n = 0; (TWCR & _BV(TWSTO)) && n < 30000; n++) {
+  }
+}
+
+// The register pair 0x11-0x12 as quarter degrees C; false when the sensor did not answer.
+static bool read_temperature(int16_t *quarters) {
+  uint8_t msb, lsb;
+  if (!twi_step(_BV(TWSTA), 0x08)) goto fail;  // START
+  TWDR = DS3231_ADDRESS << 1;
+  // SLA+W acknowledged: 0x18 on the chip; simavr 1.6 reports it as 0x28 (data
+  // acknowledged), which on the chip cannot follow an address, so taking it loses nothing
+  if (!twi_step(0, 0x18, 0x28)) goto fail;
+  TWDR = DS3231_TEMPERATURE;
+  if (!twi_step(0, 0x28)) goto fail;  // register address acknowledged
+  if (!twi_step(_BV(TWSTA), 0x10)) goto fail;  // repeated START
+  TWDR = (DS3231_ADDRESS << 1) | 1;
+  if (!twi_step(0, 0x40)) goto fail;  // SLA+R acknowledged
+  if (!twi_step(_BV(TWEA), 0x50)) goto fail;  // MSB received, ACK returned
+  msb = TWDR;
+  if (!twi_step(0, 0x58)) goto fail;  // LSB received, NACK returned: the last byte
+  lsb = TWDR;
+  twi_stop();
+  *quarters = (int16_t)(((uint16_t)msb << 8) | lsb) >> 6;
+  return true;
+fail:
+  twi_stop();
+  return false;
+}
+
+static uint8_t put_i32(uint8_t n, int32_t v) {
+  if (v < 0) {
+    line[n++] = '-';
+    return put_u32(n, (uint32_t)(-v));
+  }
+  return put_u32(n, (uint32_t)v);
+}
+
+static void send_temperature(uint32_t tick) {
+  int16_t quarters;
+  bool ok = read_temperature(&quarters);
+  uint8_t n = 0;
+  line[n++] = 'T';
+  line[n++] = ' ';
+  n = put_u32(n, seq++);
+  line[n++] = ' ';
+  n = put_u32(n, tick);
+  line[n++] = ' ';
+  if (ok) {
+    n = put_i32(n, quarters);
+  } else {
+    line[n++] = 'E';
+    line[n++] = 'R';
+    line[n++] = 'R';
+  }
   send_line(n);
 }
 
@@ -236,6 +330,11 @@ void setup() {
   pinMode(3, INPUT_PULLUP);
   pinMode(5, INPUT);
   pinMode(8, INPUT);
+  // I2C to the DS3231: the internal pull-ups beside the ChronoDot's own, 100 kHz
+  PORTC |= _BV(4) | _BV(5);
+  TWSR = 0;
+  TWBR = ((F_CPU / 100000UL) - 16) / 2;
+  TWCR = _BV(TWEN);
   noInterrupts();
   // encoder first, counter last: the position count and the counter start together
   EICRA = _BV(ISC00) | _BV(ISC10);  // any change on INT0 and INT1
@@ -260,7 +359,7 @@ void setup() {
 static void idle() {
   set_sleep_mode(SLEEP_MODE_IDLE);
   noInterrupts();
-  if (ring_tail == ring_head && !Serial.available()) {
+  if (ring_tail == ring_head && !Serial.available() && !temperature_due) {
     sleep_enable();
     interrupts();  // the instruction after SEI runs before any interrupt: no lost wake-up
     sleep_cpu();
@@ -293,6 +392,13 @@ void loop() {
       n = put_u32(n, (uint32_t)e.pos);
     }
     send_line(n);
+  }
+  if (temperature_due) {
+    noInterrupts();
+    uint32_t tick = temperature_tick;
+    temperature_due = false;
+    interrupts();
+    send_temperature(tick);
   }
   while (Serial.available()) {
     char c = Serial.read();

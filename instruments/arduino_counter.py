@@ -1,4 +1,5 @@
-"""Driver for the Arduino Uno counter (firmware/, protocol v1 in docs/protocol.md).
+"""Driver for the Arduino Uno counter (firmware/, protocol v2 in docs/protocol.md; v1
+firmware, which sends no temperature, is read as well).
 
 Opens any pyserial port or URL, waits out the Uno's reset for the banner, reads in
 chunks, validates every line and the sequence numbers, unwraps the 32-bit counter and
@@ -17,8 +18,8 @@ import serial
 import serial.tools.list_ports
 
 from sphbench.instruments.counter_protocol import (
-    PROTOCOL_VERSION,
     SEQ_MODULUS,
+    SUPPORTED_PROTOCOLS,
     Banner,
     Corrupt,
     Heartbeat,
@@ -27,6 +28,7 @@ from sphbench.instruments.counter_protocol import (
     Passage,
     PositionSample,
     Reply,
+    Temperature,
     Unwrapper,
     check_frame,
 )
@@ -38,7 +40,8 @@ DEFAULT_BAUD = 500000  # exact at 16 MHz, unlike 115200
 MAX_LINE = 256
 BANNER_PROBE_S = 1.0  # s without a banner after opening before asking VERSION
 
-Event = Banner | Passage | Heartbeat | PositionSample | Reply | Corrupt | Missing | LinkEvent
+Event = (Banner | Passage | Heartbeat | PositionSample | Temperature | Reply | Corrupt | Missing
+         | LinkEvent)
 
 
 class ArduinoCounter:
@@ -107,10 +110,11 @@ class ArduinoCounter:
                     self.banner = ev
                     log.warning("counter on %s sent no banner; identified by VERSION", self.port)
                 if isinstance(ev, Banner):
-                    if ev.protocol != PROTOCOL_VERSION:
+                    if ev.protocol not in SUPPORTED_PROTOCOLS:
+                        speaks = " and ".join(f"v{v}" for v in SUPPORTED_PROTOCOLS)
                         raise ProtocolError(
                             f"counter on {self.port}: protocol v{ev.protocol}, this sphbench "
-                            f"speaks v{PROTOCOL_VERSION}; flash the firmware in firmware/")
+                            f"reads {speaks}; flash the firmware in firmware/")
                     log.info("counter on %s: protocol v%d, firmware %s, %g Hz", self.port,
                              ev.protocol, ev.firmware, ev.counter_hz)
                     # whatever followed the banner in the same read belongs to the caller
@@ -248,7 +252,7 @@ class ArduinoCounter:
             words = payload.split(b" ")
             kind = words[0]
             try:
-                if kind in (b"R", b"H", b"P"):
+                if kind in (b"R", b"H", b"P", b"T"):
                     seq = int(words[1])
                     raw = int(words[2])
                     exp = self._expect
@@ -262,6 +266,13 @@ class ArduinoCounter:
                         append(Passage(seq, raw, tick, now))
                     elif kind == b"H":
                         append(Heartbeat(seq, raw, tick, int(words[3]), now))
+                    elif kind == b"T":
+                        field = words[3].decode("ascii")
+                        # "ERR": the sensor did not answer; anything but a signed integer is
+                        # garbage, kept as an unreadable reading rather than a corrupt line
+                        body = field[1:] if field[:1] in "+-" else field
+                        q = int(field) if body.isdigit() else None
+                        append(Temperature(seq, raw, tick, q, field, now))
                     else:
                         append(PositionSample(seq, raw, tick, int(words[3]), now))
                 elif kind == b"B":

@@ -1,8 +1,10 @@
-"""Counter protocol v1 (docs/protocol.md): line framing and parsing, host side.
+"""Counter protocol v2 (docs/protocol.md): line framing and parsing, host side.
 
 Each device line is ``PAYLOAD*CCCC\\n`` with CCCC the CRC-16/XMODEM of PAYLOAD in
 uppercase hex. Payload kinds: ``B`` banner, ``R`` reference passage, ``H`` heartbeat,
-``P`` position sample, ``V`` version reply, ``K`` acknowledgement, ``N`` refusal.
+``P`` position sample, ``T`` temperature reading (v2), ``V`` version reply, ``K``
+acknowledgement, ``N`` refusal. v2 adds only the ``T`` line, so the host reads v1 firmware
+(which sends none) unchanged.
 """
 
 from __future__ import annotations
@@ -10,7 +12,10 @@ from __future__ import annotations
 import binascii
 from dataclasses import dataclass
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+SUPPORTED_PROTOCOLS = (1, 2)  # the versions this host reads (v1 lacks temperature lines)
+TEMPERATURE_LSB_C = 0.25  # the DS3231's register resolution (degrees C)
+TEMPERATURE_VALID_C = (-40.0, 85.0)  # its rated range: a reading outside is garbage
 SEQ_MODULUS = 1 << 16
 COUNTER_MODULUS = 1 << 32
 
@@ -58,6 +63,31 @@ class PositionSample:
     tick: int
     position: int
     host_time: float
+
+
+@dataclass(frozen=True, slots=True)
+class Temperature:
+    """The DS3231's temperature, read after its 64 s conversion (protocol v2): line sequence
+    number, 32-bit counter and unwrapped tick of the reading, the register in quarter
+    degrees C (None when the sensor did not answer) and the field as sent."""
+
+    seq: int
+    raw: int
+    tick: int
+    quarter_c: int | None
+    text: str
+    host_time: float
+
+    @property
+    def celsius(self) -> float:
+        """The reading in degrees C; NaN for a sensor that did not answer."""
+        return float("nan") if self.quarter_c is None else self.quarter_c * TEMPERATURE_LSB_C
+
+    @property
+    def valid(self) -> bool:
+        """A reading within the sensor's rated range."""
+        lo, hi = TEMPERATURE_VALID_C
+        return self.quarter_c is not None and lo <= self.celsius <= hi
 
 
 @dataclass(frozen=True, slots=True)

@@ -52,6 +52,7 @@ class AcquireOptions:
     speed: str = "1"
     seed: int = 0
     sets: list[str] = field(default_factory=list)
+    profile: str = "default"
     sim_faults: str | None = None
     dry_run: bool = False
     resume: Path | None = None
@@ -69,6 +70,11 @@ def build_config(o: AcquireOptions) -> BenchConfig:
     if o.hours is not None and not (o.hours > 0 and math.isfinite(o.hours)):
         raise ConfigError(f"--hours {o.hours:g}: must be a positive number of hours")
     cfg.validate()
+    if not o.sim and not o.resume:
+        for given, name in ((o.sets, "--set"), (o.profile != "default", "--profile"),
+                            (o.sim_faults, "--sim-faults"), (o.firmware, "--firmware")):
+            if given:
+                raise ConfigError(f"{name} changes the simulated bench: add --sim")
     if not o.sim and not o.resume and (not cfg.keithley or not cfg.counter):
         raise ConfigError("no instruments: give --config bench.toml with [instruments] keithley "
                           "and counter, or use --sim")
@@ -117,7 +123,8 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
             raise RunFileError(f"{o.output}: exists; choose another -o or use --resume")
     own = session is None
     if session is None and o.sim:
-        session = start_sim_session(o.speed, o.seed, o.sets, o.sim_faults, o.firmware)
+        session = start_sim_session(o.speed, o.seed, o.sets, o.sim_faults, o.firmware,
+                                    profile=o.profile)
     try:
         if session is not None:
             cfg.keithley, cfg.counter = session.keithley_resource, session.counter_port

@@ -14,6 +14,13 @@ from sphbench.analysis.indexing import Indexed, Piece, index_cycles
 from sphbench.analysis.isochronism import Isochronism, isochronism, segment_fits
 from sphbench.analysis.noise import NOISE_NAMES, NoiseModel, Uncertainty
 from sphbench.analysis.stability import Stability, regular_phase, stability
+from sphbench.analysis.temperature import (
+    Readings,
+    ThermalFit,
+    fit_thermal,
+    mean_temperature,
+    readings_for_pieces,
+)
 from sphbench.analysis.uncertainty import (
     noise_model,
     period_uncertainty,
@@ -39,6 +46,9 @@ class Analysis:
     noise: NoiseModel | None = None
     period_u: Uncertainty | None = None
     trend_u: Uncertainty | None = None
+    readings: Readings | None = None  # temperatures of the pieces the thermal fit uses
+    thermal: ThermalFit | None = None
+    thermal_pieces: list | None = None  # the pieces the thermal fit describes
 
 
 def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool = True,
@@ -58,6 +68,7 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
     iso = None
     pred = None
     trend_ch = ch  # what the rate trend and the stability describe
+    trend_sessions = piece_session
     segments, drive = run.segments, run.drive
     if segments is not None and len(segments) > 1 and not is_sweep(segments["current_a"]):
         notes.append(f"{len(segments)} segments at one drive current (a resumed or restarted "
@@ -71,8 +82,7 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
         if settle_s is not None:
             settle = segments["start_tick"] + int(round(settle_s * run.frequency_hz))
         segs = segment_fits(ix, piece_session, run.frequency_hz, segments, drive, kt, settle)
-        iso = isochronism(segs)
-        trend_ch, trend_note = _steady_part(ix, run, segs, settle)
+        trend_ch, trend_note, trend_sessions = _steady_part(ix, run, segs, settle)
         notes.append(trend_note)
         for s in segs:
             if s.compliance:
@@ -81,6 +91,23 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
         if predict and run.attrs.get("sim_params"):
             pred = predict_segments(json.loads(run.attrs["sim_params"]),
                                     [s.current_a for s in segs])
+    readings, thermal = None, None
+    if run.environment is not None:
+        env = run.environment
+        readings = readings_for_pieces(trend_ch.pieces, trend_sessions, env["ticks"],
+                                       env["temperature_c"], env.get("session"),
+                                       run.frequency_hz)
+        thermal = fit_thermal(trend_ch.pieces, readings, trend_ch.duration, _noise_of_residual)
+        if thermal is None:
+            notes.append("temperature: the readings do not determine a thermal coefficient "
+                         "(fewer than 3, or the temperature stayed within one 0.25 C step)")
+    if segments is not None and len(segments) > 1 and is_sweep(segments["current_a"]):
+        if thermal is not None:
+            _correct_segments(segs, run, thermal)
+            notes.append(f"sweep: each segment's T* is corrected to {thermal.reference_c:.2f} C "
+                         f"with the fitted coefficient {thermal.coefficient:+.3f} s/day/K "
+                         "before the isochronism fit")
+        iso = isochronism(segs)
     tripped = drive.get("tripped") if drive is not None else None
     if tripped is not None and np.any(tripped):
         notes.append(f"drive in compliance in {int(np.count_nonzero(tripped))} of "
@@ -114,10 +141,38 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
                      "uncertainties assume white residuals")
     if not with_stability:
         stab = None
-    return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu)
+    return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu,
+                    readings, thermal, trend_ch.pieces)
 
 
-def _steady_part(ix: Indexed, run: RunData, segs, settle) -> tuple[Chronometry, str]:
+def _noise_of_residual(residuals, pieces, period) -> NoiseModel | None:
+    """The noise model of a fit's residual: the stability of its longest piece."""
+    j = max(range(len(pieces)), key=lambda k: pieces[k].t.size)
+    if pieces[j].t.size < 16:
+        return None
+    x, _ = regular_phase(residuals[j], pieces[j].i)
+    return noise_model(stability(x, period))
+
+
+def _correct_segments(segs, run: RunData, thermal: ThermalFit) -> None:
+    """Each segment's T* referred to the thermal fit's reference temperature: the period
+    at the segment's mean temperature theta_s, divided by 1 + kappa (theta_s - theta_ref)."""
+    env = run.environment
+    table = run.segments
+    kappa = thermal.coefficient / 86400.0
+    for sg in segs:
+        sess = None if table.get("session") is None else int(table["session"][sg.index])
+        rd = readings_for_pieces(sg.pieces, [sess] * len(sg.pieces), env["ticks"],
+                                 env["temperature_c"], env.get("session"), run.frequency_hz)
+        theta = mean_temperature(sg.pieces, rd, list(range(len(sg.pieces))))
+        sg.temperature_c = theta
+        if np.isfinite(theta):
+            sg.period_uncorrected_s = sg.period_s
+            sg.period_s = sg.period_s / (1.0 + kappa * (theta - thermal.reference_c))
+
+
+def _steady_part(ix: Indexed, run: RunData, segs, settle
+                 ) -> tuple[Chronometry, str, list[int | None]]:
     """The chronometry of the longest constant-drive segment after settling: a trend or a
     stability across drive steps would measure the steps, not the oscillator."""
     best = max(segs, key=lambda s: s.events)
@@ -126,18 +181,20 @@ def _steady_part(ix: Indexed, run: RunData, segs, settle) -> tuple[Chronometry, 
     start = int(settle[k]) if settle is not None else int(table["settle_tick"][k])
     end = int(table["end_tick"][k]) if int(table["end_tick"][k]) >= 0 else np.iinfo(np.int64).max
     sess = None if table.get("session") is None else int(table["session"][k])
-    pieces = []
+    pieces, sessions = [], []
     for p in ix.pieces:
-        if sess is not None and run.session is not None and int(run.session[p.first_event]) != sess:
+        ps = None if run.session is None else int(run.session[p.first_event])
+        if sess is not None and ps is not None and ps != sess:
             continue
         sel = (p.ticks >= start) & (p.ticks <= end)
         if np.count_nonzero(sel) >= 3:
             pieces.append(Piece(p.ticks[sel], p.index[sel], p.first_event))
+            sessions.append(ps)
     sub = Indexed(pieces, ix.period_ticks, 0, 0, np.zeros(0, dtype=np.int64), 0, 0)
     note = (f"sweep: the rate trend and the stability are those of segment {k + 1} "
             f"({best.set_current_a * 1e3:g} mA) after settling, the longest at one drive; "
             "across the drive steps they would measure the steps")
-    return chronometry(sub, run.frequency_hz), note
+    return chronometry(sub, run.frequency_hz), note, sessions
 
 
 def is_sweep(currents: np.ndarray, rtol: float = 1e-6) -> bool:
@@ -187,6 +244,7 @@ def to_json(a: Analysis) -> dict:
         "rate_definition": "rho = 86400 (T - T0) / T, s/day, positive when T is longer",
         "in_progress": bool(a.run.in_progress),
         "status": a.run.attrs.get("status"),
+        "temperature": _temperature_json(a),
         "isochronism": None,
         "adev": None,
         "stability": None,
@@ -208,6 +266,8 @@ def to_json(a: Analysis) -> dict:
                         "period_s": s.period_s, "period_stderr_s": s.period_stderr_s,
                         "period_stderr_white_s": s.period_stderr_white_s,
                         "events": s.events, "nominal": bool(s.nominal),
+                        "temperature_c": s.temperature_c,
+                        "period_uncorrected_s": s.period_uncorrected_s,
                         "compliance": bool(s.compliance)}
                        for s in a.iso.segments],
             "model": a.prediction,
@@ -229,6 +289,47 @@ def to_json(a: Analysis) -> dict:
             "interval": "68.3 % chi-square, Greenhall edf for the identified noise",
             "filled": a.filled,
         }
+    return out
+
+
+def _temperature_json(a: Analysis) -> dict | None:
+    """The ``temperature`` key: null for a run without readings."""
+    env = a.run.environment
+    if env is None:
+        return None
+    values = np.asarray(env["temperature_c"], dtype=float)
+    good = values[np.isfinite(values)]
+    if not good.size:
+        return {"readings": 0, "bad_readings": int(values.size), "mean_c": None,
+                "min_c": None, "max_c": None, "coefficient_s_per_day_per_k": None,
+                "coefficient_stderr": None, "corrected_error_s_per_day": None}
+    out = {"readings": int(good.size), "bad_readings": int(values.size - good.size),
+           "mean_c": float(good.mean()), "min_c": float(good.min()), "max_c": float(good.max()),
+           "coefficient_s_per_day_per_k": None, "coefficient_stderr": None,
+           "coefficient_stderr_white": None, "coefficient_basis": None, "reference_c": None,
+           "corrected_period_s": None, "corrected_period_stderr_s": None,
+           "corrected_error_s_per_day": None,
+           "describes": ("the longest constant-drive segment after settling"
+                         if a.iso is not None else "the whole run")}
+    flat = a.run.attrs.get("sim_params")
+    if flat:
+        c = json.loads(flat).get("thermal.coefficient_per_k")
+        if c is not None:
+            out["model_coefficient_s_per_day_per_k"] = -0.5 * float(c) * 86400.0
+    t = a.thermal
+    if t is not None:
+        out.update({
+            "coefficient_s_per_day_per_k": t.coefficient,
+            "coefficient_stderr": t.coefficient_u.stderr,
+            "coefficient_stderr_white": t.coefficient_u.white_stderr,
+            "coefficient_basis": t.coefficient_u.basis,
+            "reference_c": t.reference_c,
+            "corrected_period_s": t.period_s,
+            "corrected_period_stderr_s": t.period_u.stderr,
+            "corrected_error_s_per_day": {
+                "min": float(min(e.min() for e in t.errors_s_per_day)),
+                "max": float(max(e.max() for e in t.errors_s_per_day))},
+        })
     return out
 
 
@@ -313,6 +414,26 @@ def format_summary(j: dict) -> str:
         lines.append(f"periods T_i    mean {_num(p['mean'], '.5f', 1e3)} ms, std "
                      f"{_num(p['std'], '.2f', 1e6)} us, {_num(p['min'], '.5f', 1e3)} to "
                      f"{_num(p['max'], '.5f', 1e3)} ms")
+    tp = j.get("temperature")
+    if tp and tp.get("readings"):
+        lines.append(f"temperature    {_num(tp['mean_c'], '.2f')} C mean, {_num(tp['min_c'], '.2f')}"
+                     f" to {_num(tp['max_c'], '.2f')} C ({tp['readings']} readings"
+                     + (f", {tp['bad_readings']} unreadable" if tp["bad_readings"] else "") + ")")
+        if tp.get("coefficient_s_per_day_per_k") is not None:
+            model = tp.get("model_coefficient_s_per_day_per_k")
+            lines.append(f"               thermal coefficient "
+                         f"{_num(tp['coefficient_s_per_day_per_k'], '+.3f')} +- "
+                         f"{_num(tp['coefficient_stderr'], '.3f')} s/day per K"
+                         + (f" (model {model:+.3f})" if model is not None else "")
+                         + f", of {tp['describes']}")
+            ce = tp["corrected_error_s_per_day"]
+            lines.append(f"               corrected to {_num(tp['reference_c'], '.2f')} C: T* "
+                         f"{_num(tp['corrected_period_s'], '.7f', 1e3)} ms +- "
+                         f"{_num(tp['corrected_period_stderr_s'], '.2f', 1e9)} ns, e_i "
+                         f"{_num(ce['min'], '+.3f')} to {_num(ce['max'], '+.3f')} s/day")
+            lines.append(f"               {tp['coefficient_basis']}")
+    elif tp:
+        lines.append(f"temperature    no usable reading ({tp['bad_readings']} unreadable)")
     iso = j["isochronism"]
     if iso:
         lines.append(f"isochronism    slope {_num(iso['slope_s_per_day_per_percent'], '+.4f')} +- "

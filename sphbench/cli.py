@@ -30,6 +30,12 @@ SetOption = Annotated[
     typer.Option("--set", help="Override a parameter, NAME=VALUE in SI units; lengths, moduli "
                  "and masses may carry a unit (L=112mm, E=210GPa). Repeatable."),
 ]
+ProfileOption = Annotated[
+    str,
+    typer.Option("--profile", help="Simulated bench profile (docs/simulator.md): default, "
+                 "quiet (no noise, constant temperature) or lab (a 2 K daily swing, noisier); "
+                 "--set overrides it."),
+]
 
 
 def _version(value: bool) -> None:
@@ -117,6 +123,7 @@ def acquire(
                                        "time), or max.")] = "1",
     seed: Annotated[int, typer.Option(help="Simulator seed (integer).")] = 0,
     set_: SetOption = None,
+    profile: ProfileOption = "default",
     sim_faults: Annotated[str | None, typer.Option("--sim-faults", help="Faults to inject, "
                                                    "see docs/reliability.md.")] = None,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="Check config and instruments; "
@@ -134,7 +141,8 @@ def acquire(
 
     opts = AcquireOptions(hours=hours, sim=sim, config=config, output=output, current=current,
                           vlim=vlim, sweep=sweep, dwell=dwell, settle=settle, speed=speed,
-                          seed=seed, sets=set_ or [], sim_faults=sim_faults, dry_run=dry_run,
+                          seed=seed, sets=set_ or [], profile=profile, sim_faults=sim_faults,
+                          dry_run=dry_run,
                           resume=resume, quiet=quiet, firmware=firmware, watch=watch)
     raise typer.Exit(run_acquire(opts, echo=typer.echo))
 
@@ -198,16 +206,20 @@ def watch(
 @app.command("import")
 def import_(
     log: Annotated[Path, typer.Argument(help="Text log: one counter value per line, "
-                                        "optionally 'seq value'.")],
+                                        "optionally 'seq value', or 'seq value celsius' with "
+                                        "the temperature at that passage.")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Run file to write (HDF5).")],
     frequency: Annotated[float, typer.Option(help="Counter frequency, Hz.")] = 32768.0,
+    temperature: Annotated[Path | None, typer.Option(
+        "--temperature", help="A temperature log of its own: 'time_s celsius' per line, the "
+        "time in counter seconds from the log's first passage.")] = None,
 ) -> None:
     """Turn a plain text log of counter values into a run file."""
     from sphbench.convert import import_log
 
     if not frequency > 0:
         raise ConfigError(f"--frequency {frequency:g}: must be a positive number of Hz")
-    n = import_log(log, output, frequency)
+    n = import_log(log, output, frequency, temperature)
     typer.echo(f"{output}: {n} passages")
 
 
@@ -261,6 +273,7 @@ def sim_serve(
     speed: Annotated[str, typer.Option(help="Simulated time per wall second, or max.")] = "1",
     seed: Annotated[int, typer.Option(help="Simulator seed (integer).")] = 0,
     set_: SetOption = None,
+    profile: ProfileOption = "default",
     sim_faults: Annotated[str | None, typer.Option("--sim-faults", help="Faults to inject, "
                                                    "see docs/reliability.md.")] = None,
     port: Annotated[int, typer.Option(help="TCP port for the SCPI twin (0: any free).")] = 0,
@@ -273,7 +286,8 @@ def sim_serve(
 
     from sphbench.simsession import start_sim_session
 
-    session = start_sim_session(speed, seed, set_ or [], sim_faults, firmware, keithley_port=port)
+    session = start_sim_session(speed, seed, set_ or [], sim_faults, firmware, keithley_port=port,
+                                profile=profile)
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())

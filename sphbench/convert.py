@@ -11,40 +11,92 @@ from sphbench.errors import RunFileError
 from sphbench.paths import output_dir, output_file
 from sphbench.runfile import RunWriter, read_run
 
-_LINE = re.compile(r"^\s*(?:(\d+)[\s,;]+)?(\d+)\s*$")
+_SEP = r"[\s,;]+"
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_LINE = re.compile(rf"^\s*(?:(\d+){_SEP})?(\d+)(?:{_SEP}({_NUMBER}))?\s*$")
+_TEMPERATURE_LINE = re.compile(rf"^\s*({_NUMBER}){_SEP}({_NUMBER})\s*$")
 
 
-def import_log(log: Path, out: Path, frequency_hz: float = 32768.0) -> int:
-    """Counter values, one per line (optionally ``seq value``), into a run file.
+def _read_text(path: Path) -> str:
+    try:
+        return Path(path).read_text()
+    except FileNotFoundError:
+        raise RunFileError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise RunFileError(f"{path}: is a directory, not a log") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RunFileError(f"{path}: cannot read as text ({exc})") from None
+
+
+def _lines(text: str):
+    for n, line in enumerate(text.splitlines(), 1):
+        if line.strip() and not line.lstrip().startswith("#"):
+            yield n, line
+
+
+def read_temperature_log(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A temperature log for ``import --temperature``: ``time_s celsius`` per line, the time
+    in seconds on the counter's time scale from the log's first passage (s, C)."""
+    times, values = [], []
+    for n, line in _lines(_read_text(path)):
+        m = _TEMPERATURE_LINE.match(line)
+        if not m:
+            raise RunFileError(f"{path}:{n}: expected 'time_s celsius' (seconds from the first "
+                               f"passage, degrees C), got {line[:40]!r}")
+        times.append(float(m.group(1)))
+        values.append(float(m.group(2)))
+    if not values:
+        raise RunFileError(f"{path}: no temperature readings")
+    return np.array(times), np.array(values)
+
+
+def import_log(log: Path, out: Path, frequency_hz: float = 32768.0,
+               temperature_log: Path | None = None) -> int:
+    """Counter values, one per line (``value``, ``seq value``, or ``seq value celsius``
+    with the lab's temperature at that passage), into a run file; ``temperature_log``
+    gives the temperatures from a log of their own instead (read_temperature_log).
 
     Blank lines and ``#`` comments are skipped; a 32-bit counter that wraps is unwrapped;
     anything else is an error naming the line. Returns the number of passages.
     """
-    try:
-        text = Path(log).read_text()
-    except FileNotFoundError:
-        raise RunFileError(f"{log}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RunFileError(f"{log}: cannot read as text ({exc})") from None
+    text = _read_text(log)
+    extra = read_temperature_log(temperature_log) if temperature_log is not None else None
     out = output_file(out, "-o", overwrite=False)
-    seqs, values = [], []
-    for n, line in enumerate(text.splitlines(), 1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
+    seqs, values, temps = [], [], []
+    for n, line in _lines(text):
         m = _LINE.match(line)
         if not m:
-            raise RunFileError(f"{log}:{n}: expected a counter value (or 'seq value'), got {line[:40]!r}")
+            raise RunFileError(f"{log}:{n}: expected a counter value (or 'seq value', or "
+                               f"'seq value celsius'), got {line[:40]!r}")
+        if m.group(3) is not None and m.group(1) is None:
+            raise RunFileError(f"{log}:{n}: a temperature column needs the seq column before "
+                               "the counter value: 'seq value celsius'")
         seqs.append(int(m.group(1)) if m.group(1) else len(seqs))
         values.append(int(m.group(2)))
+        temps.append(float(m.group(3)) if m.group(3) is not None else np.nan)
     if not values:
         raise RunFileError(f"{log}: no counter values")
+    t = np.array(temps)
+    if np.any(np.isfinite(t)) and extra is not None:
+        raise RunFileError(f"{log}: has a temperature column and --temperature was given too; "
+                           "use one of them")
     v = np.array(values, dtype=np.int64)
     wraps = np.cumsum(np.concatenate([[0], (np.diff(v) < -(2**31)).astype(np.int64)]))
     ticks = v + wraps * 2**32
     w = RunWriter(out, counter_hz=float(frequency_hz))
     w.set_attrs(imported_from=str(log), simulated=False)
-    for s, t in zip(seqs, ticks):
-        w.append("counter", ticks=int(t), seq=s % 65536, host_time=np.nan, session=0)
+    for s, tk in zip(seqs, ticks):
+        w.append("counter", ticks=int(tk), seq=s % 65536, host_time=np.nan, session=0)
+    if extra is not None:
+        rt, rc = extra
+        for tk, c in zip(ticks[0] + np.rint(rt * frequency_hz).astype(np.int64), rc):
+            w.append("environment", ticks=int(tk), temperature_c=float(c), host_time=np.nan,
+                     session=0)
+        w.set_attrs(temperature_from=str(temperature_log))
+    else:
+        for tk, c in zip(ticks[np.isfinite(t)], t[np.isfinite(t)]):
+            w.append("environment", ticks=int(tk), temperature_c=float(c), host_time=np.nan,
+                     session=0)
     w.close("complete", f"imported from {log}")
     return int(ticks.size)
 
@@ -58,7 +110,8 @@ def export_csv(run_path: Path, directory: Path) -> list[Path]:
     columns = {"counter": ["ticks", "time_s", "session"],
                "drive": ["ticks", "current_a", "voltage_v"],
                "segments": ["start_tick", "end_tick", "current_a"],
-               "events": ["ticks", "host_time", "kind", "detail"]}
+               "events": ["ticks", "host_time", "kind", "detail"],
+               "environment": ["ticks", "time_s", "temperature_c"]}
     files = []
     for name, frame in run.frames().items():
         if name == "events" and frame.empty:

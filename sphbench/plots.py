@@ -1,4 +1,5 @@
-"""PNG plots of an analysis: the paper's figures 28 to 30, the Allan deviation, a histogram."""
+"""PNG plots of an analysis: the paper's figures 28 to 30 (29 with the lab's temperature),
+the rate against temperature, the stability, a histogram."""
 
 from __future__ import annotations
 
@@ -48,14 +49,55 @@ def write_plots(a, directory: Path) -> list[Path]:
     rx.axhline(0, color="k", lw=0.6)
     save(fig, "fig28_passages_fit.png")
 
-    fig, ax = plt.subplots(figsize=(7, 4))
+    temps = _piece_temperatures(a)
+    if temps is None:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        tx = None
+    else:
+        fig, (ax, tx) = plt.subplots(2, 1, figsize=(7, 6), sharex=True,
+                                     gridspec_kw={"height_ratios": [3, 2]})
     offset = 0.0
-    for q, e in zip(ch.pieces, ch.errors_s_per_day):
-        ax.plot((offset + q.t[::step]) / 3600, e[::step], "-", lw=0.6)
+    same = a.thermal is not None and a.thermal_pieces is ch.pieces
+    for j, (q, e) in enumerate(zip(ch.pieces, ch.errors_s_per_day)):
+        hours = (offset + q.t[::step]) / 3600
+        ax.plot(hours, e[::step], "-", lw=0.8, color="C0",
+                label="e_i" if j == 0 else None)
+        if same:
+            ax.plot(hours, a.thermal.errors_s_per_day[j][::step], "-", lw=0.8, color="C2",
+                    label=f"temperature-corrected ({a.thermal.coefficient:+.2f} s/day/K)"
+                    if j == 0 else None)
+        if tx is not None and temps[j][0].size:
+            tx.step((offset + temps[j][0]) / 3600, temps[j][1], where="post", lw=0.8,
+                    color="C3")
         offset += q.t[-1]
-    ax.set(xlabel="counter time (h)", ylabel="e_i (s/day)",
-           title="Time error against the best-fit period (cf. paper fig. 29)")
+    ax.set(ylabel="e_i (s/day)", title="Time error against the best-fit period "
+                                       "(cf. paper fig. 29)")
+    if same:
+        ax.legend(fontsize=8)
+    if tx is None:
+        ax.set(xlabel="counter time (h)")
+    else:
+        tx.set(xlabel="counter time (h)", ylabel="lab temperature (C)")
+        tx.grid(True, alpha=0.3)
     save(fig, "fig29_time_error.png")
+
+    if a.thermal is not None:
+        from sphbench.analysis.temperature import windowed_rates
+
+        t = a.thermal
+        x, y = windowed_rates(a.thermal_pieces, t.passage_c, t.period_s)
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.plot(x, y, ".", ms=4, alpha=0.6, label="10-minute windows")
+        if x.size:
+            xx = np.linspace(x.min(), x.max(), 2)
+            ax.plot(xx, t.coefficient * (xx - t.reference_c), "-", color="C3",
+                    label=f"fit {t.coefficient:+.3f} +- {t.coefficient_u.stderr:.3f} s/day/K")
+        ax.axhline(0, color="k", lw=0.5)
+        ax.legend(fontsize=8)
+        ax.set(xlabel="lab temperature (C, DS3231)",
+               ylabel=f"rate against T* at {t.reference_c:.2f} C (s/day)",
+               title="Rate against temperature")
+        save(fig, "rate_vs_temperature.png")
 
     if a.iso is not None:
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -95,6 +137,21 @@ def write_plots(a, directory: Path) -> list[Path]:
                ylabel="count", title="Periods between passages")
         save(fig, "period_histogram.png")
     return files
+
+
+def _piece_temperatures(a):
+    """Per piece of the chronometry, the readings as (time s in the piece, C); None for a
+    run without readings."""
+    env = a.run.environment
+    if env is None or not np.any(np.isfinite(env["temperature_c"])):
+        return None
+    from sphbench.analysis.temperature import readings_for_pieces
+
+    sess = a.run.session
+    piece_session = [None if sess is None else int(sess[p.first_event]) for p in a.indexed.pieces]
+    rd = readings_for_pieces(a.chrono.pieces, piece_session, env["ticks"], env["temperature_c"],
+                             env.get("session"), a.run.frequency_hz)
+    return list(zip(rd.times, rd.celsius))
 
 
 def stability_figure(plt, st):

@@ -47,7 +47,12 @@ TABLES: dict[str, dict[str, object]] = {
                  "settle_tick": np.int64, "session": np.int32},
     "events": {"ticks": np.int64, "host_time": np.float64, "session": np.int32,
                "kind": STR, "detail": STR},
+    "environment": {"ticks": np.int64, "temperature_c": np.float64, "host_time": np.float64,
+                    "session": np.int32},
 }
+# groups created at the first row written to them: a run without a thermometer has none,
+# and a schema v1 reader that never heard of them is unaffected
+OPTIONAL = ("environment",)
 
 
 def utc_now() -> str:
@@ -93,12 +98,18 @@ class RunWriter:
         f.attrs["sphbench_version"] = __version__
         f.attrs["start_utc"] = utc_now()
         f.attrs["status"] = "running"
-        for group, cols in TABLES.items():
-            g = f.require_group(group)
-            for name, dtype in cols.items():
+        for group in TABLES:
+            if group not in OPTIONAL:
+                self._create_group(group)
+        f["counter"].attrs["frequency_hz"] = float(self.counter_hz)
+
+    def _create_group(self, group: str) -> h5py.Group:
+        g = self.f.require_group(group)
+        for name, dtype in TABLES[group].items():
+            if name not in g:
                 g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
                                  chunks=(CHUNK_ROWS,))
-        f["counter"].attrs["frequency_hz"] = float(self.counter_hz)
+        return g
 
     # metadata -------------------------------------------------------------------
     def set_attrs(self, group: str = "/", **attrs: object) -> None:
@@ -166,11 +177,14 @@ class RunWriter:
             for name, values in cols.items():
                 if not values:
                     continue
-                ds = self.f[group][name]
-                old = ds.shape[0]
+                if group in self.f:
+                    ds = self.f[group][name]
+                    old, dtype = ds.shape[0], ds.dtype
+                else:  # an optional group not created yet
+                    old, dtype = 0, np.dtype(TABLES[group][name]) if TABLES[group][name] is not STR else STR
                 chunks = -(-(old + len(values)) // CHUNK_ROWS) - (-(-old // CHUNK_ROWS))
-                size = 16 + max(len(str(v)) for v in values) if ds.dtype == STR else ds.dtype.itemsize
-                need += chunks * CHUNK_ROWS * ds.dtype.itemsize + len(values) * size
+                size = 16 + max(len(str(v)) for v in values) if dtype == STR else dtype.itemsize
+                need += chunks * CHUNK_ROWS * dtype.itemsize + len(values) * size
         return need
 
     def flush(self) -> None:
@@ -200,7 +214,7 @@ class RunWriter:
                 n = len(next(iter(cols.values())))
                 if not n:
                     continue
-                g = self.f[group]
+                g = self.f[group] if group in self.f else self._create_group(group)
                 for name, values in cols.items():
                     ds = g[name]
                     old = ds.shape[0]
@@ -282,6 +296,7 @@ class RunData:
     attrs: dict
     events: list[tuple[int, float, str, str]]
     in_progress: bool = False  # a writer still has the file open (read as of its last flush)
+    environment: Table | None = None  # temperature readings (ticks, temperature_c in C)
 
     @property
     def ticks(self) -> np.ndarray:
@@ -306,6 +321,10 @@ class RunData:
             out["drive"] = self.drive.to_frame()
         if self.segments is not None:
             out["segments"] = self.segments.to_frame()
+        if self.environment is not None:
+            e = self.environment.to_frame()
+            e.insert(1, "time_s", e["ticks"] / self.frequency_hz)
+            out["environment"] = e
         out["events"] = pd.DataFrame(self.events, columns=["ticks", "host_time", "kind", "detail"])
         return out
 
@@ -474,7 +493,14 @@ def _read_run(path: Path) -> RunData:
             detail = ev.get("detail", np.full(len(ev), "", dtype=object))
             events = [(int(t), float(h), str(k), str(d))
                       for t, h, k, d in zip(ev["ticks"], host, ev["kind"], detail)]
-        return RunData(path, freq, counter, drive, segments, kt, _text_attrs(f), events)
+        environment = _read_table(f, "environment", path)
+        if environment is not None:
+            if len(environment) and not {"ticks", "temperature_c"} <= set(environment.columns):
+                raise RunFileError(f"{path}: /environment needs both ticks and temperature_c")
+            if not len(environment):
+                environment = None
+        return RunData(path, freq, counter, drive, segments, kt, _text_attrs(f), events,
+                       environment=environment)
 
 
 def read_resume_attrs(path: Path) -> dict:
@@ -515,7 +541,7 @@ class RunTail:
     the previous one (as of the writer's last flush), so a refresh of a week-long run costs
     what is new, not the week. Opened read-only without HDF5's lock, like read_run."""
 
-    GROUPS = ("counter", "drive", "segments", "events")
+    GROUPS = ("counter", "drive", "segments", "events", "environment")
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)

@@ -10,14 +10,15 @@ from sphbench.units import parse_quantity
 
 def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = None,
                       sim_faults: str | None = None, firmware: bool = False,
-                      keithley_port: int = 0):
+                      keithley_port: int = 0, profile: str = "default"):
     """Start the bench and its twins; every bad option is a one-line ConfigError.
 
     ``speed`` is a factor of real time or ``max``; ``sets`` are ``NAME=VALUE`` overrides of
     the simulator's parameters (docs/simulator.md); ``sim_faults`` the fault spec
-    (docs/reliability.md); ``keithley_port`` the SCPI twin's TCP port (0: any free).
+    (docs/reliability.md); ``keithley_port`` the SCPI twin's TCP port (0: any free);
+    ``profile`` a named set of parameters (sim.twins.bench.PROFILES) that ``sets`` override.
     """
-    from sphbench.sim.twins.bench import BenchParams, parse_speed
+    from sphbench.sim.twins.bench import PROFILES, BenchParams, parse_speed, profile_overrides
     from sphbench.sim.twins.faults import parse_fault_spec
     from sphbench.sim.twins.firmware import FirmwareMissing
     from sphbench.sim.twins.session import SimSession
@@ -26,7 +27,11 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
         speed_factor = parse_speed(speed)
     except ValueError:
         raise ConfigError(f"--speed {speed}: give a positive factor or max") from None
-    values = {}
+    try:
+        values = profile_overrides(profile)
+    except KeyError:
+        raise ConfigError(f"--profile {profile}: unknown bench profile; use one of "
+                          f"{', '.join(PROFILES)}") from None
     for item in sets or []:
         if "=" not in item:
             raise ConfigError(f"--set {item}: expected NAME=VALUE")
@@ -49,7 +54,8 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     counter_faults = faults and any(
-        v for k, v in vars(faults.counter).items() if k not in ("unplug_wall_s", "block_s"))
+        v for k, v in vars(faults.counter).items()
+        if k not in ("unplug_wall_s", "block_s", "sensor_silent_at", "sensor_silent_s"))
     if firmware and counter_faults:
         raise ConfigError("--firmware runs the real sketch: serial-line faults need the Python "
                           "counter twin (drop --firmware)")

@@ -7,9 +7,11 @@ from sphbench.runfile import RunWriter
 F = 32768.0
 
 
-def write_run(path, ticks, session=None, segments=None, drive=None, kt=1.07e-3):
+def write_run(path, ticks, session=None, segments=None, drive=None, kt=1.07e-3,
+              environment=None):
     """A run file with the required core. segments: (start, end, current, settle) rows;
-    drive: (tick, current, voltage) rows; kt None leaves out the torque constant."""
+    drive: (tick, current, voltage) rows; kt None leaves out the torque constant;
+    environment: (tick, celsius) temperature readings."""
     w = RunWriter(path)
     w.set_attrs("counter", frequency_hz=F)
     if kt is not None:
@@ -23,6 +25,8 @@ def write_run(path, ticks, session=None, segments=None, drive=None, kt=1.07e-3):
     for t, c, v in drive or []:
         w.append("drive", ticks=int(t), current_a=c, voltage_v=v, tripped=0, host_time=0.0,
                  session=0)
+    for t, c in environment or []:
+        w.append("environment", ticks=int(t), temperature_c=float(c), host_time=0.0, session=0)
     w.close("complete", "synthetic")
     return path
 

@@ -64,17 +64,17 @@ def run_script(twin) -> list[str]:
 
 
 EXPECTED = [
-    "B 1 1.0.0 32768 1 64",
-    "V 1 1.0.0 32768 1 64 1",
+    "B 2 1.1.0 32768 1 64",
+    "V 2 1.1.0 32768 1 64 1",
     "K CONFIG POS 8 1",
     "N CONFIG bad-division",
     "N CONFIG bad-number",
     "K STOP",
-    "V 1 1.0.0 32768 8 1 0",
+    "V 2 1.1.0 32768 8 1 0",
     "K START",
     "N unknown-command",
     "N line-too-long",
-    "V 1 1.0.0 32768 8 1 1",
+    "V 2 1.1.0 32768 8 1 1",
 ]
 
 

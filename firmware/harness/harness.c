@@ -15,7 +15,9 @@
  *   double x      kind 1: clock half-period in cycles from t on
  *   double y      kind 1: clock phase at t, in half periods (rising edges at even values)
  *   uint8  kind   1 = clock rate, 2 = reference pin level, 3 = encoder A/B state
- *                 (bit 1 = A, bit 0 = B), 4 = horizon (all records up to t were sent)
+ *                 (bit 1 = A, bit 0 = B), 4 = horizon (all records up to t were sent),
+ *                 5 = a DS3231 temperature conversion: x degrees C (NaN: from t on the
+ *                 sensor answers nothing on the bus)
  *   uint8  value  pin level or A/B state
  *   6 bytes pad
  * When the firmware starts Timer1 on the external clock (its write of TCCR1B) the harness
@@ -24,6 +26,11 @@
  * time stay locked. The clock edges themselves are generated here: the rising edge n
  * falls exactly where the counter phase reaches n, so the latched count equals the bench's
  * ground truth.
+ *
+ * A DS3231 sits on the AVR's TWI bus at address 0x68: a register pointer set by the first
+ * byte written, reads that return register after register. Its temperature registers
+ * 0x11-0x12 hold the latest conversion as the chip stores it (10-bit two's complement,
+ * 0.25 C steps, upper bits of 0x12).
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -38,6 +45,7 @@
 #include <unistd.h>
 
 #include <simavr/avr_ioport.h>
+#include <simavr/avr_twi.h>
 #include <simavr/avr_uart.h>
 #include <simavr/sim_avr.h>
 #include <simavr/sim_elf.h>
@@ -55,7 +63,7 @@ typedef struct {
 } record_t;
 #pragma pack(pop)
 
-enum { K_RATE = 1, K_REF = 2, K_ENC = 3, K_HORIZON = 4 };
+enum { K_RATE = 1, K_REF = 2, K_ENC = 3, K_HORIZON = 4, K_TEMP = 5 };
 
 static avr_t *avr;
 static avr_irq_t *pin_clock, *pin_ref, *pin_a, *pin_b, *uart_in;
@@ -78,6 +86,71 @@ static uint8_t rx_buf[4096];
 static uint8_t enc_state = 0;
 static int counting = 0;
 static int rx_len = 0, rx_pos = 0, uart_xon = 1;
+
+/* the DS3231 on the TWI bus */
+#define DS3231_ADDRESS 0x68
+static struct {
+  avr_irq_t *irq;   /* [TWI_IRQ_INPUT] to the AVR, [TWI_IRQ_OUTPUT] from it */
+  uint8_t reg[0x13];
+  uint8_t pointer;
+  int selected;     /* addressed since the last START */
+  int first_write;  /* the next byte written sets the pointer */
+  int present;      /* answers its address (0: a sensor that says nothing) */
+} rtc;
+
+static void ds3231_set_temperature(double celsius) {
+  if (isnan(celsius)) {
+    rtc.present = 0;
+    return;
+  }
+  rtc.present = 1;
+  long q = lround(celsius * 4.0);
+  if (q < -512) q = -512;
+  if (q > 511) q = 511;
+  uint16_t v = (uint16_t)((int16_t)q << 6);
+  rtc.reg[0x11] = v >> 8;
+  rtc.reg[0x12] = v & 0xC0;
+}
+
+static void ds3231_hook(avr_irq_t *irq, uint32_t value, void *param) {
+  (void)irq;
+  (void)param;
+  avr_twi_msg_irq_t v;
+  v.u.v = value;
+  if (v.u.twi.msg & TWI_COND_STOP) rtc.selected = 0;
+  if (v.u.twi.msg & TWI_COND_START) {
+    rtc.selected = 0;
+    if (rtc.present && (v.u.twi.addr >> 1) == DS3231_ADDRESS) {
+      rtc.selected = 1;
+      rtc.first_write = 1;
+      avr_raise_irq(rtc.irq + TWI_IRQ_INPUT, avr_twi_irq_msg(TWI_COND_ACK, v.u.twi.addr, 1));
+    }
+  }
+  if (!rtc.selected) return;
+  if (v.u.twi.msg & TWI_COND_WRITE) {
+    avr_raise_irq(rtc.irq + TWI_IRQ_INPUT, avr_twi_irq_msg(TWI_COND_ACK, v.u.twi.addr, 1));
+    if (rtc.first_write) rtc.pointer = v.u.twi.data % sizeof rtc.reg;
+    else rtc.reg[rtc.pointer++ % sizeof rtc.reg] = v.u.twi.data;
+    rtc.pointer %= sizeof rtc.reg;
+    rtc.first_write = 0;
+  }
+  if (v.u.twi.msg & TWI_COND_READ) {
+    uint8_t data = rtc.reg[rtc.pointer];
+    rtc.pointer = (rtc.pointer + 1) % sizeof rtc.reg;
+    avr_raise_irq(rtc.irq + TWI_IRQ_INPUT, avr_twi_irq_msg(TWI_COND_READ, v.u.twi.addr, data));
+  }
+}
+
+static void ds3231_attach(void) {
+  static const char *names[2] = {"8>ds3231.out", "32<ds3231.in"};
+  memset(&rtc, 0, sizeof rtc);
+  rtc.present = 1;
+  ds3231_set_temperature(25.0);
+  rtc.irq = avr_alloc_irq(&avr->irq_pool, 0, 2, names);
+  avr_irq_register_notify(rtc.irq + TWI_IRQ_OUTPUT, ds3231_hook, NULL);
+  avr_connect_irq(rtc.irq + TWI_IRQ_INPUT, avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT));
+  avr_connect_irq(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), rtc.irq + TWI_IRQ_OUTPUT);
+}
 
 static void fatal(const char *what) {
   fprintf(stderr, "sphbench-avr: %s: %s\n", what, strerror(errno));
@@ -139,6 +212,9 @@ static void apply(const record_t *r) {
       enc_state = r->value;
       avr_raise_irq(pin_a, (r->value >> 1) & 1);
       avr_raise_irq(pin_b, r->value & 1);
+      break;
+    case K_TEMP:
+      ds3231_set_temperature(r->x);
       break;
   }
 }
@@ -301,6 +377,7 @@ int main(int argc, char **argv) {
   pin_b = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 3);      /* INT1 */
 
   avr_irq_register_notify(avr_iomem_getirq(avr, 0x81, NULL, 8), tccr1b_hook, NULL);
+  ds3231_attach();
 
   pty_master = posix_openpt(O_RDWR | O_NOCTTY);
   if (pty_master < 0 || grantpt(pty_master) || unlockpt(pty_master)) fatal("pty");

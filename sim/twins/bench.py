@@ -20,9 +20,9 @@ from sphbench.sim.model.flexure import FlexureParams
 from sphbench.sim.model.laws import LAWS, law_by_name
 from sphbench.sim.model.motor import MotorParams, limited_current, terminal_voltage
 from sphbench.sim.model.orbits import circular_phi_dot
-from sphbench.sim.model.quantities import COUNTS_PER_TURN
+from sphbench.sim.model.quantities import COUNTS_PER_TURN, SECONDS_PER_DAY
 from sphbench.sim.model.thermal import ThermalParams
-from sphbench.sim.twins.rtc import Rtc, RtcParams
+from sphbench.sim.twins.rtc import Rtc, RtcParams, Thermometer
 
 
 @dataclass(frozen=True)
@@ -45,6 +45,12 @@ class BenchParams:
         method: integrator (see sphbench.sim.model.dynamics.Oscillator): "dopri" is the cheapest for the
             bench, whose 8 grid crossings a turn match its 8 stable steps a turn.
         noise_v: Keithley voltage reading noise, standard deviation (V).
+        current_noise_a: noise of the drive current (A rms), a new value every chunk: the
+            torque it adds and takes changes the orbit, and the period with it (white
+            frequency noise through the oscillator's own energy response).
+        rate_walk_s_per_day: random walk of the rate (s/day rms after one day): the slow
+            wander of a real oscillator (creep and ageing of the springs), applied as a
+            stiffness change chunk by chunk.
         boot_delay: Uno reset-to-banner delay, in wall seconds (s).
         flexure, body, motor, rtc, thermal: the parts' own parameters (see their classes).
     """
@@ -61,6 +67,8 @@ class BenchParams:
     rtol: float = 1e-10
     method: str = "dopri"
     noise_v: float = 1e-5
+    current_noise_a: float = 2e-5
+    rate_walk_s_per_day: float = 0.02
     boot_delay: float = 0.05
     flexure: FlexureParams = field(default_factory=FlexureParams)
     body: OscillatorParams = field(default_factory=OscillatorParams)
@@ -142,7 +150,12 @@ class SimulatedBench:
         # is due while a host waits for a command reply
         self.oscillator.run(0.0)
         self.rtc = Rtc(p.rtc, seed)
+        self.thermometer = Thermometer(p.thermal, p.rtc, seed)
         self._rng = np.random.default_rng([seed, 0xBE7C])
+        # the oscillator's own noises draw from their own stream, so that switching them
+        # off leaves every other random draw of a seed as it was
+        self._noise_rng = np.random.default_rng([seed, 0x401E])
+        self.rate_walk = 0.0  # fractional period offset of the rate's random walk
         self.lock = threading.RLock()
         self.t = 0.0  # simulated time integrated so far (s)
         self.setpoint = 0.0  # current asked of the source (A)
@@ -206,9 +219,19 @@ class SimulatedBench:
                                                   theta_dot=0.0, t=t1))
                 res_t, res_k = np.zeros(0), np.zeros(0, dtype=np.int64)
             else:
-                self.oscillator.stiffness_scale = p.thermal.stiffness_scale(0.5 * (self.t + t1))
-                res = self.oscillator.run(t1, drive=self.actual_current,
-                                          ref=p.reference_angle, div=p.grid)
+                dt = t1 - self.t
+                if p.rate_walk_s_per_day > 0 and dt > 0:
+                    self.rate_walk += (p.rate_walk_s_per_day / SECONDS_PER_DAY
+                                       * np.sqrt(dt / SECONDS_PER_DAY)
+                                       * self._noise_rng.standard_normal())
+                # the period goes as k^-1/2: a fractional period offset y is a stiffness
+                # factor (1 + y)^-2
+                self.oscillator.stiffness_scale = (p.thermal.stiffness_scale(0.5 * (self.t + t1))
+                                                   / (1.0 + self.rate_walk) ** 2)
+                drive = self.actual_current
+                if p.current_noise_a > 0 and self.output_on and not self.tripped and drive:
+                    drive += p.current_noise_a * self._noise_rng.standard_normal()
+                res = self.oscillator.run(t1, drive=drive, ref=p.reference_angle, div=p.grid)
                 res_t, res_k = res.times, res.index
             self.t = t1
             edge = res_t.copy()
@@ -233,6 +256,11 @@ class SimulatedBench:
                 self._truth.frombytes(rows.tobytes())
             self._update_current()
             return out
+
+    def temperature_register(self, t: float) -> int:
+        """The DS3231's temperature register at bench time ``t`` (s): quarter degrees C."""
+        with self.lock:
+            return int(self.thermometer.register(t))
 
     def encoder_count(self, t: float) -> int:
         """Encoder position (counts from the reference) at time t within the last chunk.
@@ -285,6 +313,25 @@ class SimClock:
         delay = t_sim / self.speed - (time.monotonic() - self._w0)
         if delay > 0:
             stop.wait(delay)
+
+
+PROFILES: dict[str, dict[str, str]] = {
+    # the bench as shipped: a small daily swing and the oscillator's own modest noises
+    "default": {},
+    # a deterministic bench: no noise of its own and a lab held at constant temperature
+    "quiet": {"thermal.amplitude_k": "0", "current_noise_a": "0", "rate_walk_s_per_day": "0",
+              "rtc.temperature_noise_k": "0"},
+    # a lab without climate control: a 2 K daily swing (1 K amplitude), a noisier drive and
+    # a wandering rate; a day's e_i spans a few s/day, like the paper's fig. 29
+    "lab": {"thermal.amplitude_k": "1.0", "thermal.sensor_lag_s": "300",
+            "current_noise_a": "5e-5", "rate_walk_s_per_day": "0.1"},
+}
+
+
+def profile_overrides(name: str) -> dict[str, str]:
+    """The parameter overrides of a named bench profile (``default``, ``quiet``, ``lab``);
+    KeyError for an unknown one."""
+    return dict(PROFILES[name])
 
 
 def parse_speed(text: str) -> float | None:

@@ -1,8 +1,9 @@
-"""The Arduino Uno counter twin: protocol v1 (docs/protocol.md) on a pseudo-terminal.
+"""The Arduino Uno counter twin: protocol v2 (docs/protocol.md) on a pseudo-terminal.
 
 The twin behaves as the firmware does: opening the port resets it (banner, counter from
-zero), it streams reference passages, heartbeats (every 32768 counts) and position samples
-latched by the simulated RTC, and answers VERSION, CONFIG POS, START and STOP. A closed
+zero), it streams reference passages, heartbeats (every 32768 counts), position samples
+latched by the simulated RTC and the DS3231's temperature (every 64 heartbeats), and answers
+VERSION, CONFIG POS, START and STOP. A closed
 port (no process holds the slave side) is seen as POLLHUP on the master.
 """
 
@@ -24,9 +25,10 @@ from sphbench.sim.twins.ttywatch import PortWatch
 
 log = logging.getLogger(__name__)
 
-PROTOCOL_VERSION = 1
-FIRMWARE_VERSION = "1.0.0"
+PROTOCOL_VERSION = 2
+FIRMWARE_VERSION = "1.1.0"
 HEARTBEAT_TICKS = 32768
+TEMPERATURE_TICKS = 64 * HEARTBEAT_TICKS  # the firmware reads the DS3231 every 64 s of counts
 DEFAULT_DIV, DEFAULT_EVERY = 1, 64  # position samples after a reset (as the firmware)
 MAX_COMMAND = 31  # characters of a command line the firmware keeps; longer ones are refused
 
@@ -54,6 +56,9 @@ class CounterFaults:
     vanish_at: list[float] = field(default_factory=list)  # sim times the cable goes for good
     block_at: list[float] = field(default_factory=list)  # sim times the crank is blocked
     block_s: float = 20.0  # how long it stays blocked (sim seconds)
+    sensor_silent_at: list[float] = field(default_factory=list)  # the DS3231 stops answering
+    sensor_silent_s: float = 600.0  # for this long (sim seconds)
+    sensor_garbage_rate: float = 0.0  # readings that come back as garbage (per reading)
 
 
 class CounterTwin:
@@ -311,6 +316,10 @@ class CounterTwin:
                 th = float(bench.rtc.time_of_phase(self._next_hb + self._epoch_phase))
                 pos = (bench.encoder_count(th) - self._pos_zero) & 0xFFFFFFFF
                 parts.append((th, "H", f"{self._next_hb & 0xFFFFFFFF} {pos}", 0))
+                if self._next_hb % TEMPERATURE_TICKS == 0:
+                    # read in the firmware's loop right after this heartbeat's line
+                    parts.append((np.nextafter(th, np.inf), "T",
+                                  f"{self._next_hb & 0xFFFFFFFF} {self._temperature(th)}", 0))
                 self._next_hb += HEARTBEAT_TICKS
         parts.sort(key=lambda x: x[0])
         out = []
@@ -325,6 +334,21 @@ class CounterTwin:
                     self._sent_edge.append(float(t))
         self.lines_sent += len(out)
         return b"".join(out)
+
+    def _temperature(self, t: float) -> str:
+        """The temperature field the firmware sends for a read at bench time ``t`` (s): the
+        register in quarter degrees, ``ERR`` when the sensor does not answer."""
+        f = self.faults
+        while f.sensor_silent_at and t >= f.sensor_silent_at[0] + f.sensor_silent_s:
+            f.sensor_silent_at.pop(0)
+        if f.sensor_silent_at and t >= f.sensor_silent_at[0]:
+            self.injected["sensor-silent"] = self.injected.get("sensor-silent", 0) + 1
+            return "ERR"
+        if f.sensor_garbage_rate and self._rng.random() < f.sensor_garbage_rate:
+            # a bus that floats reads all ones: 0xFFFF as the firmware sends it
+            self.injected["sensor-garbage"] = self.injected.get("sensor-garbage", 0) + 1
+            return "65535"
+        return str(self.bench.temperature_register(t))
 
     @property
     def sent_passages(self) -> list[tuple[int, int, float]]:

@@ -2,8 +2,9 @@
 
 Rates are per protocol line, or per passage for miss and double (0 to 1); times are
 simulated seconds with an optional unit (s, m, h), several joined by ``;``. Names: garble,
-truncate, badcrc, drop, miss, double (rates); noise, reset, unplug, vanish, block,
-keithley-timeout, keithley-drop, keithley-error (times). See docs/reliability.md.
+truncate, badcrc, drop, miss, double, sensor-garbage (rates; sensor-garbage per temperature
+reading); noise, reset, unplug, vanish, block, sensor-silent (the DS3231 answers nothing for
+10 simulated minutes), keithley-timeout, keithley-drop, keithley-error (times). See docs/reliability.md.
 Example: ``drop=1e-3,garble=1e-3,reset@2h,unplug@30m;5h``.
 """
 
@@ -14,10 +15,11 @@ from sphbench.sim.twins.keithley import KeithleyFaults
 from sphbench.sim.twins.session import SimFaults
 
 RATES = {"garble": "garble_rate", "truncate": "truncate_rate", "badcrc": "bad_crc_rate",
-         "drop": "drop_rate", "miss": "miss_rate", "double": "double_rate"}
+         "drop": "drop_rate", "miss": "miss_rate", "double": "double_rate",
+         "sensor-garbage": "sensor_garbage_rate"}
 TIMES = {"noise": ("counter", "noise_burst_at"), "reset": ("counter", "reset_at"),
          "unplug": ("counter", "unplug_at"), "vanish": ("counter", "vanish_at"),
-         "block": ("counter", "block_at"),
+         "block": ("counter", "block_at"), "sensor-silent": ("counter", "sensor_silent_at"),
          "keithley-timeout": ("keithley", "timeout_at"), "keithley-drop": ("keithley", "drop_at"),
          "keithley-error": ("keithley", "error_at")}
 UNITS = {"s": 1.0, "m": 60.0, "h": 3600.0}

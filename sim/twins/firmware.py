@@ -4,7 +4,9 @@ The harness (firmware/harness/sphbench-avr) bridges the AVR's UART to a pseudo-t
 so the counter driver opens it exactly as a real Uno. This twin streams the bench's
 signals to the harness in AVR cycles (16 MHz): the 32768 Hz clock as rate segments (the
 harness places every edge where the counter phase reaches it), the reference pulse on
-ICP1 and the encoder's A/B edges. It never lets the AVR run past the bench's time.
+ICP1, the encoder's A/B edges and the DS3231's temperature conversions (the harness's
+DS3231 model on the AVR's I2C bus holds them for the firmware to read). It never lets the
+AVR run past the bench's time.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ CPU_HZ = 16_000_000.0
 PULSE_S = 20e-6  # width of the reference pulse
 RECORD = np.dtype([("t", "<f8"), ("x", "<f8"), ("y", "<f8"), ("kind", "u1"), ("value", "u1"),
                    ("pad", "V6")])
-K_RATE, K_REF, K_ENC, K_HORIZON = 1, 2, 3, 4
+K_RATE, K_REF, K_ENC, K_HORIZON, K_TEMP = 1, 2, 3, 4, 5
 ROOT = Path(__file__).resolve().parents[2]  # the repository (sim/twins/firmware.py)
 
 
@@ -42,7 +44,8 @@ class FirmwareTwin:
 
     def __init__(self, bench: SimulatedBench, clock: SimClock, link_dir: str | None = None,
                  harness: Path | None = None, elf: Path | None = None,
-                 probe_wraps: bool = False) -> None:
+                 probe_wraps: bool = False, sensor_silent: list[tuple[float, float]] | None = None
+                 ) -> None:
         h, e = default_paths()
         harness, elf = Path(harness or h), Path(elf or e)
         for p, how in ((harness, "make -C firmware/harness"), (elf, "make -C firmware")):
@@ -50,6 +53,8 @@ class FirmwareTwin:
                 raise FirmwareMissing(f"{p} not found; build it with `{how}`")
         self.bench = bench
         self.clock = clock
+        # (start, end) bench times (s) when the DS3231 answers nothing on the bus
+        self.sensor_silent = list(sensor_silent or [])
         # test aid: extra reference pulses just before and after every Timer1 overflow,
         # where a capture and an overflow race
         self.probe_wraps = probe_wraps
@@ -160,6 +165,23 @@ class FirmwareTwin:
         rec["kind"] = K_RATE
         return rec
 
+    def _temperature_records(self, t0: float, t1: float, first: bool) -> np.ndarray:
+        """The DS3231's conversions at every 64 s of bench time in (t0, t1] (and the one in
+        force at t0 when ``first``): degrees C, NaN while the sensor is silent."""
+        th = self.bench.thermometer
+        k0 = int(th.conversion_index(t0)) + (0 if first else 1)
+        k1 = int(th.conversion_index(t1))
+        if k1 < k0:
+            return np.zeros(0, RECORD)
+        k = np.arange(k0, k1 + 1)
+        times = np.maximum(k * COMPENSATION_INTERVAL_S, t0)
+        celsius = th.converted(k)
+        for a, b in self.sensor_silent:
+            celsius = np.where((times >= a) & (times < b), np.nan, celsius)
+        rec = np.zeros(k.size, RECORD)
+        rec["t"], rec["x"], rec["kind"] = self._cycles(times), celsius, K_TEMP
+        return rec
+
     def _probe_times(self, t0: float, t1: float) -> np.ndarray:
         """One pulse near each 16-bit wrap in (t0, t1], cycling through offsets from 1.3
         counts before to 1.3 counts after it (pulses further apart than their width)."""
@@ -182,7 +204,7 @@ class FirmwareTwin:
 
     def _chunk_records(self, cr, t0: float, t1: float, first: bool) -> np.ndarray:
         grid = self.bench.params.grid
-        parts = [self._rate_records(t0, t1, first)]
+        parts = [self._rate_records(t0, t1, first), self._temperature_records(t0, t1, first)]
         ref = cr.index % grid == 0
         te = cr.t_edge[ref]
         if self.probe_wraps:

@@ -1,4 +1,5 @@
-"""The DS3231 real-time clock feeding the counter: 32768 Hz with offset, 64 s steps, drift.
+"""The DS3231 real-time clock feeding the counter: 32768 Hz with offset, 64 s steps, drift;
+and its temperature sensor, converted every 64 s to quarter degrees.
 
 The RTC's fractional frequency y (dimensionless) is piecewise constant over 64-second
 compensation intervals: y_k = offset + drift * t_k + step noise. The counter phase
@@ -23,12 +24,15 @@ class RtcParams:
     offset_ppm: constant frequency offset (ppm, positive = fast).
     drift_ppm_per_day: slow linear drift of the offset (ppm/day).
     step_ppm: standard deviation of the 64 s temperature-compensation steps (ppm).
+    temperature_noise_k: standard deviation of one temperature conversion (K), before the
+        register's 0.25 K quantization.
     """
 
     nominal_hz: float = 32768.0
     offset_ppm: float = 1.5
     drift_ppm_per_day: float = 0.0
     step_ppm: float = 0.02
+    temperature_noise_k: float = 0.03
 
 
 class Rtc:
@@ -73,3 +77,44 @@ class Rtc:
         k = np.searchsorted(self._phase, phase, side="right") - 1
         rate = self.params.nominal_hz * (1.0 + self._y[k])
         return k * COMPENSATION_INTERVAL_S + (phase - self._phase[k]) / rate
+
+
+TEMPERATURE_LSB_C = 0.25  # resolution of registers 0x11-0x12 (degrees C)
+TEMPERATURE_RANGE_C = (-40.0, 85.0)  # the DS3231's rated operating range (degrees C)
+
+
+def quarter_degrees(celsius: np.ndarray | float) -> np.ndarray:
+    """The temperature register's content as a signed count of 0.25 degrees C (int64): the
+    nearest quarter degree, within the 10-bit register's -128.00 ... +127.75."""
+    q = np.rint(np.asarray(celsius, dtype=float) / TEMPERATURE_LSB_C)
+    return np.clip(q, -512, 511).astype(np.int64)
+
+
+class Thermometer:
+    """The DS3231's temperature sensor: a conversion every 64 s of bench time of what the
+    lab model's sensor reads (ThermalParams.sensor_temperature) plus conversion noise; the
+    register holds the latest conversion until the next."""
+
+    def __init__(self, thermal, params: RtcParams, seed: int = 0) -> None:
+        self.thermal = thermal
+        self.params = params
+        self._rng = np.random.default_rng([seed, 0x7E3])
+        self._noise = np.zeros(0)
+
+    def conversion_index(self, t: np.ndarray | float) -> np.ndarray:
+        """Number of the latest conversion at bench time ``t`` (s)."""
+        return np.floor(np.asarray(t, dtype=float) / COMPENSATION_INTERVAL_S).astype(np.int64)
+
+    def converted(self, k: np.ndarray | int) -> np.ndarray:
+        """Temperature (degrees C, unquantized) of conversions ``k``, at k * 64 s."""
+        k = np.asarray(k, dtype=np.int64)
+        need = int(k.max(initial=0)) + 1
+        if need > self._noise.size:
+            more = max(need, 2 * self._noise.size, 64) - self._noise.size
+            self._noise = np.concatenate([self._noise, self._rng.standard_normal(more)])
+        noise = self.params.temperature_noise_k * self._noise[np.maximum(k, 0)]
+        return self.thermal.sensor_temperature(k * COMPENSATION_INTERVAL_S) + noise
+
+    def register(self, t: np.ndarray | float) -> np.ndarray:
+        """The register read at bench time ``t`` (s): quarter degrees C (int64)."""
+        return quarter_degrees(self.converted(self.conversion_index(t)))

@@ -38,7 +38,10 @@ class SimSession:
             # the compiled sketch in simavr instead of the Python twin (sim/firmware_twin.py)
             from sphbench.sim.twins.firmware import FirmwareTwin
 
-            self.counter = FirmwareTwin(self.bench, self.clock, link_dir=self._link_dir)
+            cf = self.faults.counter
+            silent = [(t, t + cf.sensor_silent_s) for t in cf.sensor_silent_at]
+            self.counter = FirmwareTwin(self.bench, self.clock, link_dir=self._link_dir,
+                                        sensor_silent=silent)
         else:
             self.counter = CounterTwin(self.bench, self.clock, counter_preset=counter_preset,
                                        faults=self.faults.counter, seed=seed,

@@ -34,6 +34,11 @@ def summary_lines(engine, path, passages_before: int = 0) -> list[str]:
         f"{s.resets}, link losses {s.link_losses}, reconnects {s.reconnects}, compliance "
         f"{s.compliance}, source errors {s.source_errors}",
     ]
+    if s.temperatures or s.bad_temperatures:
+        last = (f"{s.temperature_c:.2f} C last of {s.temperatures} readings" if s.temperatures
+                else "no good reading")
+        lines.append(f"temperature    {last}"
+                     + (f", {s.bad_temperatures} unreadable" if s.bad_temperatures else ""))
     if period:
         lines.append(f"running period {period * 1e3:.6f} ms ({1 / period:.6f} Hz); see "
                      "`sphbench analyze` for the full fit")
@@ -91,6 +96,11 @@ class LiveDisplay:
                                      "against the best fit; + = slow)")
         t.add_row("drive", f"{s.current_a * 1e3:.3f} mA, {s.voltage_v:.4f} V"
                            + ("  [red]COMPLIANCE[/red]" if s.tripped else ""))
+        if s.temperatures or s.bad_temperatures:
+            t.add_row("temperature", (f"{s.temperature_c:.2f} C" if s.temperatures else "n/a")
+                      + f" (DS3231, {s.temperatures} "
+                                     "readings" + (f", {s.bad_temperatures} unreadable" if
+                                                   s.bad_temperatures else "") + ")")
         t.add_row("faults", f"corrupt {s.corrupt}, missing {s.missing_lines}, resets {s.resets},"
                             f" reconnects {s.reconnects}")
         for w in s.warnings[-3:]:

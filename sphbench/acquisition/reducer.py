@@ -21,6 +21,7 @@ from sphbench.instruments.counter_protocol import (
     Missing,
     Passage,
     PositionSample,
+    Temperature,
 )
 from sphbench.plan import Step
 
@@ -74,6 +75,9 @@ class Stats:
     reconnects: int = 0
     compliance: int = 0
     source_errors: int = 0
+    temperatures: int = 0
+    bad_temperatures: int = 0
+    temperature_c: float = math.nan  # the latest good reading (degrees C)
     current_a: float = math.nan
     voltage_v: float = math.nan
     tripped: bool = False
@@ -105,6 +109,7 @@ class RunReducer:
         self._session_base = elapsed0
         self._last_passage_elapsed = elapsed0
         self._stalled = False
+        self._sensor_bad = False
         self.segment = -1
 
     @property
@@ -160,6 +165,8 @@ class RunReducer:
             s.positions += 1
             return [Row("counter/position", {"ticks": ev.tick, "position": ev.position,
                                              "host_time": ev.host_time, "session": self.session})]
+        if isinstance(ev, Temperature):
+            return self._on_temperature(ev, now)
         if isinstance(ev, Banner):
             if self._session_first is None:
                 return []  # the banner of the session we are in
@@ -189,6 +196,32 @@ class RunReducer:
                 text = f"counter reconnected on {ev.detail}"
             return [self.record(f"link-{ev.what}", ev.detail, now, W, text)]
         return []  # replies to commands belong to whoever sent them
+
+    def _on_temperature(self, ev: Temperature, now: float) -> list[Output]:
+        """A DS3231 reading: a row of /environment, NaN where the sensor gave nothing usable
+        (the gap stays visible); the first bad reading of a run of them is a warning."""
+        self._tick(ev.tick, now)
+        s = self.stats
+        good = ev.valid
+        out: list[Output] = [Row("environment", {
+            "ticks": ev.tick, "temperature_c": ev.celsius if good else math.nan,
+            "host_time": ev.host_time, "session": self.session})]
+        if good:
+            s.temperatures += 1
+            s.temperature_c = ev.celsius
+            if self._sensor_bad:
+                self._sensor_bad = False
+                out.append(self.record("sensor-ok", f"{ev.celsius:.2f} C", now, logging.INFO))
+            return out
+        s.bad_temperatures += 1
+        what = "no answer" if ev.text == "ERR" else f"garbage {ev.text!r}"
+        if self._sensor_bad:
+            out.append(self.record("sensor-bad", what, now))
+        else:
+            self._sensor_bad = True
+            out.append(self.record("sensor-bad", what, now, logging.WARNING,
+                                   f"temperature sensor: {what}; the run goes on"))
+        return out
 
     # drive ------------------------------------------------------------------------
     def enter_segment(self, index: int, step: Step, now: float) -> list[Output]:

@@ -348,6 +348,39 @@ def polynomial_weight_forms(i, mi, scale, c0, c1, c2, bins):
 
 
 @njit(cache=True)
+def weight_forms(i, w, bins):
+    """polynomial_weight_forms for explicit weights ``w`` over cycle indices ``i`` (sorted):
+    sum w^2, -1/2 sum sum w_a w_b |i_a - i_b| by prefix sums, and ``w`` summed into ``bins``
+    equal bins along i with each bin's mean i."""
+    n = i.shape[0]
+    wb = np.zeros(bins)
+    ib = np.zeros(bins)
+    cnt = np.zeros(bins)
+    if n == 0:
+        return 0.0, 0.0, wb, ib
+    lo = i[0]
+    width = (i[n - 1] - lo) / bins + 1e-12
+    centre = i[n // 2]
+    s2 = 0.0
+    p0 = 0.0
+    p1 = 0.0
+    s = 0.0
+    for k in range(n):
+        x = i[k] - centre
+        s2 += w[k] * w[k]
+        s += w[k] * (x * p0 - p1)
+        p0 += w[k]
+        p1 += w[k] * x
+        q = min(int((i[k] - lo) / width), bins - 1)
+        wb[q] += w[k]
+        ib[q] += i[k]
+        cnt[q] += 1.0
+    for q in range(bins):
+        ib[q] = ib[q] / cnt[q] if cnt[q] > 0 else lo + (q + 0.5) * width
+    return s2, -s, wb, ib
+
+
+@njit(cache=True)
 def piece_times(ticks, index, frequency_hz):
     """(t, i) of a piece as float64: seconds from its first tick, and the cycle index."""
     n = ticks.shape[0]

@@ -37,6 +37,8 @@ class SegmentResult:
     compliance: bool = False
     period_stderr_white_s: float = float("nan")
     pieces: list | None = None  # the segment's PieceFit parts after settling
+    temperature_c: float = float("nan")  # mean lab temperature over the segment (C)
+    period_uncorrected_s: float = float("nan")  # T* before the thermal correction (s)
 
 
 @dataclass

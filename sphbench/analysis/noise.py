@@ -193,15 +193,36 @@ def linear_estimate_variance(model: NoiseModel, weights: list[tuple], cycles: li
     T^2 sigma_y^2(span)."""
     from sphbench.analysis._kernels import polynomial_weight_forms
 
+    forms = []
+    for (mean, scale, c0, c1, c2), i in zip(weights, cycles):
+        bins = max(int(min(i.size, 1500)), 1)
+        forms.append(polynomial_weight_forms(i, mean, scale, c0, c1, c2, bins))
+    return _variance_from_forms(model, forms, cycles, kind)
+
+
+def weights_variance(model: NoiseModel, weights: list[np.ndarray], cycles: list[np.ndarray],
+                     kind: str) -> dict[str, float]:
+    """linear_estimate_variance for explicit weights: ``weights[p]`` (one per passage of
+    piece p, over its cycle indices ``cycles[p]``), for an estimate sum_p sum_a w_a t_a
+    whose weights sum to zero in every piece and cancel a linear term (``kind="trend"``,
+    e.g. the coefficient of a regressor fitted beside the period) or not (``"slope"``)."""
+    from sphbench.analysis._kernels import weight_forms
+
+    forms = [weight_forms(i, np.ascontiguousarray(w, dtype=np.float64),
+                          max(int(min(i.size, 1500)), 1))
+             for w, i in zip(weights, cycles)]
+    return _variance_from_forms(model, forms, cycles, kind)
+
+
+def _variance_from_forms(model: NoiseModel, forms: list[tuple], cycles: list[np.ndarray],
+                         kind: str) -> dict[str, float]:
     tau0 = model.tau0
     s2x = model.wpm * tau0 * tau0 / 3.0
     q = model.wfm * tau0 * tau0
     c_f = model.ffm * tau0 * tau0 / (4.0 * np.log(2.0))
     c_r = model.rwfm * tau0 * tau0 / 4.0
     parts = {"white PM": 0.0, "white FM": 0.0, "flicker FM": 0.0, "random-walk FM": 0.0}
-    for (mean, scale, c0, c1, c2), i in zip(weights, cycles):
-        bins = int(min(i.size, 1500))
-        s2, absf, wb, centre = polynomial_weight_forms(i, mean, scale, c0, c1, c2, max(bins, 1))
+    for s2, absf, wb, centre in forms:
         parts["white PM"] += s2x * s2
         parts["white FM"] += q * absf
         if kind == "trend":

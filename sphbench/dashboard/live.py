@@ -67,6 +67,8 @@ class LiveRun:
         self.drive_t: list[float] = []
         self.drive_i: list[float] = []
         self.drive_v: list[float] = []
+        self.env_t: list[float] = []  # temperature readings: counter s, C (NaN: unreadable)
+        self.env_c: list[float] = []
         self.events: deque = deque(maxlen=200)
         self.event_counts: Counter[str] = Counter()
         self.attrs: dict = {}
@@ -91,6 +93,10 @@ class LiveRun:
             self.drive_t.extend((d["ticks"] / self.frequency_hz).tolist())
             self.drive_i.extend(d["current_a"].tolist())
             self.drive_v.extend(d["voltage_v"].tolist())
+        env = up.new.get("environment", {})
+        if env.get("ticks") is not None and env["ticks"].size:
+            self.env_t.extend((env["ticks"] / self.frequency_hz).tolist())
+            self.env_c.extend(np.asarray(env["temperature_c"], dtype=float).tolist())
         e = up.new.get("events", {})
         if e.get("kind") is not None and len(e["kind"]):
             for t, k, det in zip(e["ticks"], e["kind"], e.get("detail", [""] * len(e["kind"]))):
@@ -178,7 +184,8 @@ class LiveRun:
                      "rate": {"t": [], "rate": []}, "error": {"t": [], "e": []},
                      "stability": None, "histogram": self._histogram(),
                      "drive": self._drive(), "events": list(self.events)[-60:],
-                     "event_counts": dict(self.event_counts), "temperature": None}
+                     "event_counts": dict(self.event_counts),
+                     "temperature": self._temperature()}
         if period is None:
             return out
         span = sum((p.last_tick - p.first_tick) / self.frequency_hz for p in self.pieces) or 1.0
@@ -234,6 +241,19 @@ class LiveRun:
         step = max(1, n // MAX_DRIVE_POINTS)
         return {"t": self.drive_t[::step], "current_a": self.drive_i[::step],
                 "voltage_v": self.drive_v[::step]}
+
+    def _temperature(self) -> dict | None:
+        """The DS3231's readings (C against counter s), or None for a run without them."""
+        if not self.env_t:
+            return None
+        c = np.asarray(self.env_c)
+        good = np.isfinite(c)
+        n = len(self.env_t)
+        step = max(1, n // MAX_DRIVE_POINTS)
+        return {"t": self.env_t[::step], "celsius": [v if math.isfinite(v) else None
+                                                     for v in self.env_c[::step]],
+                "last_c": float(c[good][-1]) if np.any(good) else None,
+                "readings": int(np.count_nonzero(good)), "unreadable": int(n - good.sum())}
 
     def _status(self, period: float | None) -> dict:
         elapsed = float(self.attrs.get("elapsed_s", 0.0) or 0.0)

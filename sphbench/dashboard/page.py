@@ -45,7 +45,9 @@ async function refresh() {
   document.getElementById('status').innerHTML =
     `<span class="badge ${state[0]}">${state[1]}</span> counter time ${hours} h &middot; ` +
     `passages ${s.passages} (missed ${s.missed}, rejected ${s.rejected}, pieces ${s.pieces}) &middot; ` +
-    `T* ${s.period_s ? (s.period_s * 1e3).toFixed(6) + ' ms' : 'n/a'} &middot; faults: ${esc(faults)}`;
+    `T* ${s.period_s ? (s.period_s * 1e3).toFixed(6) + ' ms' : 'n/a'} &middot; ` +
+    (d.temperature && d.temperature.last_c !== null ?
+      `lab ${d.temperature.last_c.toFixed(2)} C &middot; ` : '') + `faults: ${esc(faults)}`;
   Plotly.react('rate', [{x: d.rate.t.map(t => t / 3600), y: d.rate.rate, mode: 'lines', name: 'rate'}],
     L('Rate, moving window of 256 periods', 'counter time (h)', 's/day (+ = slow)'), C);
   mark('rate', d.rate.t.length);
@@ -73,6 +75,17 @@ async function refresh() {
     L('Drive', 'counter time (h)', 'mA', {yaxis2: {title: {text: 'V'}, overlaying: 'y', side: 'right',
       tickformat: '.4f'}}), C);
   mark('drive', d.drive.t.length);
+  const tp = d.temperature;
+  if (tp) {
+    const el = document.getElementById('temperature');
+    el.style.display = '';
+    Plotly.react('temperature', [{x: tp.t.map(t => t / 3600), y: tp.celsius, mode: 'lines',
+      line: {shape: 'hv'}, name: 'DS3231'}],
+      L(`Lab temperature: ${tp.last_c === null ? 'n/a' : tp.last_c.toFixed(2) + ' C'} ` +
+        `(${tp.readings} readings` + (tp.unreadable ? `, ${tp.unreadable} unreadable)` : ')'),
+        'counter time (h)', 'C'), C);
+    mark('temperature', tp.t.length);
+  }
   document.getElementById('meta').innerHTML = Object.entries(d.metadata).map(
     ([k, v]) => `<tr><th>${esc(k)}</th><td>${esc(typeof v === 'object' ? JSON.stringify(v) : v)}</td></tr>`).join('');
   document.getElementById('events').innerHTML = '<tr><th>t (h)</th><th>kind</th><th>detail</th></tr>' +
