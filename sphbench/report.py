@@ -80,6 +80,22 @@ def results(d: dict) -> list[tuple[str, str]]:
     nz = d.get("noise")
     rows.append(("uncertainties", nz["period"]["basis"] + "; " + nz["rate_trend"]["basis"]
                  if nz else "white residuals assumed (too few passages for a noise model)"))
+    tp = d.get("temperature")
+    if tp and tp.get("readings"):
+        rows.append(("lab temperature", f"{_num(tp['mean_c'], '.2f')} °C mean, "
+                                        f"{_num(tp['min_c'], '.2f')} to {_num(tp['max_c'], '.2f')}"
+                                        f" °C ({tp['readings']} readings, {tp['bad_readings']} "
+                                        "unreadable)"))
+        if tp.get("coefficient_s_per_day_per_k") is not None:
+            ce = tp["corrected_error_s_per_day"]
+            rows.append(("thermal coefficient",
+                         f"{_num(tp['coefficient_s_per_day_per_k'], '+.3f')} ± "
+                         f"{_num(tp['coefficient_stderr'], '.3f')} s/day per K "
+                         f"({tp['describes']}); {tp['coefficient_basis']}"))
+            rows.append(("corrected to " + _num(tp["reference_c"], ".2f") + " °C",
+                         f"T* {_num(tp['corrected_period_s'], '.7f', 1e3)} ms ± "
+                         f"{_num(tp['corrected_period_stderr_s'], '.2f', 1e9)} ns, e_i "
+                         f"{_num(ce['min'], '+.3f')} to {_num(ce['max'], '+.3f')} s/day"))
     p = d.get("periods_s")
     if p:
         rows.append(("periods T_i", f"mean {_num(p['mean'], '.5f', 1e3)} ms, std "

@@ -325,3 +325,19 @@ def test_the_lab_profile_is_one_option_and_set_overrides_it():
     assert rc == 2 and "--profile hot" in err and "lab" in err
     rc, _, err = run_cli("acquire", "--profile", "lab", "--hours", "1")
     assert rc == 2 and "add --sim" in err
+
+
+def test_the_dashboard_shows_the_temperature_where_the_run_has_it(tmp_path):
+    from sphbench.dashboard.live import LiveRun
+
+    ticks = np.arange(1, 3000) * 7547
+    env = write_run(tmp_path / "env.h5", ticks,
+                    environment=[(2097152, 22.25), (4194304, float("nan")), (6291456, 22.5)])
+    live = LiveRun(env)
+    live.refresh()
+    tp = live.payload()["temperature"]
+    assert tp["t"] == [64.0, 128.0, 192.0] and tp["celsius"] == [22.25, None, 22.5]
+    assert tp["last_c"] == 22.5 and tp["readings"] == 2 and tp["unreadable"] == 1
+    plain = LiveRun(write_run(tmp_path / "plain.h5", ticks))
+    plain.refresh()
+    assert plain.payload()["temperature"] is None

@@ -70,8 +70,10 @@ async function refresh() {
       {xaxis: {dtick: 1, title: {text: 'counter ticks (one tick = 30.5 us)'}}}), C);
   mark('histogram', h.ticks.length);
   const th = d.drive.t.map(t => t / 3600);
-  Plotly.react('drive', [{x: th, y: d.drive.current_a.map(i => i * 1e3), name: 'current (mA)'},
-    {x: th, y: d.drive.voltage_v, name: 'voltage (V)', yaxis: 'y2'}],
+  // the voltage first: the current, drawn over it, stays visible
+  Plotly.react('drive', [{x: th, y: d.drive.voltage_v, name: 'voltage (V)', yaxis: 'y2',
+      line: {color: '#ff7f0e', width: 1}},
+    {x: th, y: d.drive.current_a.map(i => i * 1e3), name: 'current (mA)', line: {color: '#1f77b4'}}],
     L('Drive', 'counter time (h)', 'mA', {yaxis2: {title: {text: 'V'}, overlaying: 'y', side: 'right',
       tickformat: '.4f'}}), C);
   mark('drive', d.drive.t.length);
