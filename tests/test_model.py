@@ -3,7 +3,17 @@
 import numpy as np
 import pytest
 
-from sphbench.sim.model.flexure import FlexureParams, equatorial_beam_energy, equatorial_beam_torque
+from sphbench.sim.model.flexure import (
+    BeamTip,
+    FlexureParams,
+    bending_energy,
+    design_torque_vector,
+    equatorial_beam_energy,
+    equatorial_beam_torque,
+    equatorial_i_torque,
+    equatorial_stiffness,
+    tip_loads,
+)
 from sphbench.sim.model.laws import DesignLaw, EquatorialSprings, LinearLaw, ScissorsLaw
 from sphbench.sim.model.listing import (
     angular_velocity,
@@ -81,6 +91,59 @@ def test_beam_torque_is_minus_energy_gradient_at_small_angles(k, phi):
     du = (equatorial_beam_energy(p, theta + h, phi, k) - equatorial_beam_energy(p, theta - h, phi, k)) / (2 * h)
     tau_n = equatorial_beam_torque(p, theta, phi, k) @ axis_n(phi)
     assert tau_n == pytest.approx(-du, rel=1e-5)
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.4, 1.7, -2.6])
+def test_summed_i_torque_has_its_small_angle_closed_form(phi):
+    p = FlexureParams()
+    for theta in (2e-3, 5e-3):
+        tau = design_torque_vector(p, theta, phi, "equatorial")
+        assert tau[0] == pytest.approx(equatorial_i_torque(p, theta), rel=5e-3)
+        assert -tau @ axis_n(phi) == pytest.approx(equatorial_stiffness(p) * theta, rel=1e-4)
+    # the 3-beam i-ratio the model gives at 1 degree (docs/model.md: 0.1437 %)
+    th = np.radians(1.0)
+    assert 100 * equatorial_i_torque(p, th) / (equatorial_stiffness(p) * th) == pytest.approx(
+        0.1437, abs=2e-4)
+
+
+def test_the_paper_i_ratio_is_the_closed_form_with_l_plus_2lz():
+    """Flipping the sign of f_y in M turns L - 2 Lz into -(L + 2 Lz) (docs/model.md): with
+    Table 1 a factor 194/30 = 6.47, which gives the paper's 0.9292 % at 1 degree."""
+    p = FlexureParams()
+    th = np.radians(1.0)
+    ei = p.E * p.area_moment
+    flipped = 4.5 * ei * p.Ly * (p.L + 2 * p.Lz) * th**2 / p.L**3
+    assert 100 * flipped / (equatorial_stiffness(p) * th) == pytest.approx(0.9292, abs=1e-3)
+
+
+def test_the_printed_tip_loads_are_the_strain_energy_gradient_and_the_flip_is_not():
+    """The strain energy decides the sign: the printed F and M are dU/d(tip coordinates)
+    (a symmetric stiffness), the moment with f_y's sign flipped is not the gradient of any
+    energy (its stiffness has an antisymmetric part)."""
+    p = FlexureParams()
+    rng = np.random.default_rng(3)
+    ei, length = p.E * p.area_moment, p.L
+    def gradient(x, k, h=1e-9):
+        up, down = x.copy(), x.copy()
+        up[k] += h
+        down[k] -= h
+        return (bending_energy(p, *up) - bending_energy(p, *down)) / (2 * h)
+
+    for _ in range(5):
+        fx, fy = rng.uniform(-1e-3, 1e-3, 2)
+        ax, ay = rng.uniform(-2e-2, 2e-2, 2)
+        force, moment = tip_loads(p, BeamTip(np.zeros(3), fx, fy, ax, ay, 0.0, np.zeros(3)))
+        x = np.array([fx, fy, ax, ay])
+
+        def d(k, x=x):
+            return gradient(x, k)
+
+        assert force[0] == pytest.approx(d(0), rel=1e-6)
+        assert force[1] == pytest.approx(d(1), rel=1e-6)
+        assert moment[0] == pytest.approx(-d(2), rel=1e-6)  # about x: -dU/d(dy/dz)
+        assert moment[1] == pytest.approx(d(3), rel=1e-6)
+        flipped_mx = -6 * ei / length**2 * fy - 4 * ei / length * ax
+        assert abs(flipped_mx - (-d(2))) > 0.5 * abs(12 * ei / length**2 * fy)
 
 
 def test_design_stiffness_and_series_fit():

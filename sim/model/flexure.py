@@ -126,15 +126,16 @@ def _frame(k: int) -> np.ndarray:
     return rotation(2.0 * np.pi * k / 3.0, I_AXIS)
 
 
-def equatorial_beam_torque(p: FlexureParams, theta: float, phi: float, k: int = 0) -> np.ndarray:
-    """Torque vector (N m) of equatorial beam ``k`` (0, 1, 2) on the sphere at (theta, phi).
+def tip_loads(p: FlexureParams, t: BeamTip) -> tuple[np.ndarray, np.ndarray]:
+    """Euler-Bernoulli force F (N) and moment M (N m) that hold an equatorial beam's tip at
+    ``t``, as printed (paper eq. 3.3.2.1-3):
 
-    tau = -B' x F - M - T k' with the Euler-Bernoulli tip force F and moment M and the
-    Saint-Venant torque T = G J beta' / L (paper eq. 3.3.2.1 and following).
-    """
-    q = _frame(k)
-    m_local = q @ listing_rotation(theta, phi) @ q.T
-    t = _beam_tip(p, m_local)
+        F = 12 EI/L^3 (fx, fy, 0) - 6 EI/L^2 (alpha_y, alpha_x, 0)
+        M = -6 EI/L^2 (-fy, fx, 0) + 4 EI/L (-alpha_x, alpha_y, 0)
+
+    They are the gradient of the beam's strain energy (bending_energy): F = dU/df,
+    M_x = -dU/d(alpha_x) (alpha_x is dy/dz, the negative of the rotation about x) and
+    M_y = dU/d(alpha_y); the stiffness is symmetric, as an elastic beam's must be."""
     ei, length = p.E * p.area_moment, p.L
     force = 12 * ei / length**3 * np.array([t.fx, t.fy, 0.0]) - 6 * ei / length**2 * np.array(
         [t.alpha_y, t.alpha_x, 0.0]
@@ -142,7 +143,33 @@ def equatorial_beam_torque(p: FlexureParams, theta: float, phi: float, k: int = 
     moment = -6 * ei / length**2 * np.array([-t.fy, t.fx, 0.0]) + 4 * ei / length * np.array(
         [-t.alpha_x, t.alpha_y, 0.0]
     )
-    twist = p.shear_modulus * p.polar_moment / length * t.beta
+    return force, moment
+
+
+def bending_energy(p: FlexureParams, fx: float, fy: float, alpha_x: float, alpha_y: float
+                   ) -> float:
+    """Bending strain energy (J) of a cantilever whose tip is deflected by (fx, fy) (m) with
+    slopes (alpha_y, alpha_x) (rad) in the x-z and y-z planes:
+    EI/L^3 (6 f^2 - 6 L f alpha + 2 L^2 alpha^2) per plane."""
+    ei, length = p.E * p.area_moment, p.L
+
+    def bend(f: float, a: float) -> float:
+        return ei / length**3 * (6 * f * f - 6 * length * f * a + 2 * length**2 * a * a)
+
+    return bend(fx, alpha_y) + bend(fy, alpha_x)
+
+
+def equatorial_beam_torque(p: FlexureParams, theta: float, phi: float, k: int = 0) -> np.ndarray:
+    """Torque vector (N m) of equatorial beam ``k`` (0, 1, 2) on the sphere at (theta, phi).
+
+    tau = -B' x F - M - T k' with the Euler-Bernoulli tip force F and moment M (tip_loads)
+    and the Saint-Venant torque T = G J beta' / L (paper eq. 3.3.2.1 and following).
+    """
+    q = _frame(k)
+    m_local = q @ listing_rotation(theta, phi) @ q.T
+    t = _beam_tip(p, m_local)
+    force, moment = tip_loads(p, t)
+    twist = p.shear_modulus * p.polar_moment / p.L * t.beta
     tau_local = -np.cross(t.tip, force) - moment - twist * t.k_prime
     return tau_local @ q
 
@@ -154,13 +181,24 @@ def equatorial_beam_energy(p: FlexureParams, theta: float, phi: float, k: int = 
     """
     q = _frame(k)
     t = _beam_tip(p, q @ listing_rotation(theta, phi) @ q.T)
-    ei, length = p.E * p.area_moment, p.L
+    torsion = 0.5 * p.shear_modulus * p.polar_moment / p.L * t.beta**2
+    return bending_energy(p, t.fx, t.fy, t.alpha_x, t.alpha_y) + torsion
 
-    def bend(f: float, a: float) -> float:
-        return ei / length**3 * (6 * f * f - 6 * length * f * a + 2 * length**2 * a * a)
 
-    torsion = 0.5 * p.shear_modulus * p.polar_moment / length * t.beta**2
-    return bend(t.fx, t.alpha_y) + bend(t.fy, t.alpha_x) + torsion
+def equatorial_stiffness(p: FlexureParams) -> float:
+    """Small-angle stiffness about n of the three equatorial beams (N m/rad), closed form:
+    3 / (2 L^3) (4 EI L^2 - 12 EI L Lz + 12 EI (Ly^2 + Lz^2) + G J L^2)."""
+    ei, gj, length = p.E * p.area_moment, p.shear_modulus * p.polar_moment, p.L
+    return 1.5 / length**3 * (4 * ei * length**2 - 12 * ei * length * p.Lz
+                              + 12 * ei * (p.Ly**2 + p.Lz**2) + gj * length**2)
+
+
+def equatorial_i_torque(p: FlexureParams, theta: float) -> float:
+    """The three equatorial beams' summed torque about i (N m) to second order in theta,
+    closed form (docs/model.md): 9 EI Ly (L - 2 Lz) theta^2 / (2 L^3), the same at every
+    phi (the terms in 2 phi cancel between beams 120 degrees apart; torsion adds nothing)."""
+    ei = p.E * p.area_moment
+    return 4.5 * ei * p.Ly * (p.L - 2.0 * p.Lz) * theta**2 / p.L**3
 
 
 def polar_beam_shear_moment(p: FlexureParams, theta: float) -> tuple[float, float]:
