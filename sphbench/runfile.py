@@ -73,6 +73,8 @@ class RunWriter:
         self.counter_hz = counter_hz
         self.flush_interval = flush_interval
         self._last_flush = time.monotonic()
+        # rows as they come (one dict each, cheap to keep), turned into columns when needed
+        self._queued: dict[str, list[dict]] = {g: [] for g in TABLES}
         self._rows: dict[str, dict[str, list]] = {g: {c: [] for c in cols}
                                                   for g, cols in TABLES.items()}
         try:
@@ -118,6 +120,7 @@ class RunWriter:
             g.attrs[k] = json.dumps(v) if isinstance(v, dict | list) else v
 
     def last_value(self, group: str, column: str, default: int = 0) -> int:
+        self._columns()
         ds = self.f[group][column]
         pending = self._rows[group][column]
         if pending:
@@ -126,14 +129,26 @@ class RunWriter:
 
     # rows -------------------------------------------------------------------------
     def append(self, group: str, **row: object) -> None:
-        t0 = time.thread_time()
-        cols = self._rows[group]
-        for name in TABLES[group]:
-            cols[name].append(row[name])
-        self.cpu_s += time.thread_time() - t0
+        self.append_row(group, row)
+
+    def append_row(self, group: str, row: dict) -> None:
+        """Queue one row of ``group`` (a dict with every column of the schema); it reaches
+        the file at the next flush. The caller must not change ``row`` afterwards."""
+        self._queued[group].append(row)
+
+    def _columns(self) -> None:
+        """Move the queued rows into the pending columns (KeyError for a missing column)."""
+        for group, rows in self._queued.items():
+            if not rows:
+                continue
+            cols = self._rows[group]
+            for name in TABLES[group]:
+                cols[name].extend([r[name] for r in rows])
+            rows.clear()
 
     def update_last_segment_end(self, end_tick: int) -> None:
         """Set end_tick of the latest segment (pending or written)."""
+        self._columns()
         pending = self._rows["segments"]["end_tick"]
         if pending:
             pending[-1] = end_tick
@@ -196,6 +211,7 @@ class RunWriter:
         if self.broken:
             raise RunFileError(f"{self.path}: an earlier write failed; nothing more is written")
         t0 = time.thread_time()
+        self._columns()
         try:
             room, need = self._room(), self._needed()
         except OSError as exc:

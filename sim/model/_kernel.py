@@ -315,7 +315,8 @@ def _crossing_offset(y, f0, ynew, fnew, hh, target, current, p, kind, coef, yl, 
     return base_t + dl
 
 
-@njit(cache=True)
+# nogil: a twin integrating the bench lets the host's thread parse what it already sent
+@njit(cache=True, nogil=True)
 def integrate(
     y, turns, t, tc, t_end, h, sched_t, sched_i, p, kind, coef, ref, div, rtol, atol, floor,
     ev_t, ev_k, max_events, method,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +42,8 @@ class ThermalParams:
 
     def stiffness_scale(self, t: float) -> float:
         """Factor on the restoring torque at time ``t`` (s): 1 + coefficient * dT."""
-        return float(1.0 + self.coefficient_per_k * self.temperature_offset(t))
+        offset = self.amplitude_k * math.sin(2 * math.pi * t / self.period_s + self.phase_rad)
+        return 1.0 + self.coefficient_per_k * offset
 
     def sensor_temperature(self, t: np.ndarray | float) -> np.ndarray:
         """What a sensor with lag ``sensor_lag_s`` reads (degrees C) at time ``t`` (s): the

@@ -250,9 +250,11 @@ class SimulatedBench:
                 self._grid = (np.concatenate([pi[keep], res_k.astype(np.float64)]),
                               np.concatenate([pt[keep], res_t]))
             ref = res_k % p.grid == 0
-            if ref.any():
-                rows = np.stack([res_t[ref], edge[ref], ticks[ref].astype(float),
-                                 res_k[ref].astype(float)], axis=1)
+            n_ref = int(np.count_nonzero(ref))
+            if n_ref:
+                rows = np.empty((n_ref, 4))
+                rows[:, 0], rows[:, 1] = res_t[ref], edge[ref]
+                rows[:, 2], rows[:, 3] = ticks[ref], res_k[ref]
                 self._truth.frombytes(rows.tobytes())
             self._update_current()
             return out
@@ -261,6 +263,20 @@ class SimulatedBench:
         """The DS3231's temperature register at bench time ``t`` (s): quarter degrees C."""
         with self.lock:
             return int(self.thermometer.register(t))
+
+    def encoder_counts(self, t: np.ndarray) -> np.ndarray:
+        """encoder_count for times ``t`` (s) within the last chunk, as int64: the same
+        arithmetic, element by element."""
+        with self.lock:
+            idx, tt = self._grid
+            t = np.asarray(t, dtype=float)
+            p = self.params
+            s = self.oscillator.state
+            g = (s.phi + s.phi_dot * (t - s.t) - p.reference_angle) / (2 * np.pi) * p.grid
+            if idx.size >= 2:
+                inside = (tt[0] <= t) & (t <= tt[-1])
+                g = np.where(inside, np.interp(t, tt, idx), g)
+            return np.floor(g * COUNTS_PER_TURN / p.grid + 1e-9).astype(np.int64)
 
     def encoder_count(self, t: float) -> int:
         """Encoder position (counts from the reference) at time t within the last chunk.

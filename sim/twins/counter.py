@@ -12,6 +12,7 @@ from __future__ import annotations
 import binascii
 import errno
 import logging
+import math
 import os
 import threading
 import tty
@@ -286,54 +287,71 @@ class CounterTwin:
         grid = bench.params.grid
         parts: list[tuple[float, str, str, int]] = []
         if self.running:
-            counter = self._counter(bench.rtc.phase(np.maximum(cr.t_edge, 0.0)))
+            # the bench latched every crossing already: the twin's counter is the same count
+            # from its own zero (epoch_phase is a whole number of ticks)
+            counter = cr.tick - int(self._epoch_phase)
             turn, sub = cr.index // grid, cr.index % grid
             valid = (counter >= 0) & (cr.t_edge > self._t_start)
             if self._pos_zero is None:
                 # the firmware's position count starts at zero when it starts counting
                 self._pos_zero = bench.encoder_count(self._t_start)
             ref = valid & (sub == 0)
-            for t, c in zip(cr.t_edge[ref], counter[ref]):
-                f = self.faults
-                if f.miss_rate and self._rng.random() < f.miss_rate:
-                    self.injected["miss"] = self.injected.get("miss", 0) + 1
-                    self.injected_ticks.setdefault("miss", []).append(int(c))
-                    continue
-                parts.append((t, "R", f"{int(c) & 0xFFFFFFFF}", int(c)))
-                if f.double_rate and self._rng.random() < f.double_rate:
-                    self.injected["double"] = self.injected.get("double", 0) + 1
-                    c2 = int(c) + 16  # a bounce half a millisecond later
-                    self.injected_ticks.setdefault("double", []).append(c2)
-                    parts.append((t + 16 / 32768, "R", f"{c2 & 0xFFFFFFFF}", c2))
+            f = self.faults
+            if not (f.miss_rate or f.double_rate):
+                parts = [(t, "R", str(c & 0xFFFFFFFF), c)
+                         for t, c in zip(cr.t_edge[ref].tolist(), counter[ref].tolist())]
+            else:
+                for t, c in zip(cr.t_edge[ref].tolist(), counter[ref].tolist()):
+                    if f.miss_rate and self._rng.random() < f.miss_rate:
+                        self.injected["miss"] = self.injected.get("miss", 0) + 1
+                        self.injected_ticks.setdefault("miss", []).append(c)
+                        continue
+                    parts.append((t, "R", str(c & 0xFFFFFFFF), c))
+                    if f.double_rate and self._rng.random() < f.double_rate:
+                        self.injected["double"] = self.injected.get("double", 0) + 1
+                        c2 = c + 16  # a bounce half a millisecond later
+                        self.injected_ticks.setdefault("double", []).append(c2)
+                        parts.append((t + 16 / 32768, "R", str(c2 & 0xFFFFFFFF), c2))
             if self.div:
                 sample = valid & (turn % self.every == 0) & ((sub * self.div) % grid == 0)
-                for t, c, k in zip(cr.t_edge[sample], counter[sample], cr.index[sample]):
-                    pos = (int(k) * COUNTS_PER_TURN // grid - self._pos_zero) & 0xFFFFFFFF
-                    parts.append((t, "P", f"{int(c) & 0xFFFFFFFF} {pos}", 0))
+                for t, c, k in zip(cr.t_edge[sample].tolist(), counter[sample].tolist(),
+                                   cr.index[sample].tolist()):
+                    pos = (k * COUNTS_PER_TURN // grid - self._pos_zero) & 0xFFFFFFFF
+                    parts.append((t, "P", f"{c & 0xFFFFFFFF} {pos}", 0))
             # heartbeats at every multiple of 32768 counts inside the chunk
-            top = int(np.floor(bench.rtc.phase(bench.t) - self._epoch_phase))
-            while self._next_hb <= top:
-                th = float(bench.rtc.time_of_phase(self._next_hb + self._epoch_phase))
-                pos = (bench.encoder_count(th) - self._pos_zero) & 0xFFFFFFFF
-                parts.append((th, "H", f"{self._next_hb & 0xFFFFFFFF} {pos}", 0))
-                if self._next_hb % TEMPERATURE_TICKS == 0:
-                    # read in the firmware's loop right after this heartbeat's line
-                    parts.append((np.nextafter(th, np.inf), "T",
-                                  f"{self._next_hb & 0xFFFFFFFF} {self._temperature(th)}", 0))
-                self._next_hb += HEARTBEAT_TICKS
+            top = math.floor(bench.rtc.phase_at(bench.t) - self._epoch_phase)
+            if self._next_hb <= top:
+                hb = np.arange(self._next_hb, top + 1, HEARTBEAT_TICKS, dtype=np.int64)
+                th = bench.rtc.time_of_phase(hb + self._epoch_phase)
+                pos = (bench.encoder_counts(th) - self._pos_zero) & 0xFFFFFFFF
+                for n, t, q in zip(hb.tolist(), th.tolist(), pos.tolist()):
+                    parts.append((t, "H", f"{n & 0xFFFFFFFF} {q}", 0))
+                    if n % TEMPERATURE_TICKS == 0:
+                        # read in the firmware's loop right after this heartbeat's line
+                        parts.append((math.nextafter(t, math.inf), "T",
+                                      f"{n & 0xFFFFFFFF} {self._temperature(t)}", 0))
+                self._next_hb = int(hb[-1]) + HEARTBEAT_TICKS
         parts.sort(key=lambda x: x[0])
         out = []
+        plain = not self._line_faults()
         for t, kind, fields, c64 in parts:
-            line, intact = self._apply_faults(self._seq_line(kind, fields))
+            line = self._seq_line(kind, fields)
+            intact = True
+            if not plain:
+                line, intact = self._apply_faults(line)
             out.append(line)
             if kind == "R":
                 self.produced_passages += 1
                 if intact:
                     self._sent_reset.append(self.resets)
-                    self._sent_tick.append(int(c64))
-                    self._sent_edge.append(float(t))
+                    self._sent_tick.append(c64)
+                    self._sent_edge.append(t)
         self.lines_sent += len(out)
         return b"".join(out)
+
+    def _line_faults(self) -> bool:
+        f = self.faults
+        return bool(f.garble_rate or f.truncate_rate or f.bad_crc_rate or f.drop_rate)
 
     def _temperature(self, t: float) -> str:
         """The temperature field the firmware sends for a read at bench time ``t`` (s): the

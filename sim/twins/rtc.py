@@ -8,6 +8,7 @@ compensation intervals: y_k = offset + drift * t_k + step noise. The counter pha
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,9 +62,21 @@ class Rtc:
         """Counter phase (ticks, float) at true times ``t`` (s, >= 0)."""
         t = np.asarray(t, dtype=float)
         k = np.floor(t / COMPENSATION_INTERVAL_S).astype(np.int64)
-        self._extend(int(k.max(initial=0)) + 2)
+        # times come in order (within microseconds of it): the last is the largest but for
+        # a jitter across a 64 s boundary, which one more interval covers
+        last = int(k[-1]) if k.ndim == 1 and k.size else int(k.max(initial=0))
+        self._extend(last + 3)
         dt = t - k * COMPENSATION_INTERVAL_S
         return self._phase[k] + self.params.nominal_hz * (1.0 + self._y[k]) * dt
+
+    def phase_at(self, t: float) -> float:
+        """phase() of one time (s), in plain floats: the same operations, the same result,
+        without the cost of arrays for the twin's once-a-chunk questions."""
+        k = int(math.floor(t / COMPENSATION_INTERVAL_S))
+        if k + 2 > self._y.size:
+            self._extend(k + 2)
+        dt = t - k * COMPENSATION_INTERVAL_S
+        return float(self._phase[k]) + self.params.nominal_hz * (1.0 + float(self._y[k])) * dt
 
     def ticks(self, t: np.ndarray) -> np.ndarray:
         """Counter value latched at true times ``t``: rising edges since t = 0 (int64)."""

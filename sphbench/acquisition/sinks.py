@@ -19,8 +19,8 @@ class RunFileSink:
         w = self.writer
         if w.broken:
             return  # after a failed write nothing more goes in; the engine is told by flush
-        if isinstance(out, Row):
-            w.append(out.table, **out.values)
+        if type(out) is Row:
+            w.append_row(out.table, out.values)
         elif isinstance(out, Record):
             w.append("events", ticks=out.ticks, host_time=out.host_time, session=out.session,
                      kind=out.kind, detail=out.detail)
