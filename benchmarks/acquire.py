@@ -8,6 +8,7 @@ Usage: python benchmarks/acquire.py [--hours 24]
 from __future__ import annotations
 
 import argparse
+import json
 import resource
 import subprocess
 import sys
@@ -21,9 +22,12 @@ import numpy as np
 from sphbench.sim.twins.bench import BenchParams, SimulatedBench
 
 
-def produced_ticks(last_tick: int, seed: int = 0) -> np.ndarray:
-    """Every passage the bench produces up to counter value ``last_tick`` (same seed, drive)."""
-    b = SimulatedBench(BenchParams(), seed)
+def produced_ticks(last_tick: int, flat: dict, seed: int = 0) -> np.ndarray:
+    """Every passage the bench produces up to counter value ``last_tick``, for the run's own
+    parameters ``flat`` (its sim_params: the chunk at --speed max is not the default's),
+    seed and drive."""
+    params = BenchParams().with_overrides({k: str(v) for k, v in flat.items()})
+    b = SimulatedBench(params, seed)
     b.set_drive(0.08, 2.0, True)
     while b.rtc.phase(b.t) <= last_tick + 32768:
         b.advance()
@@ -50,9 +54,11 @@ def main() -> None:
             ticks = f["counter/ticks"][...]
             cpu = float(f.attrs["writer_cpu_s"])
             rows = int(f.attrs["writer_rows"])
-    truth = produced_ticks(int(ticks[-1]))
+            flat = json.loads(f.attrs["sim_params"])
+    truth = produced_ticks(int(ticks[-1]), flat)
     same = ticks.size == truth.size and np.array_equal(ticks, truth)
-    print(f"{a.hours:g} simulated hours in {wall:.1f} s wall (target < 60 s)")
+    print(f"{a.hours:g} simulated hours in {wall:.1f} s wall (target <= 15 s for 24 h), "
+          f"bench chunk {flat['chunk']:g} s")
     print(f"passages written {ticks.size}, produced by the bench {truth.size}: "
           f"{'identical' if same else 'DIFFERENT'}")
     print(f"peak memory of the acquire process {peak_mb:.0f} MB")

@@ -32,7 +32,7 @@ from sphbench.instruments.keithley2460 import Keithley2460, SafeState, open_reso
 from sphbench.paths import output_file
 from sphbench.plan import constant_plan, plan_from_json, plan_to_json, sweep_plan
 from sphbench.runfile import RunWriter, default_name, read_resume_attrs
-from sphbench.simsession import start_sim_session
+from sphbench.simsession import start_child_sim_session
 from sphbench.units import parse_current, parse_current_list, parse_duration
 
 log = logging.getLogger(__name__)
@@ -123,8 +123,8 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
             raise RunFileError(f"{o.output}: exists; choose another -o or use --resume")
     own = session is None
     if session is None and o.sim:
-        session = start_sim_session(o.speed, o.seed, o.sets, o.sim_faults, o.firmware,
-                                    profile=o.profile)
+        session = start_child_sim_session(o.speed, o.seed, o.sets, o.sim_faults, o.firmware,
+                                          profile=o.profile)
     try:
         if session is not None:
             cfg.keithley, cfg.counter = session.keithley_resource, session.counter_port

@@ -158,7 +158,10 @@ class RunWriter:
                 ds[-1] = end_tick
 
     def maybe_flush(self) -> bool:
-        if time.monotonic() - self._last_flush >= self.flush_interval:
+        """Flush once a second, or sooner when a chunk's worth of passages is waiting: a
+        fast (simulated) run then writes in pieces the disk can be checked for."""
+        if (time.monotonic() - self._last_flush >= self.flush_interval
+                or len(self._queued["counter"]) >= CHUNK_ROWS):
             self.flush()
             return True
         return False

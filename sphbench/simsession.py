@@ -1,11 +1,24 @@
 """The simulated bench as the command line starts it (``acquire --sim``, ``sim serve``):
-options as the user typed them, checked, into a running SimSession."""
+options as the user typed them, checked, into a running SimSession, in this process or
+(``acquire --sim``) in a child process of its own, so that the bench and the host each
+have a core and never wait for one another's Python."""
 
 from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
 
 from sphbench.errors import ConfigError
 from sphbench.sim.model.flexure import PARAM_UNITS
 from sphbench.units import parse_quantity
+
+# simulated seconds per step of the bench at --speed max (0.5 at a finite speed): a drive
+# change then lands up to this much counter time after the host's last tick read
+MAX_SPEED_CHUNK_S = 4.0
 
 
 def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = None,
@@ -41,6 +54,9 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
             v = repr(parse_quantity(k, v, PARAM_UNITS[name]))
         values[k] = v
     keithley_model = values.pop("keithley.model", "2460")
+    # (the firmware's harness takes at most 65536 edges a step: it keeps the short chunk)
+    if speed_factor is None and "chunk" not in values and not firmware:
+        values["chunk"] = repr(MAX_SPEED_CHUNK_S)
     try:
         params = BenchParams().with_overrides(values)
     except KeyError as exc:
@@ -65,3 +81,105 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
                           firmware=firmware).start()
     except FirmwareMissing as exc:
         raise ConfigError(f"--firmware: {exc}") from None
+
+
+class ChildSimSession:
+    """A simulated bench running in a child process (``python -m sphbench.simsession``),
+    with what the acquisition needs of a SimSession: the resource strings, the parameters
+    as dotted names, the seed, and stop(). The child dies with this process (its stdin
+    closes; on Linux also PR_SET_PDEATHSIG), and a Ctrl-C at the terminal does not reach it:
+    this process stops it once the run is closed."""
+
+    def __init__(self, options: dict) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sphbench.simsession", json.dumps(options)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, start_new_session=True)
+        line = self.proc.stdout.readline()
+        try:
+            ready = json.loads(line)
+        except ValueError:
+            ready = {"error": f"the simulated bench did not start ({line.strip() or 'no output'})"}
+        if "error" in ready:
+            self.stop()
+            raise ConfigError(ready["error"])
+        self.keithley_resource: str = ready["keithley"]
+        self.counter_port: str = ready["counter"]
+        self.seed: int = ready["seed"]
+        self._flat: dict = ready["params"]
+
+    class _Params:
+        def __init__(self, flat: dict) -> None:
+            self._flat = flat
+
+        def flat(self) -> dict:
+            return dict(self._flat)
+
+    @property
+    def params(self) -> ChildSimSession._Params:
+        return self._Params(self._flat)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.close()
+            except OSError:
+                pass
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def start_child_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = None,
+                            sim_faults: str | None = None, firmware: bool = False,
+                            profile: str = "default") -> ChildSimSession:
+    """start_sim_session in a child process; the same one-line ConfigError for bad options."""
+    return ChildSimSession({"speed": speed, "seed": seed, "sets": list(sets or []),
+                            "sim_faults": sim_faults, "firmware": firmware,
+                            "profile": profile})
+
+
+def _child_main(options: str) -> int:
+    """The child: start the bench, say where it is in one JSON line, run until stdin
+    closes (the parent stopped it or died) or SIGTERM."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    # the counter twin computes while the Keithley twin waits for a query: a short switch
+    # interval lets the SCPI reply go out within a fraction of a millisecond, not 5 ms
+    sys.setswitchinterval(2e-4)
+    o = json.loads(options)
+    try:
+        session = start_sim_session(o["speed"], o["seed"], o["sets"], o["sim_faults"],
+                                    o["firmware"], profile=o["profile"])
+    except ConfigError as exc:
+        print(json.dumps({"error": str(exc)}), flush=True)
+        return 2
+    try:
+        print(json.dumps({"keithley": session.keithley_resource,
+                          "counter": session.counter_port, "seed": session.seed,
+                          "params": session.params.flat()}), flush=True)
+
+        def watch_stdin() -> None:
+            try:
+                sys.stdin.read()
+            except (OSError, ValueError):
+                pass
+            done.set()
+
+        threading.Thread(target=watch_stdin, daemon=True).start()
+        done.wait()
+    finally:
+        session.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    sys.exit(_child_main(sys.argv[1]))

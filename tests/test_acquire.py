@@ -21,10 +21,16 @@ from tests.waiting import wait_for_rows
 CLI = [sys.executable, "-m", "sphbench.cli"]
 
 
-def truth_ticks(n, seed=0, current=0.08, vlim=2.0):
+def truth_ticks(n, seed=0, current=0.08, vlim=2.0, path=None):
     """The counter values the bench produces for a constant-drive run, recomputed from the
-    seed: passages latched by the RTC, counted from the reset at t = 0."""
-    b = SimulatedBench(BenchParams(), seed)
+    seed and the run file's own parameters (``path``; at --speed max the bench steps in
+    longer chunks): passages latched by the RTC, counted from the reset at t = 0."""
+    params = BenchParams()
+    if path is not None:
+        with h5py.File(path, "r") as f:
+            flat = json.loads(f.attrs["sim_params"])
+        params = params.with_overrides({k: str(v) for k, v in flat.items()})
+    b = SimulatedBench(params, seed)
     b.set_drive(current, vlim, True)
     while len(b.ground_truth()) < n:
         b.advance()
@@ -50,7 +56,7 @@ def test_simulated_run_end_to_end(tmp_path):
         assert "KEITHLEY" in f.attrs["keithley_identity"]
         assert f.attrs["sim_seed"] == 4
         heart = f["counter/heartbeat/ticks"][...]
-    assert np.array_equal(ticks, truth_ticks(ticks.size, seed=4))
+    assert np.array_equal(ticks, truth_ticks(ticks.size, seed=4, path=out))
     assert ticks[-1] / 32768 >= 0.25 * 3600 - 1
     assert heart.size >= 0.25 * 3600 - 2
     assert any("passages" in line for line in lines)
@@ -76,7 +82,7 @@ def test_kill_9_leaves_a_readable_file_with_every_flushed_event(tmp_path, trial)
         ticks = f["counter/ticks"][...]
         assert f.attrs["status"] == "running"
     assert ticks.size > 100
-    assert np.array_equal(ticks, truth_ticks(ticks.size))
+    assert np.array_equal(ticks, truth_ticks(ticks.size, path=path))
     if os.path.exists("/usr/bin/h5ls"):
         assert subprocess.run(["h5ls", "-r", str(path)], capture_output=True).returncode == 0
 

@@ -124,9 +124,23 @@ class ScpiParser:
     def __init__(self, on_error: Callable[[int, str], None]) -> None:
         self.patterns: list[Pattern] = []
         self.on_error = on_error
+        # header words -> the pattern they match (or None): an instrument polled for a week
+        # asks the same few headers millions of times
+        self._found: dict[tuple[tuple[str, ...], bool], Pattern | None] = {}
 
     def add(self, spec: str, handler: Callable[[list[str]], str | None]) -> None:
         self.patterns.append(Pattern.parse(spec, handler))
+        self._found.clear()
+
+    def _find(self, words: list[str], query: bool) -> Pattern | None:
+        key = (tuple(words), query)
+        try:
+            return self._found[key]
+        except KeyError:
+            pat = next((p for p in self.patterns if p.query == query and p.match(words)), None)
+            if len(self._found) < 4096:
+                self._found[key] = pat
+            return pat
 
     def execute(self, message: str) -> str | None:
         """Run every command of a message; the replies of its queries joined by ``;``."""
@@ -152,10 +166,10 @@ class ScpiParser:
             common = words[0].startswith("*")
             full = words if (colon or common or not prefix) else prefix + words
             query = bool(q)
-            pat = next((p for p in self.patterns if p.query == query and p.match(full)), None)
+            pat = self._find(full, query)
             if pat is None and full is not words:
                 full = words
-                pat = next((p for p in self.patterns if p.query == query and p.match(full)), None)
+                pat = self._find(full, query)
             if pat is None:
                 self.on_error(-113, ERRORS[-113])
                 break
