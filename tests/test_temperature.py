@@ -341,3 +341,13 @@ def test_the_dashboard_shows_the_temperature_where_the_run_has_it(tmp_path):
     plain = LiveRun(write_run(tmp_path / "plain.h5", ticks))
     plain.refresh()
     assert plain.payload()["temperature"] is None
+
+
+def test_the_lab_sample_reads_its_thermal_coefficient():
+    j = to_json(analyze_run(ROOT_SAMPLES / "lab-3h.h5"))
+    tp = j["temperature"]
+    assert tp["readings"] == 168 and tp["bad_readings"] == 0
+    k, se = tp["coefficient_s_per_day_per_k"], tp["coefficient_stderr"]
+    assert abs(k - tp["model_coefficient_s_per_day_per_k"]) < 2 * se
+    span = j["error_s_per_day"]["max"] - j["error_s_per_day"]["min"]
+    assert tp["corrected_error_s_per_day"]["max"] - tp["corrected_error_s_per_day"]["min"] < span / 3
