@@ -351,3 +351,29 @@ def test_the_lab_sample_reads_its_thermal_coefficient():
     assert abs(k - tp["model_coefficient_s_per_day_per_k"]) < 2 * se
     span = j["error_s_per_day"]["max"] - j["error_s_per_day"]["min"]
     assert tp["corrected_error_s_per_day"]["max"] - tp["corrected_error_s_per_day"]["min"] < span / 3
+
+
+def test_the_driver_reads_v1_firmware_and_refuses_an_unknown_protocol(monkeypatch):
+    """v2 only adds the T line: a v1 banner is accepted (no temperatures will come), a
+    protocol this host does not know is a one-line ProtocolError naming the fix."""
+    import sphbench.sim.twins.counter as twin_module
+    from sphbench.instruments.errors import ProtocolError
+
+    bench = SimulatedBench(BenchParams(boot_delay=0.05), seed=1)
+    bench.set_drive(0.08, 2.0, True)
+    monkeypatch.setattr(twin_module, "PROTOCOL_VERSION", 1)
+    tw = CounterTwin(bench, SimClock(None)).start()
+    try:
+        with ArduinoCounter(tw.path) as c:
+            assert c.banner.protocol == 1
+    finally:
+        tw.stop()
+    monkeypatch.setattr(twin_module, "PROTOCOL_VERSION", 3)
+    tw = CounterTwin(SimulatedBench(BenchParams(boot_delay=0.05), seed=1), SimClock(None)).start()
+    try:
+        c = ArduinoCounter(tw.path)
+        with pytest.raises(ProtocolError, match="reads v1 and v2"):
+            c.open()
+        c.close()
+    finally:
+        tw.stop()
