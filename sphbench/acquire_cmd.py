@@ -123,8 +123,11 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
             raise RunFileError(f"{o.output}: exists; choose another -o or use --resume")
     own = session is None
     if session is None and o.sim:
+        # a sweep changes the drive: the bench keeps its short step, so that each change
+        # lands within a chunk of where the host asked for it
+        sweep = len({round(step.current_a, 9) for step in plan}) > 1
         session = start_child_sim_session(o.speed, o.seed, o.sets, o.sim_faults, o.firmware,
-                                          profile=o.profile)
+                                          profile=o.profile, drive_changes=sweep)
     try:
         if session is not None:
             cfg.keithley, cfg.counter = session.keithley_resource, session.counter_port

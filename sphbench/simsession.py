@@ -16,20 +16,23 @@ from sphbench.errors import ConfigError
 from sphbench.sim.model.flexure import PARAM_UNITS
 from sphbench.units import parse_quantity
 
-# simulated seconds per step of the bench at --speed max (0.5 at a finite speed): a drive
-# change then lands up to this much counter time after the host's last tick read
+# simulated seconds per step of the bench at --speed max (0.5 at a finite speed, or when
+# the run changes its drive): a drive change would land up to this much counter time after
+# the host's last tick read
 MAX_SPEED_CHUNK_S = 4.0
 
 
 def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = None,
                       sim_faults: str | None = None, firmware: bool = False,
-                      keithley_port: int = 0, profile: str = "default"):
+                      keithley_port: int = 0, profile: str = "default",
+                      drive_changes: bool = True):
     """Start the bench and its twins; every bad option is a one-line ConfigError.
 
     ``speed`` is a factor of real time or ``max``; ``sets`` are ``NAME=VALUE`` overrides of
     the simulator's parameters (docs/simulator.md); ``sim_faults`` the fault spec
     (docs/reliability.md); ``keithley_port`` the SCPI twin's TCP port (0: any free);
-    ``profile`` a named set of parameters (sim.twins.bench.PROFILES) that ``sets`` override.
+    ``profile`` a named set of parameters (sim.twins.bench.PROFILES) that ``sets`` override;
+    ``drive_changes`` False (a run at one current) lets the bench step 4 s at --speed max.
     """
     from sphbench.sim.twins.bench import PROFILES, BenchParams, parse_speed, profile_overrides
     from sphbench.sim.twins.faults import parse_fault_spec
@@ -55,7 +58,7 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
         values[k] = v
     keithley_model = values.pop("keithley.model", "2460")
     # (the firmware's harness takes at most 65536 edges a step: it keeps the short chunk)
-    if speed_factor is None and "chunk" not in values and not firmware:
+    if speed_factor is None and "chunk" not in values and not firmware and not drive_changes:
         values["chunk"] = repr(MAX_SPEED_CHUNK_S)
     try:
         params = BenchParams().with_overrides(values)
@@ -133,11 +136,12 @@ class ChildSimSession:
 
 def start_child_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = None,
                             sim_faults: str | None = None, firmware: bool = False,
-                            profile: str = "default") -> ChildSimSession:
+                            profile: str = "default", drive_changes: bool = True
+                            ) -> ChildSimSession:
     """start_sim_session in a child process; the same one-line ConfigError for bad options."""
     return ChildSimSession({"speed": speed, "seed": seed, "sets": list(sets or []),
                             "sim_faults": sim_faults, "firmware": firmware,
-                            "profile": profile})
+                            "profile": profile, "drive_changes": drive_changes})
 
 
 def _child_main(options: str) -> int:
@@ -157,7 +161,8 @@ def _child_main(options: str) -> int:
     o = json.loads(options)
     try:
         session = start_sim_session(o["speed"], o["seed"], o["sets"], o["sim_faults"],
-                                    o["firmware"], profile=o["profile"])
+                                    o["firmware"], profile=o["profile"],
+                                    drive_changes=o["drive_changes"])
     except ConfigError as exc:
         print(json.dumps({"error": str(exc)}), flush=True)
         return 2
