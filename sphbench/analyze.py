@@ -29,7 +29,8 @@ from sphbench.analysis.uncertainty import (
 )
 from sphbench.errors import AnalysisError, RunFileError
 from sphbench.runfile import RunData, read_run
-from sphbench.sim.model.quantities import daily_rate
+from sphbench.sim.model.quantities import SECONDS_PER_DAY, daily_rate
+from sphbench.sim.model.thermal import ThermalParams
 
 
 @dataclass
@@ -159,12 +160,12 @@ def _correct_segments(segs, run: RunData, thermal: ThermalFit) -> None:
     at the segment's mean temperature theta_s, divided by 1 + kappa (theta_s - theta_ref)."""
     env = run.environment
     table = run.segments
-    kappa = thermal.coefficient / 86400.0
+    kappa = thermal.coefficient / SECONDS_PER_DAY
     for sg in segs:
         sess = None if table.get("session") is None else int(table["session"][sg.index])
         rd = readings_for_pieces(sg.pieces, [sess] * len(sg.pieces), env["ticks"],
                                  env["temperature_c"], env.get("session"), run.frequency_hz)
-        theta = mean_temperature(sg.pieces, rd, list(range(len(sg.pieces))))
+        theta = mean_temperature(sg.pieces, rd)
         sg.temperature_c = theta
         if np.isfinite(theta):
             sg.period_uncorrected_s = sg.period_s
@@ -315,7 +316,8 @@ def _temperature_json(a: Analysis) -> dict | None:
     if flat:
         c = json.loads(flat).get("thermal.coefficient_per_k")
         if c is not None:
-            out["model_coefficient_s_per_day_per_k"] = -0.5 * float(c) * 86400.0
+            out["model_coefficient_s_per_day_per_k"] = ThermalParams(
+                coefficient_per_k=float(c)).rate_coefficient()
     t = a.thermal
     if t is not None:
         out.update({

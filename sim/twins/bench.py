@@ -284,15 +284,7 @@ class SimulatedBench:
         The crank angle between grid crossings is interpolated linearly; the firmware
         harness places the quadrature edges the same way, so both twins agree.
         """
-        with self.lock:
-            idx, tt = self._grid
-            if idx.size >= 2 and tt[0] <= t <= tt[-1]:
-                g = float(np.interp(t, tt, idx))
-            else:
-                s = self.oscillator.state
-                g = (s.phi + s.phi_dot * (t - s.t) - self.params.reference_angle) / (2 * np.pi) \
-                    * self.params.grid
-            return int(np.floor(g * COUNTS_PER_TURN / self.params.grid + 1e-9))
+        return int(self.encoder_counts(np.array([t]))[0])
 
     def ground_truth(self) -> np.ndarray:
         """All reference passages so far: columns t_true, t_edge, tick, grid index."""

@@ -234,9 +234,6 @@ class CounterTwin:
         return b"\n" + self._line(f"B {PROTOCOL_VERSION} {FIRMWARE_VERSION} 32768 {self.div} "
                                    f"{self.every}")
 
-    def _counter(self, ticks: np.ndarray) -> np.ndarray:
-        return np.floor(ticks - self._epoch_phase).astype(np.int64)
-
     def _commands(self) -> bytes:
         try:
             data = os.read(self.master, 4096)
@@ -376,7 +373,7 @@ class CounterTwin:
     def _apply_faults(self, line: bytes) -> tuple[bytes, bool]:
         """The line as sent and whether it went out intact."""
         f = self.faults
-        if not (f.garble_rate or f.truncate_rate or f.bad_crc_rate or f.drop_rate):
+        if not self._line_faults():
             return line, True
         u = self._rng.random()
         kind = None

@@ -312,46 +312,11 @@ def linear_residuals(t, i, period, c, to_rate):
 
 
 @njit(cache=True)
-def polynomial_weight_forms(i, mi, scale, c0, c1, c2, bins):
-    """For the weights w = c0 u + c1 u^2 + c2, u = (i - mi) / scale, without forming them:
-    sum w^2, -1/2 sum sum w_a w_b |i_a - i_b| (the variance of sum w x for a random walk x of
-    unit step when sum w = 0, by prefix sums in one pass), and the weights summed
-    into ``bins`` equal bins along i with the mean i of each bin (for binned_form)."""
-    n = i.shape[0]
-    wb = np.zeros(bins)
-    ib = np.zeros(bins)
-    cnt = np.zeros(bins)
-    if n == 0:
-        return 0.0, 0.0, wb, ib
-    lo = i[0]
-    width = (i[n - 1] - lo) / bins + 1e-12
-    centre = i[n // 2]
-    s2 = 0.0
-    p0 = 0.0
-    p1 = 0.0
-    s = 0.0
-    for k in range(n):
-        u = (i[k] - mi) / scale
-        w = c0 * u + c1 * u * u + c2
-        s2 += w * w
-        x = i[k] - centre
-        s += w * (x * p0 - p1)
-        p0 += w
-        p1 += w * x
-        q = min(int((i[k] - lo) / width), bins - 1)
-        wb[q] += w
-        ib[q] += i[k]
-        cnt[q] += 1.0
-    for q in range(bins):
-        ib[q] = ib[q] / cnt[q] if cnt[q] > 0 else lo + (q + 0.5) * width
-    return s2, -s, wb, ib
-
-
-@njit(cache=True)
 def weight_forms(i, w, bins):
-    """polynomial_weight_forms for explicit weights ``w`` over cycle indices ``i`` (sorted):
-    sum w^2, -1/2 sum sum w_a w_b |i_a - i_b| by prefix sums, and ``w`` summed into ``bins``
-    equal bins along i with each bin's mean i."""
+    """For weights ``w`` over cycle indices ``i`` (sorted): sum w^2, -1/2 sum sum w_a w_b
+    |i_a - i_b| (the variance of sum w x for a random walk x of unit step when sum w = 0, by
+    prefix sums in one pass), and ``w`` summed into ``bins`` equal bins along i with the
+    mean i of each bin (for binned_form)."""
     n = i.shape[0]
     wb = np.zeros(bins)
     ib = np.zeros(bins)
@@ -378,6 +343,17 @@ def weight_forms(i, w, bins):
     for q in range(bins):
         ib[q] = ib[q] / cnt[q] if cnt[q] > 0 else lo + (q + 0.5) * width
     return s2, -s, wb, ib
+
+
+@njit(cache=True)
+def polynomial_weight_forms(i, mi, scale, c0, c1, c2, bins):
+    """weight_forms for the polynomial weights w = c0 u + c1 u^2 + c2, u = (i - mi) / scale."""
+    n = i.shape[0]
+    w = np.empty(n)
+    for k in range(n):
+        u = (i[k] - mi) / scale
+        w[k] = c0 * u + c1 * u * u + c2
+    return weight_forms(i, w, bins)
 
 
 @njit(cache=True)

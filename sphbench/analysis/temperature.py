@@ -159,10 +159,9 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
     if sum(cc.size for _, _, cc in use) < MIN_READINGS:
         return None
     theta = [passage_temperatures(q, tt, cc) for q, tt, cc in use]
-    span = [float(q.t[-1] - q.t[0]) for q, _, _ in use]
-    weights = [np.diff(q.t, prepend=q.t[0]) + np.diff(q.t, append=q.t[-1]) for q, _, _ in use]
-    reference = float(sum((w * th).sum() for w, th in zip(weights, theta))
-                      / sum(w.sum() for w in weights)) if sum(span) > 0 else float(theta[0][0])
+    reference = _time_mean([q.t for q, _, _ in use], theta)
+    if not np.isfinite(reference):  # no time between passages: the readings' own value
+        reference = float(theta[0][0])
     all_theta = np.concatenate(theta)
     if np.ptp(all_theta) < 0.25 - 1e-9:
         return None
@@ -213,20 +212,24 @@ def _uncertainty(noise: NoiseModel | None, weights: list[np.ndarray], cycles: li
     return u
 
 
-def mean_temperature(pieces: list[PieceFit], readings: Readings, piece_index: list[int]
-                     ) -> float:
-    """Time-weighted mean temperature (C) over the passages of ``pieces``, whose readings
-    are those of ``readings`` at positions ``piece_index``; NaN without readings."""
+def _time_mean(times: list[np.ndarray], values: list[np.ndarray]) -> float:
+    """Mean of ``values`` over the passages at ``times`` (s), each weighted by the time
+    around it (half the gaps to its neighbours); NaN when no time passes."""
     num = den = 0.0
-    for q, j in zip(pieces, piece_index):
-        tt, cc = readings.times[j], readings.celsius[j]
-        if not cc.size or q.t.size < 2:
-            continue
-        th = passage_temperatures(q, tt, cc)
-        w = np.diff(q.t, prepend=q.t[0]) + np.diff(q.t, append=q.t[-1])
-        num += float((w * th).sum())
+    for t, v in zip(times, values):
+        w = np.diff(t, prepend=t[0]) + np.diff(t, append=t[-1])
+        num += float((w * v).sum())
         den += float(w.sum())
     return num / den if den > 0 else float("nan")
+
+
+def mean_temperature(pieces: list[PieceFit], readings: Readings) -> float:
+    """Time-weighted mean temperature (C) over the passages of ``pieces``, with the
+    readings of ``readings`` (one entry per piece); NaN without readings."""
+    use = [(q, tt, cc) for q, tt, cc in zip(pieces, readings.times, readings.celsius)
+           if cc.size and q.t.size >= 2]
+    return _time_mean([q.t for q, _, _ in use],
+                      [passage_temperatures(q, tt, cc) for q, tt, cc in use])
 
 
 def windowed_rates(pieces: list[PieceFit], passage_c: list[np.ndarray], period: float,
