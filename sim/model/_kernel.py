@@ -318,15 +318,16 @@ def _crossing_offset(y, f0, ynew, fnew, hh, target, current, p, kind, coef, yl, 
 # nogil: a twin integrating the bench lets the host's thread parse what it already sent
 @njit(cache=True, nogil=True)
 def integrate(
-    y, turns, t, tc, t_end, h, sched_t, sched_i, p, kind, coef, ref, div, rtol, atol, floor,
-    ev_t, ev_k, max_events, method,
+    y, turns, t, tc, t_end, h, sched_t, sched_i, sched_s, p, kind, coef, ref, div, rtol, atol,
+    floor, ev_t, ev_k, max_events, method,
 ):
     """Integrate from t to t_end, recording crossings of phi through ref + 2 pi k / div.
 
     method is METHOD_DOPRI (Dormand-Prince 5(4)), METHOD_DOP853 (Dormand-Prince 8(5,3)) or
     METHOD_GBS (extrapolation of order 2 GBS_K). y is updated in place; returns (turns, t,
     tc, h, n_events). Time is the compensated sum t + tc (tc the running rounding
-    correction). The drive current is piecewise constant, sched_i[j] from sched_t[j] on;
+    correction). The drive current and the factor on the restoring torque are piecewise
+    constant, sched_i[j] and sched_s[j] from sched_t[j] on (p[7] holds the factor in force);
     steps never straddle a change. ev_t, ev_k receive crossing times (s) and global indices k.
 
     When the next crossing is predicted within reach, the way to it is split into equal steps
@@ -362,6 +363,7 @@ def integrate(
     k8 = np.empty((D8_STAGES, 4))
     n_ev = 0
     js, current, next_k = _start(y, turns, t, sched_t, sched_i, ref, div)
+    p[7] = sched_s[js]
     rhs(y, current, p, kind, coef, f0)
     while t + tc < t_end and n_ev < max_events:
         limit = t_end
@@ -417,5 +419,6 @@ def integrate(
         if clipped and (t + tc) >= limit and limit < t_end:
             js += 1
             current = sched_i[js]
+            p[7] = sched_s[js]
             rhs(y, current, p, kind, coef, f0)
     return turns, t, tc, h, n_ev

@@ -153,21 +153,34 @@ class Oscillator:
         )
 
     # integration ---------------------------------------------------------
-    def _schedule(self, drive, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+    def _schedule(self, drive, t0: float, t1: float,
+                  stiffness) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cell starts (s), currents (A) and restoring-torque factors, from t0 on."""
         if callable(drive):
+            if stiffness is not None:
+                raise ValueError("stiffness goes with a schedule of (time s, current A) pairs")
             ts = np.arange(t0, t1, self.drive_sample)
-            return ts, np.array([float(drive(t)) for t in ts])
+            cs = np.array([float(drive(t)) for t in ts])
+            return ts, cs, np.full(ts.size, self.stiffness_scale)
         if isinstance(drive, int | float):
-            return np.array([t0]), np.array([float(drive)])
-        pairs = sorted((float(a), float(b)) for a, b in drive)
-        if not pairs:
+            if stiffness is not None:
+                raise ValueError("stiffness goes with a schedule of (time s, current A) pairs")
+            return np.array([t0]), np.array([float(drive)]), np.array([self.stiffness_scale])
+        pairs = np.asarray(drive, dtype=float).reshape(-1, 2)
+        if not pairs.size:
             raise ValueError("the drive schedule is empty: give (time s, current A) pairs")
-        ts = np.array([a for a, _ in pairs])
-        cs = np.array([b for _, b in pairs])
+        if stiffness is None:
+            ss = np.full(pairs.shape[0], self.stiffness_scale)
+        else:
+            ss = np.asarray(stiffness, dtype=float)
+            if ss.shape != (pairs.shape[0],):
+                raise ValueError("stiffness needs one factor per cell of the drive schedule")
+        order = np.argsort(pairs[:, 0], kind="stable")
+        ts, cs, ss = pairs[order, 0], pairs[order, 1], ss[order]
         j = max(int(np.searchsorted(ts, t0, side="right")) - 1, 0)
-        ts, cs = ts[j:].copy(), cs[j:].copy()
+        ts, cs, ss = ts[j:].copy(), cs[j:].copy(), ss[j:].copy()
         ts[0] = min(ts[0], t0)
-        return ts, cs
+        return ts, cs, ss
 
     def run(
         self,
@@ -175,9 +188,16 @@ class Oscillator:
         drive: float | Sequence[tuple[float, float]] | Callable[[float], float] = 0.0,
         ref: float = 0.0,
         div: int = 1,
+        stiffness: Sequence[float] | np.ndarray | None = None,
     ) -> Passages:
-        """Integrate to ``t_end`` (s) and return the crossings of ref + 2 pi k / div."""
-        sched_t, sched_i = self._schedule(drive, self._t + self._tc, t_end)
+        """Integrate to ``t_end`` (s) and return the crossings of ref + 2 pi k / div.
+
+        ``drive`` is a current (A), a function of time, or a schedule of (start s, current
+        A) cells; ``stiffness`` optionally gives each cell of such a schedule its factor on
+        the restoring torque (else ``stiffness_scale`` holds throughout). Afterwards
+        ``stiffness_scale`` is the factor of the last cell.
+        """
+        sched_t, sched_i, sched_s = self._schedule(drive, self._t + self._tc, t_end, stiffness)
         span = max(t_end - (self._t + self._tc), 0.0)
         cap = int(span * div * 2.0 * max(self.omega0, 1.0) / TWO_PI * 1.5) + 64
         theta_scale = max(abs(self._y[0]), 1e-3)
@@ -188,7 +208,7 @@ class Oscillator:
             ev_k = np.empty(cap, dtype=np.int64)
             turns, t, tc, h, n = _kernel.integrate(
                 self._y, self._turns, self._t, self._tc, float(t_end), self._h, sched_t,
-                sched_i, self._p, self._kind, self._coef, float(ref % TWO_PI), int(div),
+                sched_i, sched_s, self._p, self._kind, self._coef, float(ref % TWO_PI), int(div),
                 self.rtol, self.atol, floor, ev_t, ev_k, cap, self._method,
             )
             self._turns, self._t, self._tc, self._h = int(turns), float(t), float(tc), float(h)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,10 +39,9 @@ class ThermalParams:
         """Temperature of the springs minus its mean (K) at simulated time ``t`` (s)."""
         return self.amplitude_k * np.sin(2 * np.pi * np.asarray(t) / self.period_s + self.phase_rad)
 
-    def stiffness_scale(self, t: float) -> float:
+    def stiffness_scale(self, t: np.ndarray | float) -> np.ndarray:
         """Factor on the restoring torque at time ``t`` (s): 1 + coefficient * dT."""
-        offset = self.amplitude_k * math.sin(2 * math.pi * t / self.period_s + self.phase_rad)
-        return 1.0 + self.coefficient_per_k * offset
+        return 1.0 + self.coefficient_per_k * self.temperature_offset(t)
 
     def sensor_temperature(self, t: np.ndarray | float) -> np.ndarray:
         """What a sensor with lag ``sensor_lag_s`` reads (degrees C) at time ``t`` (s): the

@@ -41,16 +41,21 @@ class BenchParams:
         edge_jitter: standard deviation of the reference edge time (s).
         disc_eccentricity: encoder disc eccentricity as an angle error amplitude (rad).
         chunk: simulated seconds computed per step of the bench (s).
-        rtol: integrator relative tolerance.
-        method: integrator (see sphbench.sim.model.dynamics.Oscillator): "dopri" is the cheapest for the
-            bench, whose 8 grid crossings a turn match its 8 stable steps a turn.
+        rtol: integrator relative tolerance; 1e-9 holds every passage within 1e-9 s of a
+            solution 10,000 times tighter over 6 h (docs/simulator.md), 3e-5 of a tick.
+        method: integrator (see sphbench.sim.model.dynamics.Oscillator): "dop853" is the
+            cheapest for the bench, whose drive noise keeps a small nutation going: the
+            eighth-order pair takes longer steps on it than "dopri" at the same error.
         noise_v: Keithley voltage reading noise, standard deviation (V).
-        current_noise_a: noise of the drive current (A rms), a new value every chunk: the
-            torque it adds and takes changes the orbit, and the period with it (white
+        current_noise_a: noise of the drive current (A rms), a new value every noise cell:
+            the torque it adds and takes changes the orbit, and the period with it (white
             frequency noise through the oscillator's own energy response).
         rate_walk_s_per_day: random walk of the rate (s/day rms after one day): the slow
             wander of a real oscillator (creep and ageing of the springs), applied as a
-            stiffness change chunk by chunk.
+            stiffness change cell by cell.
+        noise_cell: the bench's noises and its temperature hold one value for this long (s),
+            on a grid fixed in simulated time: the physics does not depend on ``chunk``, so
+            a seed gives the same bench at every speed.
         boot_delay: Uno reset-to-banner delay, in wall seconds (s).
         flexure, body, motor, rtc, thermal: the parts' own parameters (see their classes).
     """
@@ -64,11 +69,12 @@ class BenchParams:
     edge_jitter: float = 0.0
     disc_eccentricity: float = 0.0
     chunk: float = 0.5
-    rtol: float = 1e-10
-    method: str = "dopri"
+    rtol: float = 1e-9
+    method: str = "dop853"
     noise_v: float = 1e-5
     current_noise_a: float = 2e-5
     rate_walk_s_per_day: float = 0.02
+    noise_cell: float = 0.5
     boot_delay: float = 0.05
     flexure: FlexureParams = field(default_factory=FlexureParams)
     body: OscillatorParams = field(default_factory=OscillatorParams)
@@ -79,6 +85,8 @@ class BenchParams:
     def __post_init__(self) -> None:
         if self.law not in LAWS:
             raise ValueError(f"law {self.law!r}: use one of {', '.join(LAWS)}")
+        if not self.noise_cell > 0 or not self.chunk > 0:
+            raise ValueError("chunk and noise_cell must be positive (s)")
         method_code(self.method)
 
     def flat(self) -> dict[str, float | str]:
@@ -156,7 +164,13 @@ class SimulatedBench:
         # off leaves every other random draw of a seed as it was
         self._noise_rng = np.random.default_rng([seed, 0x401E])
         self.rate_walk = 0.0  # fractional period offset of the rate's random walk
-        self.lock = threading.RLock()
+        # the noise cells drawn so far: index of the last one, its rate walk and drive noise
+        self._cell = -1
+        self._cell_walk = np.zeros(0)
+        self._cell_noise = np.zeros(0)
+        self.lock = threading.RLock()  # the bench as the twins see it
+        self._stepping = threading.Lock()  # one chunk integrates at a time
+        self.state = self.oscillator.state  # the oscillator at the end of the last chunk
         self.t = 0.0  # simulated time integrated so far (s)
         self.setpoint = 0.0  # current asked of the source (A)
         self.vlim = 2.0  # source voltage limit (V)
@@ -165,6 +179,7 @@ class SimulatedBench:
         self.tripped = False
         self.blocked = False
         self.blocked_until = -1.0
+        self._breaks: list[float] = []  # simulated times a chunk must end at (s)
         # every reference passage as flat rows (t_true, t_edge, tick, k): 32 bytes a passage,
         # so a simulated week stays small
         self._truth = array("d")
@@ -188,7 +203,7 @@ class SimulatedBench:
     def _update_current(self) -> None:
         self.actual_current, self.tripped = limited_current(
             self.params.motor, self.setpoint, self.vlim, self.output_on,
-            self.oscillator.state.phi_dot)
+            self.state.phi_dot)
 
     def terminal_voltage(self) -> float:
         """Voltage across the motor now (V): R i + k_e omega + reading noise."""
@@ -197,7 +212,7 @@ class SimulatedBench:
             if not self.output_on:  # output relay open: the instrument sees no motor
                 return noise
             return terminal_voltage(self.params.motor, self.actual_current,
-                                    self.oscillator.state.phi_dot) + noise
+                                    self.state.phi_dot) + noise
 
     def block_until(self, t: float) -> None:
         """Block the crank (a jammed pin) until simulated time t (s)."""
@@ -205,59 +220,112 @@ class SimulatedBench:
             self.blocked = True
             self.blocked_until = t
 
+    def break_at(self, times: list[float]) -> None:
+        """End chunks at these simulated times (s), so that an event scheduled there (a
+        fault) happens when it is due rather than at the end of a chunk."""
+        with self.lock:
+            self._breaks = sorted(set(self._breaks) | {float(t) for t in times})
+
     # time ------------------------------------------------------------------
     def advance(self, t_end: float | None = None) -> Crossings:
-        """Integrate one chunk (or to ``t_end``) and return its grid crossings."""
-        with self.lock:
-            p = self.params
-            t1 = self.t + p.chunk if t_end is None else t_end
-            if self.blocked and t1 > self.blocked_until >= 0:
-                self.blocked = False
-                self.blocked_until = -1.0
-            if self.blocked:
+        """Integrate one chunk (or to ``t_end``) and return its grid crossings. A chunk
+        ends early at a time given to :meth:`break_at` and where a blocked crank frees.
+
+        The integration itself runs outside ``lock``: a twin reading the source meanwhile
+        sees the bench as the last chunk left it, and a drive it sets acts from the next
+        chunk, as it would if it had come a moment later.
+        """
+        with self._stepping:
+            with self.lock:
+                p = self.params
+                t1 = self.t + p.chunk if t_end is None else t_end
+                if t_end is None:
+                    while self._breaks and self._breaks[0] <= self.t:
+                        self._breaks.pop(0)
+                    if self._breaks:
+                        t1 = min(t1, self._breaks[0])
+                    if self.blocked and self.blocked_until > self.t:
+                        t1 = min(t1, self.blocked_until)
+                if self.blocked and t1 > self.blocked_until >= 0:
+                    self.blocked = False
+                    self.blocked_until = -1.0
+                blocked = self.blocked
+                if not blocked:
+                    cells, drive, scale = self._cells(self.t, t1)
+            if blocked:
                 self.oscillator.set_state(replace(self.oscillator.state, phi_dot=0.0,
                                                   theta_dot=0.0, t=t1))
                 res_t, res_k = np.zeros(0), np.zeros(0, dtype=np.int64)
             else:
-                dt = t1 - self.t
-                if p.rate_walk_s_per_day > 0 and dt > 0:
-                    self.rate_walk += (p.rate_walk_s_per_day / SECONDS_PER_DAY
-                                       * np.sqrt(dt / SECONDS_PER_DAY)
-                                       * self._noise_rng.standard_normal())
-                # the period goes as k^-1/2: a fractional period offset y is a stiffness
-                # factor (1 + y)^-2
-                self.oscillator.stiffness_scale = (p.thermal.stiffness_scale(0.5 * (self.t + t1))
-                                                   / (1.0 + self.rate_walk) ** 2)
-                drive = self.actual_current
-                if p.current_noise_a > 0 and self.output_on and not self.tripped and drive:
-                    drive += p.current_noise_a * self._noise_rng.standard_normal()
-                res = self.oscillator.run(t1, drive=drive, ref=p.reference_angle, div=p.grid)
+                res = self.oscillator.run(t1, drive=np.column_stack([cells, drive]),
+                                          ref=p.reference_angle, div=p.grid, stiffness=scale)
                 res_t, res_k = res.times, res.index
-            self.t = t1
-            edge = res_t.copy()
-            if p.edge_jitter > 0:
-                edge = edge + p.edge_jitter * self._rng.standard_normal(edge.size)
-            if p.disc_eccentricity > 0 and res_k.size:
-                # an eccentric disc shifts each grid line by a fixed angle error
-                w = max(abs(self.oscillator.state.phi_dot), 1e-9)
-                shift = p.disc_eccentricity * np.sin(2 * np.pi * (res_k % p.grid) / p.grid)
-                edge = edge + shift / w
-            ticks = self.rtc.ticks(np.maximum(edge, 0.0))
-            out = Crossings(res_t, edge, ticks, res_k)
-            if res_k.size:
-                pi, pt = self._grid
-                keep = slice(-1, None) if pi.size else slice(0, 0)
-                self._grid = (np.concatenate([pi[keep], res_k.astype(np.float64)]),
-                              np.concatenate([pt[keep], res_t]))
-            ref = res_k % p.grid == 0
-            n_ref = int(np.count_nonzero(ref))
-            if n_ref:
-                rows = np.empty((n_ref, 4))
-                rows[:, 0], rows[:, 1] = res_t[ref], edge[ref]
-                rows[:, 2], rows[:, 3] = ticks[ref], res_k[ref]
-                self._truth.frombytes(rows.tobytes())
-            self._update_current()
-            return out
+            with self.lock:
+                return self._publish(t1, res_t, res_k)
+
+    def _publish(self, t1: float, res_t: np.ndarray, res_k: np.ndarray) -> Crossings:
+        """The chunk to ``t1`` is integrated: latch its crossings, log the passages and make
+        the new state what the twins see (called with ``lock`` held)."""
+        p = self.params
+        self.t = t1
+        self.state = self.oscillator.state
+        edge = res_t.copy()
+        if p.edge_jitter > 0:
+            edge = edge + p.edge_jitter * self._rng.standard_normal(edge.size)
+        if p.disc_eccentricity > 0 and res_k.size:
+            # an eccentric disc shifts each grid line by a fixed angle error
+            w = max(abs(self.state.phi_dot), 1e-9)
+            shift = p.disc_eccentricity * np.sin(2 * np.pi * (res_k % p.grid) / p.grid)
+            edge = edge + shift / w
+        ticks = self.rtc.ticks(np.maximum(edge, 0.0))
+        out = Crossings(res_t, edge, ticks, res_k)
+        if res_k.size:
+            pi, pt = self._grid
+            keep = slice(-1, None) if pi.size else slice(0, 0)
+            self._grid = (np.concatenate([pi[keep], res_k.astype(np.float64)]),
+                          np.concatenate([pt[keep], res_t]))
+        ref = res_k % p.grid == 0
+        n_ref = int(np.count_nonzero(ref))
+        if n_ref:
+            rows = np.empty((n_ref, 4))
+            rows[:, 0], rows[:, 1] = res_t[ref], edge[ref]
+            rows[:, 2], rows[:, 3] = ticks[ref], res_k[ref]
+            self._truth.frombytes(rows.tobytes())
+        self._update_current()
+        return out
+
+    def _cells(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The noise cells over [t0, t1) s: start times (s, the first at t0), drive current
+        (A) and factor on the restoring torque, each cell's noises drawn once, in order."""
+        p = self.params
+        cell = p.noise_cell
+        k0 = int(np.floor(t0 / cell))
+        k1 = max(int(np.ceil(t1 / cell)) - 1, k0)
+        if k1 > self._cell:
+            # every cell draws its two normals whatever the settings, so that the stream
+            # does not depend on how the run is cut into chunks
+            n = k1 - self._cell
+            z = self._noise_rng.standard_normal((n, 2))
+            step = p.rate_walk_s_per_day / SECONDS_PER_DAY * np.sqrt(cell / SECONDS_PER_DAY)
+            walk = self.rate_walk + step * np.cumsum(z[:, 0])
+            keep = max(self._cell - k0 + 1, 0)  # cells of this span drawn before
+            self._cell_walk = np.concatenate([self._cell_walk[-keep:] if keep else [], walk])
+            self._cell_noise = np.concatenate([self._cell_noise[-keep:] if keep else [],
+                                               p.current_noise_a * z[:, 1]])
+            self._cell = k1
+            self.rate_walk = float(walk[-1])
+        m = k1 - k0 + 1
+        walk, noise = self._cell_walk[-m:], self._cell_noise[-m:]
+        k = np.arange(k0, k1 + 1)
+        starts = k * cell
+        starts[0] = t0
+        # the period goes as k^-1/2: a fractional period offset y is a stiffness factor
+        # (1 + y)^-2; the temperature is taken at the middle of the cell
+        scale = p.thermal.stiffness_scale((k + 0.5) * cell) / (1.0 + walk) ** 2
+        drive = np.full(m, self.actual_current)
+        if self.output_on and not self.tripped and self.actual_current:
+            drive += noise
+        return starts, drive, scale
 
     def temperature_register(self, t: float) -> int:
         """The DS3231's temperature register at bench time ``t`` (s): quarter degrees C."""
@@ -271,7 +339,7 @@ class SimulatedBench:
             idx, tt = self._grid
             t = np.asarray(t, dtype=float)
             p = self.params
-            s = self.oscillator.state
+            s = self.state
             g = (s.phi + s.phi_dot * (t - s.t) - p.reference_angle) / (2 * np.pi) * p.grid
             if idx.size >= 2:
                 inside = (tt[0] <= t) & (t <= tt[-1])

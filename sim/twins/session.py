@@ -18,6 +18,14 @@ class SimFaults:
     counter: CounterFaults = field(default_factory=CounterFaults)
     keithley: KeithleyFaults = field(default_factory=KeithleyFaults)
 
+    def event_times(self) -> list[float]:
+        """The simulated times (s) at which a fault starts or ends."""
+        c, k = self.counter, self.keithley
+        times = [*c.noise_burst_at, *c.reset_at, *c.unplug_at, *c.vanish_at, *c.block_at,
+                 *c.sensor_silent_at, *(t + c.sensor_silent_s for t in c.sensor_silent_at),
+                 *k.drop_at, *k.error_at, *k.timeout_at]
+        return [float(t) for t in times]
+
 
 class SimSession:
     """Bench plus twins; ``counter_port`` and ``keithley_resource`` are what drivers open."""
@@ -25,11 +33,13 @@ class SimSession:
     def __init__(self, params: BenchParams | None = None, seed: int = 0,
                  speed: float | None = None, faults: SimFaults | None = None,
                  keithley_model: str = "2460", keithley_port: int = 0,
-                 counter_preset: int = 0, firmware: bool = False) -> None:
+                 counter_preset: int = 0, firmware: bool = False,
+                 read_ahead: bool = False) -> None:
         self.params = params or BenchParams()
         self.seed = seed
         self.faults = faults or SimFaults()
         self.bench = SimulatedBench(self.params, seed)
+        self.bench.break_at(self.faults.event_times())
         self.clock = SimClock(speed)
         # a by-id style link, as udev makes for a real Uno: it follows the pty when the
         # simulated cable is pulled and plugged back
@@ -45,7 +55,7 @@ class SimSession:
         else:
             self.counter = CounterTwin(self.bench, self.clock, counter_preset=counter_preset,
                                        faults=self.faults.counter, seed=seed,
-                                       link_dir=self._link_dir)
+                                       link_dir=self._link_dir, read_ahead=read_ahead)
         self.keithley = KeithleyTwin(self.bench, port=keithley_port, model=keithley_model,
                                      faults=self.faults.keithley)
 
