@@ -16,10 +16,10 @@ from sphbench.errors import ConfigError
 from sphbench.sim.model.flexure import PARAM_UNITS
 from sphbench.units import parse_quantity
 
-# simulated seconds per step of the bench at --speed max (0.5 at a finite speed, or when
-# the run changes its drive): a drive change would land up to this much counter time after
-# the host's last tick read
-MAX_SPEED_CHUNK_S = 4.0
+# simulated seconds per step of the bench for a run at one current at --speed max, where the
+# bench also computes its next step while the host reads the last: no drive change is
+# there to place (0.5 s steps in lockstep with the host everywhere else)
+MAX_SPEED_CHUNK_S = 30.0
 
 
 def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = None,
@@ -32,7 +32,8 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
     the simulator's parameters (docs/simulator.md); ``sim_faults`` the fault spec
     (docs/reliability.md); ``keithley_port`` the SCPI twin's TCP port (0: any free);
     ``profile`` a named set of parameters (sim.twins.bench.PROFILES) that ``sets`` override;
-    ``drive_changes`` False (a run at one current) lets the bench step 4 s at --speed max.
+    ``drive_changes`` False (a run at one current) lets the bench step MAX_SPEED_CHUNK_S at
+    --speed max, one step ahead of the host.
     """
     from sphbench.sim.twins.bench import PROFILES, BenchParams, parse_speed, profile_overrides
     from sphbench.sim.twins.faults import parse_fault_spec
@@ -58,7 +59,8 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
         values[k] = v
     keithley_model = values.pop("keithley.model", "2460")
     # (the firmware's harness takes at most 65536 edges a step: it keeps the short chunk)
-    if speed_factor is None and "chunk" not in values and not firmware and not drive_changes:
+    batch = speed_factor is None and not firmware and not drive_changes
+    if batch and "chunk" not in values:
         values["chunk"] = repr(MAX_SPEED_CHUNK_S)
     try:
         params = BenchParams().with_overrides(values)
@@ -81,7 +83,7 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
     try:
         return SimSession(params, seed=seed, speed=speed_factor, faults=faults,
                           keithley_model=keithley_model, keithley_port=keithley_port,
-                          firmware=firmware).start()
+                          firmware=firmware, read_ahead=batch).start()
     except FirmwareMissing as exc:
         raise ConfigError(f"--firmware: {exc}") from None
 
@@ -187,4 +189,8 @@ def _child_main(options: str) -> int:
 
 if __name__ == "__main__":
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
-    sys.exit(_child_main(sys.argv[1]))
+    code = _child_main(sys.argv[1])
+    sys.stdout.flush()
+    # the bench is stopped and its files are gone: skip the interpreter's teardown (a
+    # quarter of a second of freeing numba and numpy), which the parent would wait for
+    os._exit(code)

@@ -181,3 +181,20 @@ def test_a_command_acts_within_half_a_second_of_the_last_tick_read_under_load():
         for p in load:
             p.kill()
     assert worst <= 0.5 + 0.23 / 8 + 0.01, f"command acted {worst:.3f} s after the last tick read"
+
+
+@pytest.mark.parametrize("speed, drive_changes, batch", [
+    ("max", False, True), ("max", True, False), ("50", False, False)])
+def test_only_a_run_at_one_current_at_max_speed_lets_the_bench_run_ahead(
+        speed, drive_changes, batch):
+    """A sweep and every finite speed keep the twin in step with the host (the bound above);
+    a run at one current at --speed max has no drive change to place, and its bench steps
+    30 s, computing the next step while the host reads the last."""
+    from sphbench.simsession import MAX_SPEED_CHUNK_S, start_sim_session
+
+    session = start_sim_session(speed, drive_changes=drive_changes)
+    try:
+        assert session.counter.read_ahead is batch
+        assert session.params.chunk == (MAX_SPEED_CHUNK_S if batch else 0.5)
+    finally:
+        session.stop()

@@ -134,8 +134,8 @@ def test_every_passage_becomes_a_row_and_the_run_ends_at_its_duration():
     end = e.run()
     assert (end.status, end.reason) == ("complete", "duration reached")
     rows = sink.rows("counter")
-    # it stops after the first read (of ten passages) that takes it past 60 counter seconds
-    assert e.elapsed >= 60.0 and (rows[-10]["ticks"] - 1000) / HZ < 60.0 and len(rows) % 10 == 0
+    # it ends at the first passage 60 counter seconds in, though that read brought more
+    assert e.elapsed >= 60.0 and (rows[-2]["ticks"] - 1000) / HZ < 60.0 and len(rows) % 10
     assert [r["ticks"] for r in rows] == [1000 + k * PERIOD for k in range(len(rows))]
     assert sink.kinds()[0] == "segment" and sink.kinds()[-1] == "end"
     assert isinstance(sink.out[-2], SegmentEnd) and sink.out[-2].end_tick == rows[-1]["ticks"]

@@ -18,7 +18,7 @@ def test_every_run_writes_its_log_beside_its_file_and_quiet_prints_the_same(tmp_
     log = (tmp_path / "live.log").read_text().splitlines()
     text = "\n".join(log)
     for what in ("started, plan", "KEITHLEY INSTRUMENTS", "protocol v2", "segment",
-                 "counter reset", "status: counter time 0d 00:10:0", "ended complete"):
+                 "counter reset", "status: counter time 0d 00:10:", "ended complete"):
         assert what in text, what
     stamp = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\dZ (INFO|WARNING|ERROR) ")
     assert all(stamp.match(line) for line in log), [x for x in log if not stamp.match(x)][:3]

@@ -67,7 +67,8 @@ class CounterTwin:
 
     def __init__(self, bench: SimulatedBench, clock: SimClock, counter_preset: int = 0,
                  faults: CounterFaults | None = None, seed: int = 0,
-                 link_dir: str | None = None, counter_start_s: float = 0.0) -> None:
+                 link_dir: str | None = None, counter_start_s: float = 0.0,
+                 read_ahead: bool = False) -> None:
         self.bench = bench
         self.clock = clock
         self.preset = counter_preset  # sim-only: start the counter near a wrap for tests
@@ -101,7 +102,11 @@ class CounterTwin:
         self._cmd = b""
         self._next_hb = HEARTBEAT_TICKS
         self._opened = False
-        self.backlog_bytes = 0  # unread bytes below which the next chunk is written
+        # False: the next chunk waits until the host has read the last one (a command then
+        # acts within a chunk of the last tick it read); True: until it has read the one
+        # before, so that the bench computes while the host reads (a run at one current)
+        self.read_ahead = read_ahead
+        self._last_chunk = 0  # bytes of the last chunk written
 
     def _open_pty(self) -> None:
         self.master, slave = os.openpty()
@@ -450,7 +455,7 @@ class CounterTwin:
         reply = self._commands()
         if reply and not self._write(reply):
             return False
-        if self.watch.unread() > self.backlog_bytes:
+        if self.watch.unread() > (self._last_chunk if self.read_ahead else 0):
             # a USB link holds a few lines, not seconds of them: the next chunk waits until
             # the host has read this one, so a command it sends acts within a chunk of the
             # last tick it read (and a drive change lands where the host thinks it does)
@@ -462,4 +467,6 @@ class CounterTwin:
             # milliseconds, not at the next half second
             self.watch.wait(min(delay, 0.05))
             return True
-        return self._write(self._chunk_lines())
+        data = self._chunk_lines()
+        self._last_chunk = len(data)
+        return self._write(data)

@@ -178,6 +178,9 @@ class RunEngine:
                 out: list[Output] = []
                 for ev in events:
                     out.extend(red.on_counter(ev, now))
+                    if red.elapsed >= self.duration:
+                        # the run ends at its duration; lines read with this one are later
+                        break
                 self._emit(out)
             else:
                 quiet = clock.monotonic() - self._last_line
