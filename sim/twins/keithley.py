@@ -583,8 +583,9 @@ class KeithleyTwin:
         self.server = Server(("127.0.0.1", port), Handler)
         self.port = self.server.server_address[1]
         self.resource = f"TCPIP0::127.0.0.1::{self.port}::SOCKET"
-        self._thread = threading.Thread(target=self.server.serve_forever, name="keithley-twin",
-                                        daemon=True)
+        # a short poll lets stop() return at once instead of after serve_forever's 0.5 s
+        self._thread = threading.Thread(target=self.server.serve_forever, args=(0.02,),
+                                        name="keithley-twin", daemon=True)
         self.queries = 0
 
     def start(self) -> KeithleyTwin:
