@@ -169,7 +169,8 @@ class CounterTwin:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=30)
+        if self._thread.ident is not None:  # (a twin never started has no thread to wait)
+            self._thread.join(timeout=30)
         if self._thread.is_alive():
             # closing its descriptors under a running thread would hand their numbers to the
             # next pty opened in this process; leave them to the process's end instead
