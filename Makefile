@@ -13,6 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
+	rm -rf demo-run.h5 demo-run.log demo-plots  # a second `make demo` starts afresh
 	$(BIN)/sphbench design
 	$(BIN)/sphbench acquire --sim --speed max --hours 24 -o demo-run.h5 --quiet
 	$(BIN)/sphbench analyze demo-run.h5 --plots demo-plots

@@ -174,10 +174,15 @@ def stability_figure(plt, st):
     for t, a, v in zip(tau, st.alpha, st.adev.value):
         if np.isfinite(a) and np.isfinite(v) and a != last:
             ax.annotate(NOISE_NAMES.get(int(a), ""), (t, v), textcoords="offset points",
-                        xytext=(0, 10), fontsize=7, ha="center", rotation=30)
+                        xytext=(2, 8), fontsize=7, ha="left", rotation=30)
             last = a
     ax.set(xscale="log", yscale="log", ylabel="sigma_y(tau), fractional frequency",
            title="Stability of the time error (bars: 68.3 % intervals, Greenhall edf)")
+    tops = [d.hi[np.isfinite(d.hi)] for d in (st.adev, st.mdev, st.hdev)]
+    tops = np.concatenate(tops)
+    if tops.size:
+        # room above the highest bar for the noise names, inside the axes, under the title
+        ax.set_ylim(top=float(tops.max()) * 6)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, loc="lower left")
     ok = np.isfinite(st.tdev.value)
