@@ -94,6 +94,8 @@ def host_alone(banner: bytes, stream: bytes, hours: float, path: Path) -> float:
     def feed() -> None:
         while "open" not in watch.poll():
             watch.wait(0.05)
+        # as a Uno boots before its banner: pyserial's flush at opening would eat it
+        time.sleep(0.2)
         os.write(master, banner)
         view = memoryview(stream)
         while view:

@@ -3,7 +3,9 @@
 The bench advances in chunks of simulated time. Each chunk integrates the dynamics at
 the current drive, finds the crank's crossings of the encoder grid (``grid`` crossings per
 turn, the reference at grid index 0), latches them with the RTC and appends them to the
-ground-truth log. Drive changes take effect at the next chunk boundary.
+ground-truth log. Drive changes take effect at the next chunk boundary. The bench's noises
+and its temperature hold their values over cells fixed in simulated time, so how the time
+is cut into chunks changes the work, not the bench.
 """
 
 from __future__ import annotations
@@ -40,7 +42,8 @@ class BenchParams:
         reference_angle: crank angle of the reference pulse (rad).
         edge_jitter: standard deviation of the reference edge time (s).
         disc_eccentricity: encoder disc eccentricity as an angle error amplitude (rad).
-        chunk: simulated seconds computed per step of the bench (s).
+        chunk: simulated seconds computed per step of the bench (s): a unit of work, not
+            of physics (see ``noise_cell``); drive changes act at chunk boundaries.
         rtol: integrator relative tolerance; 1e-9 holds every passage within 1e-9 s of a
             solution 10,000 times tighter over 6 h (docs/simulator.md), 3e-5 of a tick.
         method: integrator (see sphbench.sim.model.dynamics.Oscillator): "dop853" is the
