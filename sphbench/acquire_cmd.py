@@ -139,6 +139,15 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
             session.stop()
 
 
+def check_counter_hz(cfg: BenchConfig, reported_hz: float) -> None:
+    """The counter's banner and the config must agree on what one tick is: a run timed
+    with the wrong one would be wrong by their ratio. ConfigError when they differ."""
+    if abs(reported_hz - cfg.counter_hz) > 1e-9 * cfg.counter_hz:
+        raise ConfigError(f"counter {cfg.counter}: it counts {reported_hz:g} Hz, the config's "
+                          f"counter_hz is {cfg.counter_hz:g} Hz; set counter_hz to what the "
+                          "counter's crystal is, or flash the firmware that matches it")
+
+
 def _dry_run(cfg: BenchConfig, plan, echo) -> int:
     echo("dry run: nothing will be changed")
     rm = open_resource_manager(cfg.visa_backend)
@@ -157,6 +166,7 @@ def _dry_run(cfg: BenchConfig, plan, echo) -> int:
         rm.close()
     with ArduinoCounter(cfg.counter, cfg.baudrate) as counter:
         b = counter.banner
+        check_counter_hz(cfg, b.counter_hz)
         echo(f"  counter  {cfg.counter}: protocol v{b.protocol}, firmware {b.firmware}, "
              f"{b.counter_hz:g} Hz")
     echo("  would run:")
@@ -181,6 +191,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
             ident = source.open()
         bring_up(source, cfg.vlim_v, plan[0].current_a)
         banner = counter.open()
+        check_counter_hz(cfg, banner.counter_hz)
         counter.configure_positions(cfg.position_div, cfg.position_every)
         writer = RunWriter(path, resume=resume_attrs is not None, counter_hz=banner.counter_hz)
         session0, elapsed0 = 0, 0.0

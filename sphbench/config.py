@@ -27,7 +27,7 @@ class BenchConfig:
     max_current_a: highest current sphbench will ever set (A).
     exit_state: "off", or "hold" to leave the output on at the nominal current.
     torque_constant_nm_per_a: motor torque constant k_t (N m/A), for the energy estimate.
-    counter_hz: nominal counter frequency (Hz).
+    counter_hz: counter frequency (Hz); acquisition refuses a counter whose banner differs.
     reference: how the reference is made ("index" or "homing").
     drive_poll_s: counter seconds between drive readings (s).
     position_div, position_every: position samples per turn, one turn in this many.

@@ -204,6 +204,18 @@ def test_bad_config_and_unreachable_instruments(tmp_path):
     assert len(err.strip().splitlines()) == 1
 
 
+def test_a_counter_frequency_other_than_the_configs_stops_the_run_at_once(tmp_path):
+    cfg = tmp_path / "bench.toml"
+    cfg.write_text("[counter]\ncounter_hz = 32000.0\n")
+    for extra in ((), ("--dry-run",)):
+        out = tmp_path / f"run{len(extra)}.h5"
+        rc, _, err = run_cli("acquire", "--sim", "--config", cfg, "--hours", "0.01", "-o", out,
+                             *extra)
+        lines = err.strip().splitlines()
+        assert rc == 2 and len(lines) == 1 and "32768 Hz" in lines[0] and "32000 Hz" in lines[0]
+        assert not out.exists()
+
+
 def test_dry_run_changes_nothing():
     rc, out, err = run_cli("acquire", "--sim", "--dry-run", "--hours", "1")
     assert rc == 0, err
