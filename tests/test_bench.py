@@ -85,3 +85,15 @@ def test_the_source_answers_while_the_bench_integrates():
     release.set()
     stepping.join(30)
     assert b.t == 30.0 and b.setpoint == 0.09
+
+
+def test_every_fault_time_of_either_twin_is_a_chunk_end():
+    from sphbench.sim.twins.faults import parse_fault_spec
+
+    faults = parse_fault_spec("block@200,reset@100,keithley-error@150,keithley-drop@160,"
+                              "keithley-timeout@170,noise@120,vanish@400,sensor-silent@50,"
+                              "unplug@300")
+    ends = sorted(faults.event_times())
+    silent_end = 50 + faults.counter.sensor_silent_s
+    assert ends == sorted([50.0, 100.0, 120.0, 150.0, 160.0, 170.0, 200.0, 300.0, 400.0,
+                           silent_end])

@@ -19,12 +19,12 @@ class SimFaults:
     keithley: KeithleyFaults = field(default_factory=KeithleyFaults)
 
     def event_times(self) -> list[float]:
-        """The simulated times (s) at which a fault starts or ends."""
-        c, k = self.counter, self.keithley
-        times = [*c.noise_burst_at, *c.reset_at, *c.unplug_at, *c.vanish_at, *c.block_at,
-                 *c.sensor_silent_at, *(t + c.sensor_silent_s for t in c.sensor_silent_at),
-                 *k.drop_at, *k.error_at, *k.timeout_at]
-        return [float(t) for t in times]
+        """The simulated times (s) at which a fault starts (every ``*_at`` list of either
+        twin's faults) or a silent sensor answers again."""
+        c = self.counter
+        starts = [t for faults in (c, self.keithley)
+                  for name, times in vars(faults).items() if name.endswith("_at") for t in times]
+        return [float(t) for t in (*starts, *(t + c.sensor_silent_s for t in c.sensor_silent_at))]
 
 
 class SimSession:
