@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench firmware clean
+.PHONY: demo test lint coverage bench firmware clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -23,6 +23,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check sphbench instruments sim tests benchmarks
 	$(BIN)/pytest -n 2
+
+# the suite under coverage: every file of sphbench, sim/ and instruments/ by its real path
+coverage: $(STAMP)
+	$(BIN)/pytest -n 2 --cov --cov-report=term
 
 lint: $(STAMP)
 	$(BIN)/ruff check sphbench instruments sim tests benchmarks

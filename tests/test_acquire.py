@@ -15,8 +15,9 @@ import pytest
 from sphbench.acquire_cmd import AcquireOptions, run_acquire
 from sphbench.analyze import analyze_run
 from sphbench.sim.twins.bench import BenchParams, SimulatedBench
-from tests.cli import run_cli
-from tests.waiting import wait_for_rows
+
+from support.cli import run_cli
+from support.waiting import wait_for_rows
 
 CLI = [sys.executable, "-m", "sphbench.cli"]
 

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from sphbench.analyze import analyze_run, to_json
-from tests.cli import run_cli
-from tests.synthetic import F, passages, write_run
+
+from support.cli import run_cli
+from support.synthetic import F, passages, write_run
 
 
 def reference_fit(pieces):

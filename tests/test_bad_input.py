@@ -7,8 +7,8 @@ import h5py
 import numpy as np
 import pytest
 
-from tests.cli import run_cli
-from tests.synthetic import passages, write_run
+from support.cli import run_cli
+from support.synthetic import passages, write_run
 
 
 @pytest.fixture(scope="module")

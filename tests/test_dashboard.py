@@ -16,7 +16,8 @@ import pytest
 
 from sphbench.dashboard.live import LiveRun
 from sphbench.dashboard.server import Dashboard
-from tests.synthetic import passages, write_run
+
+from support.synthetic import passages, write_run
 
 ROOT = Path(__file__).resolve().parent.parent
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -137,7 +138,7 @@ def test_the_page_in_a_real_browser_holds_data(served, tmp_path):
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
 def test_the_report_is_one_self_contained_page_a_browser_renders(tmp_path):
-    from tests.cli import run_cli
+    from support.cli import run_cli
 
     report = tmp_path / "sweep.html"
     rc, _, err = run_cli("analyze", ROOT / "data_samples" / "sweep.h5", "--report", report)

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from tests.cli import run_cli
+from support.cli import run_cli
 
 
 def run(*args):

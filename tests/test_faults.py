@@ -22,7 +22,8 @@ from sphbench.sim.twins.bench import BenchParams
 from sphbench.sim.twins.faults import parse_fault_spec
 from sphbench.sim.twins.rtc import RtcParams
 from sphbench.sim.twins.session import SimSession
-from tests.waiting import wait_for_rows
+
+from support.waiting import wait_for_rows
 
 HOURS = 0.12  # 432 simulated seconds: every fault below falls inside
 SEED = 11

@@ -4,7 +4,7 @@ import re
 import subprocess
 import sys
 
-from tests.cli import run_cli
+from support.cli import run_cli
 
 CLI = [sys.executable, "-m", "sphbench"]
 

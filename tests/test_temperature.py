@@ -23,8 +23,9 @@ from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench
 from sphbench.sim.twins.counter import TEMPERATURE_TICKS, CounterTwin, frame
 from sphbench.sim.twins.firmware import default_paths
 from sphbench.sim.twins.rtc import RtcParams, Thermometer, quarter_degrees
-from tests.cli import run_cli
-from tests.synthetic import F, write_run
+
+from support.cli import run_cli
+from support.synthetic import F, write_run
 
 ROOT_SAMPLES = __import__("pathlib").Path(__file__).parent.parent / "data_samples"
 FIRMWARE = all(p.exists() for p in default_paths())

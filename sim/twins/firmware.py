@@ -26,7 +26,7 @@ PULSE_S = 20e-6  # width of the reference pulse
 RECORD = np.dtype([("t", "<f8"), ("x", "<f8"), ("y", "<f8"), ("kind", "u1"), ("value", "u1"),
                    ("pad", "V6")])
 K_RATE, K_REF, K_ENC, K_HORIZON, K_TEMP = 1, 2, 3, 4, 5
-ROOT = Path(__file__).resolve().parents[2]  # the repository (sim/twins/firmware.py)
+ROOT = Path(__file__).parents[2]  # the repository: this file is sim/twins/firmware.py
 
 
 class FirmwareMissing(RuntimeError):
