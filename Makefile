@@ -12,11 +12,12 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
+# a simulated day, its analysis, plots and report: under 60 lines on the terminal (every
+# status line is in demo-run.log); `sphbench design` gives the design numbers
 demo: $(STAMP)
-	rm -rf demo-run.h5 demo-run.log demo-plots  # a second `make demo` starts afresh
-	$(BIN)/sphbench design
+	@rm -rf demo-run.h5 demo-run.log demo-plots demo-report.html  # a second run starts afresh
 	$(BIN)/sphbench acquire --sim --speed max --hours 24 -o demo-run.h5 --quiet
-	$(BIN)/sphbench analyze demo-run.h5 --plots demo-plots
+	$(BIN)/sphbench analyze demo-run.h5 --plots demo-plots --report demo-report.html
 
 # the suite runs on both cores (pytest-xdist); tests synchronise on the protocol, never on
 # the clock, so a loaded machine makes them slower, not flaky
@@ -44,4 +45,4 @@ firmware:
 	$(MAKE) -C firmware/harness
 
 clean:
-	rm -rf $(VENV) demo-run.h5 demo-plots
+	rm -rf $(VENV) demo-run.h5 demo-run.log demo-plots demo-report.html

@@ -121,6 +121,11 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
         output_file(o.output, "-o")
         if o.output.exists():
             raise RunFileError(f"{o.output}: exists; choose another -o or use --resume")
+    watch_socket = None
+    if o.watch is not None and not o.dry_run:
+        from sphbench.dashboard.server import listen
+
+        watch_socket = listen("127.0.0.1", o.watch)  # a busy port: one line, nothing started
     own = session is None
     if session is None and o.sim:
         # a sweep changes the drive: the bench keeps its short step, so that each change
@@ -133,8 +138,10 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
             cfg.keithley, cfg.counter = session.keithley_resource, session.counter_port
         if o.dry_run:
             return _dry_run(cfg, plan, echo)
-        return _run(o, cfg, plan, session, resume_attrs, echo)
+        return _run(o, cfg, plan, session, resume_attrs, echo, watch_socket)
     finally:
+        if watch_socket is not None:
+            watch_socket.close()
         if session is not None and own:
             session.stop()
 
@@ -177,7 +184,7 @@ def _dry_run(cfg: BenchConfig, plan, echo) -> int:
     return 0
 
 
-def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
+def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=None) -> int:
     path = o.resume or o.output or Path(default_name())
     safe = SafeState(output_on=cfg.exit_state == "hold", current_a=cfg.current_a)
     rm = open_resource_manager(cfg.visa_backend)
@@ -216,7 +223,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
         # a panel only on a terminal; piped, under nohup or systemd: plain lines
         plain = o.quiet or not sys.stderr.isatty()
         display = Quiet() if plain else LiveDisplay()
-        run_log = RunLog(Path(path).with_suffix(".log"), sys.stdout if plain else None)
+        run_log = RunLog(Path(path).with_suffix(".log"), sys.stdout if plain else None, quiet=o.quiet)
         run_log.__enter__()
         log.info("run %s: %s, plan %s", path, "resumed" if resume_attrs else "started",
                  plan_to_json(plan))
@@ -226,7 +233,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
         if cfg.description:
             log.info("bench: %s", json.dumps(cfg.description))
         sink = RunFileSink(writer)
-        status = StatusLog(wall_every_s=60.0 if plain else math.inf)
+        status = StatusLog()
         engine = RunEngine(plan, counter, source, [sink, LogSink(), status, display],
                            counter_hz=banner.counter_hz,
                            vlim_v=cfg.vlim_v, drive_poll_s=cfg.drive_poll_s,
@@ -236,11 +243,11 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
         for w in caught:
             engine.note("warning", str(w.message))
         dashboard = None
-        if o.watch is not None:
+        if watch_socket is not None:
             from sphbench.dashboard.server import Dashboard
 
             writer.flush()  # the dashboard reads the file from its first second
-            dashboard = Dashboard(path, port=o.watch).start()
+            dashboard = Dashboard(path, port=o.watch, sock=watch_socket).start()
             log.info("dashboard on %s", dashboard.url)
         with display, stop_on_signals(engine):
             try:
@@ -265,10 +272,6 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo) -> int:
         for line in summary_lines(engine, path, before):
             echo(line)
         return 0
-    except RunFileError:
-        raise
-    except InstrumentError as exc:
-        raise ConfigError(str(exc)) from None
     finally:
         if writer is not None:
             writer.close("failed", "stopped by an error")

@@ -50,6 +50,7 @@ class Analysis:
     readings: Readings | None = None  # temperatures of the pieces the thermal fit uses
     thermal: ThermalFit | None = None
     thermal_pieces: list | None = None  # the pieces the thermal fit describes
+    phase: np.ndarray | None = None  # time error x_i (s) at tau0 = trend.period: the stability's input
 
 
 def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool = True,
@@ -113,7 +114,7 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
     if tripped is not None and np.any(tripped):
         notes.append(f"drive in compliance in {int(np.count_nonzero(tripped))} of "
                      f"{tripped.size} readings: the voltage limit held the current down")
-    stab, filled, model, pu, tu = None, 0, None, None, None
+    stab, filled, model, pu, tu, x = None, 0, None, None, None, None
     longest = max(range(len(trend_ch.pieces)), key=lambda j: trend_ch.pieces[j].t.size)
     q = trend_ch.pieces[longest]
     if q.t.size >= 16:
@@ -143,7 +144,7 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
     if not with_stability:
         stab = None
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu,
-                    readings, thermal, trend_ch.pieces)
+                    readings, thermal, trend_ch.pieces, x)
 
 
 def _noise_of_residual(residuals, pieces, period) -> NoiseModel | None:

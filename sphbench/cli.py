@@ -1,6 +1,7 @@
 """The ``sphbench`` command line. Each command is a thin layer over a module that does the work.
 
-User mistakes end as one line on stderr (``sphbench: error: ...``) and exit status 2.
+User mistakes end as one line on stderr (``sphbench: error: ...``) and a distinct exit
+status: 2 usage, 3 data, 4 instrument (``sphbench.errors``; README, "Exit status").
 """
 
 from __future__ import annotations
@@ -12,7 +13,14 @@ from typing import Annotated
 
 import typer
 
-from sphbench.errors import ConfigError, SphbenchError
+from sphbench.errors import (
+    EXIT_INSTRUMENT,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    ConfigError,
+    SphbenchError,
+)
 from sphbench.instruments.errors import InstrumentError
 
 app = typer.Typer(
@@ -129,7 +137,7 @@ def acquire(
     dry_run: Annotated[bool, typer.Option("--dry-run", help="Check config and instruments; "
                                           "change nothing.")] = False,
     resume: Annotated[Path | None, typer.Option(help="Continue an interrupted run file.")] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", help="Log lines instead of the live "
+    quiet: Annotated[bool, typer.Option("--quiet", help="Only warnings and the summary instead of the live "
                                         "display.")] = False,
     firmware: Annotated[bool, typer.Option("--firmware", help="With --sim: run the compiled "
                                            "counter firmware in simavr.")] = False,
@@ -178,8 +186,11 @@ def analyze(
             from sphbench.report import write_report
 
             write_report(result, data, report)
-        if files is not None and not as_json:
-            typer.echo(f"plots written to {plots}/")
+        # where things went; on stderr under --json, so that stdout stays JSON
+        if files is not None:
+            typer.echo(f"plots written to {plots}/ ({len(files)} files)", err=as_json)
+        if report is not None:
+            typer.echo(f"report written to {report}", err=as_json)
     if as_json:
         typer.echo(json.dumps(data, indent=2))
     else:
@@ -226,13 +237,24 @@ def import_(
 @app.command()
 def export(
     run: Annotated[Path, typer.Argument(help="Run file (HDF5).")],
-    csv: Annotated[Path, typer.Option("--csv", help="Directory for the CSV files.")],
+    csv: Annotated[Path | None, typer.Option("--csv", help="Directory for one CSV file a table, "
+                                             "with the columns of RunData.frames().")] = None,
+    phase: Annotated[Path | None, typer.Option("--phase", help="File for phase data (one time "
+                                               "error in s a line, tau0 = T*), as Stable32 "
+                                               "and TimeLab read it.")] = None,
 ) -> None:
-    """Write the core of a run file as CSV."""
-    from sphbench.convert import export_csv
+    """Write a run's tables as CSV, or its phase data for Stable32 or TimeLab."""
+    from sphbench.convert import export_csv, export_phase
 
-    for f in export_csv(run, csv):
-        typer.echo(str(f))
+    if csv is None and phase is None:
+        raise ConfigError("nothing to export: give --csv DIR, --phase FILE or both")
+    if csv is not None:
+        for f in export_csv(run, csv):
+            typer.echo(str(f))
+    if phase is not None:
+        path, n, tau0 = export_phase(run, phase)
+        typer.echo(f"{path}: {n} phase points (s) at tau0 = {tau0:.12f} s; give Stable32 or "
+                   "TimeLab this tau")
 
 
 @app.command()
@@ -301,30 +323,36 @@ def sim_serve(
 
 
 def main() -> None:
-    """Entry point: run the app, turning user errors into one-line messages."""
+    """Entry point: run the app, turning user errors into one-line messages and distinct
+    exit statuses (``sphbench.errors``: 2 usage, 3 data, 4 instrument, 130 interrupted)."""
     try:
         app(standalone_mode=False)
     except SphbenchError as exc:
         typer.echo(f"sphbench: error: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(exc.exit_code)
     except InstrumentError as exc:  # an instrument that cannot be reached or answers wrong
         typer.echo(f"sphbench: error: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_INSTRUMENT)
     except KeyboardInterrupt:
         typer.echo("sphbench: interrupted", err=True)
-        sys.exit(130)
+        sys.exit(EXIT_INTERRUPTED)
     except (typer.Exit, SystemExit) as exc:
         code = getattr(exc, "exit_code", getattr(exc, "code", 0))
         sys.exit(code)
     except Exception as exc:  # the command-line parser's usage errors come through here
         # typer carries its own copy of click; recognise its exceptions by their interface
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            # a bare `sphbench` (or `sphbench sim`): its help, as asked
+            typer.echo(exc.format_message())
+            sys.exit(EXIT_OK)
         if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
             typer.echo(f"sphbench: error: {exc.format_message()}", err=True)
-            sys.exit(2)
+            sys.exit(EXIT_USAGE)
         if type(exc).__name__ == "Abort":
             typer.echo("sphbench: aborted", err=True)
-            sys.exit(130)
+            sys.exit(EXIT_INTERRUPTED)
         raise
+
 
 if __name__ == "__main__":
     main()

@@ -102,26 +102,35 @@ def import_log(log: Path, out: Path, frequency_hz: float = 32768.0,
 
 
 def export_csv(run_path: Path, directory: Path) -> list[Path]:
-    """The core tables as CSV files in ``directory`` (counter.csv with times in s,
-    drive.csv, segments.csv, events.csv), written from the run's pandas view."""
+    """Every table of :meth:`RunData.frames` as ``NAME.csv`` in ``directory``, with exactly
+    the frame's columns in its order (``counter/heartbeat`` becomes ``counter-heartbeat.csv``)."""
     run = read_run(run_path)
     directory = output_dir(directory, "--csv")
-    # the CSV columns of sphbench 0.1, in their order (ticks are "tick" there)
-    columns = {"counter": ["ticks", "time_s", "session"],
-               "drive": ["ticks", "current_a", "voltage_v"],
-               "segments": ["start_tick", "end_tick", "current_a"],
-               "events": ["ticks", "host_time", "kind", "detail"],
-               "environment": ["ticks", "time_s", "temperature_c"]}
     files = []
     for name, frame in run.frames().items():
-        if name == "events" and frame.empty:
-            continue
-        frame = frame[[c for c in columns[name] if c in frame.columns]].rename(
-            columns={"ticks": "tick"})
-        path = directory / f"{name}.csv"
+        path = directory / f"{name.replace('/', '-')}.csv"
         try:
             frame.to_csv(path, index=False)
         except OSError as exc:
             raise RunFileError(f"{path}: cannot write ({exc.strerror})") from None
         files.append(path)
     return files
+
+
+def export_phase(run_path: Path, path: Path) -> tuple[Path, int, float]:
+    """Phase data of the run as Stable32 and TimeLab read it: one time error x_i (s) a line,
+    on the regular cycle grid at tau0 = T* (missed cycles filled linearly), the series the
+    analysis' stability is computed from (the longest piece of the steady part, residual of
+    the period fit). Returns (path, points, tau0 in s)."""
+    from sphbench.analyze import analyze_run
+
+    path = output_file(path, "--phase")
+    a = analyze_run(run_path, with_stability=False, predict=False)
+    if a.phase is None:
+        raise RunFileError(f"{run_path}: too few passages for phase data (at least 16 in one "
+                           "piece are needed)")
+    try:
+        np.savetxt(path, a.phase, fmt="%.12e")
+    except OSError as exc:
+        raise RunFileError(f"{path}: cannot write ({exc.strerror})") from None
+    return path, int(a.phase.size), float(a.trend.period)

@@ -201,7 +201,7 @@ def test_bad_config_and_unreachable_instruments(tmp_path):
     cfg.write_text('[instruments]\nkeithley = "TCPIP0::127.0.0.1::9::SOCKET"\n'
                    'counter = "/dev/nonexistent-tty"\n')
     rc, _, err = run_cli("acquire", "--config", str(cfg), "--hours", "1")
-    assert rc == 2 and "127.0.0.1" in err and "Traceback" not in err
+    assert rc == 4 and "127.0.0.1" in err and "Traceback" not in err  # an instrument failure
     assert len(err.strip().splitlines()) == 1
 
 

@@ -96,7 +96,7 @@ def test_isochronism_slope_matches_plain_numpy(tmp_path):
 
 
 def one_line_error(rc, err, *words):
-    assert rc == 2, err
+    assert rc == 3, err  # a data error
     assert "Traceback" not in err
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
@@ -143,7 +143,7 @@ def test_import_log_then_analyze_and_export(tmp_path):
     assert j["events"] == 3000 and j["period_s"] == pytest.approx(0.2304, rel=1e-5)
     rc, o, e = run_cli("export", out, "--csv", tmp_path / "csv")
     assert rc == 0, e
-    assert (tmp_path / "csv" / "counter.csv").read_text().startswith("tick,time_s")
+    assert (tmp_path / "csv" / "counter.csv").read_text().startswith("ticks,time_s,seq")
     bad = tmp_path / "bad.log"
     bad.write_text("123\nabc\n")
     one_line_error(*run_cli("import", bad, "-o", tmp_path / "x.h5")[::2], "bad.log:2")

@@ -9,7 +9,7 @@ from support.cli import run_cli
 CLI = [sys.executable, "-m", "sphbench"]
 
 
-def test_every_run_writes_its_log_beside_its_file_and_quiet_prints_the_same(tmp_path):
+def test_every_run_writes_its_log_beside_its_file_and_quiet_prints_its_warnings(tmp_path):
     out = tmp_path / "live.h5"
     r = subprocess.run(CLI + ["acquire", "--sim", "--speed", "max", "--hours", "0.35", "-o",
                               str(out), "--quiet", "--sim-faults", "reset@300"],
@@ -22,7 +22,8 @@ def test_every_run_writes_its_log_beside_its_file_and_quiet_prints_the_same(tmp_
         assert what in text, what
     stamp = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\dZ (INFO|WARNING|ERROR) ")
     assert all(stamp.match(line) for line in log), [x for x in log if not stamp.match(x)][:3]
-    assert [line for line in r.stdout.splitlines() if line[:2] == "20"] == log
+    warnings = [line for line in log if re.match(r"^\S+ \S+ (WARNING|ERROR) ", line)]
+    assert warnings and [line for line in r.stdout.splitlines() if line[:2] == "20"] == warnings
     assert "Traceback" not in r.stderr
 
 
@@ -33,6 +34,10 @@ def test_piped_output_is_plain_lines_never_panel_frames(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "╭" not in r.stdout + r.stderr and "elapsed (counter)" not in r.stderr
     assert "ended complete" in r.stdout and "passages" in r.stdout
+    # every line of the log but the status lines (one a minute of host time at most)
+    log = (tmp_path / "piped.log").read_text().splitlines()
+    shown = [line for line in r.stdout.splitlines() if line[:2] == "20"]
+    assert [x for x in shown if "status:" not in x] == [x for x in log if "status:" not in x]
 
 
 def test_version_module_entry_point_completion_and_flags_as_flags():

@@ -310,11 +310,11 @@ def test_import_takes_a_temperature_column_or_a_log_of_its_own(tmp_path):
     env = read_run(tmp_path / "b.h5").environment
     assert list(env["ticks"]) == [7547, 7547 + 64 * 32768, 7547 + 128 * 32768]
     rc, _, err = run_cli("import", log, "-o", tmp_path / "c.h5", "--temperature", temps)
-    assert rc == 2 and "use one of them" in err
+    assert rc == 3 and "use one of them" in err
     bad = tmp_path / "bad.csv"
     bad.write_text("0 warm\n")
     rc, _, err = run_cli("import", plain, "-o", tmp_path / "d.h5", "--temperature", bad)
-    assert rc == 2 and "bad.csv:1" in err and "Traceback" not in err
+    assert rc == 3 and "bad.csv:1" in err and "Traceback" not in err
 
 
 def test_the_lab_profile_is_one_option_and_set_overrides_it():

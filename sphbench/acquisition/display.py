@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from pathlib import Path
 
 from sphbench.acquisition.reducer import Output
 
@@ -25,6 +26,7 @@ def summary_lines(engine, path, passages_before: int = 0) -> list[str]:
     end = getattr(engine, "end", None)
     lines = [
         f"run file       {path}",
+        f"run log        {Path(path).with_suffix('.log')}",
         f"ended          {end.status}: {end.reason}" if end else "ended          (not started)",
         f"counter time   {fmt_duration(engine.elapsed)}" + ("  (whole run)" if passages_before else ""),
         f"passages       {s.passages}" + (f" this part, {s.passages + passages_before} in the whole run"
@@ -136,18 +138,44 @@ class _PipeHandler(logging.StreamHandler):
                 self.stream = None
 
 
+class ThrottleStatus(logging.Filter):
+    """Lets through at most one status line (logger ``sphbench.acquisition.status``) every
+    ``every_s`` seconds of host time, and every other line: what a terminal or a pipe shows of
+    a run that writes a status line every 10 minutes of counter time, at any speed."""
+
+    def __init__(self, every_s: float = 60.0) -> None:
+        super().__init__()
+        self.every_s = every_s
+        self._last = -math.inf
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.name != STATUS_LOGGER:
+            return True
+        now = time.monotonic()  # the reader's pace, not the run's timing
+        if now - self._last < self.every_s:
+            return False
+        self._last = now
+        return True
+
+
 class RunLog:
     """The run's log: every line of the ``sphbench`` loggers at INFO and above into
-    ``RUN.log`` beside ``RUN.h5`` (appended to on --resume), and with ``stream`` (--quiet, or
-    output that is not a terminal) the same lines there."""
+    ``RUN.log`` beside ``RUN.h5`` (appended to on --resume), every status line included.
 
-    def __init__(self, path, stream=None) -> None:
+    ``stream`` (output that is not a terminal) gets the same lines with the status lines
+    throttled to one a minute of host time; with ``quiet`` only warnings and errors."""
+
+    def __init__(self, path, stream=None, quiet: bool = False, status_every_s: float = 60.0) -> None:
         self.handlers: list[logging.Handler] = [logging.FileHandler(path, encoding="utf-8")]
+        for h in self.handlers:
+            h.setLevel(logging.INFO)
         if stream is not None:
-            self.handlers.append(_PipeHandler(stream))
+            h = _PipeHandler(stream)
+            h.setLevel(logging.WARNING if quiet else logging.INFO)
+            h.addFilter(ThrottleStatus(status_every_s))
+            self.handlers.append(h)
         for h in self.handlers:
             h.setFormatter(UtcFormatter())
-            h.setLevel(logging.INFO)
         self._logger = logging.getLogger("sphbench")
 
     def __enter__(self) -> RunLog:
@@ -165,38 +193,41 @@ class RunLog:
         self._logger.setLevel(self._level)
 
 
-class StatusLog:
-    """A status line in the log every ``counter_every_s`` of counter time (and at least every
-    ``wall_every_s`` of host time, for --quiet): elapsed, passages, period, rate, drive."""
+STATUS_LOGGER = "sphbench.acquisition.status"
 
-    def __init__(self, counter_every_s: float = 600.0, wall_every_s: float = math.inf) -> None:
+
+class StatusLog:
+    """A status line in the log every ``counter_every_s`` of counter time: elapsed,
+    passages, the current segment's period and rate, drive (see :func:`status_line`)."""
+
+    def __init__(self, counter_every_s: float = 600.0) -> None:
         self.counter_every_s = counter_every_s
-        self.wall_every_s = wall_every_s
         self._next_counter = counter_every_s
-        self._next_wall = time.monotonic() + wall_every_s
-        self.log = logging.getLogger("sphbench.acquisition.status")
+        self.log = logging.getLogger(STATUS_LOGGER)
 
     def emit(self, out: Output) -> None:
         pass
 
     def idle(self, engine) -> None:
         el = engine.elapsed
-        now = time.monotonic()  # the reader's pace, not the run's timing
-        if el < self._next_counter and now < self._next_wall:
+        if el < self._next_counter:
             return
         while self._next_counter <= el:
             self._next_counter += self.counter_every_s
-        self._next_wall = now + self.wall_every_s
         self.log.info("%s", status_line(engine))
 
 
 def status_line(engine) -> str:
-    """One line of how the run is doing."""
+    """One line of how the run is doing; the period and rate are the current segment's own
+    (a sweep's drives are never mixed in one fit)."""
     s, fit = engine.stats, engine.fit
     period = f"{fit.period * 1e3:.6f} ms" if fit.period else "n/a"
     rate = f"{fit.recent_rate:+.3f} s/day" if fit.recent_rate is not None else "n/a"
+    j, step, _ = engine.step_info()
+    segment = (f"segment {j + 1}/{len(engine.plan)} at {step.current_a * 1e3:g} mA: "
+               if len(engine.plan) > 1 else "")
     return (f"status: counter time {fmt_duration(engine.elapsed)}, passages {s.passages}, "
-            f"period {period}, recent rate {rate}, drive {s.current_a * 1e3:.3f} mA "
+            f"{segment}period {period}, recent rate {rate}, drive {s.current_a * 1e3:.3f} mA "
             f"{s.voltage_v:.4f} V, faults: corrupt {s.corrupt} missing {s.missing_lines} "
             f"resets {s.resets} reconnects {s.reconnects} compliance {s.compliance}")
 

@@ -229,6 +229,7 @@ class RunReducer:
         out: list[Output] = []
         if self.segment >= 0:
             out.append(SegmentEnd(self.last_tick))
+            self.fit.restart()  # the running period is the segment's: drives are not mixed
         self.segment = index
         settle = self.last_tick + int(round(step.settle_s * self.f))
         out.append(Row("segments", {"start_tick": self.last_tick, "end_tick": -1,

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import errno
+import html
 import json
 import logging
+import socket
 import threading
 from pathlib import Path
 
 from sphbench.analyze import clean_json
 from sphbench.dashboard.live import LiveRun
 from sphbench.dashboard.page import PAGE
+from sphbench.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -31,7 +35,7 @@ def make_app(path: Path):
     lock = threading.Lock()
 
     def page(request):
-        return HTMLResponse(PAGE.replace("{{FILE}}", str(path)))
+        return HTMLResponse(PAGE.replace("{{FILE}}", html.escape(str(path))))
 
     def script(request):
         return FileResponse(plotly_js(), media_type="application/javascript")
@@ -53,24 +57,55 @@ def make_app(path: Path):
                              Route("/api/live", api_live), Route("/api/summary", api_summary)])
 
 
-class Dashboard:
-    """The server in a thread of its own (``acquire --watch``), or in the foreground."""
+def listen(host: str, port: int) -> socket.socket:
+    """A socket bound and listening on ``host:port``: a port that is taken or out of range
+    is a one-line ConfigError here, before any URL is printed or any run started."""
+    if not 0 < port < 65536:
+        raise ConfigError(f"port {port}: must be 1 to 65535")
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise ConfigError(f"--host {host}: not an address of this machine ({exc.strerror})") from None
+    family, _, _, _, address = infos[0]
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind(address)
+        sock.listen(128)
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise ConfigError(f"port {port} on {host} is in use by another program; choose "
+                              "another with --port (or --watch PORT)") from None
+        raise ConfigError(f"cannot listen on {host}:{port} ({exc.strerror})") from None
+    return sock
 
-    def __init__(self, path: Path, host: str = "127.0.0.1", port: int = 8050) -> None:
+
+class Dashboard:
+    """The server in a thread of its own (``acquire --watch``), or in the foreground. The
+    port is taken when the object is made, so a busy one fails before anything else."""
+
+    def __init__(self, path: Path, host: str = "127.0.0.1", port: int = 8050,
+                 sock: socket.socket | None = None) -> None:
         import uvicorn
 
+        self.socket = sock if sock is not None else listen(host, port)
         config = uvicorn.Config(make_app(Path(path)), host=host, port=port, log_level="warning",
                                 access_log=False, lifespan="off")
         self.server = uvicorn.Server(config)
-        self.url = f"http://{host}:{port}/"
+        shown = f"[{host}]" if ":" in host else host
+        self.url = f"http://{shown}:{port}/"
         self._thread: threading.Thread | None = None
 
     def run(self) -> None:
         """Serve until interrupted (Ctrl-C)."""
-        self.server.run()
+        try:
+            self.server.run(sockets=[self.socket])
+        finally:
+            self.socket.close()
 
     def start(self) -> Dashboard:
-        self._thread = threading.Thread(target=self.server.run, name="dashboard", daemon=True)
+        self._thread = threading.Thread(target=self.run, name="dashboard", daemon=True)
         self._thread.start()
         return self
 
@@ -78,3 +113,4 @@ class Dashboard:
         self.server.should_exit = True
         if self._thread is not None:
             self._thread.join(timeout=10)
+        self.socket.close()
