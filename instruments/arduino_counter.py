@@ -115,8 +115,8 @@ class ArduinoCounter:
                         raise ProtocolError(
                             f"counter on {self.port}: protocol v{ev.protocol}, this sphbench "
                             f"reads {speaks}; flash the firmware in firmware/")
-                    log.info("counter on %s: protocol v%d, firmware %s, %g Hz", self.port,
-                             ev.protocol, ev.firmware, ev.counter_hz)
+                    log.debug("counter on %s: protocol v%d, firmware %s, %g Hz", self.port,
+                              ev.protocol, ev.firmware, ev.counter_hz)
                     # whatever followed the banner in the same read belongs to the caller
                     self._pending.extend(events[j + 1:])
                     return ev
@@ -197,7 +197,7 @@ class ArduinoCounter:
                 self.close()
                 continue
             now = self.clock()
-            log.warning("counter reconnected on %s", port)
+            log.debug("counter reconnected on %s", port)
             return [LinkEvent("reconnected", port, now), banner]
         time.sleep(0.1)
         return []
@@ -222,7 +222,7 @@ class ArduinoCounter:
         except (serial.SerialException, OSError) as exc:
             self.close()
             self._expect = None
-            log.warning("counter on %s lost: %s", self.port, exc)
+            log.debug("counter on %s lost: %s", self.port, exc)
             return [LinkEvent("lost", str(exc), self.clock())]
         if not data:
             return []

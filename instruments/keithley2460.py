@@ -19,6 +19,7 @@ from sphbench.instruments.errors import (
     InstrumentError,
     InstrumentTimeout,
     InstrumentUnreachable,
+    ProtocolError,
     WrongInstrument,
 )
 from sphbench.instruments.settings import Setting, boolean, in_range, one_of, parse_bool, parse_quoted
@@ -60,6 +61,9 @@ class SafeState:
     output_on: bool = False
     current_a: float = 0.0
 
+    def describe(self) -> str:
+        return f"output on at {self.current_a * 1e3:g} mA" if self.output_on else "output off"
+
 
 def open_resource_manager(backend: str = "@py") -> pyvisa.ResourceManager:
     """A resource manager on pyvisa-py by default (``@ivi`` for NI-VISA)."""
@@ -78,6 +82,11 @@ class Keithley2460:
         self._own_rm = rm is None
         self.inst = None
         self.identity: Identity | None = None
+        # True once this driver has changed the source (configured, set, switched): only then
+        # does close() apply the safe state, so a process that never drove the bench (a second
+        # acquire, a dry run) never switches off the output another process turned on
+        self.driving = False
+        self.safe_state_error: str | None = None  # why the last close could not make it safe
 
     # connection ------------------------------------------------------------------
     def open(self) -> Identity:
@@ -114,22 +123,29 @@ class Keithley2460:
                 f"Keithley at {self.resource} is in {lang} mode; switch it to SCPI (MENU > "
                 "System > Settings > Command Set > SCPI, or send *LANG SCPI) and power-cycle it")
         self.write("*CLS")
-        log.info("source %s: %s", self.resource, self.identity)
+        log.debug("source %s: %s", self.resource, self.identity)
         return self.identity
 
-    def close(self) -> None:
-        """Put the output in the safe state and release the resource."""
+    def close(self) -> str | None:
+        """Put the output in the safe state (only if this driver drove it) and release the
+        resource. Returns None when the safe state was confirmed (``*OPC?``) or nothing was
+        driven; otherwise the reason it could not be set, which is also logged as an error
+        and kept in ``safe_state_error``: a failed safe state is never silent."""
         if self.inst is None:
-            return
+            return None
+        failure = None
         try:
-            if self.safe_state.output_on:
-                self.write(f":SOUR:CURR {self.safe_state.current_a:.9g}")
-                self.write(":OUTP ON")
-            else:
-                self.write(":OUTP OFF")
-            self.query("*OPC?")  # the safe state is in effect before we let go
-        except InstrumentError:
-            pass
+            if self.driving:
+                if self.safe_state.output_on:
+                    self.write(f":SOUR:CURR {self.safe_state.current_a:.9g}")
+                    self.write(":OUTP ON")
+                else:
+                    self.write(":OUTP OFF")
+                self.query("*OPC?")  # the safe state is in effect before we let go
+                self.driving = False
+        except InstrumentError as exc:
+            failure = f"safe state ({self.safe_state.describe()}) not confirmed: {exc}"
+            log.error("source %s: %s", self.resource, failure)
         finally:
             try:
                 self.inst.close()
@@ -139,6 +155,8 @@ class Keithley2460:
             if self._own_rm and self._rm is not None:
                 self._rm.close()
                 self._rm = None
+        self.safe_state_error = failure
+        return failure
 
     def __enter__(self) -> Keithley2460:
         if self.inst is None:
@@ -164,6 +182,10 @@ class Keithley2460:
                 f"({exc.description})") from None
         except (OSError, ConnectionError) as exc:
             raise InstrumentUnreachable(f"Keithley at {self.resource}: connection lost ({exc})") from None
+        except UnicodeDecodeError:
+            # SCPI replies are ASCII: a byte beyond it is line noise or another device
+            raise ProtocolError(f"Keithley at {self.resource}: a reply to {text!r} is not ASCII "
+                                "(line noise, or another device on this resource)") from None
 
     def write(self, text: str) -> None:
         self._io(self.inst.write if self.inst else None, text)
@@ -184,7 +206,8 @@ class Keithley2460:
             if code == 0:
                 break
             out.append((code, msg.strip().strip('"')))
-            log.warning("source %s reported %d %s", self.resource, code, out[-1][1])
+            # DEBUG: the run's event log is where a person reads it, once (the engine's record)
+            log.debug("source %s reported %d %s", self.resource, code, out[-1][1])
         return out
 
     def checked(self, command: str) -> None:
@@ -225,6 +248,7 @@ class Keithley2460:
     # sourcing ----------------------------------------------------------------------
     def configure_current_source(self, vlim: float, nplc: float = 1.0) -> None:
         """Source current (auto range) with voltage limit ``vlim`` (V); measure voltage."""
+        self.driving = True
         self.source_function = "CURR"
         self.source_current_range_auto = True
         self.voltage_limit = vlim
@@ -234,13 +258,16 @@ class Keithley2460:
 
     def set_current(self, amps: float) -> None:
         """Source level (A)."""
+        self.driving = True
         self.source_current = amps
 
     def set_vlim(self, volts: float) -> None:
         """Voltage limit (V)."""
+        self.driving = True
         self.voltage_limit = volts
 
     def output(self, on: bool) -> None:
+        self.driving = True
         self.output_enabled = on
 
     def output_is_on(self) -> bool:

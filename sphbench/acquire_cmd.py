@@ -24,13 +24,14 @@ from sphbench.acquisition.display import (
 from sphbench.acquisition.engine import RunEngine
 from sphbench.acquisition.protocols import bring_up
 from sphbench.acquisition.sinks import LogSink, RunFileSink
+from sphbench.benchlock import BenchLock
 from sphbench.config import BenchConfig, load_config
 from sphbench.errors import ConfigError, RunFileError
 from sphbench.instruments.arduino_counter import ArduinoCounter
 from sphbench.instruments.errors import InstrumentError
 from sphbench.instruments.keithley2460 import Keithley2460, SafeState, open_resource_manager
 from sphbench.paths import output_file
-from sphbench.plan import constant_plan, plan_from_json, plan_to_json, sweep_plan
+from sphbench.plan import constant_plan, plan_from_json, plan_to_json, step_at, sweep_plan
 from sphbench.runfile import RunWriter, default_name, read_resume_attrs
 from sphbench.simsession import start_child_sim_session
 from sphbench.units import parse_current, parse_current_list, parse_duration
@@ -98,9 +99,7 @@ def build_plan(o: AcquireOptions, cfg: BenchConfig):
     if settle >= dwell:
         raise ConfigError(f"--settle {o.settle} must be shorter than --dwell {o.dwell}")
     for c in levels:
-        if not 0 < c <= cfg.max_current_a:
-            raise ConfigError(f"--sweep current {c * 1e3:g} mA outside 0 to max_current_a "
-                              f"{cfg.max_current_a * 1e3:g} mA")
+        cfg.check_current(c, "--sweep current")
     return sweep_plan(cfg.current_a, levels, dwell, settle)
 
 
@@ -112,7 +111,7 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
         resume_attrs = read_resume_attrs(o.resume)
     cfg = build_config(o)
     if resume_attrs:
-        plan = plan_from_json(json.loads(resume_attrs["plan"]))
+        plan = resumed_plan(o.resume, resume_attrs, cfg)
         o.sim = o.sim or bool(resume_attrs.get("simulated"))
     else:
         plan = build_plan(o, cfg)
@@ -136,14 +135,38 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
     try:
         if session is not None:
             cfg.keithley, cfg.counter = session.keithley_resource, session.counter_port
-        if o.dry_run:
-            return _dry_run(cfg, plan, echo)
-        return _run(o, cfg, plan, session, resume_attrs, echo, watch_socket)
+        # one process owns a bench: the lock comes before any command to either instrument
+        with BenchLock(cfg.counter):
+            if o.dry_run:
+                return _dry_run(cfg, plan, echo)
+            return _run(o, cfg, plan, session, resume_attrs, echo, watch_socket)
     finally:
         if watch_socket is not None:
             watch_socket.close()
         if session is not None and own:
             session.stop()
+
+
+def resumed_plan(path: Path, attrs: dict, cfg: BenchConfig) -> list:
+    """The plan stored in a file to resume, checked against today's limits: a file is input
+    like any other, and an edited or damaged plan must not drive what the config forbids."""
+    try:
+        plan = plan_from_json(json.loads(attrs["plan"]))
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
+        raise RunFileError(f"{path}: its stored plan is not a valid plan ({exc}); cannot "
+                           "resume") from None
+    if not plan:
+        raise RunFileError(f"{path}: its stored plan is empty; cannot resume")
+    for j, step in enumerate(plan):
+        try:
+            cfg.check_current(step.current_a, f"segment {j + 1} of the stored plan:")
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}; not resumed (raise max_current_a in the config "
+                              "only if the bench allows it)") from None
+        if not (step.dwell_s > 0 and 0 <= step.settle_s < step.dwell_s):
+            raise RunFileError(f"{path}: segment {j + 1} of the stored plan has dwell "
+                               f"{step.dwell_s!r} s and settle {step.settle_s!r} s; cannot resume")
+    return plan
 
 
 def check_counter_hz(cfg: BenchConfig, reported_hz: float) -> None:
@@ -167,9 +190,7 @@ def _dry_run(cfg: BenchConfig, plan, echo) -> int:
             echo(f"  warning  {w.message}")
         echo(f"           output now {'ON' if src.output_is_on() else 'off'}")
     finally:
-        if src.inst is not None:
-            src.inst.close()
-            src.inst = None
+        src.close()  # it drove nothing, so this only lets go
         rm.close()
     with ArduinoCounter(cfg.counter, cfg.baudrate) as counter:
         b = counter.banner
@@ -192,17 +213,24 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
     counter = ArduinoCounter(cfg.counter, cfg.baudrate)
     writer = None
     run_log = None
+    session0, elapsed0, gap = 0, 0.0, 0.0
+    before = int(resume_attrs.get("passages_before", 0)) if resume_attrs else 0
+    if resume_attrs is not None:
+        session0 = resume_attrs["next_session"]
+        gap = max(time.time() - float(resume_attrs.get("last_host_time", time.time())), 0.0)
+        elapsed0 = float(resume_attrs.get("elapsed_s", 0.0)) + gap
+    first = step_at(plan, elapsed0)  # the segment the run starts (or resumes) in
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             ident = source.open()
-        bring_up(source, cfg.vlim_v, plan[0].current_a)
+        # the one bring-up: at the current of the segment the run starts in (a resumed run's
+        # own, not the plan's first); the engine does not send it again
+        bring_up(source, cfg.vlim_v, plan[first].current_a)
         banner = counter.open()
         check_counter_hz(cfg, banner.counter_hz)
         counter.configure_positions(cfg.position_div, cfg.position_every)
         writer = RunWriter(path, resume=resume_attrs is not None, counter_hz=banner.counter_hz)
-        session0, elapsed0 = 0, 0.0
-        before = int(resume_attrs.get("passages_before", 0)) if resume_attrs else 0
         if resume_attrs is None:
             writer.set_attrs(
                 plan=plan_to_json(plan), config=cfg.source_text, simulated=bool(session),
@@ -216,9 +244,6 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
                 writer.set_attrs(sim_params=session.params.flat(), sim_seed=session.seed,
                                  sim_speed=o.speed, sim_faults=o.sim_faults or "")
         else:
-            session0 = resume_attrs["next_session"]
-            gap = max(time.time() - float(resume_attrs.get("last_host_time", time.time())), 0.0)
-            elapsed0 = float(resume_attrs.get("elapsed_s", 0.0)) + gap
             writer.set_attrs(status="running")
         # a panel only on a terminal; piped, under nohup or systemd: plain lines
         plain = o.quiet or not sys.stderr.isatty()
@@ -237,7 +262,8 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
         engine = RunEngine(plan, counter, source, [sink, LogSink(), status, display],
                            counter_hz=banner.counter_hz,
                            vlim_v=cfg.vlim_v, drive_poll_s=cfg.drive_poll_s,
-                           give_up_s=cfg.give_up_s, session0=session0, elapsed0=elapsed0)
+                           give_up_s=cfg.give_up_s, session0=session0, elapsed0=elapsed0,
+                           driven=True)
         if resume_attrs is not None:
             engine.note("resume", f"gap of about {gap:.1f} s host time; counter restarted")
         for w in caught:
@@ -253,7 +279,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
             try:
                 end = engine.run()
             except (InstrumentError, RunFileError) as exc:
-                source.close()  # drive to its exit state before anything else
+                make_safe(source, writer, sink, engine)  # the exit state before anything else
                 sink.mark(engine)
                 writer.close("failed", str(exc))
                 writer = None
@@ -264,6 +290,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
                 raise
         if dashboard is not None:
             dashboard.stop()
+        make_safe(source, writer, sink, engine)
         sink.mark(engine)
         writer.close(end.status, end.reason)
         log.info("%s", status_line(engine))
@@ -280,6 +307,21 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
         source.close()
         counter.close()
         rm.close()
+
+
+def make_safe(source: Keithley2460, writer: RunWriter, sink: RunFileSink, engine: RunEngine) -> None:
+    """Drive the source to its exit state and keep the outcome in the run file: the
+    ``safe_state`` attribute, and an ERROR event when it could not be confirmed (the driver
+    has logged it once already, so the record goes to the file alone)."""
+    drove = source.driving
+    failure = source.close()
+    if writer.broken:
+        return
+    if failure is not None:
+        writer.set_attrs(safe_state=f"failed: {failure}")
+        sink.emit(engine.reducer.record("safe-state", failure, time.time(), logging.ERROR))
+    elif drove:
+        writer.set_attrs(safe_state=f"{source.safe_state.describe()}, confirmed")
 
 
 @contextmanager

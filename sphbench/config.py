@@ -5,6 +5,7 @@ See ``bench.example.toml`` at the top of the repository for every key with its u
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,13 +54,22 @@ class BenchConfig:
     description: dict[str, str] = field(default_factory=dict)
     source_text: str = ""
 
+    def check_current(self, current_a: float, what: str = "current") -> None:
+        """The one home of the drive's limit: every current sphbench sets (the nominal, each
+        sweep step, every step of a resumed plan) must be finite, above 0 and at most
+        ``max_current_a``. ConfigError naming ``what`` otherwise. (The driver checks the
+        2460's own range, ±7 A, as a wire rule; this is the bench's.)"""
+        if not (isinstance(current_a, int | float) and not isinstance(current_a, bool)
+                and math.isfinite(current_a) and 0 < current_a <= self.max_current_a):
+            shown = f"{current_a * 1e3:g} mA" if isinstance(current_a, int | float) else repr(current_a)
+            raise ConfigError(f"{what} {shown}: must be above 0 and at most max_current_a "
+                              f"{self.max_current_a * 1e3:g} mA")
+
     def validate(self) -> None:
-        if not 0 < self.current_a <= self.max_current_a:
-            raise ConfigError(f"current {self.current_a:g} A: must be above 0 and at most "
-                              f"max_current_a = {self.max_current_a:g} A")
-        if self.max_current_a > MAX_CURRENT_A:
-            raise ConfigError(f"max_current_a {self.max_current_a:g} A: above the {MAX_CURRENT_A} A "
-                              "this motor setup allows")
+        if not (math.isfinite(self.max_current_a) and 0 < self.max_current_a <= MAX_CURRENT_A):
+            raise ConfigError(f"max_current_a {self.max_current_a:g} A: must be above 0 and at "
+                              f"most the {MAX_CURRENT_A} A this motor setup allows")
+        self.check_current(self.current_a, "current")
         if not 0.02 <= self.vlim_v <= MAX_VLIM_V:
             raise ConfigError(f"voltage limit {self.vlim_v:g} V: must be 0.02 to {MAX_VLIM_V:g} V")
         if self.exit_state not in ("off", "hold"):

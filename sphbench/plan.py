@@ -50,5 +50,14 @@ def plan_to_json(plan: list[Step]) -> list[dict]:
 
 
 def plan_from_json(rows: list[dict]) -> list[Step]:
-    return [Step(r["current_a"], math.inf if r["dwell_s"] is None else r["dwell_s"],
-                 r.get("settle_s", 0.0)) for r in rows]
+    """The plan of :func:`plan_to_json`; ValueError, TypeError or KeyError for anything else."""
+    if not isinstance(rows, list):
+        raise TypeError("a plan is a list of steps")
+    return [Step(_number(r["current_a"]), math.inf if r["dwell_s"] is None else _number(r["dwell_s"]),
+                 _number(r.get("settle_s", 0.0))) for r in rows]
+
+
+def _number(value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError(f"{value!r} is not a number")
+    return float(value)

@@ -322,3 +322,16 @@ def test_the_log_is_a_subscriber_with_the_records_levels(caplog):
     warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert warnings == ["2 line(s) missing"]
     assert any(r.getMessage().startswith("end ") for r in caplog.records)
+
+
+def test_a_driven_source_is_not_sent_the_first_current_again():
+    """The command layer brought the source up at the segment the run resumes in: the engine
+    sends the drive once per change, never the plan's first current on top of it."""
+    src = FakeSource()
+    plan = sweep_plan(0.08, [0.06], 10.0, 0.0)  # 80, 60, 80 mA, 10 s each
+    e, sink, _ = engine([[p] for p in passages(500, 100)], plan=plan, source=src, elapsed0=12.0,
+                        driven=True)
+    e.run()
+    sets = [c[1] for c in src.calls if c[0] == "set_current"]
+    assert sets == [0.08]  # only the change into segment 3; segment 2's 60 mA was brought up
+    assert [r["current_a"] for r in sink.rows("segments")] == [0.06, 0.08]

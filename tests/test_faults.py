@@ -141,11 +141,11 @@ def test_drive_too_low_stalls_and_is_logged(tmp_path):
 
 
 def test_counter_gone_for_good_stops_the_run_cleanly(tmp_path):
-    from sphbench.errors import ConfigError
+    from sphbench.instruments.errors import InstrumentError
 
     cfg = tmp_path / "bench.toml"
     cfg.write_text("[counter]\ngive_up_s = 2.0\n")
-    with pytest.raises(ConfigError, match="nothing received"):
+    with pytest.raises(InstrumentError, match="nothing received"):  # an instrument failure, not a config one
         acquire(tmp_path, "gone", spec="vanish@100", config=cfg)
     with h5py.File(tmp_path / "gone.h5", "r") as f:
         assert f.attrs["status"] == "failed"
@@ -157,7 +157,7 @@ def _acquire_until_full(out, preexec=None):
     r = subprocess.run([sys.executable, "-m", "sphbench.cli", "acquire", "--sim", "--speed", "max",
                         "--hours", "24", "-o", str(out), "--quiet"], capture_output=True,
                        text=True, timeout=180, preexec_fn=preexec)
-    assert r.returncode == 2, r.stderr
+    assert r.returncode == 3, r.stderr  # a data error
     assert "Traceback" not in r.stderr
     assert "write failed" in r.stderr.strip().splitlines()[-1]
     with h5py.File(out, "r") as f:
@@ -195,5 +195,5 @@ def test_run_file_removed_is_a_clear_error(tmp_path):
     wait_for_rows(out)
     os.unlink(out)
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 2
+    assert p.returncode == 3
     assert "Traceback" not in err and "removed" in err.strip().splitlines()[-1]

@@ -124,8 +124,35 @@ def test_a_value_out_of_range_sends_nothing():
 ])
 def test_close_puts_the_output_in_its_safe_state_and_waits_for_it(safe, tail):
     k, rm = driver(tail, safe_state=safe)
-    k.close()
+    k.driving = True  # as after bring_up
+    assert k.close() is None
     assert not rm.res.script and rm.res.closed
+
+
+def test_a_driver_that_never_drove_lets_go_without_a_byte():
+    """A second process (a dry run, a refused acquire) never switches another's output off."""
+    k, rm = driver([], safe_state=SafeState())
+    assert k.close() is None
+    assert rm.res.closed
+
+
+def test_a_failed_safe_state_is_returned_and_logged(caplog):
+    class Dead(FakeResource):
+        def write(self, text):
+            import pyvisa
+
+            raise pyvisa.errors.VisaIOError(pyvisa.constants.StatusCode.error_connection_lost)
+
+    k, rm = driver([])
+    rm.res = Dead([])
+    k.inst = rm.res
+    k.set_current = None  # nothing else is sent
+    k.driving = True
+    with caplog.at_level("ERROR"):
+        failure = k.close()
+    assert failure and "safe state (output off) not confirmed" in failure
+    assert k.safe_state_error == failure and rm.res.closed
+    assert [r.levelname for r in caplog.records] == ["ERROR"]
 
 
 def test_every_setting_is_documented_with_its_unit():

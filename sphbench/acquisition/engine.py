@@ -49,14 +49,16 @@ class RunEngine:
     """One run of ``plan`` (drive steps), timed by ``counter``, driven through ``source``
     (None: no drive control). ``vlim_v`` is the source's voltage limit (V), ``drive_poll_s``
     the counter seconds between source readings, ``give_up_s`` the host seconds of silence
-    after which the run stops. ``session0`` and ``elapsed0`` (s) continue a resumed run."""
+    after which the run stops. ``session0`` and ``elapsed0`` (s) continue a resumed run;
+    ``driven`` says the source already drives the first segment's current."""
 
     def __init__(self, plan: Sequence[Step], counter: PassageCounter,
                  source: CurrentSource | None, subscribers: Sequence[Subscriber] = (), *,
                  counter_hz: float = 32768.0, vlim_v: float = 2.0, drive_poll_s: float = 10.0,
                  give_up_s: float = LINK_GIVE_UP_S, session0: int = 0, elapsed0: float = 0.0,
                  clock: Clock | None = None,
-                 bring_up_source: Callable[[CurrentSource, float, float], None] = bring_up) -> None:
+                 bring_up_source: Callable[[CurrentSource, float, float], None] = bring_up,
+                 driven: bool = False) -> None:
         self.plan = list(plan)
         self.duration = plan_duration(self.plan)
         self.counter = counter
@@ -67,6 +69,9 @@ class RunEngine:
         self.drive_poll_s = drive_poll_s
         self.give_up_s = give_up_s
         self.bring_up_source = bring_up_source
+        # True: the command layer brought the source up at the first segment's current, so
+        # entering that segment sends nothing (one command per change of drive)
+        self._driven = driven
         self.reducer = RunReducer(counter_hz, session0=session0, elapsed0=elapsed0,
                                   now0=self.clock.wall())
         self._stop_reason: str | None = None
@@ -113,9 +118,9 @@ class RunEngine:
                 s.emit(out)
 
     # drive -------------------------------------------------------------------------
-    def _enter_step(self, j: int) -> None:
+    def _enter_step(self, j: int, send: bool = True) -> None:
         step = self.plan[j]
-        if self.source is not None:
+        if self.source is not None and send:
             try:
                 self.source.set_current(step.current_a)
             except InstrumentError as exc:
@@ -152,7 +157,7 @@ class RunEngine:
         """Run to the plan's end, a stop() or a lost counter (raised as CounterLost after the
         end is recorded). Instrument errors propagate after the end is recorded."""
         end = RunEnd("complete", "")
-        self._enter_step(step_at(self.plan, self.elapsed))
+        self._enter_step(step_at(self.plan, self.elapsed), send=not self._driven)
         self._poll_source()
         try:
             end = self._loop()

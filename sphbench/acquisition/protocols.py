@@ -33,8 +33,9 @@ class CurrentSource(Protocol):
         """Connect and identify; returns the identity."""
         ...
 
-    def close(self) -> None:
-        """Put the output in its safe state and disconnect."""
+    def close(self) -> str | None:
+        """Put the output in its safe state (if this process drove it) and disconnect; the
+        reason when the safe state could not be confirmed, else None."""
         ...
 
     def configure_current_source(self, vlim: float) -> None:

@@ -1,0 +1,70 @@
+"""The bench's lock: one process at a time owns a bench, before it sends anything.
+
+A second ``sphbench acquire`` (or a dry run) beside a running one must not touch the
+running run's instruments: it would reconfigure the source, and its exit would switch the
+drive off. The counter's serial port is the bench's identity, so the lock is an exclusive
+``flock`` on a file named after the port's real path (a ``/dev/serial/by-id`` link and the
+``/dev/ttyACM0`` it points to are one bench), taken before the source or the counter is
+opened and held until the run has made the drive safe. The kernel drops it when the
+process dies, even by ``kill -9``, so a killed run never leaves a stale lock.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+from sphbench.errors import ConfigError
+
+
+class BenchBusy(ConfigError):
+    """Another process owns the bench."""
+
+
+def lock_path(counter_port: str) -> Path:
+    """The lock file of the bench whose counter is on ``counter_port``."""
+    # a device under /dev by its real node (by-id link and ttyACM0 are one bench); anything
+    # else (a pyserial URL, a simulated bench's port) by the name given
+    real = os.path.realpath(counter_port) if counter_port.startswith("/dev/") else counter_port
+    digest = hashlib.sha1(real.encode()).hexdigest()[:16]
+    return Path(tempfile.gettempdir()) / f"sphbench-bench-{digest}.lock"
+
+
+class BenchLock:
+    """``with BenchLock(port):`` owns the bench or raises :class:`BenchBusy` at once."""
+
+    def __init__(self, counter_port: str) -> None:
+        self.port = counter_port
+        self.path = lock_path(counter_port)
+        self._fd: int | None = None
+
+    def acquire(self) -> BenchLock:
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            try:
+                holder = os.read(fd, 64).decode(errors="replace").strip() or "another process"
+            finally:
+                os.close(fd)
+            raise BenchBusy(f"the bench of counter {self.port} is in use by sphbench (pid "
+                            f"{holder}); nothing was sent to it. Stop that run first, or give "
+                            "this one another bench") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor drops the flock
+            self._fd = None
+
+    def __enter__(self) -> BenchLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()

@@ -1,0 +1,100 @@
+"""One process owns a bench: a second acquire (or a dry run) beside a running one is refused
+in one line before it sends either instrument anything, and the running run's drive is
+untouched (docs/reliability.md, "Who may touch the bench")."""
+
+import signal
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+
+from sphbench.benchlock import BenchLock, lock_path
+from sphbench.errors import EXIT_USAGE
+from sphbench.sim.twins.bench import BenchParams
+from sphbench.sim.twins.session import SimSession
+
+from support.cli import run_cli
+from support.waiting import wait_for_rows
+
+
+def test_the_lock_is_exclusive_and_dies_with_its_holder(tmp_path):
+    port = str(tmp_path / "port")
+    with BenchLock(port):
+        code = ("import sys; from sphbench.benchlock import BenchLock, BenchBusy\n"
+                f"try:\n    BenchLock({port!r}).acquire()\nexcept BenchBusy as e:\n"
+                "    print(e); sys.exit(7)")
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert r.returncode == 7 and "in use" in r.stdout, r.stderr
+    BenchLock(port).acquire().release()  # free again
+    assert lock_path("/dev/serial/by-id/x") == lock_path("/dev/serial/by-id/x")
+
+
+def test_a_second_acquire_is_refused_and_the_first_keeps_its_drive(tmp_path):
+    session = SimSession(BenchParams(boot_delay=0.05), seed=2, speed=20.0).start()
+    try:
+        cfg = tmp_path / "bench.toml"
+        cfg.write_text(f'[instruments]\nkeithley = "{session.keithley_resource}"\n'
+                       f'counter = "{session.counter_port}"\n[drive]\ndrive_poll_s = 2.0\n')
+        first = tmp_path / "first.h5"
+        p = subprocess.Popen([sys.executable, "-m", "sphbench", "acquire", "--config", str(cfg),
+                              "--hours", "2", "-o", str(first), "--quiet"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            wait_for_rows(first, 50)
+            before = (session.bench.output_on, session.bench.setpoint)
+            for extra in ((), ("--dry-run",)):
+                second = tmp_path / f"second{len(extra)}.h5"
+                rc, out, err = run_cli("acquire", "--config", cfg, "--hours", "1", "-o", second,
+                                       *extra)
+                lines = err.strip().splitlines()
+                assert rc == EXIT_USAGE and len(lines) == 1 and "in use" in lines[0], err
+                assert not second.exists()
+            assert (session.bench.output_on, session.bench.setpoint) == before == (True, 0.08)
+            rows = _drive_rows(first)
+            wait_for_rows(first, 200)  # the first run goes on, drive readings after the refusal
+        finally:
+            p.send_signal(signal.SIGINT)
+            out, err = p.communicate(timeout=60)
+        assert p.returncode == 0, err
+        with h5py.File(first, "r") as f:
+            current = f["drive/current_a"][...]
+            kinds = list(f["events/kind"].asstr()[...])
+        assert current.size > rows
+        assert np.allclose(current, 0.08, rtol=1e-3)  # never 0 mA
+        assert "source-error" not in kinds
+    finally:
+        session.stop()
+
+
+def _drive_rows(path) -> int:
+    with h5py.File(path, "r", locking=False) as f:
+        return f["drive/current_a"].shape[0]
+
+
+def _interrupted_run(path):
+    from support.synthetic import passages, write_run
+
+    write_run(path, passages(100))
+    with h5py.File(path, "a") as f:
+        f.attrs["plan"] = '[{"current_a": 0.08, "dwell_s": 3600.0, "settle_s": 0.0}]'
+        f.attrs["status"] = "running"
+        f.attrs["simulated"] = True
+    return path
+
+
+def test_resume_rechecks_the_stored_plan_against_todays_limits(tmp_path):
+    """A plan edited to 5 A is refused before anything is driven, and so is a plan that is
+    not a plan; both in one line."""
+    for plan, words in (('[{"current_a": 5.0, "dwell_s": 3600.0, "settle_s": 0.0}]',
+                         "max_current_a"),
+                        ("not json", "not a valid plan"),
+                        ('[{"current_a": "lots", "dwell_s": 1}]', "not a valid plan"),
+                        ("[]", "empty")):
+        path = _interrupted_run(tmp_path / f"r{len(plan)}.h5")
+        with h5py.File(path, "a") as f:
+            f.attrs["plan"] = plan
+        rc, out, err = run_cli("acquire", "--resume", path, "--quiet", "--speed", "max")
+        lines = err.strip().splitlines()
+        assert rc != 0 and len(lines) == 1 and words in lines[0], (plan, err)
+        assert "Traceback" not in err
