@@ -4,15 +4,23 @@ from __future__ import annotations
 
 from collections import deque
 
+import numpy as np
+
+from sphbench.analysis.indexing import PieceIndexer, estimate_period
 from sphbench.sim.model.quantities import daily_rate
+
+HEAD = 16  # passages of a piece before its period is estimated and indexing starts
 
 
 class RunningFit:
-    """Online least-squares period of (cycle index, time) for the live display.
+    """Least-squares period of (cycle index, time) for the live display and status lines.
 
-    Welford updates keep it stable for runs of weeks; a reset starts a new piece whose
-    index is unknown, so the fit restarts (the analysis later fits all pieces together).
-    Times are counter ticks over ``frequency_hz``; periods in s.
+    The passages are indexed by the analysis' own rule (:class:`PieceIndexer`: the same
+    kernel and double-trigger rule as ``sphbench analyze``), lazily, when a figure is asked
+    for, so a passage costs an append. Centred sums merged block by block (Chan et al.) keep
+    it stable for runs of weeks. A reset or a new segment starts a new piece, whose index is
+    unknown, so the fit restarts (the analysis later fits all pieces together). Times are
+    counter ticks over ``frequency_hz``; periods in s.
     """
 
     def __init__(self, frequency_hz: float) -> None:
@@ -22,47 +30,74 @@ class RunningFit:
     def restart(self) -> None:
         self.n = 0
         self.mi = self.mt = self.cii = self.cit = 0.0
-        self.first = self.last = None
-        self.index = 0
-        self.guess = None
-        self.last_period = None
+        self.first: int | None = None
+        self._last_period: float | None = None
         self.recent: deque[float] = deque(maxlen=256)
+        self._indexer: PieceIndexer | None = None
+        self._new: list[int] = []
+        self._head: list[int] = []
+        self._prev: tuple[int, int] | None = None  # last settled (tick, index)
 
     def add(self, tick: int) -> None:
-        if self.first is None:
-            self.first = self.last = tick
-            self._update(0, 0.0)
-            return
-        gap = (tick - self.last) / self.f
-        ref = self.period or self.guess or gap
-        if gap < 0.5 * ref:
-            return  # a double trigger; the analysis counts these
-        k = max(1, round(gap / ref))
-        if self.guess is None:
-            self.guess = gap
-        self.index += k
-        self.last = tick
-        if k == 1:
-            self.last_period = gap
-            self.recent.append(gap)
-        self._update(self.index, (tick - self.first) / self.f)
+        self._new.append(tick)
 
-    def _update(self, i: float, t: float) -> None:
-        self.n += 1
-        di = i - self.mi
-        self.mi += di / self.n
-        self.mt += (t - self.mt) / self.n
-        self.cii += di * (i - self.mi)
-        self.cit += di * (t - self.mt)
+    def _settle(self) -> None:
+        if not self._new:
+            return
+        new, self._new = np.asarray(self._new, dtype=np.int64), []
+        if self._indexer is None:
+            self._head.extend(new.tolist())
+            if len(self._head) < HEAD:
+                return
+            head = np.asarray(self._head, dtype=np.int64)
+            self._head = []
+            self._indexer = PieceIndexer(estimate_period(head, np.zeros(head.size, bool)))
+            new = head
+        t, i = self._indexer.feed(new)
+        if t.size:
+            self._merge(t, i)
+
+    def _merge(self, ticks: np.ndarray, index: np.ndarray) -> None:
+        if self.first is None:
+            self.first = int(ticks[0])
+        ts = (ticks - self.first) / self.f
+        ii = index.astype(np.float64)
+        nb = ii.size
+        mib, mtb = ii.mean(), ts.mean()
+        ciib = float(((ii - mib) ** 2).sum())
+        citb = float(((ii - mib) * (ts - mtb)).sum())
+        n = self.n + nb
+        di, dt = mib - self.mi, mtb - self.mt
+        self.cii += ciib + di * di * self.n * nb / n
+        self.cit += citb + di * dt * self.n * nb / n
+        self.mi += di * nb / n
+        self.mt += dt * nb / n
+        self.n = n
+        # consecutive periods (one cycle apart), the settled one before this block included
+        full_t = np.concatenate([[self._prev[0]], ticks]) if self._prev else ticks
+        full_i = np.concatenate([[self._prev[1]], index]) if self._prev else index
+        one = np.flatnonzero(np.diff(full_i) == 1)
+        if one.size:
+            periods = np.diff(full_t)[one] / self.f
+            self.recent.extend(periods[-256:].tolist())
+            self._last_period = float(periods[-1])
+        self._prev = (int(ticks[-1]), int(index[-1]))
+
+    @property
+    def last_period(self) -> float | None:
+        """The latest period of one cycle (s)."""
+        self._settle()
+        return self._last_period
 
     @property
     def period(self) -> float | None:
-        """Best-fit period of the current piece (s), once three passages are in."""
+        """Best-fit period of the current piece (s), once three passages are settled."""
+        self._settle()
         return self.cit / self.cii if self.n >= 3 and self.cii > 0 else None
 
     @property
     def recent_rate(self) -> float | None:
-        """Rate of the last (up to) 256 periods against the run's best fit (s/day)."""
+        """Rate of the last (up to) 256 periods against the piece's best fit (s/day)."""
         p = self.period
         if p is None or len(self.recent) < 16:
             return None

@@ -18,8 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphbench.analysis._kernels import index_piece
-from sphbench.analysis.indexing import REJECT_BELOW
+from sphbench.analysis.indexing import PieceIndexer, estimate_period
 from sphbench.analysis.stability import stability
 from sphbench.runfile import RunTail
 from sphbench.sim.model.quantities import SECONDS_PER_DAY
@@ -35,9 +34,8 @@ class _Piece:
 
     session: int
     first_tick: int
-    last_tick: int
-    last_index: int
-    period_ticks: float
+    indexer: PieceIndexer  # the analysis' indexing rule, fed block by block
+    last_tick: int = 0  # the latest tick taken in, settled or not
     n: int = 0
     sum_i: float = 0.0
     sum_t: float = 0.0
@@ -129,24 +127,20 @@ class LiveRun:
         head = np.concatenate(self._pending)
         if head.size < 16:
             return
-        gaps = np.diff(head).astype(float)
-        med = float(np.median(gaps))
-        period = float(np.median(gaps[(gaps > 0.5 * med) & (gaps < 1.5 * med)]))
         self._pending = []
-        new = _Piece(self._pending_session, int(head[0]), int(head[0]), -1, period)
+        period = estimate_period(head, np.zeros(head.size, dtype=bool))  # the analysis' estimate
+        new = _Piece(self._pending_session, int(head[0]), PieceIndexer(period), int(head[0]))
         self.pieces.append(new)
         self._extend(new, head)
 
     def _extend(self, p: _Piece, t: np.ndarray) -> None:
-        lead = p.last_index >= 0
-        seq = np.concatenate([[p.last_tick], t]) if lead else t
-        keep, index, lost = index_piece(seq, p.period_ticks, REJECT_BELOW * p.period_ticks)
-        if lead:
-            keep, index = keep[1:], index[1:]
-            index = index + p.last_index
-        kept = t[keep]
-        self.rejected += int(t.size - kept.size)
-        self.missed += int(lost)
+        ix = p.indexer
+        p.last_tick = max(p.last_tick, int(t[-1]))
+        lead = ix.last
+        missed, rejected = ix.missed, ix.rejected
+        kept, index = ix.feed(t)
+        self.rejected += ix.rejected - rejected
+        self.missed += ix.missed - missed
         if not kept.size:
             return
         ts = (kept - p.first_tick) / self.frequency_hz
@@ -157,16 +151,15 @@ class LiveRun:
         p.sum_ii += float(i @ i)
         p.sum_it += float(i @ ts)
         # consecutive periods (one cycle apart) into the histogram, in counter ticks
-        full = np.concatenate([[p.last_tick], kept]) if lead else kept
-        fi = np.concatenate([[p.last_index], index]) if lead else index
+        full = np.concatenate([[lead[0]], kept]) if lead else kept
+        fi = np.concatenate([[lead[1]], index]) if lead else index
         one = np.diff(fi) == 1
         self.hist.update(np.diff(full)[one].tolist())
         block = index // DECIMATE
-        prev_block = p.last_index // DECIMATE if lead else -1
+        prev_block = lead[1] // DECIMATE if lead else -1
         first = np.flatnonzero(np.diff(np.concatenate([[prev_block], block])) != 0)
         p.points_i.extend(index[first].tolist())
         p.points_t.extend(ts[first].tolist())
-        p.last_tick, p.last_index = int(kept[-1]), int(index[-1])
 
     # what the page draws ----------------------------------------------------------------
     def period(self) -> float | None:
