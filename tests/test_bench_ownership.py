@@ -98,3 +98,22 @@ def test_resume_rechecks_the_stored_plan_against_todays_limits(tmp_path):
         lines = err.strip().splitlines()
         assert rc != 0 and len(lines) == 1 and words in lines[0], (plan, err)
         assert "Traceback" not in err
+
+
+def test_a_flipped_bit_is_an_error_naming_the_dataset(tmp_path):
+    """Run files carry fletcher32 checksums: damage on disk is found, never fitted."""
+    from support.synthetic import passages, write_run
+
+    path = write_run(tmp_path / "r.h5", passages(3000))
+    with h5py.File(path, "r") as f:
+        ds = f["counter/ticks"]
+        assert ds.fletcher32 and ds.attrs["units"] == "counter ticks"
+        offset = ds.id.get_chunk_info(0).byte_offset
+    with open(path, "r+b") as fh:
+        fh.seek(offset + 100)
+        byte = fh.read(1)
+        fh.seek(offset + 100)
+        fh.write(bytes([byte[0] ^ 0x10]))
+    rc, out, err = run_cli("analyze", path)
+    lines = err.strip().splitlines()
+    assert rc == 3 and len(lines) == 1 and "/counter/ticks fails its checksum" in lines[0], err
