@@ -11,6 +11,7 @@ number on another path) when it returns.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 
@@ -18,6 +19,7 @@ import serial
 import serial.tools.list_ports
 
 from sphbench.instruments.counter_protocol import (
+    COUNTER_MODULUS,
     SEQ_MODULUS,
     SUPPORTED_PROTOCOLS,
     Banner,
@@ -38,6 +40,14 @@ log = logging.getLogger(__name__)
 
 DEFAULT_BAUD = 500000  # exact at 16 MHz, unlike 115200
 MAX_LINE = 256
+# counts between two consecutive lines: a heartbeat comes every 32768 counts, so a line whose
+# counter value lies further from its predecessor than this (per line lost between them,
+# plus one) did not come from the counter's own clock: a bogus value is refused at the door
+# instead of being unwrapped into a 36-hour jump (docs/protocol.md, "Ranges")
+MAX_ADVANCE = 2 * 32768
+MAX_BACKWARDS = 32768  # a passage latched just before the heartbeat that was sent first
+INT32 = 1 << 31
+REPEAT_WINDOW = 64  # a sequence number this close behind the expected one is a repeat
 BANNER_PROBE_S = 1.0  # s without a banner after opening before asking VERSION
 
 Event = (Banner | Passage | Heartbeat | PositionSample | Temperature | Reply | Corrupt | Missing
@@ -253,33 +263,53 @@ class ArduinoCounter:
             kind = words[0]
             try:
                 if kind in (b"R", b"H", b"P", b"T"):
-                    seq = int(words[1])
-                    raw = int(words[2])
+                    seq = _ranged(words[1], 0, SEQ_MODULUS)
                     exp = self._expect
+                    lost = 0
                     if exp is not None and seq != exp:
+                        if (exp - seq) % SEQ_MODULUS <= REPEAT_WINDOW:
+                            # a line already counted, again (a cable or buffer that repeats):
+                            # not 65535 lines lost
+                            self.corrupt += 1
+                            append(Corrupt(line, f"repeated line (seq {seq} already seen)", now))
+                            continue
                         lost = (seq - exp) % SEQ_MODULUS
                         self.missing += lost
                         append(Missing(exp, seq, lost, now))
                     self._expect = (seq + 1) % SEQ_MODULUS
+                    # the sequence is counted before the other fields are: a line with a bad
+                    # field is one corrupt line, not a corrupt line and a missing one
+                    raw = _ranged(words[2], 0, COUNTER_MODULUS)
+                    if unwrap.last is not None:
+                        step = (raw - unwrap.last + COUNTER_MODULUS // 2) % COUNTER_MODULUS \
+                            - COUNTER_MODULUS // 2
+                        if not -MAX_BACKWARDS <= step <= MAX_ADVANCE * (lost + 1):
+                            self.corrupt += 1
+                            append(Corrupt(line, f"counter value out of sequence ({step:+d} "
+                                                 "counts from the line before)", now))
+                            continue
                     tick = unwrap(raw)
                     if kind == b"R":
                         append(Passage(seq, raw, tick, now))
                     elif kind == b"H":
-                        append(Heartbeat(seq, raw, tick, int(words[3]), now))
+                        append(Heartbeat(seq, raw, tick, _ranged(words[3], -INT32, INT32), now))
                     elif kind == b"T":
                         field = words[3].decode("ascii")
                         # "ERR": the sensor did not answer; anything but a signed integer is
                         # garbage, kept as an unreadable reading rather than a corrupt line
                         body = field[1:] if field[:1] in "+-" else field
-                        q = int(field) if body.isdigit() else None
+                        q = int(field) if body.isdigit() and len(body) <= 20 else None
                         append(Temperature(seq, raw, tick, q, field, now))
                     else:
-                        append(PositionSample(seq, raw, tick, int(words[3]), now))
+                        append(PositionSample(seq, raw, tick, _ranged(words[3], -INT32, INT32), now))
                 elif kind == b"B":
                     unwrap.reset()
                     self._expect = 0
-                    b = Banner(int(words[1]), words[2].decode(), float(words[3]), int(words[4]),
-                               int(words[5]), now)
+                    b = Banner(_ranged(words[1], 0, 100), words[2].decode("ascii"),
+                               float(words[3]), _ranged(words[4], 0, INT32),
+                               _ranged(words[5], 0, INT32), now)
+                    if not (math.isfinite(b.counter_hz) and 0 < b.counter_hz < 1e9):
+                        raise _OutOfRange(words[3])
                     self.banner = b
                     append(b)
                 elif kind in (b"V", b"K", b"N"):
@@ -287,10 +317,25 @@ class ArduinoCounter:
                 else:
                     self.corrupt += 1
                     append(Corrupt(line, "unknown line kind", now))
-            except (IndexError, ValueError, UnicodeDecodeError):
+            except (IndexError, ValueError, UnicodeDecodeError, OverflowError) as exc:
                 self.corrupt += 1
-                append(Corrupt(line, "malformed fields", now))
+                why = "field out of range" if isinstance(exc, _OutOfRange) else "malformed fields"
+                append(Corrupt(line, why, now))
         return out
+
+
+class _OutOfRange(ValueError):
+    """A number outside what the protocol allows for its field."""
+
+
+def _ranged(word: bytes, lo: int, hi: int) -> int:
+    """The decimal field ``word`` as an int in [lo, hi): the protocol's range for it."""
+    if len(word) > 20:
+        raise _OutOfRange(word)
+    value = int(word)
+    if not lo <= value < hi:
+        raise _OutOfRange(word)
+    return value
 
 
 def _serial_number(port: str) -> str | None:

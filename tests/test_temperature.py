@@ -38,9 +38,10 @@ def parse(*payloads):
 
 # protocol ------------------------------------------------------------------------------
 def test_a_temperature_line_is_a_reading_in_quarter_degrees():
-    good, neg, silent, garbage, ffff = parse("T 4 2097152 89", "T 5 4194304 -12",
-                                             "T 6 6291456 ERR", "T 7 8388608 2x",
-                                             "T 8 10485760 65535")
+    # 64 heartbeats apart (the lines between are lost: Missing events, left out here)
+    events = parse("T 4 2097152 89", "T 68 4194304 -12", "T 132 6291456 ERR",
+                   "T 196 8388608 2x", "T 260 10485760 65535")
+    good, neg, silent, garbage, ffff = [e for e in events if isinstance(e, Temperature)]
     assert isinstance(good, Temperature) and good.seq == 4 and good.tick == 2097152
     assert good.quarter_c == 89 and good.celsius == 22.25 and good.valid
     assert neg.celsius == -3.0 and neg.valid

@@ -60,6 +60,9 @@ class CounterFaults:
     sensor_silent_at: list[float] = field(default_factory=list)  # the DS3231 stops answering
     sensor_silent_s: float = 600.0  # for this long (sim seconds)
     sensor_garbage_rate: float = 0.0  # readings that come back as garbage (per reading)
+    # sim times a hostile cable sends CRC-valid lines no counter sends: a passage whose
+    # counter overflows 64 bits, a heartbeat at 4294967295, the last line twice
+    hostile_at: list[float] = field(default_factory=list)
 
 
 class CounterTwin:
@@ -99,6 +102,7 @@ class CounterTwin:
         self.injected_ticks: dict[str, list[int]] = {}  # counter values of miss/double faults
         self._epoch_phase = 0.0
         self._seq = 0
+        self._last_line: bytes | None = None  # the last line sent (a hostile cable repeats it)
         self._cmd = b""
         self._next_hb = HEARTBEAT_TICKS
         self._opened = False
@@ -453,6 +457,13 @@ class CounterTwin:
             burst = bytes(self._rng.integers(0, 256, 300, dtype=np.uint8))
             if not self._write(burst + b"\n"):
                 return False
+        if f.hostile_at and self.bench.t >= f.hostile_at[0]:
+            f.hostile_at.pop(0)
+            self.injected["hostile"] = self.injected.get("hostile", 0) + 3
+            lines = (self._seq_line("R", "99999999999999999999999")
+                     + self._seq_line("H", "4294967295 0"))
+            if not self._write(lines + (self._last_line or lines[-20:])):
+                return False
         reply = self._commands()
         if reply and not self._write(reply):
             return False
@@ -470,4 +481,6 @@ class CounterTwin:
             return True
         data = self._chunk_lines()
         self._last_chunk = len(data)
+        if data:
+            self._last_line = data[data.rstrip(b"\n").rfind(b"\n") + 1:]
         return self._write(data)

@@ -20,6 +20,7 @@ RATES = {"garble": "garble_rate", "truncate": "truncate_rate", "badcrc": "bad_cr
 TIMES = {"noise": ("counter", "noise_burst_at"), "reset": ("counter", "reset_at"),
          "unplug": ("counter", "unplug_at"), "vanish": ("counter", "vanish_at"),
          "block": ("counter", "block_at"), "sensor-silent": ("counter", "sensor_silent_at"),
+         "hostile": ("counter", "hostile_at"),
          "keithley-timeout": ("keithley", "timeout_at"), "keithley-drop": ("keithley", "drop_at"),
          "keithley-error": ("keithley", "error_at")}
 UNITS = {"s": 1.0, "m": 60.0, "h": 3600.0}
