@@ -25,16 +25,25 @@ def parse_value(name: str, text: str, unit: str | None = None) -> float:
     return value
 
 
+def split_sets(items: Iterable[str], example: str = "L=0.112") -> dict[str, str]:
+    """The one ``--set`` grammar: ``NAME=VALUE`` items (spaces around either trimmed) to
+    ``{name: text}``, later items overriding earlier ones; ConfigError for anything else."""
+    out: dict[str, str] = {}
+    for item in items:
+        name, eq, text = (part.strip() for part in item.partition("="))
+        if not eq or not name or not text:
+            raise ConfigError(f"--set {item}: expected NAME=VALUE, e.g. --set {example}")
+        out[name] = text
+    return out
+
+
 def parse_sets(items: Iterable[str], allowed: Iterable[str],
                units: dict[str, str] | None = None) -> dict[str, float]:
-    """``NAME=VALUE`` strings to a dict, checking each name against ``allowed``; a name
-    with a unit in ``units`` may carry it (SI prefixes allowed)."""
+    """``NAME=VALUE`` strings (:func:`split_sets`) to numbers, checking each name against
+    ``allowed``; a name with a unit in ``units`` may carry it (SI prefixes allowed)."""
     allowed = tuple(allowed)
     out: dict[str, float] = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(f"--set {item}: expected NAME=VALUE, e.g. --set L=0.112")
-        name, text = (s.strip() for s in item.split("=", 1))
+    for name, text in split_sets(items).items():
         if name not in allowed:
             raise ConfigError(f"--set {name}: unknown parameter; known: {', '.join(allowed)}")
         out[name] = parse_value(name, text, units.get(name) if units else None)

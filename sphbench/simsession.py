@@ -13,6 +13,7 @@ import sys
 import threading
 
 from sphbench.errors import ConfigError
+from sphbench.params import split_sets
 from sphbench.sim.model.flexure import PARAM_UNITS
 from sphbench.units import parse_quantity
 
@@ -36,9 +37,9 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
     --speed max, one step ahead of the host.
     """
     from sphbench.sim.twins.bench import PROFILES, BenchParams, parse_speed, profile_overrides
-    from sphbench.sim.twins.faults import parse_fault_spec
     from sphbench.sim.twins.firmware import FirmwareMissing
     from sphbench.sim.twins.session import SimSession
+    from sphbench.simfaults import parse_fault_spec
 
     try:
         speed_factor = parse_speed(speed)
@@ -49,10 +50,7 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
     except KeyError:
         raise ConfigError(f"--profile {profile}: unknown bench profile; use one of "
                           f"{', '.join(PROFILES)}") from None
-    for item in sets or []:
-        if "=" not in item:
-            raise ConfigError(f"--set {item}: expected NAME=VALUE")
-        k, v = (s.strip() for s in item.split("=", 1))
+    for k, v in split_sets(sets or [], "motor.coulomb_friction=2e-5").items():
         group, _, name = k.partition(".")
         if group == "flexure" and name in PARAM_UNITS:
             v = repr(parse_quantity(k, v, PARAM_UNITS[name]))

@@ -33,12 +33,13 @@ def parse_current(text: str, what: str = "current") -> float:
     return value
 
 
-def parse_duration(text: str, what: str = "duration") -> float:
-    """Seconds from ``30m``, ``90s``, ``1.5h``, ``2d``; a bare number is ambiguous."""
+def parse_duration(text: str, what: str = "duration", bare_unit: str | None = None) -> float:
+    """Seconds from ``30m``, ``90s``, ``1.5h``, ``2d``: the one duration grammar. A bare
+    number is ambiguous, unless ``bare_unit`` says what it is (``"s"``)."""
     m = _NUMBER.match(text)
     if not m:
         raise ConfigError(f"{what} {text!r}: give a number and a unit (90s, 30m, 2h, 1d)")
-    unit = m.group(2).lower()
+    unit = m.group(2).lower() or (bare_unit or "")
     if unit == "":
         raise ConfigError(f"{what} {text!r}: ambiguous without a unit; write 30m, 90s or 2h")
     if unit not in _DURATION:

@@ -89,7 +89,7 @@ def test_each_room_imports_only_what_it_may(room):
 
 def test_the_workflow_reaches_the_twins_only_to_start_the_simulated_bench():
     for path in modules("sphbench"):
-        if path.name == "simsession.py":
+        if path.name in ("simsession.py", "simfaults.py"):
             continue
         found = [n for n in imports(path) if n.startswith("sphbench.sim.twins")]
         assert not found, (str(path.relative_to(ROOT)), found)

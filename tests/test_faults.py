@@ -19,9 +19,9 @@ from sphbench.acquire_cmd import AcquireOptions, run_acquire
 from sphbench.analyze import analyze_run, to_json
 from sphbench.sim.model.thermal import ThermalParams
 from sphbench.sim.twins.bench import BenchParams
-from sphbench.sim.twins.faults import parse_fault_spec
 from sphbench.sim.twins.rtc import RtcParams
 from sphbench.sim.twins.session import SimSession
+from sphbench.simfaults import parse_fault_spec
 
 from support.waiting import wait_for_rows
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import threading
 import time
 from array import array
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -22,6 +22,7 @@ from sphbench.sim.model.flexure import FlexureParams
 from sphbench.sim.model.laws import LAWS, law_by_name
 from sphbench.sim.model.motor import MotorParams, limited_current, terminal_voltage
 from sphbench.sim.model.orbits import circular_phi_dot
+from sphbench.sim.model.params import flatten, with_dotted
 from sphbench.sim.model.quantities import COUNTS_PER_TURN, SECONDS_PER_DAY
 from sphbench.sim.model.thermal import ThermalParams
 from sphbench.sim.twins.rtc import Rtc, RtcParams, Thermometer
@@ -94,40 +95,15 @@ class BenchParams:
 
     def flat(self) -> dict[str, float | str]:
         """All parameters as dotted names (``motor.torque_constant``) for run-file metadata."""
-        out: dict[str, float | str] = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if hasattr(value, "__dataclass_fields__"):
-                out.update({f"{f.name}.{k}": v for k, v in asdict(value).items()})
-            else:
-                out[f.name] = value
-        return out
+        return flatten(self)
 
     def with_overrides(self, values: dict[str, str]) -> BenchParams:
-        """A copy with dotted-name overrides (``motor.coulomb_friction=2e-5``, ``flexure.L=0.1``).
+        """A copy with dotted-name overrides (``motor.coulomb_friction=2e-5``, ``flexure.L=0.1``),
+        by the model's one mapper (:func:`sphbench.sim.model.params.with_dotted`).
 
         Raises KeyError for unknown names and ValueError for bad values.
         """
-        top: dict[str, object] = {}
-        nested: dict[str, dict[str, float]] = {}
-        names = {f.name: f for f in fields(self)}
-        for key, text in values.items():
-            if "." in key:
-                group, name = key.split(".", 1)
-                sub = getattr(self, group, None)
-                if group not in names or not hasattr(sub, "__dataclass_fields__"):
-                    raise KeyError(key)
-                if name not in sub.__dataclass_fields__:
-                    raise KeyError(key)
-                nested.setdefault(group, {})[name] = float(text)
-            else:
-                if key not in names or hasattr(getattr(self, key), "__dataclass_fields__"):
-                    raise KeyError(key)
-                kind = type(getattr(self, key))
-                top[key] = text if kind is str else kind(float(text)) if kind is int else float(text)
-        for group, vals in nested.items():
-            top[group] = replace(getattr(self, group), **vals)
-        return replace(self, **top)
+        return with_dotted(self, values)
 
 
 @dataclass

@@ -1,4 +1,5 @@
-"""The ``--sim-faults`` spec language: comma-separated ``NAME=RATE`` or ``NAME@TIME[;TIME]``.
+"""The ``--sim-faults`` spec language: comma-separated ``NAME=RATE`` or ``NAME@TIME[;TIME]``
+(the workflow's: the twins only hold the faults it builds).
 
 Rates are per protocol line, or per passage for miss and double (0 to 1); times are
 simulated seconds with an optional unit (s, m, h), several joined by ``;``. Names: garble,
@@ -10,9 +11,11 @@ Example: ``drop=1e-3,garble=1e-3,reset@2h,unplug@30m;5h``.
 
 from __future__ import annotations
 
+from sphbench.errors import ConfigError
 from sphbench.sim.twins.counter import CounterFaults
 from sphbench.sim.twins.keithley import KeithleyFaults
 from sphbench.sim.twins.session import SimFaults
+from sphbench.units import parse_duration
 
 RATES = {"garble": "garble_rate", "truncate": "truncate_rate", "badcrc": "bad_crc_rate",
          "drop": "drop_rate", "miss": "miss_rate", "double": "double_rate",
@@ -23,28 +26,18 @@ TIMES = {"noise": ("counter", "noise_burst_at"), "reset": ("counter", "reset_at"
          "hostile": ("counter", "hostile_at"),
          "keithley-timeout": ("keithley", "timeout_at"), "keithley-drop": ("keithley", "drop_at"),
          "keithley-error": ("keithley", "error_at")}
-UNITS = {"s": 1.0, "m": 60.0, "h": 3600.0}
-
-
-class FaultSpecError(ValueError):
+class FaultSpecError(ConfigError):
     """A --sim-faults spec that does not parse; the message names the bad item."""
 
 
 def _time(text: str, item: str) -> float:
-    text = text.strip()
-    scale = 1.0
-    if text and text[-1] in UNITS:
-        scale, text = UNITS[text[-1]], text[:-1]
-    try:
-        value = float(text) * scale
-    except ValueError:
-        raise FaultSpecError(f"--sim-faults {item}: bad time {text!r} (e.g. 90s, 5m, 2h)") from None
-    if value < 0:
-        raise FaultSpecError(f"--sim-faults {item}: time must not be negative")
-    return value
+    """Simulated seconds of one fault time: the one duration grammar (sphbench.units), a
+    bare number being seconds here (``reset@300``)."""
+    return parse_duration(text.strip(), f"--sim-faults {item}: time", bare_unit="s")
 
 
 def parse_fault_spec(spec: str) -> SimFaults:
+    """The twins' faults from a ``--sim-faults`` spec; FaultSpecError naming a bad item."""
     counter, keithley = CounterFaults(), KeithleyFaults()
     for item in (s.strip() for s in spec.split(",")):
         if not item:
