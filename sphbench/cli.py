@@ -167,8 +167,10 @@ def analyze(
                                            "a simulated sweep.")] = False,
 ) -> None:
     """Chronometry, isochronism and stability of a run (paper section 4)."""
-    from sphbench.analyze import analyze_run, clean_json, format_summary, to_json
+    from sphbench.analyze import analyze_run
     from sphbench.paths import output_dir, output_file
+    from sphbench.results import clean_json, to_json
+    from sphbench.summary import format_summary
     from sphbench.units import parse_duration
 
     settle_s = parse_duration(settle, "--settle") if settle else None

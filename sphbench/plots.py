@@ -145,12 +145,15 @@ def _piece_temperatures(a):
     env = a.run.environment
     if env is None or not np.any(np.isfinite(env["temperature_c"])):
         return None
-    from sphbench.analysis.temperature import readings_for_pieces
+    from sphbench.analysis.temperature import readings_of
 
-    sess = a.run.session
-    piece_session = [None if sess is None else int(sess[p.first_event]) for p in a.indexed.pieces]
-    rd = readings_for_pieces(a.chrono.pieces, piece_session, env["ticks"], env["temperature_c"],
-                             env.get("session"), a.run.frequency_hz)
+    if a.readings is not None and a.trend is a.chrono:
+        rd = a.readings  # the analysis took them for these very pieces
+    else:
+        sess = a.run.session
+        piece_session = [None if sess is None else int(sess[p.first_event])
+                         for p in a.indexed.pieces]
+        rd = readings_of(a.run, a.chrono.pieces, piece_session)
     return list(zip(rd.times, rd.celsius))
 
 

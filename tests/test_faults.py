@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from sphbench.acquire_cmd import AcquireOptions, run_acquire
-from sphbench.analyze import analyze_run, to_json
+from sphbench.analyze import analyze_run
+from sphbench.results import to_json
 from sphbench.sim.model.thermal import ThermalParams
 from sphbench.sim.twins.bench import BenchParams
 from sphbench.sim.twins.rtc import RtcParams

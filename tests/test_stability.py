@@ -206,7 +206,9 @@ SAMPLES = Path(__file__).parent.parent / "data_samples"
 
 
 def test_json_stability_key_lists_are_aligned_and_text_names_the_noise():
-    from sphbench.analyze import analyze_run, clean_json, format_summary, to_json
+    from sphbench.analyze import analyze_run
+    from sphbench.results import clean_json, to_json
+    from sphbench.summary import format_summary
 
     j = clean_json(to_json(analyze_run(SAMPLES / "chronometry-1h.h5", predict=False)))
     st = j["stability"]
@@ -227,7 +229,8 @@ def test_json_stability_key_lists_are_aligned_and_text_names_the_noise():
 
 
 def test_sweep_points_carry_their_own_honest_period_uncertainty():
-    from sphbench.analyze import analyze_run, to_json
+    from sphbench.analyze import analyze_run
+    from sphbench.results import to_json
 
     j = to_json(analyze_run(SAMPLES / "sweep.h5", predict=False))
     for p in j["isochronism"]["points"]:

@@ -13,10 +13,11 @@ import pytest
 from sphbench.acquisition.reducer import Record, RunReducer
 from sphbench.analysis.chronometry import PieceFit
 from sphbench.analysis.temperature import Readings, dequantize, fit_thermal
-from sphbench.analyze import analyze_run, to_json
+from sphbench.analyze import analyze_run
 from sphbench.convert import export_csv, import_log
 from sphbench.instruments.arduino_counter import ArduinoCounter
 from sphbench.instruments.counter_protocol import Corrupt, Heartbeat, Temperature
+from sphbench.results import to_json
 from sphbench.runfile import read_run
 from sphbench.sim.model.thermal import ThermalParams
 from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench

@@ -92,6 +92,15 @@ def readings_for_pieces(pieces: list[PieceFit], piece_session: list[int | None],
     return Readings(times, values, int(np.count_nonzero(~good)))
 
 
+def readings_of(run, pieces: list[PieceFit], piece_session: list[int | None]) -> Readings:
+    """The readings of a run file's ``/environment`` for ``pieces`` (:func:`readings_for_pieces`
+    on the run's own columns): the one place the analysis, the sweep steps and the plots
+    take a run's temperatures from."""
+    env = run.environment
+    return readings_for_pieces(pieces, piece_session, env["ticks"], env["temperature_c"],
+                               env.get("session"), run.frequency_hz)
+
+
 def dequantize(times: np.ndarray, celsius: np.ndarray, step: float = SENSOR_STEP_C
                ) -> tuple[np.ndarray, np.ndarray]:
     """Points (s, C) through which a slowly varying temperature passed, from readings

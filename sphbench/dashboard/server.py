@@ -10,10 +10,10 @@ import socket
 import threading
 from pathlib import Path
 
-from sphbench.analyze import clean_json
 from sphbench.dashboard.live import LiveRun
 from sphbench.dashboard.page import PAGE
 from sphbench.errors import ConfigError
+from sphbench.results import clean_json
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +47,8 @@ def make_app(path: Path):
         return Response(body, media_type="application/json")
 
     def api_summary(request):
-        from sphbench.analyze import analyze_run, to_json
+        from sphbench.analyze import analyze_run
+        from sphbench.results import to_json
 
         with lock:
             data = clean_json(to_json(analyze_run(path, predict=False)))

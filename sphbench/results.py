@@ -1,0 +1,186 @@
+"""The results of an analysis as the documented JSON keys (docs/analysis.md): the one home
+of the output schema, which the summary text, the report and the dashboard read."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sphbench.analysis.noise import NOISE_NAMES
+from sphbench.analysis.stability import Stability
+from sphbench.sim.model.thermal import ThermalParams
+
+if TYPE_CHECKING:
+    from sphbench.analyze import Analysis
+
+
+def to_json(a: Analysis) -> dict:
+    ch, ix = a.chrono, a.indexed
+    out = {
+        "file": str(a.run.path),
+        "events": int(a.run.ticks.size),
+        "fitted": int(ch.n),
+        "missed": int(ix.missed),
+        "rejected": int(ix.rejected),
+        "pieces": len(ix.pieces),
+        "resets": int(ix.resets),
+        "long_gaps": int(ix.long_gaps),
+        "duration_s": ch.duration,
+        "period_s": ch.period,
+        "period_stderr_s": a.period_u.stderr if a.period_u else ch.period_stderr,
+        "period_stderr_white_s": ch.period_stderr,
+        "frequency_hz": 1.0 / ch.period,
+        "error_s_per_day": {"min": float(min(e.min() for e in ch.errors_s_per_day)),
+                            "max": float(max(e.max() for e in ch.errors_s_per_day))},
+        "periods_s": _stats(ch.periods),
+        "rate_trend_s_per_day_per_day": (a.trend or ch).rate_trend,
+        "rate_trend_stderr": a.trend_u.stderr if a.trend_u else (a.trend or ch).rate_trend_stderr,
+        "rate_trend_stderr_white": (a.trend or ch).rate_trend_stderr,
+        "noise": _noise_json(a),
+        "rate_definition": "rho = 86400 (T - T0) / T, s/day, positive when T is longer",
+        "in_progress": bool(a.run.in_progress),
+        "status": a.run.attrs.get("status"),
+        "temperature": _temperature_json(a),
+        "isochronism": None,
+        "adev": None,
+        "stability": None,
+        "events_log": _event_counts(a.run.events),
+        "notes": a.notes,
+    }
+    if a.iso is not None:
+        out["isochronism"] = {
+            "slope_s_per_day_per_percent": a.iso.slope,
+            "slope_stderr": a.iso.slope_stderr,
+            "residual_rms_s_per_day": a.iso.residual_rms,
+            "slope_e0_s_per_day_per_percent": a.iso.slope_e0,
+            "slope_e0_stderr": a.iso.slope_e0_stderr,
+            "residual_e0_rms_s_per_day": a.iso.residual_e0_rms,
+            "points": [{"current_a": s.current_a, "set_current_a": s.set_current_a,
+                        "energy_percent": s.energy_percent,
+                        "energy_percent_e0": s.energy_percent_e0,
+                        "rate_s_per_day": s.rate_s_per_day,
+                        "period_s": s.period_s, "period_stderr_s": s.period_stderr_s,
+                        "period_stderr_white_s": s.period_stderr_white_s,
+                        "events": s.events, "nominal": bool(s.nominal),
+                        "temperature_c": s.temperature_c,
+                        "period_uncorrected_s": s.period_uncorrected_s,
+                        "compliance": bool(s.compliance)}
+                       for s in a.iso.segments],
+            "model": a.prediction,
+        }
+    if a.stability is not None:
+        st = a.stability
+        ad, md = st.adev, st.mdev
+        keep = np.isfinite(ad.value)  # the `adev` key keeps its taus: where ADEV exists
+        out["adev"] = {"tau_s": st.tau[keep].tolist(), "adev": ad.value[keep].tolist(),
+                       "adev_lo": ad.lo[keep].tolist(), "adev_hi": ad.hi[keep].tolist(),
+                       "mdev": md.value[keep].tolist(), "mdev_lo": md.lo[keep].tolist(),
+                       "mdev_hi": md.hi[keep].tolist(), "filled": a.filled}
+        out["stability"] = {
+            "tau_s": st.tau.tolist(),
+            "alpha": [None if not np.isfinite(v) else int(v) for v in st.alpha],
+            "adev": ad.as_json(), "mdev": md.as_json(), "hdev": st.hdev.as_json(),
+            "tdev": st.tdev.as_json(), "totdev": st.totdev.as_json(),
+            "units": "adev, mdev, hdev, totdev fractional frequency; tdev seconds",
+            "interval": "68.3 % chi-square, Greenhall edf for the identified noise",
+            "filled": a.filled,
+        }
+    return out
+
+
+def _temperature_json(a: Analysis) -> dict | None:
+    """The ``temperature`` key: null for a run without readings."""
+    env = a.run.environment
+    if env is None:
+        return None
+    values = np.asarray(env["temperature_c"], dtype=float)
+    good = values[np.isfinite(values)]
+    if not good.size:
+        return {"readings": 0, "bad_readings": int(values.size), "mean_c": None,
+                "min_c": None, "max_c": None, "coefficient_s_per_day_per_k": None,
+                "coefficient_stderr": None, "corrected_error_s_per_day": None}
+    out = {"readings": int(good.size), "bad_readings": int(values.size - good.size),
+           "mean_c": float(good.mean()), "min_c": float(good.min()), "max_c": float(good.max()),
+           "coefficient_s_per_day_per_k": None, "coefficient_stderr": None,
+           "coefficient_stderr_white": None, "coefficient_basis": None, "reference_c": None,
+           "corrected_period_s": None, "corrected_period_stderr_s": None,
+           "corrected_error_s_per_day": None,
+           "describes": ("the longest constant-drive segment after settling"
+                         if a.iso is not None else "the whole run")}
+    flat = a.run.attrs.get("sim_params")
+    if flat:
+        c = json.loads(flat).get("thermal.coefficient_per_k")
+        if c is not None:
+            out["model_coefficient_s_per_day_per_k"] = ThermalParams(
+                coefficient_per_k=float(c)).rate_coefficient()
+    t = a.thermal
+    if t is not None:
+        out.update({
+            "coefficient_s_per_day_per_k": t.coefficient,
+            "coefficient_stderr": t.coefficient_u.stderr,
+            "coefficient_stderr_white": t.coefficient_u.white_stderr,
+            "coefficient_basis": t.coefficient_u.basis,
+            "reference_c": t.reference_c,
+            "corrected_period_s": t.period_s,
+            "corrected_period_stderr_s": t.period_u.stderr,
+            "corrected_error_s_per_day": {
+                "min": float(min(e.min() for e in t.errors_s_per_day)),
+                "max": float(max(e.max() for e in t.errors_s_per_day))},
+        })
+    return out
+
+
+def _noise_json(a: Analysis) -> dict | None:
+    if a.noise is None:
+        return None
+    n = a.noise
+    st = a.stability
+    return {
+        "model": {"white_pm": n.wpm, "white_fm": n.wfm, "flicker_fm": n.ffm,
+                  "random_walk_fm": n.rwfm, "tau0_s": n.tau0,
+                  "form": "sigma_y^2(m tau0) = white_pm/m^2 + white_fm/m + flicker_fm "
+                          "+ random_walk_fm m"},
+        "dominant_at_longest_tau": _dominant(st),
+        "period": {"dominant": a.period_u.dominant, "basis": a.period_u.basis,
+                   "variance_parts_s2": a.period_u.parts},
+        "rate_trend": {"dominant": a.trend_u.dominant, "basis": a.trend_u.basis,
+                       "variance_parts": a.trend_u.parts},
+    }
+
+
+def _dominant(st: Stability | None) -> str | None:
+    if st is None:
+        return None
+    ok = np.isfinite(st.alpha) & np.isfinite(st.adev.value)
+    return NOISE_NAMES.get(int(st.alpha[ok][-1])) if np.any(ok) else None
+
+
+def _stats(x: np.ndarray) -> dict | None:
+    from sphbench.analysis._kernels import moments
+
+    if x.size == 0:
+        return None
+    mean, std, lo, hi = moments(x)
+    return {"mean": mean, "std": std, "min": lo, "max": hi, "count": int(x.size)}
+
+
+def _event_counts(events) -> dict:
+    out: dict[str, int] = {}
+    for _, _, kind, _ in events:
+        out[kind] = out.get(kind, 0) + 1
+    return out
+
+
+def clean_json(obj):
+    """JSON-safe: NaN and infinities become null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: clean_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [clean_json(v) for v in obj]
+    return obj
+

@@ -1,0 +1,105 @@
+"""The analysis as text for a person: ``sphbench analyze`` without ``--json``, read from the
+documented JSON (sphbench.results), so the two can never disagree."""
+
+from __future__ import annotations
+
+import math
+
+from sphbench.analysis.noise import NOISE_NAMES
+
+
+def _num(value, fmt: str, scale: float = 1.0) -> str:
+    """A number for the summary, or n/a where the analysis has none (null in the JSON)."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    return format(value * scale, fmt)
+
+
+def format_summary(j: dict) -> str:
+    status = j.get("status") or "unknown"
+    if j.get("in_progress"):
+        status += " (still being recorded: as of the last flush)"
+    lines = [
+        f"run            {j['file']}",
+        f"status         {status}",
+        f"passages       {j['events']} ({j['fitted']} fitted, {j['missed']} missed, "
+        f"{j['rejected']} rejected, {j['pieces']} piece(s): {j['resets']} reset(s), "
+        f"{j['long_gaps']} long gap(s))",
+        f"duration       {_num(j['duration_s'], '.4f', 1 / 3600)} h of fitted counter time",
+        f"period T*      {_num(j['period_s'], '.7f', 1e3)} ms +- "
+        f"{_num(j['period_stderr_s'], '.2f', 1e9)} ns   ({_num(j['frequency_hz'], '.7f')} Hz; "
+        f"white residuals would give +- {_num(j.get('period_stderr_white_s'), '.2f', 1e9)} ns)",
+        f"time error e_i {_num(j['error_s_per_day']['min'], '+.3f')} to "
+        f"{_num(j['error_s_per_day']['max'], '+.3f')} s/day",
+        f"rate trend     {_num(j['rate_trend_s_per_day_per_day'], '+.4f')} +- "
+        f"{_num(j['rate_trend_stderr'], '.4f')} s/day per day (white residuals: +- "
+        f"{_num(j.get('rate_trend_stderr_white'), '.4f')})",
+    ]
+    nz = j.get("noise")
+    if nz:
+        lines.append(f"uncertainty    {nz['period']['basis']}")
+        lines.append(f"               {nz['rate_trend']['basis']}")
+        if nz.get("dominant_at_longest_tau"):
+            lines.append(f"               noise at the longest tau: {nz['dominant_at_longest_tau']}")
+    else:
+        lines.append("uncertainty    white residuals assumed (too few passages for a noise model)")
+    if j["periods_s"]:
+        p = j["periods_s"]
+        lines.append(f"periods T_i    mean {_num(p['mean'], '.5f', 1e3)} ms, std "
+                     f"{_num(p['std'], '.2f', 1e6)} us, {_num(p['min'], '.5f', 1e3)} to "
+                     f"{_num(p['max'], '.5f', 1e3)} ms")
+    tp = j.get("temperature")
+    if tp and tp.get("readings"):
+        lines.append(f"temperature    {_num(tp['mean_c'], '.2f')} C mean, {_num(tp['min_c'], '.2f')}"
+                     f" to {_num(tp['max_c'], '.2f')} C ({tp['readings']} readings"
+                     + (f", {tp['bad_readings']} unreadable" if tp["bad_readings"] else "") + ")")
+        if tp.get("coefficient_s_per_day_per_k") is not None:
+            model = tp.get("model_coefficient_s_per_day_per_k")
+            lines.append(f"               thermal coefficient "
+                         f"{_num(tp['coefficient_s_per_day_per_k'], '+.3f')} +- "
+                         f"{_num(tp['coefficient_stderr'], '.3f')} s/day per K"
+                         + (f" (model {model:+.3f})" if model is not None else "")
+                         + f", of {tp['describes']}")
+            ce = tp["corrected_error_s_per_day"]
+            lines.append(f"               corrected to {_num(tp['reference_c'], '.2f')} C: T* "
+                         f"{_num(tp['corrected_period_s'], '.7f', 1e3)} ms +- "
+                         f"{_num(tp['corrected_period_stderr_s'], '.2f', 1e9)} ns, e_i "
+                         f"{_num(ce['min'], '+.3f')} to {_num(ce['max'], '+.3f')} s/day")
+            lines.append(f"               {tp['coefficient_basis']}")
+    elif tp:
+        lines.append(f"temperature    no usable reading ({tp['bad_readings']} unreadable)")
+    iso = j["isochronism"]
+    if iso:
+        lines.append(f"isochronism    slope {_num(iso['slope_s_per_day_per_percent'], '+.4f')} +- "
+                     f"{_num(iso['slope_stderr'], '.4f')} s/day per % energy (E% = 100 dE/E, "
+                     f"rms residual {_num(iso.get('residual_rms_s_per_day'), '.3f')} s/day)")
+        lines.append(f"               slope {_num(iso.get('slope_e0_s_per_day_per_percent'), '+.4f')}"
+                     f" +- {_num(iso.get('slope_e0_stderr'), '.4f')} against 100 dE/E0 (rms "
+                     f"residual {_num(iso.get('residual_e0_rms_s_per_day'), '.3f')} s/day)")
+        model = iso.get("model") or [None] * len(iso["points"])
+        for pt, m in zip(iso["points"], model):
+            extra = f"   model {_num(m['rate_s_per_day'], '+8.3f')} s/day" if m else ""
+            flag = " (nominal)" if pt["nominal"] else ""
+            flag += " COMPLIANCE" if pt["compliance"] else ""
+            lines.append(f"  {_num(pt['current_a'], '7.2f', 1e3)} mA  E% "
+                         f"{_num(pt['energy_percent'], '+7.2f')}  rate "
+                         f"{_num(pt['rate_s_per_day'], '+8.3f')} s/day{extra}{flag}")
+    st = j.get("stability")
+    if st:
+        lines.append("stability      tau (s)     noise           ADEV       MDEV       HDEV       "
+                     "TOTDEV     TDEV (s)")
+        for k, t in enumerate(st["tau_s"]):
+            a = st["alpha"][k]
+            name = NOISE_NAMES.get(a, "n/a") if a is not None else "n/a"
+            cells = "  ".join(f"{_num(st[key]['value'][k], '.3e'):>9}"
+                              for key in ("adev", "mdev", "hdev", "totdev", "tdev"))
+            lines.append(f"               {_num(t, '10.3f')}  {name:<14}  {cells}")
+        lines.append("               (68.3 % intervals in --json, from Greenhall's edf for the "
+                     "noise identified at each tau)")
+    if j["events_log"]:
+        lines.append("event log      " + ", ".join(f"{k} {v}" for k, v in
+                                                   sorted(j["events_log"].items())))
+    for n in j["notes"]:
+        lines.append(f"note           {n}")
+    lines.append("rates: rho = 86400 (T - T0)/T, positive when the period is longer (slow)")
+    return "\n".join(lines)
