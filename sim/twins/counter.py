@@ -4,7 +4,10 @@ The twin behaves as the firmware does: opening the port resets it (banner, count
 zero), it streams reference passages, heartbeats (every 32768 counts), position samples
 latched by the simulated RTC and the DS3231's temperature (every 64 heartbeats), and answers
 VERSION, CONFIG POS, START and STOP. A closed
-port (no process holds the slave side) is seen as POLLHUP on the master.
+port (no process holds the slave side) is seen as POLLHUP on the master. What the line
+does to the lines (dropped, garbled, noise, hostile lines) is the cable's
+(``sim/twins/cable.py``); resets, missed and double pulses, a blocked crank and a silent
+sensor are the Uno's and the bench's, here.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sphbench.sim.twins.bench import COUNTS_PER_TURN, SimClock, SimulatedBench
+from sphbench.sim.twins.cable import NoisyCable
 from sphbench.sim.twins.ttywatch import PortWatch
 
 log = logging.getLogger(__name__)
@@ -99,6 +103,7 @@ class CounterTwin:
         self._sent_edge = array("d")
         self.produced_passages = 0
         self.injected: dict[str, int] = {}
+        self.cable = NoisyCable(self.faults, self._rng, self.injected)  # the line's own faults
         self.injected_ticks: dict[str, list[int]] = {}  # counter values of miss/double faults
         self._epoch_phase = 0.0
         self._seq = 0
@@ -340,12 +345,12 @@ class CounterTwin:
                 self._next_hb = int(hb[-1]) + HEARTBEAT_TICKS
         parts.sort(key=lambda x: x[0])
         out = []
-        plain = not self._line_faults()
+        plain = not self.cable.active
         for t, kind, fields, c64 in parts:
             line = self._seq_line(kind, fields)
             intact = True
             if not plain:
-                line, intact = self._apply_faults(line)
+                line, intact = self.cable.transmit(line)
             out.append(line)
             if kind == "R":
                 self.produced_passages += 1
@@ -355,10 +360,6 @@ class CounterTwin:
                     self._sent_edge.append(t)
         self.lines_sent += len(out)
         return b"".join(out)
-
-    def _line_faults(self) -> bool:
-        f = self.faults
-        return bool(f.garble_rate or f.truncate_rate or f.bad_crc_rate or f.drop_rate)
 
     def _temperature(self, t: float) -> str:
         """The temperature field the firmware sends for a read at bench time ``t`` (s): the
@@ -379,31 +380,6 @@ class CounterTwin:
     def sent_passages(self) -> list[tuple[int, int, float]]:
         """(reset number, tick, edge time s) of every passage sent intact."""
         return list(zip(self._sent_reset, self._sent_tick, self._sent_edge))
-
-    def _apply_faults(self, line: bytes) -> tuple[bytes, bool]:
-        """The line as sent and whether it went out intact."""
-        f = self.faults
-        if not self._line_faults():
-            return line, True
-        u = self._rng.random()
-        kind = None
-        if u < f.drop_rate:
-            kind, out = "drop", b""
-        elif (u := u - f.drop_rate) < f.garble_rate:
-            b = bytearray(line)
-            j = int(self._rng.integers(0, len(b) - 1))
-            new = int(self._rng.integers(0x20, 0x7F))
-            b[j] = new if new != b[j] else (new + 1 - 0x20) % 0x5F + 0x20
-            kind, out = "garble", bytes(b)
-        elif (u := u - f.garble_rate) < f.truncate_rate:
-            kind, out = "truncate", line[: int(self._rng.integers(1, len(line) - 1))] + b"\n"
-        elif u - f.truncate_rate < f.bad_crc_rate:
-            crc = line[-5:-1]
-            kind, out = "badcrc", line[:-5] + (b"0000" if crc != b"0000" else b"FFFF") + b"\n"
-        if kind is None:
-            return line, True
-        self.injected[kind] = self.injected.get(kind, 0) + 1
-        return out, False
 
     # main loop ---------------------------------------------------------------
     def _run(self) -> None:
@@ -452,18 +428,9 @@ class CounterTwin:
             f.reset_at.pop(0)
             if not self._write(self._reset()):
                 return False
-        if f.noise_burst_at and self.bench.t >= f.noise_burst_at[0]:
-            f.noise_burst_at.pop(0)
-            burst = bytes(self._rng.integers(0, 256, 300, dtype=np.uint8))
-            if not self._write(burst + b"\n"):
-                return False
-        if f.hostile_at and self.bench.t >= f.hostile_at[0]:
-            f.hostile_at.pop(0)
-            self.injected["hostile"] = self.injected.get("hostile", 0) + 3
-            lines = (self._seq_line("R", "99999999999999999999999")
-                     + self._seq_line("H", "4294967295 0"))
-            if not self._write(lines + (self._last_line or lines[-20:])):
-                return False
+        burst = self.cable.bursts(self.bench.t, self._seq_line, self._last_line)
+        if burst and not self._write(burst):
+            return False
         reply = self._commands()
         if reply and not self._write(reply):
             return False
