@@ -259,3 +259,5 @@ def test_docs_scpi_lists_every_command_the_twin_answers():
     page = (Path(__file__).parent.parent / "docs" / "scpi.md").read_text()
     missing = [header for header, _, _ in scpi_rows() if header not in page]
     assert not missing, f"docs/scpi.md lacks {missing}; regenerate the table"
+    # every row says what the twin does: the handlers carry their own docstrings
+    assert all(doc for _, _, doc in scpi_rows())

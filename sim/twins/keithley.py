@@ -344,42 +344,50 @@ class KeithleyState:
 
     # handlers with code of their own ---------------------------------------------------
     def _idn(self, a):
+        """identity: KEITHLEY INSTRUMENTS,MODEL <model>,<serial>,1.7.16a"""
         _none(a)
         return f"KEITHLEY INSTRUMENTS,MODEL {self.model},{self.serial},1.7.16a"
 
     def _lang_q(self, a):
+        """command set (SCPI; TSP mode ignores SCPI commands)"""
         return self.language
 
     def _lang(self, a):
+        """choose SCPI, TSP or SCPI2400 (takes effect after a power cycle)"""
         word = _one(a).upper()
         if word not in ("SCPI", "TSP", "SCPI2400"):
             raise ScpiError(-224, word)
         self.language = word  # takes effect after a power cycle on the real instrument
 
     def _rst(self, a):
+        """every setting to its default, output off"""
         _none(a)
         self.reset()
 
     def _cls(self, a):
+        """clear errors and *ESR"""
         _none(a)
         self.errors.clear()
         self.esr = 0
 
     def _esr_q(self, a):
-        """Read and clear the standard event status register."""
+        """standard event register, cleared by reading (CME 32, EXE 16, DDE 8, QYE 4)"""
         value, self.esr = self.esr, 0
         return str(value)
 
     def _options(self, a):
+        """0 (no options)"""
         return "0"
 
     def _beep(self, a):
+        """checks frequency and duration"""
         if len(a) != 2:
             raise ScpiError(-109 if len(a) < 2 else -108)
         _number(a[0], 20.0, 8000.0, 1000.0)
         _number(a[1], 0.001, 100.0, 1.0)
 
     def _line_frequency(self, a):
+        """50"""
         return "50"
 
     def _values(self) -> list[float]:
@@ -388,25 +396,30 @@ class KeithleyState:
         return [r[0] for r in self.buffer]
 
     def _stat_mean(self, a):
+        """mean of the buffer's readings"""
         v = self._values()
         return fmt(sum(v) / len(v))
 
     def _stat_max(self, a):
+        """largest reading"""
         return fmt(max(self._values()))
 
     def _stat_min(self, a):
+        """smallest reading"""
         return fmt(min(self._values()))
 
     def _stat_std(self, a):
+        """standard deviation of the readings"""
         v = self._values()
         m = sum(v) / len(v)
         return fmt((sum((x - m) ** 2 for x in v) / max(len(v) - 1, 1)) ** 0.5)
 
     def _trace_start(self, a):
+        """index of the first reading"""
         return "1" if self.buffer else "0"
 
     def _sweep_linear(self, a):
-        """start, stop, points[, delay, count, range, fail abort, dual, buffer]"""
+        """start, stop, points: the next :INIT sources and measures each point"""
         if len(a) < 3:
             raise ScpiError(-109)
         start, stop = _number(a[0], -210.0, 210.0, 0.0), _number(a[1], -210.0, 210.0, 0.0)
@@ -414,19 +427,21 @@ class KeithleyState:
         self.sweep = [start + (stop - start) * k / (n - 1) for k in range(n)]
 
     def _list(self, a):
+        """source values of a list sweep"""
         if not a:
             raise ScpiError(-109)
         self.source_list = [_number(x, -210.0, 210.0, 0.0) for x in a]
 
     def _list_append(self, a):
+        """more values for the list"""
         self.source_list = self.source_list + [_number(x, -210.0, 210.0, 0.0) for x in a]
 
     def _sweep_list(self, a):
+        """the list becomes the next :INIT's sweep"""
         self.sweep = list(self.source_list)
 
     def _initiate(self, a):
-        """Run the trigger model: a configured sweep (each point sourced and measured), or
-        sense_count readings at the present level, into defbuffer1."""
+        """a configured sweep, or :SENS:COUN readings, into defbuffer1"""
         if self.sweep:
             level, vlevel, points, self.sweep = self.level, self.vlevel, self.sweep, []
             for value in points:
@@ -443,14 +458,14 @@ class KeithleyState:
             self._measure()
 
     def _stb(self, a):
-        """Status byte: EAV (bit 2) while the error queue holds something, ESB (bit 5) when
-        an enabled standard event is set, MSS (bit 6) when an enabled bit is set."""
+        """status byte: EAV 4 (errors queued), ESB 32, MSS 64 per *ESE and *SRE"""
         stb = (4 if self.errors else 0) | (32 if self.esr & self.ese else 0)
         if stb & self.sre:
             stb |= 64
         return str(stb)
 
     def _err_next(self, a):
+        """oldest error, 0,"No error" when empty"""
         with self.lock:
             if not self.errors:
                 return '0,"No error"'
@@ -458,20 +473,25 @@ class KeithleyState:
             return f'{code},"{msg}"'
 
     def _err_count(self, a):
+        """errors queued"""
         return str(len(self.errors))
 
     def _err_clear(self, a):
+        """empty the error queue"""
         self.errors.clear()
 
     def _level(self, a):
+        """current source level (A); the simulated motor gets it when the output is on"""
         top = MAX_CURRENT_A if self.range_auto else self.range * 1.05
         self.level = _number(_one(a), -top, top, 0.0)
         self._sync()
 
     def _level_q(self, a):
+        """current source level (A)"""
         return fmt(self.level)
 
     def _range(self, a):
+        """current source range (A), auto off"""
         value = _number(_one(a), -7.0, 7.0, 1e-1)
         self.range = next(r for r in CURRENT_RANGES if r >= abs(value) * (1 - 1e-9))
         self.range_auto = False
@@ -480,12 +500,15 @@ class KeithleyState:
             raise ScpiError(-221, "level exceeds new range")
 
     def _range_q(self, a):
+        """current source range (A)"""
         return fmt(self.range)
 
     def _tripped(self, a):
+        """1 while the voltage limit holds the current below its level"""
         return str(int(self.output and self.bench.tripped))
 
     def _sense_func(self, a):
+        """measure VOLT, CURR or RES"""
         word = _one(a).upper().split(":")[0]
         if word in ("VOLT", "VOLTAGE"):
             self.sense_func = "VOLT"
@@ -497,14 +520,17 @@ class KeithleyState:
             raise ScpiError(-224, word)
 
     def _sense_func_q(self, a):
+        """"VOLT:DC", "CURR:DC" or "RES" """
         return '"RES"' if self.sense_func == "RES" else f'"{self.sense_func}:DC"'
 
     def _read(self, a):
+        """measure (motor voltage, current, or V/I) into the buffer; elements READ, SOUR, REL, UNIT"""
         self._check_buffer(a)
         self._measure()
         return self._elements(a, self.buffer[-1])
 
     def _fetch(self, a):
+        """the latest reading again"""
         self._check_buffer(a)
         if not self.buffer:
             raise ScpiError(-221, "buffer empty")
@@ -520,17 +546,20 @@ class KeithleyState:
 
         return run
 
-    _meas_any = property(lambda self: self._meas(None))
-    _meas_volt = property(lambda self: self._meas("VOLT"))
-    _meas_curr = property(lambda self: self._meas("CURR"))
+    _meas_any = property(lambda self: self._meas(None), doc="measure the sense function")
+    _meas_volt = property(lambda self: self._meas("VOLT"), doc="measure voltage (V)")
+    _meas_curr = property(lambda self: self._meas("CURR"), doc="measure current (A)")
 
     def _trace_actual(self, a):
+        """readings in the buffer"""
         return str(len(self.buffer))
 
     def _trace_clear(self, a):
+        """empty the buffer"""
         self.buffer.clear()
 
     def _trace_data(self, a):
+        """readings start..end with chosen elements"""
         if not a:  # older clients ask for the whole buffer
             a = ["1", str(len(self.buffer))]
         if len(a) < 2:
@@ -547,10 +576,12 @@ class KeithleyState:
 
     @staticmethod
     def _nothing(a):
+        """accepted, nothing to do"""
         return None
 
     @staticmethod
     def _one_q(a):
+        """1 (operations complete at once)"""
         return "1"
 
     @staticmethod
@@ -623,34 +654,11 @@ class KeithleyTwin:
                 wfile.flush()
 
 
-HANDLER_DOCS = {
-    "_idn": "identity: KEITHLEY INSTRUMENTS,MODEL <model>,<serial>,1.7.16a",
-    "_lang_q": "command set (SCPI; TSP mode ignores SCPI commands)",
-    "_lang": "choose SCPI, TSP or SCPI2400 (takes effect after a power cycle)",
-    "_rst": "every setting to its default, output off", "_cls": "clear errors and *ESR",
-    "_one_q": "1 (operations complete at once)", "_nothing": "accepted, nothing to do",
-    "_esr_q": "standard event register, cleared by reading (CME 32, EXE 16, DDE 8, QYE 4)",
-    "_stb": "status byte: EAV 4 (errors queued), ESB 32, MSS 64 per *ESE and *SRE",
-    "_options": "0 (no options)", "_initiate": "a configured sweep, or :SENS:COUN readings, into defbuffer1",
-    "_beep": "checks frequency and duration", "_line_frequency": "50",
-    "_stat_mean": "mean of the buffer's readings", "_stat_max": "largest reading",
-    "_stat_min": "smallest reading", "_stat_std": "standard deviation of the readings",
-    "_trace_actual": "readings in the buffer", "_trace_start": "index of the first reading",
-    "_sweep_linear": "start, stop, points: the next :INIT sources and measures each point",
-    "_list": "source values of a list sweep", "_list_append": "more values for the list",
-    "_sweep_list": "the list becomes the next :INIT's sweep",
-    "_err_next": "oldest error, 0,\"No error\" when empty", "_err_count": "errors queued",
-    "_err_clear": "empty the error queue",
-    "_level": "current source level (A); the simulated motor gets it when the output is on",
-    "_level_q": "current source level (A)", "_range": "current source range (A), auto off",
-    "_range_q": "current source range (A)",
-    "_tripped": "1 while the voltage limit holds the current below its level",
-    "_sense_func": "measure VOLT, CURR or RES", "_sense_func_q": "\"VOLT:DC\", \"CURR:DC\" or \"RES\"",
-    "_read": "measure (motor voltage, current, or V/I) into the buffer; elements READ, SOUR, REL, UNIT",
-    "_fetch": "the latest reading again", "_meas_any": "measure the sense function",
-    "_meas_volt": "measure voltage (V)", "_meas_curr": "measure current (A)",
-    "_trace_clear": "empty the buffer", "_trace_data": "readings start..end with chosen elements",
-}
+
+
+def handler_doc(name: str) -> str:
+    """What the handler ``name`` of KeithleyState does: its docstring, on one line (docs/scpi.md)."""
+    return " ".join((getattr(KeithleyState, name).__doc__ or "").split())
 
 
 def scpi_rows() -> list[tuple[str, str, str]]:
@@ -660,7 +668,7 @@ def scpi_rows() -> list[tuple[str, str, str]]:
         default = fmt(row.default) if isinstance(row.default, float) else str(row.default)
         rows.append((f"`{row.header}` / `?`", f"default {default}", row.doc))
     for header, name in HANDLERS:
-        rows.append((f"`{header}`", "", HANDLER_DOCS.get(name, "")))
+        rows.append((f"`{header}`", "", handler_doc(name)))
     return rows
 
 
