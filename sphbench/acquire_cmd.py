@@ -246,7 +246,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
         else:
             writer.set_attrs(status="running")
         # a panel only on a terminal; piped, under nohup or systemd: plain lines
-        plain = o.quiet or not sys.stderr.isatty()
+        plain = o.quiet or not on_a_terminal()
         display = Quiet() if plain else LiveDisplay()
         run_log = RunLog(Path(path).with_suffix(".log"), sys.stdout if plain else None, quiet=o.quiet)
         run_log.__enter__()
@@ -322,6 +322,12 @@ def make_safe(source: Keithley2460, writer: RunWriter, sink: RunFileSink, engine
         sink.emit(engine.reducer.record("safe-state", failure, time.time(), logging.ERROR))
     elif drove:
         writer.set_attrs(safe_state=f"{source.safe_state.describe()}, confirmed")
+
+
+def on_a_terminal() -> bool:
+    """Whether a person watches stderr (the live panel), or a pipe, nohup or systemd does
+    (plain log lines)."""
+    return sys.stderr.isatty()
 
 
 @contextmanager

@@ -224,10 +224,32 @@ def test_dry_run_changes_nothing():
     assert "protocol v2" in out and "would run" in out
 
 
-def test_live_display_runs(tmp_path):
+def test_the_live_panel_shows_the_run_on_a_terminal(tmp_path, monkeypatch):
+    """On a terminal the panel is drawn (not the plain lines), from the engine's own counts."""
+    from sphbench.acquisition.display import LiveDisplay
+
+    shown = []
+    original = LiveDisplay.update
+
+    def update(self, engine):
+        drawn = []
+        live_update = self.live.update
+        self.live.update = lambda table, **kw: (drawn.append(table), live_update(table, **kw))
+        original(self, engine)
+        self.live.update = live_update
+        cells = [str(c) for col in drawn[-1].columns for c in col._cells]
+        shown.append((engine.stats.passages, cells))
+
+    monkeypatch.setattr(LiveDisplay, "update", update)
+    monkeypatch.setattr("sphbench.acquire_cmd.on_a_terminal", lambda: True)
     out = tmp_path / "live.h5"
-    assert run_acquire(AcquireOptions(sim=True, speed="max", hours=0.02, output=out),
-                       echo=lambda *_: None) == 0
+    lines = []
+    assert run_acquire(AcquireOptions(sim=True, speed="2", hours=0.003, output=out),
+                       echo=lines.append) == 0
+    assert shown, "the panel was never drawn"
+    passages, cells = shown[-1]
+    assert passages > 0 and "passages" in cells and any(c.startswith(str(passages)) for c in cells)
+    assert any(line.startswith("ended          complete") for line in lines)
 
 
 def test_the_example_config_is_valid():

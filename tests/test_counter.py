@@ -23,9 +23,9 @@ from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench
 from sphbench.sim.twins.counter import CounterFaults, CounterTwin, frame
 
 
-def collect(counter, seconds=None, passages=None, until=None):
-    """Events until ``passages`` passages, an event for which ``until`` is true, or (to show
-    that nothing comes) ``seconds`` of wall time."""
+def collect(counter, passages=None, until=None):
+    """Events until ``passages`` passages or an event for which ``until`` is true. (The
+    120 s only bounds a broken twin; nothing waits on the clock for an order of events.)"""
     out = []
     n = 0
     t0 = time.monotonic()
@@ -37,10 +37,26 @@ def collect(counter, seconds=None, passages=None, until=None):
         n += sum(isinstance(e, Passage) for e in new)
         if passages is not None and n >= passages:
             return out
-        if seconds is not None and time.monotonic() - t0 > seconds:
-            return out
         if time.monotonic() - t0 > 120:
             raise AssertionError("no progress")
+
+
+def through_reply(counter):
+    """Everything the counter sent before it answers a VERSION sent now: the reply comes
+    after every line the firmware had queued, so this is 'all so far', by the protocol."""
+    counter.command("VERSION")
+    return counter.read_events()
+
+
+def wait_for_bench(tw, seconds):
+    """Until the twin's simulated bench has run ``seconds`` further (its own time, which a
+    slow twin only reaches later: the wait is on the twin's state, not on the clock)."""
+    t1 = tw.bench.t
+    t0 = time.monotonic()
+    while tw.bench.t < t1 + seconds:
+        if time.monotonic() - t0 > 120:
+            raise AssertionError("the twin's bench does not advance")
+        time.sleep(0.01)
 
 
 def twin(**kw):
@@ -98,7 +114,7 @@ def test_corrupt_and_missing_lines_are_reported_not_dropped():
         with ArduinoCounter(tw.path) as c:
             evs = collect(c, passages=3000)
             c.command("STOP")  # replies are never faulted; drain what is in flight
-            evs += c.read_events() + collect(c, seconds=0.5)
+            evs += c.read_events() + through_reply(c)
             corrupt = sum(isinstance(e, Corrupt) for e in evs)
             missing = sum(e.count for e in evs if isinstance(e, Missing))
         inj = tw.injected
@@ -133,7 +149,10 @@ def test_host_commands():
             assert {(e.position - pos[0].position) % 512 for e in pos} == {0}
             c.command("STOP")
             c.read_events()  # in flight before the reply
-            assert not any(isinstance(e, Passage) for e in collect(c, seconds=0.3))
+            # the bench turns on for 20 simulated seconds (some 87 passages) with the stream
+            # stopped; then everything sent before a VERSION reply holds none of them
+            wait_for_bench(tw, 20.0)
+            assert not any(isinstance(e, Passage) for e in through_reply(c))
             c.command("START")
             assert any(isinstance(e, Passage) for e in collect(c, passages=1))
     finally:
@@ -151,10 +170,13 @@ def test_port_vanishes_and_returns_by_its_link(tmp_path):
         evs = collect(c, until=lambda e: isinstance(e, LinkEvent) and e.what == "lost")
         assert any(isinstance(e, LinkEvent) and e.what == "lost" for e in evs)
         tw.reappear()
-        assert tw.tty != first_tty or os.path.exists(tw.tty)
+        assert os.path.realpath(tw.path) == tw.tty  # the by-id link follows the new pty
         evs = collect(c, passages=5)
         kinds = [type(e).__name__ for e in evs]
         assert "LinkEvent" in kinds and "Banner" in kinds
+        back = [e for e in evs if isinstance(e, LinkEvent) and e.what == "reconnected"]
+        assert back and back[0].detail == tw.path  # found again by its link, not by luck
+        assert first_tty  # (the old pty's name may be reused: the link is what matters)
         assert tw.resets == 2
         c.close()
     finally:
