@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import serial
 import serial.tools.list_ports
@@ -352,3 +354,44 @@ def _serial_number(port: str) -> str | None:
 def list_counter_ports() -> list[str]:
     """Serial ports the system lists (candidates for the counter)."""
     return [p.device for p in serial.tools.list_ports.comports()]
+
+
+# USB vendor IDs of boards that run the counter: Arduino LLC and Arduino SRL (Uno, Uno R4),
+# and the WCH CH340 of most Uno clones
+ARDUINO_VIDS = {0x2341: "Arduino", 0x2A03: "Arduino", 0x1A86: "CH340 (Uno clone)"}
+BY_ID = "/dev/serial/by-id"
+
+
+@dataclass(frozen=True)
+class SerialPort:
+    """A serial port as the system lists it: device, USB vendor and product IDs (None off
+    USB), its description, and the stable /dev/serial/by-id link to it (None where udev
+    made none)."""
+
+    device: str
+    vid: int | None
+    pid: int | None
+    description: str
+    by_id: str | None
+
+    @property
+    def arduino(self) -> str | None:
+        """The kind of board, when the USB IDs are one that runs the counter firmware."""
+        return ARDUINO_VIDS.get(self.vid) if self.vid is not None else None
+
+
+def serial_ports(by_id_dir: str = BY_ID) -> list[SerialPort]:
+    """Every serial port with its USB IDs and by-id link; opening none of them (opening a
+    Uno's port resets it)."""
+    links: dict[str, str] = {}
+    try:
+        for name in sorted(os.listdir(by_id_dir)):
+            link = os.path.join(by_id_dir, name)
+            links.setdefault(os.path.realpath(link), link)
+    except OSError:
+        pass
+    out = []
+    for p in serial.tools.list_ports.comports():
+        out.append(SerialPort(p.device, p.vid, p.pid, p.description or "",
+                              links.get(os.path.realpath(p.device))))
+    return out

@@ -66,8 +66,15 @@ class SafeState:
 
 
 def open_resource_manager(backend: str = "@py") -> pyvisa.ResourceManager:
-    """A resource manager on pyvisa-py by default (``@ivi`` for NI-VISA)."""
-    return pyvisa.ResourceManager(backend)
+    """A resource manager on pyvisa-py by default (``@ivi`` for NI-VISA); an
+    InstrumentUnreachable naming the backend when its library cannot be loaded."""
+    try:
+        return pyvisa.ResourceManager(backend)
+    except Exception as exc:  # noqa: BLE001 - pyvisa raises ValueError, OSError, LibraryError...
+        why = (str(exc).splitlines() or [type(exc).__name__])[0].strip() or type(exc).__name__
+        raise InstrumentUnreachable(
+            f"VISA backend {backend}: cannot be loaded ({why}); use @py (pyvisa-py, installed "
+            "with sphbench) or install the vendor's VISA for @ivi") from None
 
 
 class Keithley2460:

@@ -260,36 +260,20 @@ def export(
 
 
 @app.command()
-def instruments() -> None:
-    """List VISA resources and serial ports, and identify what answers."""
-    from sphbench.instruments.arduino_counter import ArduinoCounter, list_counter_ports
-    from sphbench.instruments.errors import InstrumentError
-    from sphbench.instruments.keithley2460 import Keithley2460, list_visa_resources
+def instruments(
+    config: Annotated[Path | None, typer.Option(help="bench.toml: its visa_backend is used.")] = None,
+    visa_backend: Annotated[str | None, typer.Option(
+        "--visa-backend", help="VISA backend: @py (pyvisa-py) or @ivi (NI-VISA).")] = None,
+    probe_all: Annotated[bool, typer.Option("--all", help="Probe every serial port, not only "
+                                            "those with an Arduino's USB IDs.")] = False,
+) -> None:
+    """List VISA resources and serial ports (with their by-id paths), and identify what answers."""
+    from sphbench.config import BenchConfig, load_config
+    from sphbench.discover import serial_lines, visa_lines
 
-    found = False
-    for res in list_visa_resources():
-        if res.upper().startswith("ASRL"):
-            # a serial port: probed once below, for the counter (opening a Uno's port resets
-            # it, and the 2460 has no serial interface)
-            continue
-        found = True
-        try:
-            with Keithley2460(res, timeout_s=1.0) as k:
-                typer.echo(f"{res}: {k.identity}")
-        except (InstrumentError, Exception) as exc:  # noqa: BLE001 - report, keep looking
-            typer.echo(f"{res}: no SourceMeter ({exc})")
-    for port in list_counter_ports():
-        found = True
-        try:
-            with ArduinoCounter(port, banner_timeout=3.0) as c:
-                b = c.banner
-                typer.echo(f"{port}: sphbench counter, protocol v{b.protocol}, firmware "
-                           f"{b.firmware}, {b.counter_hz:g} Hz")
-        except InstrumentError as exc:
-            typer.echo(f"{port}: no sphbench counter ({exc})")
-    if not found:
-        typer.echo("no VISA resources or serial ports found (TCPIP sockets are not listed; "
-                   "give them in bench.toml)")
+    backend = visa_backend or (load_config(config) if config else BenchConfig()).visa_backend
+    for line in visa_lines(backend) + serial_lines(probe_all):
+        typer.echo(line)
 
 
 @sim_app.command("serve")

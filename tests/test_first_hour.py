@@ -123,3 +123,29 @@ def test_quiet_shows_only_warnings(tmp_path):
         logging.getLogger("sphbench.acquisition").warning("counter reset")
     assert stream.getvalue().count("\n") == 1 and "counter reset" in stream.getvalue()
     assert (tmp_path / "r.log").read_text().count("\n") == 5
+
+
+def test_instruments_probes_only_arduinos_and_prints_by_id_paths():
+    from sphbench.discover import serial_lines, visa_lines
+    from sphbench.instruments.arduino_counter import SerialPort
+
+    uno = SerialPort("/dev/ttyACM0", 0x2341, 0x0043, "Arduino Uno",
+                     "/dev/serial/by-id/usb-Arduino_Uno_85735313-if00")
+    other = SerialPort("/dev/ttyUSB0", 0x0403, 0x6001, "FT232R", None)
+    probed = []
+    lines = serial_lines(ports=[uno, other], probe=lambda p: probed.append(p) or "banner")
+    assert probed == [uno.by_id]  # the FTDI port is never opened
+    assert any(uno.by_id in x and "(/dev/ttyACM0)" in x and "banner" in x for x in lines)
+    assert any("ttyUSB0" in x and "--all" in x for x in lines)
+    serial_lines(probe_all=True, ports=[uno, other], probe=probed.append)
+    assert probed[1:] == [uno.by_id, "/dev/ttyUSB0"]
+    assert visa_lines("@py")[0].startswith("VISA backend @py (pyvisa-py):")
+    assert "cannot be loaded" in visa_lines("@nonsense")[0]
+
+
+def test_a_visa_backend_that_cannot_load_is_one_line(tmp_path):
+    cfg = tmp_path / "bench.toml"
+    cfg.write_text('[instruments]\nvisa_backend = "@nonsense"\n')
+    rc, _, err = run_cli("acquire", "--sim", "--config", cfg, "--hours", "0.001",
+                         "-o", tmp_path / "r.h5", "--quiet")
+    assert rc == 4 and len(err.strip().splitlines()) == 1 and "@nonsense" in err
