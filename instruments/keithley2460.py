@@ -252,6 +252,16 @@ class Keithley2460:
                 "sense_function", "voltage_range_auto", "voltage_nplc", "source_current",
                 "output_enabled", "voltage_limit_tripped")
 
+    def snapshot(self) -> dict[str, dict]:
+        """Every declared setting as the instrument reports it now: ``{name: {"value",
+        "unit"}}``, for the run file's record of how the source was set (ranges, NPLC,
+        limit, level, output)."""
+        out = {}
+        for name in self.SETTINGS:
+            row = getattr(type(self), name)
+            out[name] = {"value": getattr(self, name), "unit": row.unit}
+        return out
+
     # sourcing ----------------------------------------------------------------------
     def configure_current_source(self, vlim: float, nplc: float = 1.0) -> None:
         """Source current (auto range) with voltage limit ``vlim`` (V); measure voltage."""

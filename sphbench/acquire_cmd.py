@@ -227,6 +227,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
         # the one bring-up: at the current of the segment the run starts in (a resumed run's
         # own, not the plan's first); the engine does not send it again
         bring_up(source, cfg.vlim_v, plan[first].current_a)
+        settings = source.snapshot()  # how the source was set, as it says, for the file
         banner = counter.open()
         check_counter_hz(cfg, banner.counter_hz)
         counter.configure_positions(cfg.position_div, cfg.position_every)
@@ -245,6 +246,8 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
                                  sim_speed=o.speed, sim_faults=o.sim_faults or "")
         else:
             writer.set_attrs(status="running")
+        # the source's settings at this part's start, as the instrument reported them
+        writer.set_attrs("drive", keithley_settings=settings)
         # a panel only on a terminal; piped, under nohup or systemd: plain lines
         plain = o.quiet or not on_a_terminal()
         display = Quiet() if plain else LiveDisplay()

@@ -51,6 +51,12 @@ def test_simulated_run_end_to_end(tmp_path):
         ticks = f["counter/ticks"][...]
         assert f["counter"].attrs["frequency_hz"] == 32768
         assert f["drive"].attrs["torque_constant_nm_per_a"] > 0
+        settings = json.loads(f["drive"].attrs["keithley_settings"])  # as the source said
+        assert settings["voltage_nplc"] == {"value": 1.0, "unit": "PLC"}
+        assert settings["source_current"]["value"] == pytest.approx(0.08)
+        assert f["counter/ticks"].attrs["units"] == "counter ticks"
+        assert f["drive/voltage_v"].attrs["units"] == "V"
+        assert f.attrs["safe_state"] == "output off, confirmed"
         assert f["drive/current_a"].shape[0] > 10
         assert f["segments/start_tick"].shape == (1,)
         assert f["segments/end_tick"][0] >= ticks[-1]  # the last counter value seen
