@@ -61,7 +61,8 @@ async function refresh() {
                 arrayminus: st.lo.map((l, i) => st.adev[i] - l)}},
       {x: st.tau_s, y: st.mdev, mode: 'lines+markers', name: 'MDEV'}],
       L('Stability', 'tau (s)', 'sigma_y(tau)', {xaxis: {type: 'log', title: {text: 'tau (s)'}},
-        yaxis: {type: 'log', title: {text: 'sigma_y(tau)'}}}), C);
+        // powers of ten, not SI prefixes: a fractional frequency of 10 u would read as a unit
+        yaxis: {type: 'log', title: {text: 'sigma_y(tau)'}, exponentformat: 'power'}}), C);
     mark('stability', st.tau_s.length);
   }
   const h = d.histogram;
@@ -70,12 +71,14 @@ async function refresh() {
       {xaxis: {dtick: 1, title: {text: 'counter ticks (one tick = 30.5 us)'}}}), C);
   mark('histogram', h.ticks.length);
   const th = d.drive.t.map(t => t / 3600);
-  // the voltage first: the current, drawn over it, stays visible
-  Plotly.react('drive', [{x: th, y: d.drive.voltage_v, name: 'voltage (V)', yaxis: 'y2',
-      line: {color: '#ff7f0e', width: 1}},
-    {x: th, y: d.drive.current_a.map(i => i * 1e3), name: 'current (mA)', line: {color: '#1f77b4'}}],
-    L('Drive', 'counter time (h)', 'mA', {yaxis2: {title: {text: 'V'}, overlaying: 'y', side: 'right',
-      tickformat: '.4f'}}), C);
+  // current below, voltage above, each on its own axis: neither hides the other, and the
+  // voltage's ticks carry the digits its small changes need
+  Plotly.react('drive', [
+    {x: th, y: d.drive.current_a.map(i => i * 1e3), name: 'current (mA)', line: {color: '#1f77b4'}},
+    {x: th, y: d.drive.voltage_v, name: 'voltage (V)', yaxis: 'y2', line: {color: '#ff7f0e'}}],
+    L('Drive', 'counter time (h)', 'current (mA)', {
+      yaxis: {title: {text: 'current (mA)'}, domain: [0, 0.46], tickformat: '.6~g'},
+      yaxis2: {title: {text: 'voltage (V)'}, domain: [0.54, 1], tickformat: '.6~g'}}), C);
   mark('drive', d.drive.t.length);
   const tp = d.temperature;
   if (tp) {
