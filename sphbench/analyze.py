@@ -31,6 +31,20 @@ from sphbench.runfile import RunData, read_run
 
 @dataclass
 class Analysis:
+    """Everything ``sphbench analyze`` computed for one run (SI units; rates in s/day).
+
+    ``run`` the file as read (:class:`~sphbench.runfile.RunData`); ``indexed`` the cycle
+    numbers and what indexing decided (missed, rejected, pieces); ``chrono`` the whole run's
+    fit (T* = ``chrono.period`` s, its ``period_stderr``, residuals, e_i); ``trend`` the part
+    the rate trend and the stability describe (a sweep's steady segment, else ``chrono``);
+    ``iso`` the isochronism of a sweep (None otherwise); ``stability`` the deviations;
+    ``noise`` the power-law noise model, ``period_u`` and ``trend_u`` the uncertainties it
+    gives with their basis; ``thermal`` the thermal fit (None without temperatures);
+    ``phase`` the time error x_i (s) at tau0 = ``trend.period``, the stability's input;
+    ``notes`` what a reader must know. :meth:`errors_frame`, :meth:`residuals_frame` and
+    :meth:`stability_frame` give the series as pandas DataFrames.
+    """
+
     run: RunData
     indexed: Indexed
     chrono: Chronometry
@@ -47,6 +61,43 @@ class Analysis:
     thermal: ThermalFit | None = None
     thermal_pieces: list | None = None  # the pieces the thermal fit describes
     phase: np.ndarray | None = None  # time error x_i (s) at tau0 = trend.period: the stability's input
+
+    def residuals_frame(self):
+        """One row per fitted passage: ``piece``, ``cycle`` (index within the piece),
+        ``time_s`` (counter s from the piece's first passage), ``residual_s`` (t - fit)
+        and ``error_s_per_day`` (e_i, paper fig. 29)."""
+        import pandas as pd
+
+        ch = self.chrono
+        rows = []
+        for k, (q, r, e) in enumerate(zip(ch.pieces, ch.residuals, ch.errors_s_per_day)):
+            rows.append(pd.DataFrame({"piece": k, "cycle": q.i.astype(np.int64), "time_s": q.t,
+                                      "residual_s": r, "error_s_per_day": e}))
+        return pd.concat(rows, ignore_index=True)
+
+    def errors_frame(self):
+        """The time errors e_i (s/day) against counter time (h), the data of fig. 29."""
+        f = self.residuals_frame()
+        return f.assign(time_h=f["time_s"] / 3600.0)[["piece", "cycle", "time_h", "error_s_per_day"]]
+
+    def stability_frame(self):
+        """One row per averaging time: ``tau_s``, ``noise`` (the type identified, or None),
+        and for ADEV, MDEV, HDEV, TOTDEV (fractional frequency) and TDEV (s) the value with
+        its 68.3 % interval (``adev``, ``adev_lo``, ``adev_hi``, ...). Empty without a
+        stability analysis."""
+        import pandas as pd
+
+        from sphbench.analysis.noise import NOISE_NAMES
+
+        st = self.stability
+        if st is None:
+            return pd.DataFrame()
+        out = {"tau_s": st.tau,
+               "noise": [NOISE_NAMES.get(int(a)) if np.isfinite(a) else None for a in st.alpha]}
+        for name in ("adev", "mdev", "hdev", "totdev", "tdev"):
+            d = getattr(st, name)
+            out[name], out[f"{name}_lo"], out[f"{name}_hi"] = d.value, d.lo, d.hi
+        return pd.DataFrame(out)
 
 
 def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool = True,
@@ -147,3 +198,6 @@ def _noise_of_residual(residuals, pieces, period) -> NoiseModel | None:
         return None
     x, _ = regular_phase(residuals[j], pieces[j].i)
     return noise_model(stability(x, period))
+
+
+open_run = read_run  # the notebook's name for it: sphbench.analyze.open_run(path)

@@ -10,7 +10,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class MotorParams:
-    """DC motor and crank on the phi axis (defaults: bench-facts estimates, 1.5 V winding).
+    """DC motor and crank on the phi axis (defaults: estimates for the bench's Maxon motor, 1.5 V winding).
 
     Attributes:
         torque_constant: k_t (N m/A); also the back-EMF constant (V s/rad).

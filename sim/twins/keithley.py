@@ -1,6 +1,6 @@
 """The Keithley 2460 twin: a SCPI server on a loopback TCP socket (raw socket, LF ends).
 
-It answers the subset of the 2450/2460/2461 SCPI set in bench-facts.md the way the
+It answers the subset of the 2450/2460/2461 SCPI set listed in docs/scpi.md the way the
 instrument does, keeps the error queue with SCPI codes, and sources its current into the
 simulated motor. Reachable as ``TCPIP0::127.0.0.1::<port>::SOCKET``.
 """
