@@ -63,6 +63,8 @@ class AcquireOptions:
 
 
 def build_config(o: AcquireOptions) -> BenchConfig:
+    if not 0 <= o.seed < 2**63:
+        raise ConfigError(f"--seed {o.seed}: must be a whole number from 0 to 2^63 - 1")
     cfg = load_config(o.config) if o.config else BenchConfig()
     if o.current is not None:
         cfg.current_a = parse_current(o.current, "--current")
@@ -118,6 +120,9 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
     if o.resume is None and o.output is not None and not o.dry_run:
         # before any instrument is touched: a bad -o is a one-line error at once
         output_file(o.output, "-o")
+        if Path(o.output).suffix == ".log":
+            raise ConfigError(f"-o {o.output}: the run's text log goes beside the run file as "
+                              "RUN.log; give the run file itself, e.g. -o run.h5")
         if o.output.exists():
             raise RunFileError(f"{o.output}: exists; choose another -o or use --resume")
     watch_socket = None

@@ -70,18 +70,28 @@ class BenchConfig:
             raise ConfigError(f"max_current_a {self.max_current_a:g} A: must be above 0 and at "
                               f"most the {MAX_CURRENT_A} A this motor setup allows")
         self.check_current(self.current_a, "current")
-        if not 0.02 <= self.vlim_v <= MAX_VLIM_V:
+        if not 0.02 <= self.vlim_v <= MAX_VLIM_V:  # (False for NaN too)
             raise ConfigError(f"voltage limit {self.vlim_v:g} V: must be 0.02 to {MAX_VLIM_V:g} V")
         if self.exit_state not in ("off", "hold"):
             raise ConfigError(f"exit_state {self.exit_state!r}: use off or hold")
-        if self.torque_constant_nm_per_a <= 0:
-            raise ConfigError("torque_constant_nm_per_a must be positive (N m/A)")
-        if self.counter_hz <= 0:
-            raise ConfigError("counter_hz must be positive (Hz)")
-        if self.drive_poll_s <= 0:
-            raise ConfigError("drive_poll_s must be positive (s)")
-        if not self.give_up_s > 0:
-            raise ConfigError("give_up_s must be positive (s)")
+        # every number finite and positive: a NaN passes a "<= 0" test and then silently
+        # stops what it paces (NaN drive_poll_s: no drive reading ever again)
+        for name, unit, hi in (("torque_constant_nm_per_a", "N m/A", 1.0),
+                               ("counter_hz", "Hz", 1e9), ("drive_poll_s", "s", 86400.0),
+                               ("give_up_s", "s", 30 * 86400.0)):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0 < value <= hi):
+                raise ConfigError(f"{name} {value!r}: must be a positive finite number of {unit}, "
+                                  f"at most {hi:g}")
+        if not 300 <= self.baudrate <= 4_000_000:
+            raise ConfigError(f"baudrate {self.baudrate}: must be 300 to 4000000 bit/s (the "
+                              "firmware speaks 500000)")
+        if not self.visa_backend.startswith("@") or not self.visa_backend[1:].isidentifier():
+            raise ConfigError(f"visa_backend {self.visa_backend!r}: use @py (pyvisa-py) or @ivi "
+                              "(NI-VISA)")
+        for name in ("position_div", "position_every"):
+            if not 0 <= getattr(self, name) <= 4096:
+                raise ConfigError(f"{name} {getattr(self, name)}: must be 0 to 4096")
         if self.reference not in ("index", "homing"):
             raise ConfigError(f"reference {self.reference!r}: use index or homing")
 

@@ -22,6 +22,15 @@ def files(tmp_path_factory):
     (d / "names.toml").write_text("wingspan = 3\n")
     (d / "afile").write_text("a file where a directory belongs\n")
     (d / "log.txt").write_text("100\n7650\n15200\n")
+    # configs with numbers a "<= 0" check lets through (issue 22, item 7 and 12)
+    for name, body in (("nanpoll", "[drive]\ndrive_poll_s = nan\n"),
+                       ("infkt", "[motor]\ntorque_constant_nm_per_a = inf\n"),
+                       ("nanhz", "[counter]\ncounter_hz = nan\n"),
+                       ("baud0", "[instruments]\nbaudrate = 0\n"),
+                       ("baudhuge", "[instruments]\nbaudrate = 9223372036854775807\n"),
+                       ("hugefreq", "[counter]\ncounter_hz = 1e300\n"),
+                       ("backend", '[instruments]\nvisa_backend = "nonsense"\n')):
+        (d / f"{name}.toml").write_text(body)
     good = write_run(d / "good.h5", passages(200))
     # every way a dataset can break the schema
     damage = {
@@ -127,6 +136,16 @@ CASES = [
         "countergroup", "eventsnum", "drive2d", "segnocurrent", "badversion")],
     ["export", "{d}/ticks2d.h5", "--csv", "{d}/csv2"],
     ["acquire", "--resume", "{d}/ticks2d.h5"],
+    # numbers that are not numbers, on the dry run too; ports and seeds out of range; the log
+    # given as the run file
+    *[["acquire", "--sim", "--dry-run", "--config", "{d}/" + name + ".toml"] for name in (
+        "nanpoll", "infkt", "nanhz", "baud0", "baudhuge", "hugefreq", "backend")],
+    ["acquire", "--sim", "--seed", "-1", "--hours", "0.01"],
+    ["acquire", "--sim", "--seed", "100000000000000000000000", "--hours", "0.01"],
+    ["acquire", "--sim", "--watch", "99999", "--hours", "0.01", "-o", "{d}/w.h5"],
+    ["acquire", "--sim", "--watch", "-5", "--hours", "0.01", "-o", "{d}/w2.h5"],
+    ["acquire", "--sim", "--hours", "0.01", "-o", "{d}/run.log"],
+    ["watch", "{d}/good.h5", "--port", "99999"],
 ]
 
 
