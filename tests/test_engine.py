@@ -335,3 +335,21 @@ def test_a_driven_source_is_not_sent_the_first_current_again():
     sets = [c[1] for c in src.calls if c[0] == "set_current"]
     assert sets == [0.08]  # only the change into segment 3; segment 2's 60 mA was brought up
     assert [r["current_a"] for r in sink.rows("segments")] == [0.06, 0.08]
+
+
+def test_status_lines_of_a_sweep_are_the_segments_own():
+    """The running period restarts at every drive step: a status line never mixes drives."""
+    from sphbench.acquisition.display import status_line
+
+    plan = sweep_plan(0.08, [0.06], 10.0, 0.0)  # 80, 60, 80 mA, 10 s each
+    slow = 7580  # ticks: the 60 mA segment's period, far from the others' 7550
+    ticks, t = [], 500
+    while t < 30 * HZ + 10 * PERIOD:
+        ticks.append(t)
+        t += slow if 10 * HZ <= t < 20 * HZ else PERIOD
+    events = [Passage(k, x, x, 0.0) for k, x in enumerate(ticks)]
+    e, _, _ = engine([[p] for p in events], plan=plan)
+    e.run()
+    line = status_line(e)
+    assert "segment 3/3 at 80 mA" in line
+    assert f"period {PERIOD / HZ * 1e3:.6f} ms" in line  # segment 3 alone, not the mixture
