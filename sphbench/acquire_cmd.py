@@ -50,8 +50,8 @@ class AcquireOptions:
     sweep: str | None = None
     dwell: str | None = None
     settle: str | None = None
-    speed: str = "1"
-    seed: int = 0
+    speed: str | None = None  # None: 1 (real time), or a resumed simulated run's own
+    seed: int | None = None  # None: 0, or a resumed simulated run's own
     sets: list[str] = field(default_factory=list)
     profile: str = "default"
     sim_faults: str | None = None
@@ -63,7 +63,7 @@ class AcquireOptions:
 
 
 def build_config(o: AcquireOptions) -> BenchConfig:
-    if not 0 <= o.seed < 2**63:
+    if o.seed is not None and not 0 <= o.seed < 2**63:
         raise ConfigError(f"--seed {o.seed}: must be a whole number from 0 to 2^63 - 1")
     cfg = load_config(o.config) if o.config else BenchConfig()
     if o.current is not None:
@@ -110,13 +110,18 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
     started (tests use it to compare the file with the twins' ground truth)."""
     resume_attrs = None
     if o.resume is not None:
+        refuse_options_a_resume_ignores(o)
         resume_attrs = read_resume_attrs(o.resume)
     cfg = build_config(o)
     if resume_attrs:
         plan = resumed_plan(o.resume, resume_attrs, cfg)
         o.sim = o.sim or bool(resume_attrs.get("simulated"))
+        if o.sim:
+            continue_simulated_bench(o, resume_attrs)
     else:
         plan = build_plan(o, cfg)
+    o.speed = o.speed or "1"
+    o.seed = 0 if o.seed is None else o.seed
     if o.resume is None and o.output is not None and not o.dry_run:
         # before any instrument is touched: a bad -o is a one-line error at once
         output_file(o.output, "-o")
@@ -150,6 +155,42 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
             watch_socket.close()
         if session is not None and own:
             session.stop()
+
+
+def refuse_options_a_resume_ignores(o: AcquireOptions) -> None:
+    """--resume continues the file's own plan into the file itself: options that would
+    change them are refused in one line, not ignored without a word."""
+    given = [name for name, value in (("--hours", o.hours), ("--current", o.current),
+                                      ("--vlim", o.vlim), ("--sweep", o.sweep),
+                                      ("--dwell", o.dwell), ("--settle", o.settle),
+                                      ("-o", o.output)) if value is not None]
+    if given:
+        raise ConfigError(f"--resume {o.resume} continues the file's own plan in the file "
+                          f"itself; drop {', '.join(given)}")
+
+
+def continue_simulated_bench(o: AcquireOptions, attrs: dict) -> None:
+    """A resumed simulated run continues the same simulated bench: the file's parameters
+    (its --set and --profile baked in), seed and speed. Options that would make it another
+    bench are refused; faults are not injected again unless given."""
+    given = [name for name, value in (("--set", o.sets), ("--profile", o.profile != "default"),
+                                      ("--seed", o.seed is not None)) if value]
+    if given:
+        raise ConfigError(f"--resume {o.resume}: a simulated run continues with the simulated "
+                          f"bench it was recorded with; drop {', '.join(given)}")
+    try:
+        flat = json.loads(attrs.get("sim_params") or "{}")
+        seed = int(attrs.get("sim_seed", 0))
+    except (ValueError, TypeError):
+        raise RunFileError(f"{o.resume}: its sim_params or sim_seed attribute is not what "
+                           "sphbench wrote; cannot continue its simulated bench") from None
+    if not isinstance(flat, dict):
+        raise RunFileError(f"{o.resume}: its sim_params attribute is not a table of parameters")
+    # the chunk is pacing, not physics (a run stepped 30 s is the run stepped 0.5 s): it is
+    # chosen again for the resumed part's own speed and plan
+    o.sets = [f"{k}={v}" for k, v in flat.items() if k != "chunk"]
+    o.seed = seed
+    o.speed = o.speed or str(attrs.get("sim_speed") or "1")
 
 
 def resumed_plan(path: Path, attrs: dict, cfg: BenchConfig) -> list:

@@ -127,9 +127,10 @@ def acquire(
                                               "30min (minutes), 90s, 2h, 1d.")] = None,
     settle: Annotated[str | None, typer.Option(help="Settling time at the start of each step, "
                                                "with a unit (5m, 5min, 300s).")] = None,
-    speed: Annotated[str, typer.Option(help="Simulated time per wall second (times real "
-                                       "time), or max.")] = "1",
-    seed: Annotated[int, typer.Option(help="Simulator seed (integer).")] = 0,
+    speed: Annotated[str | None, typer.Option(help="Simulated time per wall second (times "
+                                              "real time), or max; default 1 (a resumed "
+                                              "simulated run: its own).")] = None,
+    seed: Annotated[int | None, typer.Option(help="Simulator seed (integer, default 0).")] = None,
     set_: SetOption = None,
     profile: ProfileOption = "default",
     sim_faults: Annotated[str | None, typer.Option("--sim-faults", help="Faults to inject, "

@@ -117,3 +117,29 @@ def test_a_flipped_bit_is_an_error_naming_the_dataset(tmp_path):
     rc, out, err = run_cli("analyze", path)
     lines = err.strip().splitlines()
     assert rc == 3 and len(lines) == 1 and "/counter/ticks fails its checksum" in lines[0], err
+
+
+def test_a_resumed_simulated_run_continues_the_same_simulated_bench(tmp_path):
+    path = tmp_path / "sim.h5"
+    rc, _, err = run_cli("acquire", "--sim", "--speed", "max", "--hours", "0.02", "-o", path,
+                         "--set", "flexure.L=105mm", "--seed", "5", "--quiet")
+    assert rc == 0, err
+    with h5py.File(path, "a") as f:  # as if it had been stopped half way
+        f.attrs["status"] = "running"
+        f.attrs["plan"] = '[{"current_a": 0.08, "dwell_s": 144.0, "settle_s": 0.0}]'
+        stored = f.attrs["sim_params"]
+    for extra, word in ((("--set", "flexure.L=112mm"), "--set"), (("--seed", "2"), "--seed"),
+                        (("--hours", "1"), "--hours"), (("-o", tmp_path / "x.h5"), "-o")):
+        rc, _, err = run_cli("acquire", "--resume", path, "--quiet", *extra)
+        assert rc == 2 and word in err and len(err.strip().splitlines()) == 1, err
+    rc, _, err = run_cli("acquire", "--resume", path, "--quiet")  # its own speed: max
+    assert rc == 0, err
+    from sphbench.analyze import analyze_run
+
+    a = analyze_run(path, with_stability=False, predict=False)
+    assert len(a.indexed.pieces) == 2
+    # one oscillator in both parts (flexure.L = 105 mm, not the default 112 mm): the shared
+    # period fits both to microseconds, where another bench would leave milliseconds
+    assert max(float(np.abs(r).max()) for r in a.chrono.residuals) < 1e-4
+    with h5py.File(path, "r") as f:
+        assert f.attrs["sim_params"] == stored
