@@ -261,3 +261,13 @@ def test_docs_scpi_lists_every_command_the_twin_answers():
     assert not missing, f"docs/scpi.md lacks {missing}; regenerate the table"
     # every row says what the twin does: the handlers carry their own docstrings
     assert all(doc for _, _, doc in scpi_rows())
+
+
+def test_an_endless_line_is_refused_in_bounded_memory(twin):
+    """A client that sends megabytes without LF: the twin reads it in bounded pieces, queues
+    -223 and answers the next command (issue 22, item 13)."""
+    r = Raw(twin.port)
+    r.f.write(b"X" * 5_000_000 + b"\n")
+    r.f.flush()
+    assert r.ask("*IDN?").startswith("KEITHLEY")
+    assert r.errors() == [-223]

@@ -208,6 +208,8 @@ PARAMETERS = (
           doc="measurement event enable mask"),
 )
 
+MAX_MESSAGE = 16384  # bytes of one SCPI message the twin reads; longer ones are -223
+
 # (header, method of KeithleyState) for what needs code: the physics, the buffer, the status
 HANDLERS = (
     ("*IDN?", "_idn"), ("*LANG?", "_lang_q"), ("*LANG", "_lang"), ("*RST", "_rst"),
@@ -635,7 +637,17 @@ class KeithleyTwin:
 
     def _serve(self, conn: socket.socket, rfile, wfile) -> None:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        for raw in rfile:
+        while True:
+            # a bounded read: a client that never sends LF cannot grow this process without
+            # end (the 2460's input buffer is finite too); the rest of such a line is skipped
+            raw = rfile.readline(MAX_MESSAGE + 1)
+            if not raw:
+                return
+            if len(raw) > MAX_MESSAGE and not raw.endswith(b"\n"):
+                while raw and not raw.endswith(b"\n"):
+                    raw = rfile.readline(MAX_MESSAGE + 1)
+                self.state.push_error(-223, "Too much data")
+                continue
             if self._due(self.faults.drop_at):
                 return
             if self._due(self.faults.error_at):
