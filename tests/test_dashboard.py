@@ -2,12 +2,14 @@
 real browser shows it (headless Chromium from Debian's packages)."""
 
 import json
+import os
 import re
 import shutil
 import socket
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -159,3 +161,85 @@ def test_the_report_is_one_self_contained_page_a_browser_renders(tmp_path):
     import matplotlib.image
 
     assert np.std(matplotlib.image.imread(shot)) > 0.05
+
+
+def _status(url, headers=None):
+    req = urllib.request.Request(url, headers=headers or {})
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as exc:
+        return exc.code, exc.read()
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
+def test_a_hostile_file_name_runs_no_script_in_a_real_browser(tmp_path):
+    run = tmp_path / "<img src=x onerror=document.title='pwned'>.h5"
+    shutil.copy(ROOT / "data_samples" / "chronometry-1h.h5", run)
+    port = free_port()
+    d = Dashboard(run, port=port).start()
+    try:
+        get(f"http://127.0.0.1:{port}/api/live")
+        args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=4000",
+                "--dump-dom", f"http://127.0.0.1:{port}/"]
+        dom = subprocess.run(args, capture_output=True, text=True, timeout=120).stdout
+    finally:
+        d.stop()
+    title = dom.split("<title>")[1].split("</title>")[0]
+    assert title.startswith("sphbench watch:") and title != "pwned"  # the onerror never ran
+    assert "<img src=x" not in dom and "&lt;img src=x" in dom
+    assert 'data-ready="1"' in dom  # the page itself works
+
+
+def test_a_foreign_host_header_is_refused_on_loopback(served):
+    url, _ = served
+    assert _status(url + "/api/live")[0] == 200
+    code, body = _status(url + "/api/live", {"Host": "attacker.example:8050"})
+    assert code == 421 and b"attacker.example" in body  # DNS rebinding reads nothing
+
+
+def test_beyond_loopback_a_token_is_needed(tmp_path):
+    run = tmp_path / "run.h5"
+    shutil.copy(ROOT / "data_samples" / "chronometry-1h.h5", run)
+    port = free_port()
+    d = Dashboard(run, host="0.0.0.0", port=port).start()
+    try:
+        assert "?token=" in d.url
+        base = f"http://127.0.0.1:{port}"
+        get(f"{base}/api/live?token={d.token}")
+        assert _status(f"{base}/api/live")[0] == 403
+        assert _status(f"{base}/api/live?token=wrong")[0] == 403
+        assert _status(f"{base}/api/live?token={d.token}")[0] == 200
+        assert _status(f"{base}/api/summary", {"Cookie": f"sphbench_token={d.token}"})[0] == 200
+    finally:
+        d.stop()
+
+
+def test_one_summary_per_state_of_the_file_shared_by_every_client(served, monkeypatch):
+    import sphbench.analyze
+
+    url, run = served
+    calls = []
+    real = sphbench.analyze.analyze_run
+    monkeypatch.setattr(sphbench.analyze, "analyze_run", lambda *a, **k: calls.append(1) or real(*a, **k))
+    bodies = {_status(url + "/api/summary")[1] for _ in range(5)}
+    assert len(calls) == 1 and len(bodies) == 1
+    os.utime(run)  # the file changed (as a flush does): analysed again, once
+    _status(url + "/api/summary")
+    _status(url + "/api/summary")
+    assert len(calls) == 2
+
+
+def test_a_vanished_or_replaced_file_is_said_so(served, tmp_path):
+    url, run = served
+    first = json.loads(get(url + "/api/live"))
+    other = tmp_path / "other.h5"
+    shutil.copy(ROOT / "data_samples" / "sweep.h5", other)
+    os.replace(other, run)  # another run under the same name
+    second = json.loads(get(url + "/api/live"))
+    assert second["status"]["passages"] != first["status"]["passages"]
+    assert json.loads(_status(url + "/api/summary")[1])["events"] == second["status"]["passages"]
+    os.unlink(run)
+    code, body = _status(url + "/api/live")
+    assert code == 404 and b"gone" in body and b"Traceback" not in body
+    assert _status(url + "/")[0] == 404

@@ -6,13 +6,15 @@ import errno
 import html
 import json
 import logging
+import os
+import secrets
 import socket
 import threading
 from pathlib import Path
 
 from sphbench.dashboard.live import LiveRun
 from sphbench.dashboard.page import PAGE
-from sphbench.errors import ConfigError
+from sphbench.errors import ConfigError, RunFileError, SphbenchError
 from sphbench.results import clean_json
 
 log = logging.getLogger(__name__)
@@ -25,24 +27,106 @@ def plotly_js() -> Path:
     return Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
 
 
-def make_app(path: Path):
-    """The Starlette application for the run file at ``path``."""
+LOOPBACK = {"127.0.0.1", "localhost", "::1", "[::1]"}
+COOKIE = "sphbench_token"
+
+
+def is_loopback(host: str) -> bool:
+    return host in LOOPBACK or host.startswith("127.")
+
+
+class Guard:
+    """ASGI middleware in front of the dashboard. On loopback, only requests whose Host
+    header names loopback pass (a DNS-rebinding page on another site names its own host);
+    bound beyond loopback, every request must carry the token printed at start (in the URL
+    the first time, then in a cookie the page sets)."""
+
+    def __init__(self, app, token: str | None) -> None:
+        self.app = app
+        self.token = token
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        from starlette.requests import Request
+        from starlette.responses import PlainTextResponse
+
+        req = Request(scope)
+        if self.token is None:
+            host = (req.headers.get("host") or "").strip()
+            name = host.split("]")[0] + "]" if host.startswith("[") else host.rsplit(":", 1)[0]
+            if not is_loopback(name):
+                return await PlainTextResponse(
+                    f"this dashboard answers to 127.0.0.1 and localhost, not {host!r}\n",
+                    status_code=421)(scope, receive, send)
+        elif not (secrets.compare_digest(req.query_params.get("token", ""), self.token)
+                  or secrets.compare_digest(req.cookies.get(COOKIE, ""), self.token)):
+            return await PlainTextResponse("a token is needed: open the URL sphbench watch "
+                                           "printed\n", status_code=403)(scope, receive, send)
+        return await self.app(scope, receive, send)
+
+
+def _identity(path: Path) -> tuple[int, int, int] | None:
+    """(inode, size, mtime ns) of the file, None when it is gone."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_ino, st.st_size, st.st_mtime_ns
+
+
+def make_app(path: Path, token: str | None = None):
+    """The Starlette application for the run file at ``path`` (``token``: required of every
+    request, for a dashboard bound beyond loopback)."""
     from starlette.applications import Starlette
-    from starlette.responses import FileResponse, HTMLResponse, Response
+    from starlette.responses import FileResponse, HTMLResponse, JSONResponse, Response
     from starlette.routing import Route
 
-    live = LiveRun(path)
     lock = threading.Lock()
+    # the watched file's identity (inode and run start): a file replaced by another is read
+    # afresh, never the old one's results with the new one's metadata
+    state: dict = {"live": None, "inode": None, "start": None, "summary": None}
+
+    def gone() -> JSONResponse:
+        return JSONResponse({"error": f"{path}: the run file is gone (moved or deleted); "
+                                      "sphbench watch shows nothing more"}, status_code=404)
+
+    def current_live() -> LiveRun | None:
+        ident = _identity(path)
+        if ident is None:
+            return None
+        if state["live"] is None or state["inode"] != ident[0]:
+            state.update(live=LiveRun(path), inode=ident[0], summary=None, start=None)
+        return state["live"]
 
     def page(request):
-        return HTMLResponse(PAGE.replace("{{FILE}}", html.escape(str(path))))
+        if _identity(path) is None:
+            return HTMLResponse(f"<!doctype html><title>gone</title><h1>{html.escape(str(path))}: "
+                                "the run file is gone</h1>", status_code=404)
+        response = HTMLResponse(PAGE.replace("{{FILE}}", html.escape(str(path))))
+        if token is not None:
+            response.set_cookie(COOKIE, token, httponly=True, samesite="strict")
+        return response
 
     def script(request):
         return FileResponse(plotly_js(), media_type="application/javascript")
 
     def api_live(request):
         with lock:
-            live.refresh()
+            live = current_live()
+            if live is None:
+                return gone()
+            try:
+                live.refresh()
+            except RunFileError as exc:
+                return JSONResponse({"error": str(exc)}, status_code=409)
+            start = live.attrs.get("start_utc")
+            if state["start"] is not None and start != state["start"]:
+                # another run under the same inode (rewritten in place): start again
+                state.update(live=LiveRun(path), summary=None)
+                live = state["live"]
+                live.refresh()
+            state["start"] = start
             body = json.dumps(clean_json(live.payload()))
         return Response(body, media_type="application/json")
 
@@ -50,12 +134,24 @@ def make_app(path: Path):
         from sphbench.analyze import analyze_run
         from sphbench.results import to_json
 
+        # one analysis per state of the file, shared by every client: a burst of requests
+        # costs one analysis, not one each
         with lock:
-            data = clean_json(to_json(analyze_run(path, predict=False)))
-        return Response(json.dumps(data), media_type="application/json")
+            ident = _identity(path)
+            if ident is None:
+                return gone()
+            cached = state["summary"]
+            if cached is None or cached[0] != ident:
+                try:
+                    data = clean_json(to_json(analyze_run(path, predict=False)))
+                except SphbenchError as exc:
+                    return JSONResponse({"error": str(exc)}, status_code=409)
+                state["summary"] = cached = (ident, json.dumps(data))
+        return Response(cached[1], media_type="application/json")
 
-    return Starlette(routes=[Route("/", page), Route("/plotly.min.js", script),
-                             Route("/api/live", api_live), Route("/api/summary", api_summary)])
+    app = Starlette(routes=[Route("/", page), Route("/plotly.min.js", script),
+                            Route("/api/live", api_live), Route("/api/summary", api_summary)])
+    return Guard(app, token)
 
 
 def listen(host: str, port: int) -> socket.socket:
@@ -91,11 +187,13 @@ class Dashboard:
         import uvicorn
 
         self.socket = sock if sock is not None else listen(host, port)
-        config = uvicorn.Config(make_app(Path(path)), host=host, port=port, log_level="warning",
-                                access_log=False, lifespan="off")
+        # beyond loopback anyone on the network could read the run: a token is required
+        self.token = None if is_loopback(host) else secrets.token_urlsafe(16)
+        config = uvicorn.Config(make_app(Path(path), self.token), host=host, port=port,
+                                log_level="warning", access_log=False, lifespan="off")
         self.server = uvicorn.Server(config)
         shown = f"[{host}]" if ":" in host else host
-        self.url = f"http://{shown}:{port}/"
+        self.url = f"http://{shown}:{port}/" + (f"?token={self.token}" if self.token else "")
         self._thread: threading.Thread | None = None
 
     def run(self) -> None:
