@@ -111,6 +111,16 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
         notes.append("the run did not close cleanly (killed, or its machine stopped); "
                      "analysing everything flushed")
     ix = index_cycles(run.ticks, run.session)
+    if run.session is not None and ix.resets:
+        # a session's counter only moves forward (a reset is a new session): ticks that go
+        # back inside one are out of order, a damaged file or not acquire's; say so
+        same = run.session[1:] == run.session[:-1]
+        back = int(np.count_nonzero((np.diff(run.ticks) <= 0) & same))
+        if back:
+            notes.append(f"{back} passage(s) go back in time within one counter session: the "
+                         "file's ticks are out of order (damaged, or not written by sphbench "
+                         "acquire); each starts a new piece, and the fit across them is not to "
+                         "be trusted")
     ch = chronometry(ix, run.frequency_hz)
     piece_session = [None if run.session is None else int(run.session[p.first_event])
                      for p in ix.pieces]

@@ -353,3 +353,28 @@ def test_status_lines_of_a_sweep_are_the_segments_own():
     line = status_line(e)
     assert "segment 3/3 at 80 mA" in line
     assert f"period {PERIOD / HZ * 1e3:.6f} ms" in line  # segment 3 alone, not the mixture
+
+
+def test_a_babbling_cable_gives_a_bounded_number_of_events():
+    from sphbench.acquisition.reducer import EVENTS_IN_FULL, SUMMARY_EVERY
+
+    n = EVENTS_IN_FULL + 2 * SUMMARY_EVERY + 7
+    garbage = [Corrupt(b"\x00garbage", "no checksum", 0.0) for _ in range(n)]
+    e, sink, _ = engine([garbage, *[[p] for p in passages(500, 20)]], plan=constant_plan(0.08, 4.0))
+    e.run()
+    assert e.stats.corrupt == n  # every one counted
+    corrupt = [o for o in sink.out if isinstance(o, Record) and o.kind == "corrupt"]
+    assert len(corrupt) == EVENTS_IN_FULL + 2  # the first ones, then one a SUMMARY_EVERY
+    assert f"({EVENTS_IN_FULL + 2 * SUMMARY_EVERY} in all)" in corrupt[-1].detail
+
+
+def test_another_counter_on_the_port_mid_run_stops_the_run():
+    from sphbench.acquisition.engine import ForeignCounter
+
+    first = Banner(2, "1.1.0", 32768.0, 1, 64, 0.0)
+    other = Banner(2, "9.9.9", 16000000.0, 1, 64, 0.0)
+    e, sink, _ = engine([[first], [p for p in passages(500, 10)], [other], passages(100, 10)])
+    with pytest.raises(ForeignCounter, match="1.6e.07 Hz"):
+        e.run()
+    assert "foreign-counter" in sink.kinds() and e.end.status == "failed"
+    assert len(sink.rows("counter")) == 10  # nothing of the other device's

@@ -74,3 +74,17 @@ def test_a_run_fed_hostile_lines_goes_on_and_keeps_every_good_passage(tmp_path):
     assert ticks[-1] / 32768 == pytest.approx(0.12 * 3600, abs=2)  # no 36 h jump
     a = analyze_run(out, with_stability=False, predict=False)
     assert a.indexed.missed == 0 and a.indexed.rejected == 0 and len(a.indexed.pieces) == 1
+
+
+def test_shuffled_ticks_are_flagged_not_fitted_silently(tmp_path):
+    import numpy as np
+
+    from support.synthetic import passages, write_run
+
+    ticks = passages(3000)
+    rng = np.random.default_rng(1)
+    k = rng.choice(ticks.size, 40, replace=False)
+    ticks[k] = ticks[rng.permutation(k)]
+    path = write_run(tmp_path / "shuffled.h5", ticks, session=np.zeros(ticks.size, dtype=np.int32))
+    a = analyze_run(path, with_stability=False, predict=False)
+    assert any("go back in time within one counter session" in n for n in a.notes)

@@ -27,6 +27,10 @@ class CounterLost(InstrumentError):
     """The counter stayed silent past the give-up time: the run cannot go on."""
 
 
+class ForeignCounter(InstrumentError):
+    """Another device (or other firmware) answers on the counter's port mid-run."""
+
+
 class Subscriber(Protocol):
     """Receives every output of the engine, and a call between reads (``idle``)."""
 
@@ -74,6 +78,8 @@ class RunEngine:
         self._driven = driven
         self.reducer = RunReducer(counter_hz, session0=session0, elapsed0=elapsed0,
                                   now0=self.clock.wall())
+        # the counter the run opened: a banner later on must be the same kind of counter
+        self.reducer.banner = getattr(counter, "banner", None)
         self._stop_reason: str | None = None
         self._next_poll = 0.0
         self._last_line = self.clock.monotonic()
@@ -183,6 +189,10 @@ class RunEngine:
                 out: list[Output] = []
                 for ev in events:
                     out.extend(red.on_counter(ev, now))
+                    if red.foreign is not None:
+                        self._emit(out)
+                        raise ForeignCounter(f"counter {self.counter.port}: {red.foreign}; the "
+                                             "run stops, its file holds everything before")
                     if red.elapsed >= self.duration:
                         # the run ends at its duration; lines read with this one are later
                         break

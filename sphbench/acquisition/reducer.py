@@ -26,6 +26,11 @@ from sphbench.instruments.counter_protocol import (
 from sphbench.plan import Step
 
 STALL_AFTER_S = 3.0  # counter seconds of heartbeats without a passage
+# a babbling cable must not grow the file without bound: of each kind of line fault, the
+# first EVENTS_IN_FULL are each an event; after that one event every SUMMARY_EVERY, saying
+# how many were counted since (the counts in the summary stay exact)
+EVENTS_IN_FULL = 100
+SUMMARY_EVERY = 1000
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,6 +116,9 @@ class RunReducer:
         self._stalled = False
         self._sensor_bad = False
         self.segment = -1
+        self._fault_counts: dict[str, int] = {}
+        self.banner: Banner | None = None  # the counter the run started with
+        self.foreign: str | None = None  # why the counter on the port is not that one any more
 
     @property
     def elapsed(self) -> float:
@@ -168,6 +176,15 @@ class RunReducer:
         if isinstance(ev, Temperature):
             return self._on_temperature(ev, now)
         if isinstance(ev, Banner):
+            if self.banner is None:
+                self.banner = ev
+            elif (ev.protocol, ev.counter_hz) != (self.banner.protocol, self.banner.counter_hz):
+                # another device, or other firmware, on the port: its ticks are another clock's
+                self.foreign = (f"the counter now reports protocol v{ev.protocol} at "
+                                f"{ev.counter_hz:g} Hz, the run began with v{self.banner.protocol} "
+                                f"at {self.banner.counter_hz:g} Hz")
+                return [self.record("foreign-counter", self.foreign, now, logging.ERROR,
+                                    f"not the run's counter: {self.foreign}")]
             if self._session_first is None:
                 return []  # the banner of the session we are in
             s.resets += 1
@@ -181,12 +198,12 @@ class RunReducer:
                                 now, W, "counter reset (banner); new piece")]
         if isinstance(ev, Corrupt):
             s.corrupt += 1
-            return [self.record("corrupt", f"{ev.reason}: {ev.line[:80]!r}", now, W,
-                                f"corrupt line ({ev.reason})")]
+            return self._limited("corrupt", f"{ev.reason}: {ev.line[:80]!r}", now,
+                                 f"corrupt line ({ev.reason})")
         if isinstance(ev, Missing):
             s.missing_lines += ev.count
-            return [self.record("missing", f"{ev.count} line(s) before seq {ev.seq}", now, W,
-                                f"{ev.count} line(s) missing")]
+            return self._limited("missing", f"{ev.count} line(s) before seq {ev.seq}", now,
+                                 f"{ev.count} line(s) missing")
         if isinstance(ev, LinkEvent):
             if ev.what == "lost":
                 s.link_losses += 1
@@ -196,6 +213,17 @@ class RunReducer:
                 text = f"counter reconnected on {ev.detail}"
             return [self.record(f"link-{ev.what}", ev.detail, now, W, text)]
         return []  # replies to commands belong to whoever sent them
+
+    def _limited(self, kind: str, detail: str, now: float, message: str) -> list[Output]:
+        """An event of a line fault, rate-limited (EVENTS_IN_FULL, then every SUMMARY_EVERY)."""
+        n = self._fault_counts[kind] = self._fault_counts.get(kind, 0) + 1
+        if n <= EVENTS_IN_FULL:
+            return [self.record(kind, detail, now, logging.WARNING, message)]
+        if (n - EVENTS_IN_FULL) % SUMMARY_EVERY == 0:
+            return [self.record(kind, f"{SUMMARY_EVERY} more since the last such event "
+                                f"({n} in all); the latest: {detail}", now, logging.WARNING,
+                                f"{n} {kind} line events so far (one event a {SUMMARY_EVERY})")]
+        return []
 
     def _on_temperature(self, ev: Temperature, now: float) -> list[Output]:
         """A DS3231 reading: a row of /environment, NaN where the sensor gave nothing usable
