@@ -125,6 +125,10 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
     if o.resume is None and o.output is not None and not o.dry_run:
         # before any instrument is touched: a bad -o is a one-line error at once
         output_file(o.output, "-o")
+        log_path = Path(o.output).with_suffix(".log")
+        if log_path.exists() and not log_path.is_file():
+            raise ConfigError(f"-o {o.output}: its log would be {log_path}, which is not a "
+                              "file; choose another -o")
         if Path(o.output).suffix == ".log":
             raise ConfigError(f"-o {o.output}: the run's text log goes beside the run file as "
                               "RUN.log; give the run file itself, e.g. -o run.h5")

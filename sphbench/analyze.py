@@ -148,8 +148,12 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
                 notes.append(f"segment {s.index + 1} ({s.set_current_a * 1e3:g} mA) was in "
                              "compliance: the current was limited by the voltage limit")
         if predict and run.attrs.get("sim_params"):
-            pred = predict_segments(json.loads(run.attrs["sim_params"]),
-                                    [s.current_a for s in segs])
+            try:
+                flat = json.loads(run.attrs["sim_params"])
+                pred = predict_segments(flat, [s.current_a for s in segs])
+            except (ValueError, TypeError, AttributeError, KeyError):
+                notes.append("sim_params is not the table of parameters sphbench writes: no "
+                             "model prediction")
     readings, thermal = None, None
     if run.environment is not None:
         readings = readings_of(run, trend_ch.pieces, trend_sessions)

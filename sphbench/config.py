@@ -108,6 +108,9 @@ _SECTIONS = {
 
 def load_config(path: Path) -> BenchConfig:
     """Read and validate a bench.toml; every problem is one ConfigError line."""
+    if Path(path).exists() and not Path(path).is_file() and not Path(path).is_dir():
+        # a FIFO or a device would block the read for ever
+        raise ConfigError(f"{path}: not a regular file; give a bench.toml")
     try:
         text = Path(path).read_text()
     except FileNotFoundError:

@@ -73,6 +73,9 @@ def import_log(log: Path, out: Path, frequency_hz: float = 32768.0,
                                "the counter value: 'seq value celsius'")
         seqs.append(int(m.group(1)) if m.group(1) else len(seqs))
         values.append(int(m.group(2)))
+        if values[-1] >= 2**62 or seqs[-1] >= 2**31:
+            raise RunFileError(f"{log}:{n}: a value of {len(m.group(2))} digits; a counter value "
+                               "is below 2^62 (a 32-bit counter, unwrapped)")
         temps.append(float(m.group(3)) if m.group(3) is not None else np.nan)
     if not values:
         raise RunFileError(f"{log}: no counter values")

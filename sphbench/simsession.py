@@ -84,6 +84,10 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
                           firmware=firmware, read_ahead=batch).start()
     except FirmwareMissing as exc:
         raise ConfigError(f"--firmware: {exc}") from None
+    except OSError as exc:  # the SCPI twin's port taken, or no pty left
+        what = f"--port {keithley_port}" if keithley_port else "the simulated bench"
+        raise ConfigError(f"{what}: cannot start ({exc.strerror or exc}); choose another port "
+                          "or free this one") from None
 
 
 class ChildSimSession:

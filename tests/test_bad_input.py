@@ -158,3 +158,39 @@ def test_one_line_and_nonzero(files, args):
     lines = [x for x in err.strip().splitlines() if x.strip()]
     assert len(lines) == 1, err
     assert lines[0].startswith("sphbench: error:")
+
+
+def test_more_bad_input_is_one_line(files, tmp_path):
+    """Issue 22, item 12: what still gave a traceback or blocked for ever."""
+    import os
+    import socket
+
+    fifo = tmp_path / "bench.toml"
+    os.mkfifo(fifo)
+    big = tmp_path / "big.txt"
+    big.write_text("100\n7650\n100000000000000000000000\n")
+    (tmp_path / "run.log").mkdir()
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen(1)
+    try:
+        for args in (["acquire", "--config", fifo, "--sim", "--hours", "0.01"],
+                     ["import", big, "-o", tmp_path / "big.h5"],
+                     ["acquire", "--sim", "--hours", "0.01", "-o", tmp_path / "run.h5"],
+                     ["sim", "serve", "--port", s.getsockname()[1]]):
+            rc, _, err = run_cli(*args)
+            lines = [x for x in err.strip().splitlines() if x.strip()]
+            assert rc != 0 and len(lines) == 1 and "Traceback" not in err, (args, err)
+    finally:
+        s.close()
+
+
+def test_odd_attributes_are_read_as_text(files, tmp_path):
+    path = tmp_path / "odd.h5"
+    shutil.copy(files / "good.h5", path)
+    with h5py.File(path, "a") as f:
+        f.attrs["status"] = 3
+        f.attrs["sim_params"] = "not json"
+    rc, out, err = run_cli("analyze", path)
+    assert rc == 0 and "Traceback" not in err, err
+    assert "status         3" in out

@@ -133,8 +133,19 @@ def writer_active(path: Path) -> bool:
         os.close(fd)
 
 
+# attributes that are text by the schema: another type (a status stored as an integer by
+# another tool) is read as its text, never a crash further on
+TEXT_ATTRS = ("status", "end_reason", "plan", "config", "start_utc", "stop_utc", "sim_params",
+              "keithley_identity", "counter_port", "firmware_version", "sim_speed", "sim_faults")
+
+
 def _text_attrs(obj) -> dict:
-    return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in obj.attrs.items()}
+    out = {k: (v.decode(errors="replace") if isinstance(v, bytes) else v)
+           for k, v in obj.attrs.items()}
+    for k in TEXT_ATTRS:
+        if k in out and not isinstance(out[k], str):
+            out[k] = str(out[k])
+    return out
 
 
 def _check_schema(f: h5py.File, path: Path) -> None:
@@ -293,6 +304,13 @@ def read_resume_attrs(path: Path) -> dict:
         attrs["passages_before"] = int(f["counter/ticks"].shape[0]) if "counter/ticks" in f else 0
     if attrs.get("schema") != SCHEMA or "plan" not in attrs:
         raise RunFileError(f"{path}: not a run written by sphbench acquire; cannot resume")
+    try:
+        version = int(attrs.get("schema_version", -1))
+    except (TypeError, ValueError):
+        version = -1
+    if version != SCHEMA_VERSION:
+        raise RunFileError(f"{path}: schema version {attrs.get('schema_version')!r}; this "
+                           f"sphbench resumes version {SCHEMA_VERSION} only")
     if attrs.get("status") == "complete":
         raise RunFileError(f"{path}: the run is complete; start a new one")
     return attrs
