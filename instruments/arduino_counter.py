@@ -202,6 +202,11 @@ class ArduinoCounter:
 
     def _try_reconnect(self) -> list[Event]:
         for port in self._candidates():
+            if self.serial_number and _serial_number(port) not in (None, self.serial_number):
+                # another board plugged in where the run's was: never its passages in the file
+                log.debug("counter port %s now has USB serial %s, not %s: not reopened", port,
+                          _serial_number(port), self.serial_number)
+                continue
             try:
                 self._open_port(port)
                 banner = self._await_banner()

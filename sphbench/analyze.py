@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.analysis.chronometry import Chronometry, chronometry
-from sphbench.analysis.indexing import Indexed, index_cycles
+from sphbench.analysis.indexing import LONG_GAP, Indexed, index_cycles
 from sphbench.analysis.isochronism import Isochronism, isochronism, segment_fits
 from sphbench.analysis.noise import NoiseModel, Uncertainty
 from sphbench.analysis.stability import Stability, regular_phase, stability
@@ -111,6 +111,10 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
         notes.append("the run did not close cleanly (killed, or its machine stopped); "
                      "analysing everything flushed")
     ix = index_cycles(run.ticks, run.session)
+    if ix.long_gaps:
+        notes.append(f"{ix.long_gaps} jump(s) of more than {LONG_GAP} periods between passages "
+                     "(a stall, a lost stretch of the file, or a counter value out of place): "
+                     "each starts a new piece, whose cycle count is unknown")
     if run.session is not None and ix.resets:
         # a session's counter only moves forward (a reset is a new session): ticks that go
         # back inside one are out of order, a damaged file or not acquire's; say so

@@ -146,6 +146,8 @@ CASES = [
     ["acquire", "--sim", "--watch", "-5", "--hours", "0.01", "-o", "{d}/w2.h5"],
     ["acquire", "--sim", "--hours", "0.01", "-o", "{d}/run.log"],
     ["watch", "{d}/good.h5", "--port", "99999"],
+    ["acquire", "--sim", "--hours", "0.01", "-o", "{d}/" + "x" * 300 + ".h5"],
+    ["analyze", "{d}/good.h5", "--report", "{d}/" + "r" * 300 + ".html"],
 ]
 
 

@@ -143,3 +143,33 @@ def test_a_resumed_simulated_run_continues_the_same_simulated_bench(tmp_path):
     assert max(float(np.abs(r).max()) for r in a.chrono.residuals) < 1e-4
     with h5py.File(path, "r") as f:
         assert f.attrs["sim_params"] == stored
+
+
+def test_a_drive_switched_off_behind_the_runs_back_ends_the_run(tmp_path):
+    import socket
+
+    session = SimSession(BenchParams(boot_delay=0.05), seed=2, speed=20.0).start()
+    try:
+        cfg = tmp_path / "bench.toml"
+        cfg.write_text(f'[instruments]\nkeithley = "{session.keithley_resource}"\n'
+                       f'counter = "{session.counter_port}"\n[drive]\ndrive_poll_s = 1.0\n')
+        out = tmp_path / "off.h5"
+        p = subprocess.Popen([sys.executable, "-m", "sphbench", "acquire", "--config", str(cfg),
+                              "--hours", "2", "-o", str(out), "--quiet"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            wait_for_rows(out, 50)
+            with socket.create_connection(("127.0.0.1", session.keithley.port), timeout=5) as s:
+                s.sendall(b":OUTP OFF\n*OPC?\n")
+                assert s.recv(16).strip() == b"1"
+            _, err = p.communicate(timeout=120)
+        finally:
+            if p.poll() is None:
+                p.kill()
+        assert p.returncode == 4 and "measured current" in err and "Traceback" not in err, err
+        with h5py.File(out, "r") as f:
+            assert f.attrs["status"] == "failed"
+            kinds = list(f["events/kind"].asstr()[...])
+        assert "drive-mismatch" in kinds
+    finally:
+        session.stop()

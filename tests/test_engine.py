@@ -378,3 +378,19 @@ def test_another_counter_on_the_port_mid_run_stops_the_run():
         e.run()
     assert "foreign-counter" in sink.kinds() and e.end.status == "failed"
     assert len(sink.rows("counter")) == 10  # nothing of the other device's
+
+
+def test_the_measured_drive_is_compared_with_the_set_one():
+    """A current away from the set level is an event; one that stays near zero (someone
+    switched the output off) ends the run with the drive made safe (issue 22, item 2)."""
+    from sphbench.acquisition.engine import DriveLost
+
+    readings = iter([0.08, 0.0795, 0.070, 0.080, 0.0, 0.0, 0.0, 0.0])
+    src = FakeSource()
+    src.poll = lambda: (0.5, next(readings), False, False)
+    e, sink, _ = engine([[p] for p in passages(500, 400)], source=src, drive_poll_s=1.0)
+    with pytest.raises(DriveLost, match="0.000 mA"):
+        e.run()
+    kinds = sink.kinds()
+    assert kinds.count("drive-mismatch") == 2 and kinds.count("drive-ok") == 1
+    assert e.end.status == "failed"

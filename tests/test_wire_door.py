@@ -88,3 +88,34 @@ def test_shuffled_ticks_are_flagged_not_fitted_silently(tmp_path):
     path = write_run(tmp_path / "shuffled.h5", ticks, session=np.zeros(ticks.size, dtype=np.int32))
     a = analyze_run(path, with_stability=False, predict=False)
     assert any("go back in time within one counter session" in n for n in a.notes)
+
+
+def test_a_reconnect_never_takes_another_board_on_the_old_path(monkeypatch):
+    """The counter is known by its USB serial number: a board with another one that appears
+    on the run's path is not reopened (issue 22, item 10)."""
+    import sphbench.instruments.arduino_counter as ac
+
+    c = ac.ArduinoCounter("/dev/ttyACM0")
+    c.serial_number = "85735313"
+    opened = []
+    monkeypatch.setattr(ac, "_serial_number", lambda port: "OTHER0001")
+    monkeypatch.setattr(c, "_candidates", lambda: ["/dev/ttyACM0"])
+    monkeypatch.setattr(c, "_open_port", lambda port: opened.append(port))
+    monkeypatch.setattr(ac.time, "sleep", lambda s: None)
+    assert c._try_reconnect() == [] and opened == []
+    monkeypatch.setattr(ac, "_serial_number", lambda port: "85735313")
+    monkeypatch.setattr(c, "_await_banner", lambda: "banner")
+    events = c._try_reconnect()
+    assert opened == ["/dev/ttyACM0"] and events[-1] == "banner"
+
+
+def test_a_jump_of_the_ticks_is_flagged(tmp_path):
+    import numpy as np
+
+    from support.synthetic import passages, write_run
+
+    ticks = passages(3000)
+    ticks[2000:] += 10**8  # an hour gone in the middle
+    path = write_run(tmp_path / "jump.h5", ticks, session=np.zeros(ticks.size, dtype=np.int32))
+    a = analyze_run(path, with_stability=False, predict=False)
+    assert a.indexed.long_gaps == 1 and any("jump(s) of more than" in n for n in a.notes)

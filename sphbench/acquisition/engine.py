@@ -27,6 +27,10 @@ class CounterLost(InstrumentError):
     """The counter stayed silent past the give-up time: the run cannot go on."""
 
 
+class DriveLost(InstrumentError):
+    """The measured drive stayed far below the set one: the run stops, the drive safe."""
+
+
 class ForeignCounter(InstrumentError):
     """Another device (or other firmware) answers on the counter's port mid-run."""
 
@@ -157,6 +161,8 @@ class RunEngine:
             self._source_problem(exc)
             return
         self._emit(self.reducer.on_drive(v, i, tripped, self.vlim_v, now()))
+        if self.reducer.drive_lost is not None:
+            raise DriveLost(f"source {src.resource}: {self.reducer.drive_lost}; the run stops")
 
     # main loop ---------------------------------------------------------------------
     def run(self) -> RunEnd:

@@ -31,6 +31,12 @@ STALL_AFTER_S = 3.0  # counter seconds of heartbeats without a passage
 # how many were counted since (the counts in the summary stay exact)
 EVENTS_IN_FULL = 100
 SUMMARY_EVERY = 1000
+# the measured drive against the set one: a difference beyond DRIVE_TOLERANCE (relative, plus
+# DRIVE_FLOOR_A) is an event; DRIVE_LOST_AFTER readings in a row below half the set current
+# (the output switched off by someone else, a broken wire) end the run with the drive safe
+DRIVE_TOLERANCE = 0.05
+DRIVE_FLOOR_A = 1e-4
+DRIVE_LOST_AFTER = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,6 +123,10 @@ class RunReducer:
         self._sensor_bad = False
         self.segment = -1
         self._fault_counts: dict[str, int] = {}
+        self.set_current_a: float | None = None  # the segment's set level (A)
+        self._drive_off = False  # the measured current is away from the set one
+        self._drive_low = 0  # readings in a row below half the set current
+        self.drive_lost: str | None = None  # why the drive is gone (the run must stop)
         self.banner: Banner | None = None  # the counter the run started with
         self.foreign: str | None = None  # why the counter on the port is not that one any more
 
@@ -259,6 +269,8 @@ class RunReducer:
             out.append(SegmentEnd(self.last_tick))
             self.fit.restart()  # the running period is the segment's: drives are not mixed
         self.segment = index
+        self.set_current_a = step.current_a
+        self._drive_low = 0
         settle = self.last_tick + int(round(step.settle_s * self.f))
         out.append(Row("segments", {"start_tick": self.last_tick, "end_tick": -1,
                                     "current_a": step.current_a, "settle_tick": settle,
@@ -282,9 +294,31 @@ class RunReducer:
         elif s.tripped and not tripped:
             out.append(self.record("compliance-end", "", now))
         s.tripped = tripped
+        out.extend(self._check_drive(current_a, tripped, now))
         out.append(Row("drive", {"ticks": self.last_tick, "current_a": current_a,
                                  "voltage_v": voltage_v, "tripped": int(tripped),
                                  "host_time": now, "session": self.session}))
+        return out
+
+    def _check_drive(self, current_a: float, tripped: bool, now: float) -> list[Output]:
+        """The measured current against the set one (compliance explains a low one)."""
+        want = self.set_current_a
+        if want is None or tripped or not math.isfinite(current_a):
+            return []
+        off = abs(current_a - want) > DRIVE_TOLERANCE * abs(want) + DRIVE_FLOOR_A
+        self._drive_low = self._drive_low + 1 if abs(current_a) < 0.5 * abs(want) else 0
+        out: list[Output] = []
+        if off and not self._drive_off:
+            out.append(self.record("drive-mismatch", f"measured {current_a * 1e3:.3f} mA, set "
+                                   f"{want * 1e3:.3f} mA", now, logging.WARNING,
+                                   f"drive: measured {current_a * 1e3:.3f} mA, set {want * 1e3:.3f} mA"))
+        elif not off and self._drive_off:
+            out.append(self.record("drive-ok", f"measured {current_a * 1e3:.3f} mA", now))
+        self._drive_off = off
+        if self._drive_low >= DRIVE_LOST_AFTER and self.drive_lost is None:
+            self.drive_lost = (f"the measured current stayed at {current_a * 1e3:.3f} mA for "
+                               f"{DRIVE_LOST_AFTER} readings, the set one is {want * 1e3:.3f} mA "
+                               "(the output switched off, or the motor circuit open)")
         return out
 
     def on_source_error(self, text: str, now: float, reported: bool = False) -> list[Output]:
