@@ -231,8 +231,9 @@ def import_(
     """Turn a plain text log of counter values into a run file."""
     from sphbench.convert import import_log
 
-    if not frequency > 0:
-        raise ConfigError(f"--frequency {frequency:g}: must be a positive number of Hz")
+    if not 0 < frequency <= 1e9:  # (False for NaN and infinity too)
+        raise ConfigError(f"--frequency {frequency:g}: must be a positive number of Hz, at most "
+                          "1e9 (a counter's clock)")
     n = import_log(log, output, frequency, temperature)
     typer.echo(f"{output}: {n} passages")
 

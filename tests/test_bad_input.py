@@ -148,6 +148,8 @@ CASES = [
     ["watch", "{d}/good.h5", "--port", "99999"],
     ["acquire", "--sim", "--hours", "0.01", "-o", "{d}/" + "x" * 300 + ".h5"],
     ["analyze", "{d}/good.h5", "--report", "{d}/" + "r" * 300 + ".html"],
+    ["import", "{d}/log.txt", "-o", "{d}/f.h5", "--frequency", "1e300"],
+    ["import", "{d}/log.txt", "-o", "{d}/f2.h5", "--frequency", "nan"],
 ]
 
 
