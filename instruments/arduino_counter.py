@@ -102,6 +102,15 @@ class ArduinoCounter:
         deadline = start + self.banner_timeout
         asked = False
         while time.monotonic() < deadline:
+            if self.serial is None:
+                # the port went away while the board booted (a USB glitch, a pty the other
+                # side was still reopening): open it again within the banner's time
+                try:
+                    self._open_port(self.port_in_use or self.port)
+                except InstrumentUnreachable:
+                    time.sleep(0.05)
+                    continue
+                asked = False
             if not asked and time.monotonic() - start > min(BANNER_PROBE_S, self.banner_timeout / 2):
                 # no banner: a board whose auto-reset is disabled sends none, and one sent
                 # in the instant between the port's opening and pyserial's flush of its input
