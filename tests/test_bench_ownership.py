@@ -30,16 +30,23 @@ def test_the_lock_is_exclusive_and_dies_with_its_holder(tmp_path):
     assert lock_path("/dev/serial/by-id/x") == lock_path("/dev/serial/by-id/x")
 
 
-def test_a_second_acquire_is_refused_and_the_first_keeps_its_drive(tmp_path):
+def _live_bench(tmp_path, drive_poll_s):
+    """A simulated bench at 20x, a bench.toml naming its instruments, and a run of 2 h on it
+    in a process of its own: (session, config, run file, process)."""
     session = SimSession(BenchParams(boot_delay=0.05), seed=2, speed=20.0).start()
+    cfg = tmp_path / "bench.toml"
+    cfg.write_text(f'[instruments]\nkeithley = "{session.keithley_resource}"\n'
+                   f'counter = "{session.counter_port}"\n[drive]\ndrive_poll_s = {drive_poll_s}\n')
+    out = tmp_path / "first.h5"
+    p = subprocess.Popen([sys.executable, "-m", "sphbench", "acquire", "--config", str(cfg),
+                          "--hours", "2", "-o", str(out), "--quiet"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return session, cfg, out, p
+
+
+def test_a_second_acquire_is_refused_and_the_first_keeps_its_drive(tmp_path):
+    session, cfg, first, p = _live_bench(tmp_path, 2.0)
     try:
-        cfg = tmp_path / "bench.toml"
-        cfg.write_text(f'[instruments]\nkeithley = "{session.keithley_resource}"\n'
-                       f'counter = "{session.counter_port}"\n[drive]\ndrive_poll_s = 2.0\n')
-        first = tmp_path / "first.h5"
-        p = subprocess.Popen([sys.executable, "-m", "sphbench", "acquire", "--config", str(cfg),
-                              "--hours", "2", "-o", str(first), "--quiet"],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             wait_for_rows(first, 50)
             before = (session.bench.output_on, session.bench.setpoint)
@@ -148,15 +155,8 @@ def test_a_resumed_simulated_run_continues_the_same_simulated_bench(tmp_path):
 def test_a_drive_switched_off_behind_the_runs_back_ends_the_run(tmp_path):
     import socket
 
-    session = SimSession(BenchParams(boot_delay=0.05), seed=2, speed=20.0).start()
+    session, _, out, p = _live_bench(tmp_path, 1.0)
     try:
-        cfg = tmp_path / "bench.toml"
-        cfg.write_text(f'[instruments]\nkeithley = "{session.keithley_resource}"\n'
-                       f'counter = "{session.counter_port}"\n[drive]\ndrive_poll_s = 1.0\n')
-        out = tmp_path / "off.h5"
-        p = subprocess.Popen([sys.executable, "-m", "sphbench", "acquire", "--config", str(cfg),
-                              "--hours", "2", "-o", str(out), "--quiet"],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             wait_for_rows(out, 50)
             with socket.create_connection(("127.0.0.1", session.keithley.port), timeout=5) as s:
