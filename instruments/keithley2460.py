@@ -4,6 +4,8 @@ Works with any pyvisa resource: ``USB0::0x05E6::0x2460::<serial>::INSTR``,
 ``TCPIP0::<host>::5025::SOCKET``, ``TCPIP0::<host>::inst0::INSTR`` or ``GPIB0::18::INSTR``.
 After every configuration step the error queue is drained and the first instrument error
 raised as :class:`KeithleyError`. Leaving the context puts the output in the safe state.
+Replies are read with a bound (MAX_REPLY bytes) and must be ASCII, so a wire that babbles
+costs a refused reply (ProtocolError), never the run's memory.
 """
 
 from __future__ import annotations
@@ -27,6 +29,12 @@ from sphbench.instruments.settings import Setting, boolean, in_range, one_of, pa
 log = logging.getLogger(__name__)
 
 SUPPORTED = "2460"
+# The longest reply the driver asks for (*IDN?, a four-part poll) is under 100 bytes; a reply
+# is read to at most MAX_REPLY bytes, and an over-long one discarded up to MAX_DISCARD before
+# the connection is called lost (and reopened by the engine): memory stays bounded whatever
+# the wire sends
+MAX_REPLY = 4096
+MAX_DISCARD = 1 << 20
 ACCEPTED_WITH_WARNING = ("2450", "2461")
 MAX_CURRENT_A = 7.0
 MAX_VOLTAGE_V = 100.0
@@ -198,7 +206,31 @@ class Keithley2460:
         self._io(self.inst.write if self.inst else None, text)
 
     def query(self, text: str) -> str:
-        return str(self._io(self.inst.query if self.inst else None, text)).strip()
+        """Send ``text`` and read its reply, at most MAX_REPLY bytes (module docstring)."""
+        self.write(text)
+        return self._io(self._read_reply, text).strip()
+
+    def _read_reply(self, text: str) -> str:
+        # read_bytes stops at the termination character or the message's end; a reply that
+        # fills MAX_REPLY without one is not SCPI: the rest is discarded up to its "\n" (so
+        # the next query reads its own reply, not this one's tail) and the reply is refused
+        raw = self.inst.read_bytes(MAX_REPLY, break_on_termchar=True)
+        if len(raw) < MAX_REPLY or raw.endswith(b"\n"):
+            return raw.decode("ascii")
+        dropped = len(raw)
+        while dropped < MAX_DISCARD:
+            try:
+                tail = self.inst.read_bytes(MAX_REPLY, break_on_termchar=True)
+            except pyvisa.errors.VisaIOError:
+                tail = b""  # the tail stopped without a terminator: the next reply starts clean
+            dropped += len(tail)
+            if len(tail) < MAX_REPLY or tail.endswith(b"\n"):
+                raise ProtocolError(
+                    f"Keithley at {self.resource}: the reply to {text!r} is {dropped} bytes, "
+                    f"beyond the {MAX_REPLY} any SCPI reply needs; discarded")
+        raise InstrumentUnreachable(
+            f"Keithley at {self.resource}: the reply to {text!r} ran past {dropped} bytes "
+            "without a terminator (another device, or a babbling connection); reconnecting")
 
     def errors(self) -> list[tuple[int, str]]:
         """Drain the error queue: every (code, message) until 0,"No error"."""

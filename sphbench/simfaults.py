@@ -5,7 +5,8 @@ Rates are per protocol line, or per passage for miss and double (0 to 1); times 
 simulated seconds with an optional unit (s, m, h), several joined by ``;``. Names: garble,
 truncate, badcrc, drop, miss, double, sensor-garbage (rates; sensor-garbage per temperature
 reading); noise, reset, unplug, vanish, block, sensor-silent (the DS3231 answers nothing for
-10 simulated minutes), keithley-timeout, keithley-drop, keithley-error (times). See docs/reliability.md.
+10 simulated minutes), keithley-timeout, keithley-drop, keithley-error, keithley-babble (a
+300 kB reply), keithley-garble (a reply with a non-ASCII byte) (times). See docs/reliability.md.
 Example: ``drop=1e-3,garble=1e-3,reset@2h,unplug@30m;5h``.
 """
 
@@ -25,7 +26,8 @@ TIMES = {"noise": ("counter", "noise_burst_at"), "reset": ("counter", "reset_at"
          "block": ("counter", "block_at"), "sensor-silent": ("counter", "sensor_silent_at"),
          "hostile": ("counter", "hostile_at"),
          "keithley-timeout": ("keithley", "timeout_at"), "keithley-drop": ("keithley", "drop_at"),
-         "keithley-error": ("keithley", "error_at")}
+         "keithley-error": ("keithley", "error_at"), "keithley-babble": ("keithley", "babble_at"),
+         "keithley-garble": ("keithley", "garble_at")}
 class FaultSpecError(ConfigError):
     """A --sim-faults spec that does not parse; the message names the bad item."""
 

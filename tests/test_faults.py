@@ -89,6 +89,8 @@ CASES = [
     ("keithley-timeout", "keithley-timeout@150", {"source-error"}, True, None),
     ("keithley-drop", "keithley-drop@150", {"source-error", "source-reconnect"}, True, None),
     ("keithley-error", "keithley-error@150", {"source-error"}, True, None),
+    ("keithley-babble", "keithley-babble@150", {"source-error"}, True, None),
+    ("keithley-garble", "keithley-garble@150", {"source-error"}, True, None),
 ]
 
 

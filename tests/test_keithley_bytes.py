@@ -5,8 +5,16 @@ the 2460 does; these pin what it sends, so a change of the wire is a visible cha
 """
 
 import pytest
+import pyvisa
 
-from sphbench.instruments.keithley2460 import Keithley2460, KeithleyError, SafeState
+from sphbench.instruments.errors import InstrumentUnreachable, ProtocolError
+from sphbench.instruments.keithley2460 import (
+    MAX_DISCARD,
+    MAX_REPLY,
+    Keithley2460,
+    KeithleyError,
+    SafeState,
+)
 from sphbench.instruments.settings import OutOfRange
 
 OK = '0,"No error"'
@@ -14,24 +22,33 @@ IDN = "KEITHLEY INSTRUMENTS,MODEL 2460,04686198,1.7.16a"
 
 
 class FakeResource:
-    """Plays a script of (sent, reply) pairs; reply None for a write."""
+    """Plays a script of (sent, reply) pairs; reply None for a write. A reply is given as
+    the instrument sends it, terminated, and read back through ``read_bytes`` as pyvisa
+    does: up to ``count`` bytes, stopping after the terminator."""
 
     def __init__(self, script) -> None:
         self.script = list(script)
         self.closed = False
+        self.pending = b""  # reply bytes sent by the instrument, not yet read
+        self.reads = []  # the count of every read_bytes
 
-    def _next(self, text, query):
+    def write(self, text):
+        assert not self.pending, f"{text!r} sent before the last reply was read"
         assert self.script, f"unexpected {text!r}"
         sent, reply = self.script.pop(0)
         assert text == sent
-        assert (reply is not None) == query, f"{text!r}: write/query mismatch"
-        return reply
+        if reply is not None:
+            self.pending = reply if isinstance(reply, bytes) else reply.encode() + b"\n"
 
-    def write(self, text):
-        self._next(text, False)
-
-    def query(self, text):
-        return self._next(text, True)
+    def read_bytes(self, count, break_on_termchar=False):
+        assert break_on_termchar
+        self.reads.append(count)
+        if not self.pending:
+            raise pyvisa.errors.VisaIOError(pyvisa.constants.StatusCode.error_timeout)
+        end = self.pending.find(b"\n", 0, count)
+        cut = count if end < 0 else end + 1
+        out, self.pending = self.pending[:cut], self.pending[cut:]
+        return out
 
     def close(self):
         self.closed = True
@@ -162,3 +179,46 @@ def test_every_setting_is_documented_with_its_unit():
         assert r["query"].endswith("?") and r["doc"]
     units = {r["name"]: r["unit"] for r in rows}
     assert units["source_current"] == "A" and units["voltage_limit"] == "V"
+
+
+POLL = ":MEAS:VOLT?;:MEAS:CURR?;:SOUR:CURR:VLIM:TRIP?;*STB?"
+
+
+def test_every_reply_is_read_with_a_bound():
+    k, rm = driver([(":OUTP?", "1")])
+    assert k.output_is_on() is True
+    assert rm.res.reads and set(rm.res.reads) == {MAX_REPLY}
+
+
+def test_an_over_long_reply_is_refused_and_the_next_query_reads_its_own_reply():
+    long = b"9" * (3 * MAX_REPLY + 17) + b"\n"
+    k, rm = driver([(POLL, long), (":OUTP?", "0")])
+    with pytest.raises(ProtocolError, match=f"is {len(long)} bytes, beyond the {MAX_REPLY}"):
+        k.poll()
+    assert k.output_is_on() is False  # the tail was discarded up to its LF: back in step
+    assert not rm.res.script and not rm.res.pending
+    assert max(rm.res.reads) == MAX_REPLY  # never more asked of the transport at once
+
+
+def test_a_reply_that_never_ends_is_a_lost_connection_with_bounded_reads():
+    k, rm = driver([(POLL, None)])
+    rm.res.reads.clear()
+    rm.res.read_bytes = lambda count, break_on_termchar: rm.res.reads.append(count) or b"7" * count
+    with pytest.raises(InstrumentUnreachable, match="without a terminator"):
+        k.poll()
+    assert sum(rm.res.reads) <= MAX_DISCARD + MAX_REPLY
+
+
+def test_a_reply_cut_off_before_its_end_is_refused_and_the_next_reply_is_clean():
+    # the tail of an over-long reply stops without its LF (the read times out): refused
+    k, rm = driver([(POLL, b"5" * MAX_REPLY), (":OUTP?", "1")])
+    with pytest.raises(ProtocolError, match="beyond the"):
+        k.poll()
+    assert k.output_is_on() is True
+
+
+def test_a_byte_that_is_not_ascii_is_a_protocol_error_and_the_next_query_works():
+    k, rm = driver([(":OUTP?", b"1\xff\n"), (":OUTP?", "0")])
+    with pytest.raises(ProtocolError, match="not ASCII"):
+        k.output_is_on()
+    assert k.output_is_on() is False

@@ -24,11 +24,17 @@ QUEUE_DEPTH = 32
 
 @dataclass
 class KeithleyFaults:
-    """Faults the twin can inject: silent queries, dropped connections, queued errors."""
+    """Faults the twin can inject: silent queries, dropped connections, queued errors, an
+    over-long reply and a reply with a byte that is not ASCII (line noise)."""
 
     timeout_at: list[float] = field(default_factory=list)  # sim times: next query unanswered
     drop_at: list[float] = field(default_factory=list)  # sim times: close the connection
     error_at: list[float] = field(default_factory=list)  # sim times: push -221 to the queue
+    babble_at: list[float] = field(default_factory=list)  # sim times: next reply BABBLE bytes long
+    garble_at: list[float] = field(default_factory=list)  # sim times: next reply has a non-ASCII byte
+
+
+BABBLE_BYTES = 300_000  # a reply no SCPI query asks for: the driver must not hold it
 
 
 def _number(text: str, lo: float, hi: float, default: float) -> float:
@@ -662,7 +668,12 @@ class KeithleyTwin:
                 self.queries += 1
                 if self._due(self.faults.timeout_at):
                     continue
-                wfile.write(reply.encode("ascii") + b"\n")
+                data = reply.encode("ascii")
+                if self._due(self.faults.babble_at):
+                    data = b"9" * BABBLE_BYTES  # the reply's tail, then the line's end
+                if self._due(self.faults.garble_at):
+                    data = data[:1] + b"\xff" + data[1:]
+                wfile.write(data + b"\n")
                 wfile.flush()
 
 
