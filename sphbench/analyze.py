@@ -16,14 +16,22 @@ from sphbench.analysis.chronometry import Chronometry, chronometry
 from sphbench.analysis.indexing import LONG_GAP, Indexed, index_cycles
 from sphbench.analysis.isochronism import Isochronism, isochronism, segment_fits
 from sphbench.analysis.noise import NoiseModel, Uncertainty
+from sphbench.analysis.outliers import OUTLIER_SIGMA, Outlier, reject_outliers
 from sphbench.analysis.stability import Stability, regular_phase, stability
 from sphbench.analysis.sweep import correct_segments, is_sweep, predict_segments, steady_part
 from sphbench.analysis.temperature import Readings, ThermalFit, fit_thermal, readings_of
 from sphbench.analysis.uncertainty import (
+    QUANT_MAX_PASSAGES,
+    UNDITHERED,
+    floored,
     noise_model,
     period_uncertainty,
     pieces_uncertainty,
+    quantisation_variance,
+    sawtooth,
+    small_sample,
     trend_uncertainty,
+    with_rounding,
 )
 from sphbench.errors import RunFileError
 from sphbench.runfile import RunData, read_run
@@ -61,6 +69,8 @@ class Analysis:
     thermal: ThermalFit | None = None
     thermal_pieces: list | None = None  # the pieces the thermal fit describes
     phase: np.ndarray | None = None  # time error x_i (s) at tau0 = trend.period: the stability's input
+    outliers: list[Outlier] | None = None  # displaced passages left out of the fits
+    outlier_sigma: float = OUTLIER_SIGMA
 
     def residuals_frame(self):
         """One row per fitted passage: ``piece``, ``cycle`` (index within the piece),
@@ -101,8 +111,16 @@ class Analysis:
 
 
 def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool = True,
-                predict: bool = True) -> Analysis:
-    run = read_run(path)
+                predict: bool = True, outlier_sigma: float = OUTLIER_SIGMA) -> Analysis:
+    """The analysis of the run file at ``path`` (read and checked by sphbench.runfile)."""
+    return analyze_data(read_run(path), settle_s, with_stability, predict, outlier_sigma)
+
+
+def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bool = True,
+                 predict: bool = True, outlier_sigma: float = OUTLIER_SIGMA) -> Analysis:
+    """The analysis of a run already in memory (a file read, or a run of known truth built
+    by sphbench.sim.truth for the calibration)."""
+    path = run.path
     notes: list[str] = []
     if run.in_progress:
         notes.append("the run is still being recorded: this analysis is as of its last flush "
@@ -125,6 +143,14 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
                          "file's ticks are out of order (damaged, or not written by sphbench "
                          "acquire); each starts a new piece, and the fit across them is not to "
                          "be trusted")
+    ix, outliers = reject_outliers(ix, run.frequency_hz, outlier_sigma)
+    if outliers:
+        worst = max(outliers, key=lambda o: abs(o.displacement_s))
+        notes.append(f"{len(outliers)} outlier(s) left out of the fits: passages displaced from "
+                     f"their neighbours by more than {outlier_sigma:g} robust standard "
+                     f"deviations (the largest {worst.displacement_s * 1e3:+.3f} ms at "
+                     f"{worst.time_s:.1f} s of piece {worst.piece + 1}; --outlier-sigma "
+                     "changes the threshold)")
     ch = chronometry(ix, run.frequency_hz)
     piece_session = [None if run.session is None else int(run.session[p.first_event])
                      for p in ix.pieces]
@@ -165,18 +191,13 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
         if thermal is None:
             notes.append("temperature: the readings do not determine a thermal coefficient "
                          "(fewer than 3, or the temperature stayed within one 0.25 C step)")
-    if segments is not None and len(segments) > 1 and is_sweep(segments["current_a"]):
-        if thermal is not None:
-            correct_segments(segs, run, thermal)
-            notes.append(f"sweep: each segment's T* is corrected to {thermal.reference_c:.2f} C "
-                         f"with the fitted coefficient {thermal.coefficient:+.3f} s/day/K "
-                         "before the isochronism fit")
-        iso = isochronism(segs)
     tripped = drive.get("tripped") if drive is not None else None
     if tripped is not None and np.any(tripped):
         notes.append(f"drive in compliance in {int(np.count_nonzero(tripped))} of "
                      f"{tripped.size} readings: the voltage limit held the current down")
     stab, filled, model, pu, tu, x = None, 0, None, None, None, None
+    sweep = segments is not None and len(segments) > 1 and is_sweep(segments["current_a"])
+    tick = 1.0 / run.frequency_hz
     longest = max(range(len(trend_ch.pieces)), key=lambda j: trend_ch.pieces[j].t.size)
     q = trend_ch.pieces[longest]
     if q.t.size >= 16:
@@ -185,28 +206,94 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
         if filled:
             notes.append(f"stability: {filled} missed cycles filled by linear interpolation "
                          "in the longest piece")
-        model = noise_model(stab)
-        pu = period_uncertainty(ch.pieces, ch.period_stderr, model, ch.sxx)
+        saw, dither = sawtooth(x, np.arange(x.size, dtype=float), trend_ch.period,
+                               run.frequency_hz)
+        undithered = dither < UNDITHERED and ch.n <= QUANT_MAX_PASSAGES
+        # an undithered rounding beats against the period and passes for noise in the
+        # variances: the model is fitted to the series without it, its effect added below
+        model = noise_model(stability(x - saw, trend_ch.period) if undithered else stab)
+        pu = floored(period_uncertainty(ch.pieces, ch.period_stderr, model, ch.sxx),
+                     _floor(ch, tick), "T* uncertainty")
         tu = trend_uncertainty(trend_ch, model)
-        if iso is not None:
+        tu = floored(tu, _floor(trend_ch, tick, "trend"),
+                     "rate-trend uncertainty")
+        if undithered:
+            cyc = [p.i for p in ch.pieces]
+            pu = with_rounding(pu, quantisation_variance(
+                ch.period_weight_coefficients(), cyc, ch.period, run.frequency_hz, dither),
+                "T* uncertainty")
+            if trend_ch.trend_row is not None:
+                var = quantisation_variance(trend_ch.trend_weight_coefficients(),
+                                            [p.i for p in trend_ch.pieces], trend_ch.period,
+                                            run.frequency_hz, dither)
+                tu = with_rounding(tu, var * trend_ch.trend_factor() ** 2,
+                                   "rate-trend uncertainty")
+            notes.append(f"the timing noise ({dither:.2f} tick rms) is below half a tick: "
+                         "the counter's rounding is a sawtooth, not white noise, and the "
+                         "uncertainties carry its computed effect")
+        if sweep:
             notes.append("sweep: the whole run's T* and its uncertainty span the drive steps; "
-                         "the noise model is the steady segment's. The per-segment T* are "
-                         "in the isochronism points")
-            for sg in iso.segments:
-                u = pieces_uncertainty(sg.pieces, sg.period_s, sg.period_stderr_white_s)
-                sg.period_stderr_s = u.stderr
+                         "the noise model is the steady segment's, and serves every "
+                         "isochronism point. The per-segment T* are in the isochronism points")
             if pu.stderr < pu.white_stderr:
                 # the steps themselves are in the residual: never quote less than their scatter
                 pu.stderr = pu.white_stderr
                 pu.basis = ("T* uncertainty: across the drive steps, the white-residual figure "
                             "(larger than the steady segment's noise model gives)")
     else:
+        dof = ch.n - 1 - len(ch.pieces)
+        pu = small_sample(ch.period_stderr, dof, _floor(ch, tick),
+                          "T* uncertainty")
+        tdof = trend_ch.n - 2 - len(trend_ch.pieces)
+        tu = small_sample(trend_ch.rate_trend_stderr, tdof,
+                          _floor(trend_ch, tick, "trend"),
+                          "rate-trend uncertainty")
         notes.append("too few passages for a stability analysis or a noise model: the "
-                     "uncertainties assume white residuals")
+                     "uncertainties assume white residuals, with Student's coverage factor "
+                     "for their few degrees of freedom and never below the counter tick's "
+                     "floor")
+    if segments is not None and len(segments) > 1 and is_sweep(segments["current_a"]):
+        if thermal is not None:
+            correct_segments(segs, run, thermal)
+            notes.append(f"sweep: each segment's T* is corrected to {thermal.reference_c:.2f} C "
+                         f"with the fitted coefficient {thermal.coefficient:+.3f} s/day/K "
+                         "before the isochronism fit")
+        for sg in segs:
+            # one noise model for every point: the steady segment's (a segment's own, from
+            # a few thousand passages, names its noises by chance and its errors spread)
+            u = (period_uncertainty(sg.pieces, sg.period_stderr_white_s, model)
+                 if model is not None else
+                 pieces_uncertainty(sg.pieces, sg.period_s, sg.period_stderr_white_s))
+            se = max(u.stderr, sg.period_stderr_white_s)  # never below its white figure
+            if thermal is not None and np.isfinite(sg.temperature_c):
+                # the correction's own error: the coefficient's, times the distance from
+                # the reference temperature (s/day per K x K -> fractional -> s)
+                dt = abs(sg.temperature_c - thermal.reference_c)
+                se = float(np.hypot(se, thermal.coefficient_u.stderr * dt / 86400.0
+                                    * sg.period_s))
+            sg.period_stderr_s = se
+        iso = isochronism(segs)
+        for name, fit in (("100 dE/E0", iso.e0), ("the paper's 100 dE/E", iso.paper)):
+            if fit.scaled:
+                notes.append(f"isochronism against {name}: the points scatter beyond their "
+                             f"errors (chi2/dof {fit.chi2_dof:.3g}); the slope's error is "
+                             f"scaled by sqrt(chi2/dof) = {np.sqrt(fit.chi2_dof):.3g}")
     if not with_stability:
         stab = None
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu,
-                    readings, thermal, trend_ch.pieces, x)
+                    readings, thermal, trend_ch.pieces, x, outliers, outlier_sigma)
+
+
+def _floor(ch: Chronometry, tick: float, kind: str = "period") -> float:
+    """The tick's floor of T* (``kind`` "period") or of the rate trend ("trend") of the fit
+    ``ch``: the estimate's standard error with residuals of the rounding's own rms,
+    tick / sqrt(12)."""
+    q = tick / np.sqrt(12.0)
+    if kind == "trend":
+        if ch.trend_row is None:
+            return 0.0
+        return float(q * np.sqrt(max(ch.trend_row[1], 0.0)) * ch.trend_factor())
+    return float(q / np.sqrt(ch.sxx)) if ch.sxx > 0 else 0.0
 
 
 def _noise_of_residual(residuals, pieces, period) -> NoiseModel | None:

@@ -100,25 +100,7 @@ def write_plots(a, directory: Path) -> list[Path]:
         save(fig, "rate_vs_temperature.png")
 
     if a.iso is not None:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        x = np.array([s.energy_percent for s in a.iso.segments])
-        y = np.array([s.rate_s_per_day for s in a.iso.segments])
-        # the rate's error bar from the segment's T* uncertainty, rho' = 86400 T0 / T^2
-        err = np.array([86400.0 * s.period_stderr_s / s.period_s for s in a.iso.segments])
-        ax.errorbar(x, y, yerr=err, fmt="o", capsize=3, label="measured")
-        for s, xi, yi in zip(a.iso.segments, x, y):
-            ax.annotate(f"{s.current_a * 1e3:.0f} mA", (xi, yi), textcoords="offset points",
-                        xytext=(4, 6), fontsize=8)
-        if np.isfinite(a.iso.slope):
-            xx = np.linspace(x.min(), x.max(), 2)
-            ax.plot(xx, a.iso.slope * xx + a.iso.intercept, "-",
-                    label=f"fit {a.iso.slope:+.3f} s/day per %")
-        if a.prediction:
-            ax.plot(x, [p["rate_s_per_day"] for p in a.prediction], "x", label="model")
-        ax.legend()
-        ax.set(xlabel="E% = 100 dE/E", ylabel="rate rho (s/day)",
-               title="Daily rate against relative energy (cf. paper fig. 30)")
-        save(fig, "fig30_rate_vs_energy.png")
+        save(isochronism_figure(plt, a.iso, a.prediction), "fig30_rate_vs_energy.png")
 
     if a.stability is not None:
         save(stability_figure(plt, a.stability), "allan_deviation.png")
@@ -155,6 +137,47 @@ def _piece_temperatures(a):
                          for p in a.indexed.pieces]
         rd = readings_of(a.run, a.chrono.pieces, piece_session)
     return list(zip(rd.times, rd.celsius))
+
+
+def isochronism_figure(plt, iso, prediction=None):
+    """Paper fig. 30: the rate of each segment against 100 dE/E0 with its error bar, the
+    weighted line that the summary prints (the headline), the model's rates beside, and
+    the residuals from the line below. Each label sits once per current."""
+    fig, (ax, ar) = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True,
+                                 gridspec_kw={"height_ratios": [3, 1.3]})
+    x = np.array([s.energy_percent_e0 for s in iso.segments])
+    y = np.array([s.rate_s_per_day for s in iso.segments])
+    err = iso.rate_stderr
+    fit = iso.e0
+    if prediction:
+        # open markers, larger and drawn first: visible around the measured points
+        ax.plot(x, [p["rate_s_per_day"] for p in prediction], "s", mfc="none", ms=10,
+                color="tab:orange", label="model", zorder=2)
+    ax.errorbar(x, y, yerr=err, fmt="o", ms=4, capsize=3, color="tab:blue",
+                label="measured (1 sigma)", zorder=3)
+    labelled = set()
+    for s, xi, yi in zip(iso.segments, x, y):
+        key = round(s.set_current_a * 1e3, 3)
+        if key in labelled:
+            continue
+        labelled.add(key)
+        ax.annotate(f"{s.current_a * 1e3:.0f} mA", (xi, yi), textcoords="offset points",
+                    xytext=(6, 6), fontsize=8)
+    if np.isfinite(fit.slope):
+        xx = np.linspace(x.min(), x.max(), 2)
+        chi = f", chi2/dof {fit.chi2_dof:.3g}" if np.isfinite(fit.chi2_dof) else ""
+        ax.plot(xx, fit.slope * xx + fit.intercept, "-", color="tab:green", zorder=1,
+                label=f"fit {fit.slope:+.4f} +- {fit.slope_stderr:.2g} s/day per %{chi}")
+        r = y - (fit.slope * x + fit.intercept)
+        ar.errorbar(x, r, yerr=err, fmt="o", ms=4, capsize=3, color="tab:blue")
+        ar.axhline(0, color="tab:green", lw=1)
+    ax.legend(fontsize=8)
+    ax.set(ylabel="rate rho (s/day)",
+           title="Daily rate against the maintaining energy (cf. paper fig. 30)")
+    ar.set(xlabel="100 dE/E0 (% of the nominal segment's maintaining torque)",
+           ylabel="residual (s/day)")
+    fig.tight_layout()
+    return fig
 
 
 def stability_figure(plt, st):

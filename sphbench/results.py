@@ -39,6 +39,7 @@ def to_json(a: Analysis) -> dict:
         "rate_trend_s_per_day_per_day": (a.trend or ch).rate_trend,
         "rate_trend_stderr": a.trend_u.stderr if a.trend_u else (a.trend or ch).rate_trend_stderr,
         "rate_trend_stderr_white": (a.trend or ch).rate_trend_stderr,
+        "outliers": _outliers_json(a),
         "noise": _noise_json(a),
         "rate_definition": "rho = 86400 (T - T0) / T, s/day, positive when T is longer",
         "in_progress": bool(a.run.in_progress),
@@ -58,17 +59,25 @@ def to_json(a: Analysis) -> dict:
             "slope_e0_s_per_day_per_percent": a.iso.slope_e0,
             "slope_e0_stderr": a.iso.slope_e0_stderr,
             "residual_e0_rms_s_per_day": a.iso.residual_e0_rms,
+            "headline": "slope_e0_s_per_day_per_percent",
+            "chi2_dof": a.iso.paper.chi2_dof,
+            "chi2_dof_e0": a.iso.e0.chi2_dof,
+            "slope_stderr_scaled": a.iso.paper.scaled,
+            "slope_e0_stderr_scaled": a.iso.e0.scaled,
+            "intercept_e0_s_per_day": a.iso.e0.intercept,
+            "intercept_s_per_day": a.iso.paper.intercept,
             "points": [{"current_a": s.current_a, "set_current_a": s.set_current_a,
                         "energy_percent": s.energy_percent,
                         "energy_percent_e0": s.energy_percent_e0,
                         "rate_s_per_day": s.rate_s_per_day,
+                        "rate_stderr_s_per_day": float(err),
                         "period_s": s.period_s, "period_stderr_s": s.period_stderr_s,
                         "period_stderr_white_s": s.period_stderr_white_s,
                         "events": s.events, "nominal": bool(s.nominal),
                         "temperature_c": s.temperature_c,
                         "period_uncorrected_s": s.period_uncorrected_s,
                         "compliance": bool(s.compliance)}
-                       for s in a.iso.segments],
+                       for s, err in zip(a.iso.segments, a.iso.rate_stderr)],
             "model": a.prediction,
         }
     if a.stability is not None:
@@ -131,6 +140,20 @@ def _temperature_json(a: Analysis) -> dict | None:
                 "max": float(max(e.max() for e in t.errors_s_per_day))},
         })
     return out
+
+
+OUTLIERS_LISTED = 100
+
+
+def _outliers_json(a: Analysis) -> dict:
+    """The ``outliers`` key: the passages left out of the fits as displaced (the first
+    OUTLIERS_LISTED of them listed)."""
+    found = a.outliers or []
+    return {"count": len(found), "sigma": a.outlier_sigma,
+            "statistic": "displacement from the line through the two neighbours, in robust "
+                         "standard deviations (1.4826 MAD)",
+            "list": [{"piece": o.piece, "cycle": o.cycle, "time_s": o.time_s,
+                      "displacement_s": o.displacement_s} for o in found[:OUTLIERS_LISTED]]}
 
 
 def _noise_json(a: Analysis) -> dict | None:

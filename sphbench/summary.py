@@ -35,6 +35,13 @@ def format_summary(j: dict) -> str:
         f"{_num(j['rate_trend_stderr'], '.4f')} s/day per day (white residuals: +- "
         f"{_num(j.get('rate_trend_stderr_white'), '.4f')})",
     ]
+    out = j.get("outliers") or {}
+    if out.get("count"):
+        big = max(out["list"], key=lambda o: abs(o["displacement_s"]))
+        lines.append(f"outliers       {out['count']} passage(s) displaced beyond "
+                     f"{out['sigma']:g} robust sigma, left out of the fits (largest "
+                     f"{big['displacement_s'] * 1e3:+.3f} ms, cycle {big['cycle']} of piece "
+                     f"{big['piece'] + 1})")
     nz = j.get("noise")
     if nz:
         lines.append(f"uncertainty    {nz['period']['basis']}")
@@ -70,20 +77,30 @@ def format_summary(j: dict) -> str:
         lines.append(f"temperature    no usable reading ({tp['bad_readings']} unreadable)")
     iso = j["isochronism"]
     if iso:
-        lines.append(f"isochronism    slope {_num(iso['slope_s_per_day_per_percent'], '+.4f')} +- "
-                     f"{_num(iso['slope_stderr'], '.4f')} s/day per % energy (E% = 100 dE/E, "
-                     f"rms residual {_num(iso.get('residual_rms_s_per_day'), '.3f')} s/day)")
-        lines.append(f"               slope {_num(iso.get('slope_e0_s_per_day_per_percent'), '+.4f')}"
-                     f" +- {_num(iso.get('slope_e0_stderr'), '.4f')} against 100 dE/E0 (rms "
-                     f"residual {_num(iso.get('residual_e0_rms_s_per_day'), '.3f')} s/day)")
+        def scaled(flag):
+            return ", error scaled by sqrt(chi2/dof)" if flag else ""
+
+        lines.append(f"isochronism    slope {_num(iso.get('slope_e0_s_per_day_per_percent'), '+.4f')}"
+                     f" +- {_num(iso.get('slope_e0_stderr'), '.4f')} s/day per % of 100 dE/E0 "
+                     f"(maintaining torque against the nominal; chi2/dof "
+                     f"{_num(iso.get('chi2_dof_e0'), '.3g')}, rms residual "
+                     f"{_num(iso.get('residual_e0_rms_s_per_day'), '.4f')} s/day"
+                     f"{scaled(iso.get('slope_e0_stderr_scaled'))})")
+        lines.append(f"               slope {_num(iso['slope_s_per_day_per_percent'], '+.4f')} +- "
+                     f"{_num(iso['slope_stderr'], '.4f')} against the paper's 100 dE/E (chi2/dof "
+                     f"{_num(iso.get('chi2_dof'), '.3g')}, rms residual "
+                     f"{_num(iso.get('residual_rms_s_per_day'), '.4f')} s/day"
+                     f"{scaled(iso.get('slope_stderr_scaled'))})")
         model = iso.get("model") or [None] * len(iso["points"])
         for pt, m in zip(iso["points"], model):
             extra = f"   model {_num(m['rate_s_per_day'], '+8.3f')} s/day" if m else ""
             flag = " (nominal)" if pt["nominal"] else ""
             flag += " COMPLIANCE" if pt["compliance"] else ""
-            lines.append(f"  {_num(pt['current_a'], '7.2f', 1e3)} mA  E% "
-                         f"{_num(pt['energy_percent'], '+7.2f')}  rate "
-                         f"{_num(pt['rate_s_per_day'], '+8.3f')} s/day{extra}{flag}")
+            lines.append(f"  {_num(pt['current_a'], '7.2f', 1e3)} mA  dE/E0 "
+                         f"{_num(pt.get('energy_percent_e0'), '+7.2f')} %  dE/E "
+                         f"{_num(pt['energy_percent'], '+7.2f')} %  rate "
+                         f"{_num(pt['rate_s_per_day'], '+8.4f')} +- "
+                         f"{_num(pt.get('rate_stderr_s_per_day'), '.4f')} s/day{extra}{flag}")
     st = j.get("stability")
     if st:
         lines.append("stability      tau (s)     noise           ADEV       MDEV       HDEV       "

@@ -8,20 +8,16 @@ import allantools
 import numpy as np
 import pytest
 
-from sphbench.analysis.chronometry import chronometry
-from sphbench.analysis.indexing import index_cycles
 from sphbench.analysis.noise import lag1_alpha
 from sphbench.analysis.stability import (
     mdev,
     oadev,
     octave_factors,
     ohdev,
-    regular_phase,
     stability,
     tdev,
     totdev,
 )
-from sphbench.analysis.uncertainty import noise_model, period_uncertainty, trend_uncertainty
 
 DATA = Path(__file__).parent / "data" / "stable32"
 STATS = {"oadev": "adev", "mdev": "mdev", "ohdev": "hdev", "tdev": "tdev", "totdev": "totdev"}
@@ -121,43 +117,7 @@ def test_intervals_widen_with_the_noise_and_keep_order(phase_dat):
         assert np.all(np.diff(d.edf[ok]) < 0)  # fewer degrees of freedom at longer tau
 
 
-# ---- honest uncertainties -------------------------------------------------------------
-
-T, F = 0.2304, 32768.0
-
-
-def synthetic_fit(kind, seed, n=30_000, drift=1e-12):
-    """A run of n passages with white PM (20 us) or white FM (a 2 us random walk of the
-    phase per cycle) and a known frequency drift, latched by the 32768 Hz counter."""
-    rng = np.random.default_rng(seed)
-    i = np.arange(n)
-    noise = (20e-6 * rng.standard_normal(n) if kind == "white PM"
-             else np.cumsum(2e-6 * rng.standard_normal(n)))
-    t = 1.0 + T * i + drift * (i * T) ** 2 + noise
-    ch = chronometry(index_cycles(np.floor(t * F).astype(np.int64), None), F)
-    x, _ = regular_phase(ch.residuals[0], ch.pieces[0].i)
-    model = noise_model(stability(x, ch.period))
-    return (ch, period_uncertainty(ch.pieces, ch.period_stderr, model),
-            trend_uncertainty(ch, model))
-
-
-@pytest.mark.parametrize("kind", ["white PM", "white FM"])
-def test_period_and_trend_uncertainties_hold_over_24_runs(kind):
-    n, drift = 30_000, 1e-12
-    i = np.arange(n)
-    true_period = np.polyfit(i, 1.0 + T * i + drift * (i * T) ** 2, 1)[0]  # the run's mean
-    true_trend = 2 * 86400.0**2 * drift  # s/day per day
-    zp, zt, white = [], [], []
-    for seed in range(24):
-        ch, up, ut = synthetic_fit(kind, 500 + seed, n, drift)
-        zp.append((ch.period - true_period) / up.stderr)
-        zt.append((ch.rate_trend - true_trend) / ut.stderr)
-        white.append((ch.period - true_period) / ch.period_stderr)
-    assert 0.7 < np.std(zp) < 1.4
-    assert 0.7 < np.std(zt) < 1.4
-    if kind == "white FM":  # where the white-residual figure is off by two orders
-        assert np.std(white) > 50
-        assert up.dominant == "white FM" and "white FM" in up.basis
+# ---- honest uncertainties: tests/test_calibration.py (runs of known truth) -----------
 
 
 # ---- degrees of freedom: our Greenhall against allantools' --------------------------

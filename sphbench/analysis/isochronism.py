@@ -42,17 +42,59 @@ class SegmentResult:
 
 
 @dataclass
-class Isochronism:
-    """The fits of rate (s/day) against energy: against E% (paper) and against dE/E0 (%)."""
+class LineFit:
+    """A weighted straight line rate = slope x + intercept (s/day against %): the slope's
+    standard error, scaled by sqrt(chi2/dof) when the points scatter beyond their own
+    errors (``scaled``), chi2/dof itself, and the rms residual (s/day)."""
 
-    segments: list[SegmentResult]
     slope: float
     slope_stderr: float
     intercept: float
-    residual_rms: float = float("nan")
-    slope_e0: float = float("nan")
-    slope_e0_stderr: float = float("nan")
-    residual_e0_rms: float = float("nan")
+    chi2_dof: float
+    residual_rms: float
+    scaled: bool
+    dof: int
+
+
+@dataclass
+class Isochronism:
+    """The fits of rate (s/day) against energy: the headline ``e0`` against 100 dE/E0 (the
+    maintaining torque relative to the nominal segment's), and ``paper`` against the
+    paper's 100 dE/E (each segment's own E); ``rate_stderr`` of each point (s/day)."""
+
+    segments: list[SegmentResult]
+    e0: LineFit
+    paper: LineFit
+    rate_stderr: np.ndarray
+
+    # the older names, read by plots, report and JSON
+    @property
+    def slope(self) -> float:
+        return self.paper.slope
+
+    @property
+    def slope_stderr(self) -> float:
+        return self.paper.slope_stderr
+
+    @property
+    def intercept(self) -> float:
+        return self.paper.intercept
+
+    @property
+    def residual_rms(self) -> float:
+        return self.paper.residual_rms
+
+    @property
+    def slope_e0(self) -> float:
+        return self.e0.slope
+
+    @property
+    def slope_e0_stderr(self) -> float:
+        return self.e0.slope_stderr
+
+    @property
+    def residual_e0_rms(self) -> float:
+        return self.e0.residual_rms
 
 
 def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: float,
@@ -108,28 +150,45 @@ def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: 
     return out
 
 
-def line_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float]:
-    """Least squares y = slope x + b: (slope, its standard error, b, rms residual)."""
+def line_fit(x: np.ndarray, y: np.ndarray, sigma: np.ndarray | None = None) -> LineFit:
+    """Weighted least squares y = slope x + b with point errors ``sigma`` (unweighted when
+    None or not all finite and positive). chi2/dof = sum (r / sigma)^2 / (n - 2); when it
+    exceeds 1 the points scatter beyond their errors (a curvature, a systematic the errors
+    do not hold) and the slope's error from the errors alone is scaled by sqrt(chi2/dof),
+    the Birge ratio, rather than quoted too small."""
+    nan = float("nan")
     if x.size < 2 or np.ptp(x) <= 0:
-        return float("nan"), float("nan"), float("nan"), float("nan")
-    xm, ym = x.mean(), y.mean()
-    sxx = float(((x - xm) ** 2).sum())
-    slope = float(((x - xm) * (y - ym)).sum() / sxx)
+        return LineFit(nan, nan, nan, nan, nan, False, 0)
+    weighted = sigma is not None and np.all(np.isfinite(sigma)) and np.all(sigma > 0)
+    w = 1.0 / sigma**2 if weighted else np.ones_like(x)
+    xm, ym = np.average(x, weights=w), np.average(y, weights=w)
+    sxx = float((w * (x - xm) ** 2).sum())
+    slope = float((w * (x - xm) * (y - ym)).sum() / sxx)
     b = float(ym - slope * xm)
     r = y - slope * x - b
     dof = x.size - 2
-    se = float(np.sqrt((r @ r) / dof / sxx)) if dof > 0 else float("nan")
-    return slope, se, b, float(np.sqrt(np.mean(r * r)))
+    rms = float(np.sqrt(np.mean(r * r)))
+    if dof <= 0:
+        se = float(np.sqrt(1.0 / sxx)) if weighted else nan
+        return LineFit(slope, se, b, nan, rms, False, dof)
+    if not weighted:
+        return LineFit(slope, float(np.sqrt((r @ r) / dof / sxx)), b, nan, rms, False, dof)
+    chi2 = float((w * r * r).sum()) / dof
+    se = float(np.sqrt(1.0 / sxx))
+    scaled = chi2 > 1.0
+    return LineFit(slope, se * np.sqrt(chi2) if scaled else se, b, chi2, rms, scaled, dof)
 
 
 def isochronism(results: list[SegmentResult]) -> Isochronism:
-    """Rates against the nominal segments and the linear fits rho = slope E% + b.
+    """Rates against the nominal segments and the weighted linear fits rho = slope E% + b.
 
-    E% is the paper's 100 dE/E, divided by each segment's own E (the headline); beside it
-    100 dE/E0, divided by the nominal E0, against which a rate linear in energy stays a
-    straight line. Each fit reports its rms residual, so a reader sees which one is linear.
-    Segments are in time order and of equal dwell, so the drift interpolation between
-    nominal segments runs over the segment number.
+    The headline is against 100 dE/E0, the maintaining torque relative to the nominal
+    segment's, against which a rate linear in energy stays a straight line; beside it the
+    paper's 100 dE/E, divided by each segment's own E. Each point's rate error is its own
+    T*'s (``period_stderr_s``, honest and never below its white figure); the nominal
+    reference is common to all points and moves the intercept, not the slope. Segments
+    are in time order and of equal dwell, so the drift interpolation between nominal
+    segments runs over the segment number.
     """
     nominal_current = results[0].set_current_a
     nominal = [r for r in results if np.isclose(r.set_current_a, nominal_current)]
@@ -144,6 +203,7 @@ def isochronism(results: list[SegmentResult]) -> Isochronism:
         r.energy_percent = 100.0 * (r.torque_nm - tau0) / r.torque_nm
         r.energy_percent_e0 = 100.0 * (r.torque_nm - tau0) / tau0
     y = np.array([r.rate_s_per_day for r in results])
-    slope, se, b, rms = line_fit(np.array([r.energy_percent for r in results]), y)
-    slope0, se0, _, rms0 = line_fit(np.array([r.energy_percent_e0 for r in results]), y)
-    return Isochronism(results, slope, se, b, rms, slope0, se0, rms0)
+    sigma = np.array([86400.0 * r.period_stderr_s / r.period_s for r in results])
+    paper = line_fit(np.array([r.energy_percent for r in results]), y, sigma)
+    e0 = line_fit(np.array([r.energy_percent_e0 for r in results]), y, sigma)
+    return Isochronism(results, e0, paper, sigma)

@@ -41,7 +41,7 @@ def lag1_alpha(x: np.ndarray, m: int, dmax: int = 2) -> tuple[int, float]:
     raise AssertionError("unreachable")
 
 
-def b1_alpha(x: np.ndarray, m: int, adev_m: float, mdev_m: float) -> int:
+def b1_alpha(x: np.ndarray, m: int, adev_m: float, mdev_m: float, tau0: float) -> int:
     """Noise exponent alpha at averaging factor m by the B1 ratio (Barnes 1969, Howe et al.
     2000): B1 = (N-1 sample variance of the M non-overlapping m-averages of y) / (overlapping
     Allan variance at m tau0, ``adev_m`` squared), as Stable32 forms it, compared with its
@@ -52,7 +52,9 @@ def b1_alpha(x: np.ndarray, m: int, adev_m: float, mdev_m: float) -> int:
     count = (x.size - 1) // m
     if count < 3:
         return 2 if count < 2 else 0
-    ybar = np.diff(x[:count * m + 1:m]) / m  # the m-averages of y (x per cycle)
+    # the m-averages of y, fractional frequency like the Allan variance they are divided
+    # by: the ratio is then a property of the series, whatever the unit of tau0
+    ybar = np.diff(x[:count * m + 1:m]) / (m * tau0)
     avar = adev_m * adev_m
     if not avar > 0:
         return 2
@@ -75,8 +77,8 @@ def b1_alpha(x: np.ndarray, m: int, adev_m: float, mdev_m: float) -> int:
     return {-2: 2, -1: 0, 0: -1, 1: -2}[mu]
 
 
-def identify_alpha(x: np.ndarray, ms: np.ndarray, adev: np.ndarray, mdev: np.ndarray
-                   ) -> np.ndarray:
+def identify_alpha(x: np.ndarray, ms: np.ndarray, adev: np.ndarray, mdev: np.ndarray,
+                   tau0: float) -> np.ndarray:
     """alpha at each averaging factor (float array, NaN where the series is too short):
     lag-1 autocorrelation where x[::m] has 30 points or more, B1 and R(n) below."""
     out = np.full(ms.size, np.nan)
@@ -86,7 +88,7 @@ def identify_alpha(x: np.ndarray, ms: np.ndarray, adev: np.ndarray, mdev: np.nda
             out[k] = lag1_alpha(x, m)[0]
         elif x.size // m >= 3:
             a, mv = adev[k], mdev[k]
-            out[k] = b1_alpha(x, m, a, mv)
+            out[k] = b1_alpha(x, m, a, mv, tau0)
     return out
 
 
@@ -133,10 +135,31 @@ def fit_noise_model(m: np.ndarray, dev: np.ndarray, n: int, tau0: float,
     if m.size and use:
         cols = {"wpm": 1 / m**2, "wfm": 1 / m, "ffm": np.ones_like(m), "rwfm": m}
         basis = np.column_stack([shape[k] * cols[k] for k in use])
-        w = 1.0 / var
-        coef = nnls_small(basis * w[:, None], var * w)
+        # relative residuals, each tau weighted by the square root of its independent
+        # samples (the variance of a variance estimate is about 2 var^2 / edf): the few
+        # points at the longest taus cannot pull a level in alone
+        # the weights are the model's variance, not the measured one (weighting by the
+        # measured variance favours the points that came out low, and biases every level
+        # down): iterated from the measured start
+        dof = np.sqrt(np.maximum(n / m - 3.0, 1.0))
+        model = var
+        for _ in range(4):
+            w = dof / model
+            coef = nnls_small(basis * w[:, None], var * w)
+            fitted = basis @ coef
+            if not np.all(fitted > 0):
+                break
+            model = fitted
         levels.update({k: float(c) for k, c in zip(use, coef)})
     return NoiseModel(tau0, **levels)
+
+
+def model_variance(model: NoiseModel, m: np.ndarray, statistic: str = "hadamard") -> np.ndarray:
+    """The variance (``statistic``: "allan" or "hadamard") that ``model`` gives at factors m."""
+    m = np.asarray(m, dtype=float)
+    wp, wf, ff, rw = _SHAPES[statistic]
+    return (wp * model.wpm / m**2 + wf * model.wfm / m + ff * model.ffm
+            + rw * model.rwfm * m)
 
 
 def nnls_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:

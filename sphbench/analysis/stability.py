@@ -203,7 +203,7 @@ def stability(x: np.ndarray, tau0: float, factors: np.ndarray | None = None) -> 
     beyond = ms > allan_max  # the total deviation reaches further than the others
     ad, md, hd = (np.where(beyond, np.nan, v) for v in (ad_all, md_all, hd))
     td = ms * tau0 * md / np.sqrt(3.0)
-    alpha = identify_alpha(x, ms, adev=ad_all, mdev=md_all)
+    alpha = identify_alpha(x, ms, adev=ad_all, mdev=md_all, tau0=tau0)
     e_a = greenhall_edf(np.where(beyond, np.nan, alpha), ms, n, 2, modified=False)
     e_m = greenhall_edf(np.where(beyond, np.nan, alpha), ms, n, 2, modified=True)
     e_h = greenhall_edf(np.where(beyond, np.nan, alpha), ms, n, 3, modified=False)

@@ -22,18 +22,52 @@ from sphbench.analysis.noise import (
     fit_noise_model,
     linear_estimate_variance,
 )
-from sphbench.analysis.stability import Stability
+from sphbench.analysis.stability import ONE_SIGMA, Stability
 
 _COMPONENT_ALPHA = {"wpm": (2, 1), "wfm": (0,), "ffm": (-1,), "rwfm": (-2,)}
 
 
 def noise_model(st: Stability) -> NoiseModel:
-    """Levels of the noise types identified at any tau, fitted to the Hadamard variance
-    (blind to the linear frequency drift that the rate trend measures)."""
+    """Levels of the noise types identified at some tau, fitted to the Hadamard variance
+    (blind to the linear frequency drift that the rate trend measures). A type nobody
+    identified stays out: the data cannot exclude a flicker FM a few per cent below the
+    white noise at the longest tau, yet such a level would multiply T*'s uncertainty, so
+    the model assumes what the data show (and the basis names the types it holds)."""
     hd = st.hdev.value
-    seen = {int(a) for a in st.alpha[np.isfinite(st.alpha) & np.isfinite(hd)]}
+    ok = np.isfinite(st.alpha) & np.isfinite(hd)
+    seen = {int(a) for a in st.alpha[ok]}
     allowed = {k for k, alphas in _COMPONENT_ALPHA.items() if seen & set(alphas)}
-    return fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed)
+    model = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed)
+    # a noise the identification missed (it names the dominant type only, and at the long
+    # taus from a few points) is added when the variances carry it: when the model with it
+    # fits the measured Hadamard variances significantly better, each tau weighted by its
+    # degrees of freedom
+    for k in ("ffm", "rwfm"):
+        if k in allowed:
+            continue
+        trial = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed | {k})
+        if misfit(model, st) - misfit(trial, st) > ADD_NOISE_CHI2:
+            model, allowed = trial, allowed | {k}
+    return model
+
+
+ADD_NOISE_CHI2 = 6.0  # chi-square gain that admits a noise the identification missed
+
+
+def misfit(model: NoiseModel, st: Stability) -> float:
+    """Chi-square of the Hadamard variances against ``model``: sum over taus of
+    (edf / 2) (measured / model - 1)^2, the edf Greenhall's where a noise was identified,
+    else the count of independent samples."""
+    from sphbench.analysis.noise import model_variance
+
+    hd = st.hdev.value
+    ok = np.isfinite(hd) & (hd > 0)
+    m = st.m[ok].astype(float)
+    edf = np.where(np.isfinite(st.hdev.edf[ok]), st.hdev.edf[ok], np.maximum(st.n / m - 3, 1))
+    pred = model_variance(model, m, "hadamard")
+    if not np.all(pred > 0):
+        return float("inf")
+    return float(np.sum(edf / 2 * (hd[ok] ** 2 / pred - 1) ** 2))
 
 
 def period_uncertainty(pieces: list[PieceFit], white_stderr: float, model: NoiseModel,
@@ -72,3 +106,113 @@ def trend_uncertainty(ch: Chronometry, model: NoiseModel) -> Uncertainty:
     u = Uncertainty(float(np.sqrt(sum(parts.values()))), ch.rate_trend_stderr, parts, "")
     u.basis = describe(u, "rate-trend uncertainty")
     return u
+
+
+def tick_floor(white_stderr: float, residual_rms: float, tick_s: float) -> float:
+    """The least uncertainty the counter's tick allows a least-squares estimate whose
+    white-residual standard error is ``white_stderr`` with residuals of rms
+    ``residual_rms`` (s): the same estimate with residuals of the quantisation's own rms,
+    tick / sqrt(12). Rounding to the tick can never be undone by fitting, so no estimate
+    is quoted below this."""
+    return white_stderr * (tick_s / np.sqrt(12.0)) / residual_rms
+
+
+def floored(u: Uncertainty, floor: float, what: str) -> Uncertainty:
+    """``u`` never below its white-residual figure nor the tick's ``floor``; the basis says
+    which one holds when one does."""
+    low = max(u.white_stderr, floor)
+    if not np.isfinite(u.stderr) or u.stderr >= low:
+        return u
+    which = ("the white-residual figure" if u.white_stderr >= floor
+             else "the counter tick's floor")
+    return Uncertainty(low, u.white_stderr, u.parts,
+                       f"{what}: {which}, larger than the noise model gives ({u.basis})")
+
+
+def small_sample(white_stderr: float, dof: int, floor: float, what: str) -> Uncertainty:
+    """The uncertainty of an estimate from too few passages for a noise model: the
+    white-residual figure times Student's factor for ``dof`` degrees of freedom (the
+    scatter itself is estimated from a handful of residuals), never below the tick's
+    ``floor``."""
+    from scipy.special import stdtrit
+
+    if dof < 1:
+        return Uncertainty(float("nan"), white_stderr, {}, f"{what}: no degree of freedom")
+    # sqrt(dof / (dof - 2)) makes a Student-t error of unit standard deviation; with one
+    # or two degrees of freedom (whose t has no finite variance) the 84.13 % point
+    k = (float(np.sqrt(dof / (dof - 2))) if dof > 2
+         else float(stdtrit(dof, 0.5 + ONE_SIGMA / 2)))
+    s = white_stderr * k if np.isfinite(white_stderr) else float("nan")
+    if not s >= floor:
+        return Uncertainty(floor, white_stderr, {"white PM": floor * floor},
+                           f"{what}: the counter tick's floor ({dof} degree(s) of freedom, "
+                           "too few passages for a noise model)")
+    return Uncertainty(s, white_stderr, {"white PM": s * s},
+                       f"{what}: white residuals with {dof} degree(s) of freedom, times "
+                       f"Student's factor {k:.2f} (too few passages for a noise model)")
+
+
+UNDITHERED = 0.5  # noise rms (in ticks) below which the tick's rounding is not white
+QUANT_DRAWS = 64
+QUANT_MAX_PASSAGES = 2_000_000  # beyond, the rounding is taken as white (and it is tiny)
+
+
+def sawtooth(residual: np.ndarray, i: np.ndarray, period: float, frequency_hz: float,
+             grid: int = 256, sample: int = 200_000) -> tuple[np.ndarray, float]:
+    """The counter's rounding in a fit's residual (s) at cycle indices ``i``: the sawtooth
+    floor(f_k + phi) - (f_k + phi), f_k = frac(i_k T F), of the phase phi (searched on a
+    grid over a strided sample) that leaves the least scatter, and that scatter's rms in
+    ticks (the timing noise beside the rounding). Returns (sawtooth in s, rms in ticks)."""
+    step = max(1, i.size // sample)
+    frac = np.mod(i * (period * frequency_hz), 1.0)
+    r = residual * frequency_hz
+    fs, rs = frac[::step], r[::step]
+    best, best_rms = 0.0, np.inf
+    for phis in (np.arange(grid) / grid, None):  # a coarse grid, then a fine one around its best
+        if phis is None:
+            phis = best + (np.arange(grid) - grid / 2) / grid**2
+        for phi in phis:
+            v = fs + phi
+            rms = float(np.std(rs - (np.floor(v) - v)))
+            if rms < best_rms:
+                best, best_rms = phi, rms
+    v = frac + best
+    return (np.floor(v) - v) / frequency_hz, best_rms
+
+
+def quantisation_variance(weights: list[tuple], cycles: list[np.ndarray], period: float,
+                          frequency_hz: float, scatter: float, seed: int = 0) -> float:
+    """Variance (s^2) of sum_p sum_k w_k e_k, e_k the timing error of passage k when the
+    counter rounds the passage times down and the timing noise is below half a tick: the
+    rounding is then not white noise but a sawtooth set by the period and an unknown phase,
+    whose effect on the fit is computed as what it is, over QUANT_DRAWS phases (one per
+    piece and draw: a reset or a stall gives a new phase), plus the ``scatter`` that the
+    sawtooth leaves (rms, ticks; the noise and the whole-tick flips it causes near a tick's
+    edge) as white noise. ``weights`` as in noise.linear_estimate_variance."""
+    rng = np.random.default_rng(seed)
+    ratio = period * frequency_hz  # ticks a cycle
+    total = np.zeros(QUANT_DRAWS)
+    white = 0.0
+    for (mean, scale, c0, c1, c2), i in zip(weights, cycles):
+        u = (i - mean) / scale
+        w = c0 * u + c1 * u * u + c2
+        frac = np.mod(i * ratio, 1.0)
+        white += float(w @ w)
+        for d in range(QUANT_DRAWS):
+            true = frac + rng.uniform()  # the passage times in ticks, modulo whole ticks
+            total[d] += float(w @ (np.floor(true) - true))
+    return (float(np.var(total)) + scatter * scatter * white) / frequency_hz**2
+
+
+def with_rounding(u: Uncertainty, rounding_var: float, what: str) -> Uncertainty:
+    """``u`` with its white PM part replaced by the undithered rounding's own variance
+    (quantisation_variance, noise included): where the tick is the white noise, neither
+    the white-residual figure (which takes the sawtooth for noise) nor the tick's floor
+    describes the estimate."""
+    parts = dict(u.parts)
+    parts["white PM"] = rounding_var
+    out = Uncertainty(float(np.sqrt(sum(parts.values()))), u.white_stderr, parts, "")
+    out.basis = (describe(out, what) + "; the counter's rounding is not dithered by the "
+                 "timing noise (rms below half a tick), so its effect is computed from the "
+                 "period over the unknown phase, not taken as white noise")
+    return out

@@ -59,6 +59,19 @@ class RunData:
     in_progress: bool = False  # a writer still has the file open (read as of its last flush)
     environment: Table | None = None  # temperature readings (ticks, temperature_c in C)
 
+    @classmethod
+    def from_passages(cls, ticks: np.ndarray, session: np.ndarray | None, frequency_hz: float,
+                      name: str = "in-memory") -> RunData:
+        """A run of passages alone (counter values, sessions) held in memory: a run of known
+        truth for the calibration, or a notebook's own data through the same analysis."""
+        ticks = np.asarray(ticks, dtype=np.int64)
+        cols = {"ticks": ticks, "seq": np.arange(ticks.size, dtype=np.int64) % 65536,
+                "host_time": np.zeros(ticks.size)}
+        if session is not None:
+            cols["session"] = np.asarray(session, dtype=np.int64)
+        return cls(Path(name), float(frequency_hz), Table("counter", cols), None, None, None,
+                   {"status": "complete"}, [])
+
     @property
     def ticks(self) -> np.ndarray:
         """Counter value of every passage (int64)."""

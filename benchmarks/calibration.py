@@ -1,0 +1,103 @@
+"""Are the quoted uncertainties honest? Monte Carlo over runs of known truth.
+
+For every case of the catalogue (sphbench.sim.truth.CATALOGUE: the basic power-law noises,
+drift, missing and doubled passages, a reset, a gap, late passages, 3/5/20 passages, the
+tick alone) it makes ``--runs`` runs with their own seeds, analyses each as ``sphbench
+analyze`` does (sphbench.analyze.analyze_data), and prints for T* and for the rate trend the
+standard deviation of z = (estimate - truth) / quoted uncertainty and the share of runs with
+|z| > 3. An honest uncertainty gives std(z) near 1 and about 0.3 % beyond 3.
+
+With ``--thermal`` it also runs the simulated bench (6 h, a 1 K daily swing compressed into
+the run) over ``--seeds`` seeds and prints the same figures for the thermal coefficient
+against the model's.
+
+Usage: python benchmarks/calibration.py [--runs 200] [--case NAME] [--thermal --seeds 24]
+       [--markdown]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from sphbench.analyze import analyze_data
+from sphbench.runfile.reader import RunData
+from sphbench.sim.truth import CATALOGUE, Case, case_named, known_run
+
+
+def z_scores(case: Case, runs: int, seed0: int = 0) -> dict[str, np.ndarray]:
+    """z of T* and of the rate trend (NaN where a run has no trend) over ``runs`` runs."""
+    zp, zt = [], []
+    for k in range(runs):
+        truth = known_run(case, seed0 + k)
+        a = analyze_data(RunData.from_passages(truth.ticks, truth.session, truth.frequency_hz),
+                         with_stability=False, predict=False)
+        zp.append((a.chrono.period - truth.period_s) / a.period_u.stderr)
+        tu = a.trend_u
+        if tu is not None and np.isfinite(tu.stderr) and tu.stderr > 0:
+            zt.append((a.trend.rate_trend - truth.rate_trend) / tu.stderr)
+        else:
+            zt.append(np.nan)
+    return {"T*": np.array(zp), "rate trend": np.array(zt)}
+
+
+def summarise(z: np.ndarray) -> tuple[float, float, int]:
+    """(std of z, share of |z| > 3 in %, runs) over the finite z."""
+    z = z[np.isfinite(z)]
+    if z.size < 2:
+        return float("nan"), float("nan"), int(z.size)
+    return float(np.std(z)), float(100 * np.mean(np.abs(z) > 3)), int(z.size)
+
+
+def thermal_z(seeds: int, hours: float = 6.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """(z, coefficient / model - 1, model coefficient) of the thermal coefficient over
+    simulated runs with their own seeds (sphbench.sim.truth.thermal_run)."""
+    from sphbench.sim.truth import thermal_run
+
+    zs, rel, model = [], [], float("nan")
+    for seed in range(seeds):
+        run, model = thermal_run(seed, hours)
+        a = analyze_data(run, with_stability=False, predict=False)
+        th = a.thermal
+        zs.append((th.coefficient - model) / th.coefficient_stderr)
+        rel.append(th.coefficient / model - 1)
+    return np.array(zs), np.array(rel), model
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=200)
+    ap.add_argument("--case", action="append", help="only this case (repeatable)")
+    ap.add_argument("--thermal", action="store_true", help="also the thermal coefficient")
+    ap.add_argument("--seeds", type=int, default=24)
+    ap.add_argument("--markdown", action="store_true", help="a table for docs/analysis.md")
+    args = ap.parse_args(argv)
+    cases = [case_named(c) for c in args.case] if args.case else CATALOGUE
+    rows = []
+    t0 = time.perf_counter()
+    for case in cases:
+        z = z_scores(case, args.runs)
+        p, t = summarise(z["T*"]), summarise(z["rate trend"])
+        rows.append((case.name, case.n, p, t))
+        print(f"{case.name:40s} n={case.n:6d}  T*: std z {p[0]:5.2f}, |z|>3 {p[1]:4.1f} %   "
+              f"trend: std z {t[0]:5.2f}, |z|>3 {t[1]:4.1f} % ({t[2]} runs)", flush=True)
+    print(f"{len(cases)} cases x {args.runs} runs in {time.perf_counter() - t0:.0f} s")
+    if args.thermal:
+        z, rel, model = thermal_z(args.seeds)
+        print(f"thermal coefficient over {z.size} seeds: std z {np.std(z):.2f}, |z|>3 "
+              f"{100 * np.mean(np.abs(z) > 3):.1f} %, mean {100 * np.mean(rel):+.2f} % "
+              f"of the model's {model:+.4f} s/day/K (spread {100 * np.std(rel):.2f} %)")
+    if args.markdown:
+        print("\n| case | passages | T*: std z | T*: \\|z\\| > 3 | trend: std z | "
+              "trend: \\|z\\| > 3 |\n| --- | --- | --- | --- | --- | --- |")
+        for name, n, p, t in rows:
+            tt = ("-", "-") if not np.isfinite(t[0]) else (f"{t[0]:.2f}", f"{t[1]:.1f} %")
+            print(f"| {name} | {n} | {p[0]:.2f} | {p[1]:.1f} % | {tt[0]} | {tt[1]} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

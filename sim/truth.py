@@ -1,0 +1,174 @@
+"""Runs of known truth: the ticks a 32768 Hz counter latches for passages of a known period,
+a known frequency drift and known power-law noise, with the mishaps a bench has (a late
+passage, a reset, a gap, missed or doubled passages). The calibration of the analysis'
+uncertainties (benchmarks/calibration.py, tests/test_calibration.py) runs on these.
+
+The phase noise x (s) added to the ideal passage times t_i = t0 + T i + D (T i)^2 is a sum
+of power laws of the fractional frequency y, each given by its size in seconds:
+
+- white PM: x_i = s e_i (``white_pm_s`` = s, the rms of x);
+- white FM: x is a random walk, step rms ``white_fm_s`` (s per cycle);
+- flicker FM: y has a 1/f spectrum; x_i = s sum_{j<=i} z_j with z unit-variance flicker
+  noise of the Kasdin & Walter (1992) filter, ``flicker_fm_s`` = s (s per cycle);
+- random-walk FM: x is the double sum of steps of rms ``rw_fm_s`` (s per cycle^2).
+
+With D the drift coefficient (1/s), the rate trend is 2 D 86400^2 s/day per day.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+COUNTER_HZ = 32768.0
+SECONDS_PER_DAY = 86400.0
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Sizes of the four power laws of the phase noise (see the module docstring), in s."""
+
+    white_pm_s: float = 0.0
+    white_fm_s: float = 0.0
+    flicker_fm_s: float = 0.0
+    rw_fm_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Case:
+    """One kind of run: ``n`` passages of a period drawn in [period_lo_s, period_hi_s] (so the
+    tick's phase differs from run to run), ``noise``, a drift coefficient ``drift`` (1/s) and
+    the mishaps (each off at its default):
+
+    late_s: one passage at ``late_at`` (fraction of the run) that much late (s);
+    gap_cycles: that many passages absent from the middle (the counter runs on);
+    reset: the counter restarts from another value at the middle (a new session);
+    missing: share of passages absent at random; double: one passage latched twice 0.5 ms apart.
+    """
+
+    name: str
+    noise: Noise
+    n: int = 20_000
+    drift: float = 0.0
+    late_s: float = 0.0
+    late_at: float = 0.5
+    gap_cycles: int = 0
+    reset: bool = False
+    missing: float = 0.0
+    double: bool = False
+    period_lo_s: float = 0.2370
+    period_hi_s: float = 0.2386
+    notes: tuple[str, ...] = field(default=())
+
+
+@dataclass
+class KnownRun:
+    """The ticks (int64) and counter sessions of a run, and the truth it was made from:
+    the period (s), the rate trend (s/day per day) and the index of a displaced passage."""
+
+    ticks: np.ndarray
+    session: np.ndarray
+    period_s: float
+    rate_trend: float
+    frequency_hz: float = COUNTER_HZ
+    displaced: list[int] = field(default_factory=list)
+
+
+def flicker(n: int, rng: np.random.Generator) -> np.ndarray:
+    """n samples of unit-input flicker noise (spectrum 1/f) by the Kasdin & Walter filter:
+    white noise convolved with h_0 = 1, h_k = h_{k-1} (k - 1/2) / k (FFT, length 2n)."""
+    k = np.arange(1, n)
+    h = np.concatenate([[1.0], np.cumprod((k - 0.5) / k)])
+    w = rng.standard_normal(n)
+    size = 2 * n
+    out = np.fft.irfft(np.fft.rfft(h, size) * np.fft.rfft(w, size), size)[:n]
+    return out
+
+
+def phase_noise(noise: Noise, n: int, rng: np.random.Generator) -> np.ndarray:
+    """The phase noise x (s) of n passages, the four power laws summed."""
+    x = np.zeros(n)
+    if noise.white_pm_s:
+        x += noise.white_pm_s * rng.standard_normal(n)
+    if noise.white_fm_s:
+        x += np.cumsum(noise.white_fm_s * rng.standard_normal(n))
+    if noise.flicker_fm_s:
+        x += np.cumsum(noise.flicker_fm_s * flicker(n, rng))
+    if noise.rw_fm_s:
+        x += np.cumsum(np.cumsum(noise.rw_fm_s * rng.standard_normal(n)))
+    return x
+
+
+def known_run(case: Case, seed: int) -> KnownRun:
+    """One run of ``case`` with the random draws of ``seed``."""
+    rng = np.random.default_rng(seed)
+    period = float(rng.uniform(case.period_lo_s, case.period_hi_s))
+    n = case.n
+    i = np.arange(n, dtype=float)
+    t = 1.0 + float(rng.uniform(0, 1)) + period * i + case.drift * (period * i) ** 2
+    ideal = t.copy()
+    t += phase_noise(case.noise, n, rng)
+    keep = np.ones(n, bool)
+    displaced = []
+    if case.late_s:
+        k = min(max(int(case.late_at * n), 1), n - 2)
+        t[k] += case.late_s
+        displaced.append(k)
+    if case.gap_cycles:
+        a = n // 2 - case.gap_cycles // 2
+        keep[a:a + case.gap_cycles] = False
+    if case.missing:
+        keep &= rng.uniform(size=n) >= case.missing
+        keep[0] = keep[-1] = True
+    ticks = np.floor(t * COUNTER_HZ).astype(np.int64)
+    session = np.zeros(n, dtype=np.int64)
+    if case.reset:
+        # the Uno restarts: its counter starts from zero at an instant nobody knows
+        k = n // 2
+        start = ticks[k] - int(rng.integers(1000, 100_000))
+        ticks[k:] -= start
+        session[k:] = 1
+    ticks, session = ticks[keep], session[keep]
+    if case.double:
+        k = ticks.size // 3
+        ticks = np.insert(ticks, k + 1, ticks[k] + int(0.0005 * COUNTER_HZ))
+        session = np.insert(session, k + 1, session[k])
+    if case.drift:
+        # with a drift the period changes; T* estimates the run's mean, the least-squares
+        # slope of the ideal times over the passages kept
+        period = float(np.polyfit(i[keep], ideal[keep], 1)[0])
+    trend = 2.0 * case.drift * SECONDS_PER_DAY**2
+    return KnownRun(ticks, session, period, trend, COUNTER_HZ, displaced)
+
+
+BASE = Noise(white_pm_s=20e-6, white_fm_s=2e-6)
+
+CATALOGUE = [
+    Case("white PM", Noise(white_pm_s=20e-6)),
+    Case("white FM", Noise(white_pm_s=20e-6, white_fm_s=2e-6)),
+    Case("random-walk FM, strong", replace(BASE, rw_fm_s=1e-8)),
+    Case("random-walk FM, weak", replace(BASE, rw_fm_s=1e-9)),
+    Case("flicker FM, strong", replace(BASE, flicker_fm_s=2e-6)),
+    Case("flicker FM, weak", replace(BASE, flicker_fm_s=3e-7)),
+    Case("drift", BASE, drift=2e-11),
+    Case("missing passages (1 %)", BASE, missing=0.01),
+    Case("a double passage", BASE, double=True),
+    Case("a counter reset", BASE, reset=True),
+    Case("a gap of 2000 cycles", BASE, gap_cycles=2000),
+    Case("one passage 5 ms late, middle", BASE, late_s=5e-3),
+    Case("one passage 5 ms late, near the end", BASE, late_s=5e-3, late_at=0.999),
+    Case("one passage 60 ms late", BASE, late_s=60e-3),
+    Case("3 passages", BASE, n=3),
+    Case("5 passages", BASE, n=5),
+    Case("20 passages", BASE, n=20),
+    Case("the tick alone", Noise()),
+]
+
+
+def case_named(name: str) -> Case:
+    """The catalogue's case called ``name``."""
+    for c in CATALOGUE:
+        if c.name == name:
+            return c
+    raise KeyError(f"no case {name!r}; known: " + ", ".join(c.name for c in CATALOGUE))

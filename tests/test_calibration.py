@@ -1,0 +1,139 @@
+"""The uncertainties hold on runs of known truth (sphbench.sim.truth), case by case, with
+fixed seeds; the full Monte Carlo with more runs is benchmarks/calibration.py, whose table
+is in docs/analysis.md. Also: outliers, the tick's sawtooth, the noise identification's
+independence of the unit of time, and estimates from a handful of passages."""
+
+import numpy as np
+import pytest
+
+from sphbench.analysis.noise import identify_alpha
+from sphbench.analysis.outliers import find_outliers
+from sphbench.analysis.stability import stability
+from sphbench.analyze import analyze_data
+from sphbench.results import clean_json, to_json
+from sphbench.runfile.reader import RunData
+from sphbench.sim.truth import CATALOGUE, Case, Noise, case_named, known_run
+from sphbench.summary import format_summary
+
+RUNS = 12
+# cases whose z the analysis does not yet hold (docs/analysis.md says why)
+KNOWN_SHORT = {"random-walk FM, weak"}
+
+
+def analyse(truth):
+    return analyze_data(RunData.from_passages(truth.ticks, truth.session, truth.frequency_hz),
+                        with_stability=False, predict=False)
+
+
+def zs(case: Case, runs: int = RUNS, seed0: int = 1000):
+    zp, zt = [], []
+    for k in range(runs):
+        truth = known_run(case, seed0 + k)
+        a = analyse(truth)
+        zp.append((a.chrono.period - truth.period_s) / a.period_u.stderr)
+        if a.trend_u is not None and a.trend_u.stderr > 0:
+            zt.append((a.trend.rate_trend - truth.rate_trend) / a.trend_u.stderr)
+    return np.array(zp), np.array(zt)
+
+
+@pytest.mark.parametrize("case", [c for c in CATALOGUE if c.name not in KNOWN_SHORT],
+                         ids=lambda c: c.name)
+def test_uncertainties_hold_on_runs_of_known_truth(case):
+    zp, zt = zs(case)
+    # twelve runs: the std of z of an honest uncertainty lies in 0.55-1.45 with ~95 % odds;
+    # with 3-20 passages z has Student's heavy tails (its scatter is itself estimated)
+    few = case.n <= 20
+    hi, top = (2.0, 6.0) if few else (1.45, 4.0)
+    assert 0.45 < np.std(zp) < hi and np.max(np.abs(zp)) < top
+    if zt.size:
+        assert 0.45 < np.std(zt) < hi and np.max(np.abs(zt)) < top
+
+
+@pytest.mark.parametrize("name", sorted(KNOWN_SHORT))
+def test_known_short_cases_are_still_short(name):
+    """A case the analysis does not yet hold: when it starts to, move it to the others."""
+    zp, _ = zs(case_named(name))
+    assert np.std(zp) > 1.45
+
+
+def test_a_late_passage_is_flagged_counted_and_left_out():
+    truth = known_run(case_named("one passage 5 ms late, middle"), 3)
+    a = analyse(truth)
+    assert len(a.outliers) == 1
+    o = a.outliers[0]
+    assert o.cycle == truth.displaced[0] and o.displacement_s == pytest.approx(5e-3, abs=1e-4)
+    j = clean_json(to_json(a))
+    assert j["outliers"]["count"] == 1 and j["outliers"]["list"][0]["cycle"] == o.cycle
+    assert "outlier" in format_summary(j)
+    assert j["fitted"] == truth.ticks.size - 1
+
+
+def test_no_outlier_in_clean_runs_of_every_noise():
+    for name in ("white PM", "white FM", "random-walk FM, strong", "flicker FM, strong"):
+        for seed in range(3):
+            assert analyse(known_run(case_named(name), seed)).outliers == [], name
+
+
+def test_a_step_of_the_period_is_not_eaten():
+    """A drive step, or a knock that changes the amplitude: the period changes at once."""
+    rng = np.random.default_rng(5)
+    n = 4000
+    i = np.arange(n)
+    period = np.where(i < n // 2, 0.2378, 0.2378 * (1 + 2e-4))
+    t = 1.0 + np.concatenate([[0.0], np.cumsum(period[:-1])]) + 20e-6 * rng.standard_normal(n)
+    ticks = np.floor(t * 32768).astype(np.int64)
+    assert find_outliers(ticks, i).size == 0
+
+
+def test_outlier_sigma_changes_the_threshold():
+    truth = known_run(case_named("one passage 5 ms late, middle"), 4)
+    run = RunData.from_passages(truth.ticks, truth.session, truth.frequency_hz)
+    assert len(analyze_data(run, predict=False).outliers) == 1
+    assert analyze_data(run, predict=False, outlier_sigma=1e6).outliers == []
+
+
+def test_three_collinear_passages_never_quote_zero():
+    ticks = np.array([1000, 1000 + 7792, 1000 + 2 * 7792], dtype=np.int64)
+    a = analyze_data(RunData.from_passages(ticks, None, 32768.0), predict=False)
+    assert a.period_u.stderr > 0
+    assert a.period_u.stderr == pytest.approx(1 / 32768 / np.sqrt(12) / np.sqrt(2))  # Sxx = 2
+    assert "tick's floor" in a.period_u.basis
+
+
+def test_the_tick_alone_is_a_sawtooth_not_white_noise():
+    truth = known_run(case_named("the tick alone"), 2)
+    a = analyse(truth)
+    assert a.period_u.stderr < 0.3 * a.period_u.white_stderr  # far below the white figure
+    assert "sawtooth" in " ".join(a.notes) and "rounding" in a.period_u.basis
+
+
+def test_noise_type_does_not_depend_on_the_unit_of_time():
+    """Pure random-walk FM: the same alpha at tau0 = 1 s (PHASE.DAT's) and 0.2378 s (the
+    oscillator's), at every averaging factor, the B1 range included."""
+    rng = np.random.default_rng(11)
+    y = np.cumsum(rng.standard_normal(2000))
+    for tau0 in (1.0, 0.2378):
+        x = np.concatenate([[0.0], np.cumsum(y * 1e-9 * tau0)])
+        st = stability(x, tau0)
+        if tau0 == 1.0:
+            first = st.alpha
+        else:
+            assert np.array_equal(np.isnan(first), np.isnan(st.alpha))
+            ok = np.isfinite(first)
+            assert st.alpha[ok].tolist() == first[ok].tolist()
+    ms = st.m[np.isfinite(st.adev.value)]
+    b1_range = ms[x.size // ms < 30]
+    assert b1_range.size  # the test reaches the B1 branch
+    alpha = identify_alpha(x, b1_range, st.adev.value[: ms.size][x.size // ms < 30],
+                           st.mdev.value[: ms.size][x.size // ms < 30], 0.2378)
+    assert np.all(alpha[np.isfinite(alpha)] <= -1)  # FM, never PM
+
+
+def test_truth_generator_levels_are_what_they_say():
+    rng = np.random.default_rng(0)
+    from sphbench.sim.truth import phase_noise
+
+    x = phase_noise(Noise(white_fm_s=2e-6), 100_000, rng)
+    assert np.std(np.diff(x)) == pytest.approx(2e-6, rel=0.02)
+    x = phase_noise(Noise(rw_fm_s=1e-9), 100_000, rng)
+    assert np.std(np.diff(x, 2)) == pytest.approx(1e-9, rel=0.02)
