@@ -202,7 +202,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
     q = trend_ch.pieces[longest]
     if q.t.size >= 16:
         x, filled = regular_phase(trend_ch.residuals[longest], q.i)
-        stab = stability(x, trend_ch.period)
+        stab = stability(x, trend_ch.period, tick_s=tick)
         if filled:
             notes.append(f"stability: {filled} missed cycles filled by linear interpolation "
                          "in the longest piece")

@@ -7,6 +7,7 @@ status: 2 usage, 3 data, 4 instrument (``sphbench.errors``; README, "Exit status
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -166,6 +167,10 @@ def analyze(
                                                "with a unit (5m).")] = None,
     no_model: Annotated[bool, typer.Option("--no-model", help="Skip the model prediction of "
                                            "a simulated sweep.")] = False,
+    outlier_sigma: Annotated[float, typer.Option(
+        help="A passage displaced from its neighbours by more than this many robust "
+             "standard deviations is an outlier, left out of the fits (docs/analysis.md).")
+    ] = 8.0,
 ) -> None:
     """Chronometry, isochronism and stability of a run (paper section 4)."""
     from sphbench.analyze import analyze_run
@@ -175,11 +180,15 @@ def analyze(
     from sphbench.units import parse_duration
 
     settle_s = parse_duration(settle, "--settle") if settle else None
+    if not (math.isfinite(outlier_sigma) and outlier_sigma > 0):
+        raise ConfigError(f"--outlier-sigma {outlier_sigma:g}: give a positive number of "
+                         "standard deviations (8 is the default; 1e9 keeps every passage)")
     if plots is not None:
         output_dir(plots, "--plots")
     if report is not None:
         output_file(report, "--report")
-    result = analyze_run(run, settle_s=settle_s, predict=not no_model)
+    result = analyze_run(run, settle_s=settle_s, predict=not no_model,
+                         outlier_sigma=outlier_sigma)
     data = clean_json(to_json(result))
     if plots is not None or report is not None:
         from sphbench.plots import write_plots

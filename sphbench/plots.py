@@ -195,6 +195,14 @@ def stability_figure(plt, st):
         ax.errorbar(tau[ok], dev.value[ok], yerr=[dev.value[ok] - dev.lo[ok],
                                                   dev.hi[ok] - dev.value[ok]],
                     fmt=fmt, ms=3, capsize=2, lw=1, label=label)
+    floor = st.tick_floor
+    if floor is not None:
+        ax.plot(tau, floor, "--", color="0.4", lw=1,
+                label="counter tick, white rounding: tick / (2 tau)")
+        dom = st.tick_dominated
+        if np.any(dom):
+            ax.plot(tau[dom], st.adev.value[dom], "o", ms=9, mfc="none", color="0.3",
+                    label="tick dominates (no noise type)")
     # the identified noise, written once where it changes, above the ADEV points
     last = None
     for t, a, v in zip(tau, st.alpha, st.adev.value):

@@ -91,6 +91,9 @@ def to_json(a: Analysis) -> dict:
         out["stability"] = {
             "tau_s": st.tau.tolist(),
             "alpha": [None if not np.isfinite(v) else int(v) for v in st.alpha],
+            "alpha_reason": st.alpha_reason or [None] * len(st.alpha),
+            "tick_floor": None if st.tick_floor is None else st.tick_floor.tolist(),
+            "tick_dominated": st.tick_dominated.tolist(),
             "adev": ad.as_json(), "mdev": md.as_json(), "hdev": st.hdev.as_json(),
             "tdev": st.tdev.as_json(), "totdev": st.totdev.as_json(),
             "units": "adev, mdev, hdev, totdev fractional frequency; tdev seconds",

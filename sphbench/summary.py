@@ -107,7 +107,8 @@ def format_summary(j: dict) -> str:
                      "TOTDEV     TDEV (s)")
         for k, t in enumerate(st["tau_s"]):
             a = st["alpha"][k]
-            name = NOISE_NAMES.get(a, "n/a") if a is not None else "n/a"
+            why = (st.get("alpha_reason") or [None] * len(st["tau_s"]))[k]
+            name = NOISE_NAMES.get(a, "n/a") if a is not None else (why or "n/a")
             cells = "  ".join(f"{_num(st[key]['value'][k], '.3e'):>9}"
                               for key in ("adev", "mdev", "hdev", "totdev", "tdev"))
             lines.append(f"               {_num(t, '10.3f')}  {name:<14}  {cells}")

@@ -108,6 +108,8 @@ CASES = [
     ["orbits", "--law", "hooke"],
     ["sim", "serve", "--speed", "-1"],
     ["analyze", "{d}/plain.h5", "--settle", "5"],
+    ["analyze", "{d}/good.h5", "--outlier-sigma", "-1"],
+    ["analyze", "{d}/good.h5", "--outlier-sigma", "nan"],
     # every path argument of every command, pointing somewhere it cannot go
     ["analyze", "{d}/good.h5", "--plots", "{d}/afile"],
     ["analyze", "{d}/good.h5", "--plots", "{d}/afile/sub"],

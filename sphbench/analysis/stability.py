@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 ONE_SIGMA = 0.6826894921370859
+TICK_DOMINATES = 2.0  # ADEV below this many times the tick's floor: the tick dominates
 
 
 @dataclass
@@ -61,6 +62,26 @@ class Stability:
     tdev: Deviation
     totdev: Deviation
     n: int
+    tick_s: float | None = None  # the counter's resolution (s), when known
+    alpha_reason: list | None = None  # why alpha is None at a tau (str), or None where named
+
+    @property
+    def tick_floor(self) -> np.ndarray | None:
+        """ADEV of the counter's rounding taken as white PM, tick / (2 tau) (sigma_x^2 =
+        tick^2 / 12, sigma_y^2 = 3 sigma_x^2 / tau^2): no deviation of a counter's series
+        falls far below it, except where the rounding beats against the period."""
+        return None if self.tick_s is None else self.tick_s / (2.0 * self.tau)
+
+    @property
+    def tick_dominated(self) -> np.ndarray:
+        """True at the taus where the rounding carries a quarter or more of the Allan
+        variance (ADEV below twice the floor): the deviation there says how the tick falls
+        on the period, not how the oscillator moves."""
+        floor = self.tick_floor
+        if floor is None:
+            return np.zeros(self.m.size, dtype=bool)
+        v = self.adev.value
+        return np.isfinite(v) & (v < TICK_DOMINATES * floor)
 
     @property
     def tau(self) -> np.ndarray:
@@ -189,10 +210,13 @@ def total_edf(alpha: np.ndarray, ms: np.ndarray, n: int) -> np.ndarray:
                      for a, m in zip(alpha, ms)])
 
 
-def stability(x: np.ndarray, tau0: float, factors: np.ndarray | None = None) -> Stability:
+def stability(x: np.ndarray, tau0: float, factors: np.ndarray | None = None,
+              tick_s: float | None = None) -> Stability:
     """The five statistics of the phase series x (s) sampled every tau0 (s), at octave
     factors (or the given ones), with the noise identified at each tau and the intervals
-    from it."""
+    from it. With the counter's ``tick_s`` (s), a tau where the rounding dominates gets no
+    noise type (``alpha`` NaN, ``alpha_reason`` "counter tick"): power-law noise cannot
+    explain a deviation that follows how the tick falls on the period."""
     from sphbench.analysis.noise import identify_alpha
 
     x = np.ascontiguousarray(x, dtype=np.float64)
@@ -204,17 +228,25 @@ def stability(x: np.ndarray, tau0: float, factors: np.ndarray | None = None) -> 
     ad, md, hd = (np.where(beyond, np.nan, v) for v in (ad_all, md_all, hd))
     td = ms * tau0 * md / np.sqrt(3.0)
     alpha = identify_alpha(x, ms, adev=ad_all, mdev=md_all, tau0=tau0)
-    e_a = greenhall_edf(np.where(beyond, np.nan, alpha), ms, n, 2, modified=False)
-    e_m = greenhall_edf(np.where(beyond, np.nan, alpha), ms, n, 2, modified=True)
-    e_h = greenhall_edf(np.where(beyond, np.nan, alpha), ms, n, 3, modified=False)
-    e_t = total_edf(alpha, ms, n)
+    reason = [None if np.isfinite(a) else "too few points" for a in alpha]
+    if tick_s is not None:
+        tick_dom = np.isfinite(ad_all) & (ad_all < TICK_DOMINATES * tick_s / (2.0 * ms * tau0))
+        for k in np.flatnonzero(tick_dom):
+            alpha[k] = np.nan
+            reason[k] = "counter tick"
+    # the intervals where the tick dominates: its rounding is (close to) white PM
+    a_edf = np.where([r == "counter tick" for r in reason], 2.0, alpha)
+    e_a = greenhall_edf(np.where(beyond, np.nan, a_edf), ms, n, 2, modified=False)
+    e_m = greenhall_edf(np.where(beyond, np.nan, a_edf), ms, n, 2, modified=True)
+    e_h = greenhall_edf(np.where(beyond, np.nan, a_edf), ms, n, 3, modified=False)
+    e_t = total_edf(a_edf, ms, n)
 
     def dev(v: np.ndarray, e: np.ndarray) -> Deviation:
         lo, hi = intervals(v, e)
         return Deviation(v, lo, hi, e)
 
     return Stability(tau0, ms, alpha, dev(ad, e_a), dev(md, e_m), dev(hd, e_h), dev(td, e_m),
-                     dev(tot, e_t), n)
+                     dev(tot, e_t), n, tick_s, reason)
 
 
 def regular_phase(residual: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, int]:

@@ -36,7 +36,8 @@ def noise_model(st: Stability) -> NoiseModel:
     hd = st.hdev.value
     ok = np.isfinite(st.alpha) & np.isfinite(hd)
     seen = {int(a) for a in st.alpha[ok]}
-    allowed = {k for k, alphas in _COMPONENT_ALPHA.items() if seen & set(alphas)}
+    # white PM always: the counter's rounding is one, named or not
+    allowed = {"wpm"} | {k for k, alphas in _COMPONENT_ALPHA.items() if seen & set(alphas)}
     model = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed)
     # a noise the identification missed (it names the dominant type only, and at the long
     # taus from a few points) is added when the variances carry it: when the model with it
