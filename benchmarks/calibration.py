@@ -54,15 +54,22 @@ def summarise(z: np.ndarray) -> tuple[float, float, int]:
 
 def thermal_z(seeds: int, hours: float = 6.0) -> tuple[np.ndarray, np.ndarray, float]:
     """(z, coefficient / model - 1, model coefficient) of the thermal coefficient over
-    simulated runs with their own seeds (sphbench.sim.truth.thermal_run)."""
+    simulated runs with their own seeds (sphbench.sim.truth.thermal_run), against the
+    model's coefficient with the orbit's response (analysis.temperature.
+    model_thermal_coefficient), computed once: every seed has the same bench."""
+    from sphbench.analysis.temperature import model_thermal_coefficient
     from sphbench.sim.truth import thermal_run
 
     zs, rel, model = [], [], float("nan")
     for seed in range(seeds):
-        run, model = thermal_run(seed, hours)
+        tr = thermal_run(seed, hours)
+        if seed == 0:
+            model = model_thermal_coefficient(tr.params, 0.08)
+        run = RunData.from_passages(tr.ticks, None, tr.frequency_hz, f"thermal-{seed}",
+                                    (tr.reading_ticks, tr.reading_c))
         a = analyze_data(run, with_stability=False, predict=False)
         th = a.thermal
-        zs.append((th.coefficient - model) / th.coefficient_stderr)
+        zs.append((th.coefficient - model) / th.coefficient_u.stderr)
         rel.append(th.coefficient / model - 1)
     return np.array(zs), np.array(rel), model
 
@@ -76,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--markdown", action="store_true", help="a table for docs/analysis.md")
     args = ap.parse_args(argv)
     cases = [case_named(c) for c in args.case] if args.case else CATALOGUE
+    if args.runs == 0:  # --runs 0 --thermal: the thermal coefficient alone
+        cases = []
     rows = []
     t0 = time.perf_counter()
     for case in cases:
@@ -89,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
         z, rel, model = thermal_z(args.seeds)
         print(f"thermal coefficient over {z.size} seeds: std z {np.std(z):.2f}, |z|>3 "
               f"{100 * np.mean(np.abs(z) > 3):.1f} %, mean {100 * np.mean(rel):+.2f} % "
-              f"of the model's {model:+.4f} s/day/K (spread {100 * np.std(rel):.2f} %)")
+              f"of the model's {model:+.4f} s/day/K (spread {100 * np.std(rel):.2f} %; the linear "
+              "law's closed form would say 10.80)")
     if args.markdown:
         print("\n| case | passages | T*: std z | T*: \\|z\\| > 3 | trend: std z | "
               "trend: \\|z\\| > 3 |\n| --- | --- | --- | --- | --- | --- |")

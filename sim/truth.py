@@ -172,3 +172,41 @@ def case_named(name: str) -> Case:
         if c.name == name:
             return c
     raise KeyError(f"no case {name!r}; known: " + ", ".join(c.name for c in CATALOGUE))
+
+
+@dataclass
+class ThermalRun:
+    """A simulated bench's run under a temperature swing: the reference passages' ticks
+    (int64), the DS3231's readings (counter ticks int64, degrees C), the bench's parameters
+    as dotted names, and the linear law's rate coefficient (s/day per K)."""
+
+    ticks: np.ndarray
+    reading_ticks: np.ndarray
+    reading_c: np.ndarray
+    params: dict
+    linear_coefficient: float
+    frequency_hz: float = COUNTER_HZ
+
+
+def thermal_run(seed: int, hours: float = 6.0, swing_k: float = 1.0) -> ThermalRun:
+    """A run of the simulated bench (sim/twins/bench.py, every one of its noises) whose lab
+    temperature swings by ``swing_k`` from coldest to warmest once over ``hours``, latched
+    by its RTC as the counter twin latches them, with the DS3231's readings every 64 s of
+    counts: for the calibration of the thermal coefficient."""
+    from sphbench.sim.model.thermal import ThermalParams
+    from sphbench.sim.twins.bench import BenchParams, SimulatedBench
+
+    span = hours * 3600.0
+    thermal = ThermalParams(amplitude_k=swing_k / 2.0, period_s=span)
+    params = BenchParams(thermal=thermal)
+    bench = SimulatedBench(params, seed=seed)
+    bench.set_drive(setpoint=params.start_current_a, output=True)
+    t = 0.0
+    while t < span:  # chunks of a minute: the drive follows the crank as the twins' does
+        t = min(t + 60.0, span)
+        bench.advance(t)
+    ticks = bench.ground_truth()[:, 2].astype(np.int64)
+    counts = np.arange(64 * 32768, int(ticks[-1]), 64 * 32768, dtype=np.int64)
+    when = bench.rtc.time_of_phase(counts.astype(float))
+    celsius = bench.thermometer.register(when) * 0.25
+    return ThermalRun(ticks, counts, celsius, params.flat(), thermal.rate_coefficient())

@@ -126,8 +126,12 @@ def _temperature_json(a: Analysis) -> dict | None:
     if flat:
         c = json.loads(flat).get("thermal.coefficient_per_k")
         if c is not None:
-            out["model_coefficient_s_per_day_per_k"] = ThermalParams(
-                coefficient_per_k=float(c)).rate_coefficient()
+            # the dynamic model's (the orbit follows the springs) where it was computed;
+            # the linear law's closed form beside
+            linear = ThermalParams(coefficient_per_k=float(c)).rate_coefficient()
+            out["model_coefficient_linear_law_s_per_day_per_k"] = linear
+            out["model_coefficient_s_per_day_per_k"] = (a.thermal_model if a.thermal_model
+                                                        is not None else linear)
     t = a.thermal
     if t is not None:
         out.update({
@@ -136,6 +140,9 @@ def _temperature_json(a: Analysis) -> dict | None:
             "coefficient_stderr_white": t.coefficient_u.white_stderr,
             "coefficient_basis": t.coefficient_u.basis,
             "reference_c": t.reference_c,
+            "sensor_lag_s": t.lag_s,
+            "corrected_rate_trend_s_per_day_per_day": t.trend[0] if t.trend else None,
+            "corrected_rate_trend_stderr": t.trend[1] if t.trend else None,
             "corrected_period_s": t.period_s,
             "corrected_period_stderr_s": t.period_u.stderr,
             "corrected_error_s_per_day": {

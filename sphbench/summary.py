@@ -72,6 +72,11 @@ def format_summary(j: dict) -> str:
                          f"{_num(tp['corrected_period_s'], '.7f', 1e3)} ms +- "
                          f"{_num(tp['corrected_period_stderr_s'], '.2f', 1e9)} ns, e_i "
                          f"{_num(ce['min'], '+.3f')} to {_num(ce['max'], '+.3f')} s/day")
+            if tp.get("corrected_rate_trend_s_per_day_per_day") is not None:
+                lines.append(f"               rate trend corrected for temperature "
+                             f"{_num(tp['corrected_rate_trend_s_per_day_per_day'], '+.4f')} +- "
+                             f"{_num(tp['corrected_rate_trend_stderr'], '.4f')} s/day per day "
+                             f"(uncorrected {_num(j['rate_trend_s_per_day_per_day'], '+.4f')})")
             lines.append(f"               {tp['coefficient_basis']}")
     elif tp:
         lines.append(f"temperature    no usable reading ({tp['bad_readings']} unreadable)")

@@ -138,13 +138,15 @@ def fit_noise_model(m: np.ndarray, dev: np.ndarray, n: int, tau0: float,
         # relative residuals, each tau weighted by the square root of its independent
         # samples (the variance of a variance estimate is about 2 var^2 / edf): the few
         # points at the longest taus cannot pull a level in alone
-        # the weights are the model's variance, not the measured one (weighting by the
-        # measured variance favours the points that came out low, and biases every level
-        # down): iterated from the measured start
+        # residuals relative to the geometric mean of the measured and the model variance,
+        # close to the log of their ratio: weighting by the measured variance alone favours
+        # the points that came out low (and biases every level down), by the model's alone
+        # makes a model far above a measured point cost little (a level fitted to a bump at
+        # short taus then runs away at the long ones); iterated from the measured start
         dof = np.sqrt(np.maximum(n / m - 3.0, 1.0))
         model = var
-        for _ in range(4):
-            w = dof / model
+        for _ in range(6):
+            w = dof / np.sqrt(var * model)
             coef = nnls_small(basis * w[:, None], var * w)
             fitted = basis @ coef
             if not np.all(fitted > 0):

@@ -62,6 +62,8 @@ class ThermalFit:
         errors_s_per_day: the corrected time errors e_i per piece (s/day).
         residuals: the corrected residuals per piece (s).
         passage_c: the interpolated temperature at each passage, per piece (C).
+        lag_s: how long the springs' temperature leads the sensor's reading (s), fitted
+            beside kappa (NaN where the readings span two sensor steps or fewer).
     """
 
     coefficient: float
@@ -73,6 +75,11 @@ class ThermalFit:
     residuals: list[np.ndarray]
     passage_c: list[np.ndarray]
     notes: list[str] = field(default_factory=list)
+    lag_s: float = float("nan")  # how far the springs lead the sensor (s); NaN: not fitted
+    heat: list[np.ndarray] | None = None  # Phi of each piece fitted (K s)
+    used: list[int] | None = None  # which of the pieces given were fitted
+    lag_term: float = 0.0  # coefficient of (theta - theta_ref) in the passage times (s/K)
+    trend: tuple[float, float] | None = None  # temperature-corrected rate trend and its error
 
 
 def readings_for_pieces(pieces: list[PieceFit], piece_session: list[int | None],
@@ -175,22 +182,29 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
     if np.ptp(all_theta) < 0.25 - 1e-9:
         return None
     phis = [heat_integral(q.t, th, reference) for (q, _, _), th in zip(use, theta)]
-    # centre every column in its piece: that is the piece's own intercept
-    ic = [q.i - q.i.mean() for q, _, _ in use]
-    pc = [p - p.mean() for p in phis]
+    # centre every column in its piece: that is the piece's own intercept. Columns: the
+    # cycle index (the period), the heat integral (kappa) and the temperature itself: a
+    # sensor that trails the springs by a lag L reads theta(t - L), and the springs' period
+    # then leads the reading by L, kappa L (theta - theta_ref) in the passage times; the
+    # third column takes it, so a lag is not mistaken for noise (nor biases kappa)
+    cols = [[q.i - q.i.mean() for q, _, _ in use], [p - p.mean() for p in phis],
+            [th - th.mean() for th in theta]]
+    if np.ptp(np.concatenate(theta)) <= 0.5 + 1e-9 or sum(q.t.size for q, _, _ in use) < 64:
+        cols = cols[:2]  # two sensor steps or fewer: the lag cannot be told from kappa
     tc = [q.t - q.t.mean() for q, _, _ in use]
-    a = np.array([[sum(float(x @ x) for x in ic), sum(float(x @ y) for x, y in zip(ic, pc))],
-                  [0.0, sum(float(y @ y) for y in pc)]])
-    a[1, 0] = a[0, 1]
-    b = np.array([sum(float(x @ t) for x, t in zip(ic, tc)),
-                  sum(float(y @ t) for y, t in zip(pc, tc))])
+    k = len(cols)
+    a = np.array([[sum(float(x @ y) for x, y in zip(cols[r], cols[c])) for c in range(k)]
+                  for r in range(k)])
+    b = np.array([sum(float(x @ t) for x, t in zip(cols[r], tc)) for r in range(k)])
     if not np.isfinite(a).all() or np.linalg.cond(a) > 1e14:
         return None
     inv = np.linalg.inv(a)
-    period, kappa = inv @ b
-    residuals = [t - period * x - kappa * y for t, x, y in zip(tc, ic, pc)]
+    beta = inv @ b
+    period, kappa = beta[0], beta[1]
+    lag = float(beta[2] / kappa) if k == 3 and kappa != 0 else float("nan")
+    residuals = [t - sum(beta[r] * cols[r][j] for r in range(k)) for j, t in enumerate(tc)]
     n = sum(r.size for r in residuals)
-    dof = n - 2 - len(use)
+    dof = n - k - len(use)
     ssr = sum(float(r @ r) for r in residuals)
     s2 = ssr / dof if dof > 0 else float("nan")
     se_kappa = float(np.sqrt(s2 * inv[1, 1]))
@@ -198,14 +212,20 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
     scale = SECONDS_PER_DAY / duration_s if duration_s > 0 else float("nan")
     errors = [r * scale for r in residuals]
     noise = model_of(residuals, [q for q, _, _ in use], period) if model_of else None
-    k_u = _uncertainty(noise, [inv[1, 0] * x + inv[1, 1] * y for x, y in zip(ic, pc)],
-                       [q.i for q, _, _ in use], "trend", se_kappa, SECONDS_PER_DAY,
-                       "thermal-coefficient uncertainty")
-    p_u = _uncertainty(noise, [inv[0, 0] * x + inv[0, 1] * y for x, y in zip(ic, pc)],
-                       [q.i for q, _, _ in use], "slope", se_period, 1.0,
+
+    def weights(row: int) -> list[np.ndarray]:
+        return [sum(inv[row, r] * cols[r][j] for r in range(k)) for j in range(len(use))]
+
+    k_u = _uncertainty(noise, weights(1), [q.i for q, _, _ in use], "trend", se_kappa,
+                       SECONDS_PER_DAY, "thermal-coefficient uncertainty")
+    p_u = _uncertainty(noise, weights(0), [q.i for q, _, _ in use], "slope", se_period, 1.0,
                        "corrected-T* uncertainty")
     return ThermalFit(float(kappa * SECONDS_PER_DAY), k_u, reference, float(period), p_u,
-                      errors, residuals, theta)
+                      errors, residuals, theta, lag_s=lag, heat=phis,
+                      used=[j for j, (q, tt, cc) in enumerate(zip(pieces, readings.times,
+                                                                  readings.celsius))
+                            if cc.size and q.t.size >= 3],
+                      lag_term=float(beta[2]) if k == 3 else 0.0)
 
 
 def _uncertainty(noise: NoiseModel | None, weights: list[np.ndarray], cycles: list[np.ndarray],
@@ -217,7 +237,7 @@ def _uncertainty(noise: NoiseModel | None, weights: list[np.ndarray], cycles: li
     parts = {k: v * factor * factor for k, v in weights_variance(noise, weights, cycles,
                                                                    kind).items()}
     u = Uncertainty(float(np.sqrt(sum(parts.values()))), white * factor, parts, "")
-    u.basis = describe(u, what) + ", in the temperature-corrected residual"
+    u.basis = describe(u, what) + " (the run's one noise model)"
     return u
 
 
@@ -260,3 +280,48 @@ def windowed_rates(pieces: list[PieceFit], passage_c: list[np.ndarray], period: 
             temps.append(float(th[lo:hi].mean()))
             rates.append(float(SECONDS_PER_DAY * (slope - period) / slope))
     return np.array(temps), np.array(rates)
+
+
+def model_thermal_coefficient(flat: dict, current_a: float, step_k: float = 0.5) -> float:
+    """The model's rate coefficient (s/day per K) of a simulated bench, from its dotted-name
+    parameters (a run file's ``sim_params``): the steady period at the drive ``current_a``
+    (A) with Young's modulus at +-``step_k`` of the thermoelastic coefficient, as the bench
+    feels a temperature. At a fixed maintaining torque a softer spring also changes the
+    orbit, so this differs from the linear law's -86400 c / 2 (ThermalParams.
+    rate_coefficient) by the isochronism of the orbit: +5 % on the default bench."""
+    from sphbench.sim.model.dynamics import steady_period
+    from sphbench.sim.model.params import model_from_flat
+
+    c = float(flat.get("thermal.coefficient_per_k", -2.5e-4))
+    e = float(flat.get("flexure.E", 210e9))
+    periods = []
+    for dk in (-step_k, step_k):
+        law, body, motor, theta0 = model_from_flat({**flat, "flexure.E": e * (1 + c * dk)})
+        periods.append(steady_period(law, body, motor, current_a, theta_guess=theta0))
+    mean = 0.5 * (periods[0] + periods[1])
+    return float(SECONDS_PER_DAY * (periods[1] - periods[0]) / mean / (2 * step_k))
+
+
+def corrected_trend(pieces: list[PieceFit], period: float, thermal: ThermalFit,
+                    trend: float, trend_stderr: float) -> tuple[float, float] | None:
+    """The rate trend (s/day per day) of the passage times with the temperature's part
+    taken out, t - kappa Phi - lag term, and its uncertainty: the uncorrected one and the
+    coefficient's own error carried through (the trend the heat integral alone would show,
+    times the coefficient's standard error; the two are added in quadrature, their small
+    correlation neglected). None where the thermal fit did not use every piece."""
+    from sphbench.analysis.chronometry import _sums, _trend_scale, rate_trend
+
+    if thermal.used is None or len(thermal.used) != len(pieces):
+        return None
+    kappa = thermal.coefficient / SECONDS_PER_DAY
+    ref = thermal.reference_c
+
+    def trend_of(series: list[np.ndarray]) -> float:
+        qs = [PieceFit(y, q.i, q.t_origin_tick) for y, q in zip(series, pieces)]
+        return rate_trend(qs, period, _sums(qs, _trend_scale(qs)))[0]
+
+    t_heat = trend_of(thermal.heat)
+    t_lag = trend_of([c - ref for c in thermal.passage_c])
+    value = trend - kappa * t_heat - thermal.lag_term * t_lag
+    se_kappa = thermal.coefficient_u.stderr / SECONDS_PER_DAY
+    return float(value), float(np.hypot(trend_stderr, t_heat * se_kappa))

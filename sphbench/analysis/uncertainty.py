@@ -16,6 +16,7 @@ import numpy as np
 
 from sphbench.analysis.chronometry import Chronometry, PieceFit, period_weight_coefficients
 from sphbench.analysis.noise import (
+    _SHAPES,
     NoiseModel,
     Uncertainty,
     describe,
@@ -49,16 +50,45 @@ def noise_model(st: Stability) -> NoiseModel:
         trial = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed | {k})
         if misfit(model, st) - misfit(trial, st) > ADD_NOISE_CHI2:
             model, allowed = trial, allowed | {k}
-    return model
+    return capped(model, st)
 
 
+def capped(model: NoiseModel, st: Stability) -> NoiseModel:
+    """``model`` with its flicker and random-walk FM lowered where it rises above the upper
+    68.3 % bound of a measured Hadamard deviation (twice the deviation where no bound
+    exists): power laws fitted to a bump at short taus (a resonance of the orbit, say) must
+    not run away at the long taus, where the variance was measured and is smaller."""
+    from sphbench.analysis.noise import model_variance
+
+    hd = st.hdev.value
+    hi = np.where(np.isfinite(st.hdev.hi), st.hdev.hi, 2.0 * hd)
+    ok = np.isfinite(hd) & np.isfinite(hi) & (hd > 0)
+    m, top = st.m[ok].astype(float), hi[ok] ** 2
+    shape = {"ffm": _HADAMARD["ffm"] * np.ones_like(m), "rwfm": _HADAMARD["rwfm"] * m}
+    out = NoiseModel(model.tau0, model.wpm, model.wfm, model.ffm, model.rwfm)
+    for k in ("rwfm", "ffm"):  # the one that grows fastest with tau first
+        level = getattr(out, k)
+        if not level > 0:
+            continue
+        total = model_variance(out, m, "hadamard")
+        own = level * shape[k]
+        # only where this component is most of the model: an excess elsewhere is another's
+        where = (total > top) & (own >= 0.5 * total)
+        if np.any(where):
+            cut = float(np.max((total[where] - top[where]) / shape[k][where]))
+            setattr(out, k, max(level - cut, 0.0))
+    return out
+
+
+_HADAMARD = dict(zip(("wpm", "wfm", "ffm", "rwfm"), _SHAPES["hadamard"]))
 ADD_NOISE_CHI2 = 6.0  # chi-square gain that admits a noise the identification missed
 
 
 def misfit(model: NoiseModel, st: Stability) -> float:
     """Chi-square of the Hadamard variances against ``model``: sum over taus of
-    (edf / 2) (measured / model - 1)^2, the edf Greenhall's where a noise was identified,
-    else the count of independent samples."""
+    (edf / 2) ln(measured / model)^2 (for small differences the relative residual squared),
+    the edf Greenhall's where a noise was identified, else the count of independent
+    samples."""
     from sphbench.analysis.noise import model_variance
 
     hd = st.hdev.value
@@ -68,7 +98,9 @@ def misfit(model: NoiseModel, st: Stability) -> float:
     pred = model_variance(model, m, "hadamard")
     if not np.all(pred > 0):
         return float("inf")
-    return float(np.sum(edf / 2 * (hd[ok] ** 2 / pred - 1) ** 2))
+    # the log of the ratio: a model far above a measured point costs as much as one as
+    # far below (a relative residual would cost at most 1 for the first)
+    return float(np.sum(edf / 2 * np.log(hd[ok] ** 2 / pred) ** 2))
 
 
 def period_uncertainty(pieces: list[PieceFit], white_stderr: float, model: NoiseModel,

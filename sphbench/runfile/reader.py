@@ -61,16 +61,30 @@ class RunData:
 
     @classmethod
     def from_passages(cls, ticks: np.ndarray, session: np.ndarray | None, frequency_hz: float,
-                      name: str = "in-memory") -> RunData:
-        """A run of passages alone (counter values, sessions) held in memory: a run of known
-        truth for the calibration, or a notebook's own data through the same analysis."""
+                      name: str = "in-memory", readings: tuple | None = None,
+                      sim_params: dict | None = None) -> RunData:
+        """A run of passages (counter values, sessions) held in memory: a run of known truth
+        for the calibration, or a notebook's own data through the same analysis.
+        ``readings`` (counter ticks, degrees C) is a temperature channel; ``sim_params``
+        the simulated bench's dotted parameters, as a simulated run file carries them."""
         ticks = np.asarray(ticks, dtype=np.int64)
         cols = {"ticks": ticks, "seq": np.arange(ticks.size, dtype=np.int64) % 65536,
                 "host_time": np.zeros(ticks.size)}
         if session is not None:
             cols["session"] = np.asarray(session, dtype=np.int64)
+        attrs = {"status": "complete"}
+        if sim_params is not None:
+            import json
+
+            attrs["sim_params"] = json.dumps(sim_params)
+        env = None
+        if readings is not None:
+            rt = np.asarray(readings[0], dtype=np.int64)
+            env = Table("environment", {"ticks": rt, "temperature_c": np.asarray(readings[1], float),
+                                        "host_time": np.zeros(rt.size),
+                                        "session": np.zeros(rt.size, dtype=np.int64)})
         return cls(Path(name), float(frequency_hz), Table("counter", cols), None, None, None,
-                   {"status": "complete"}, [])
+                   attrs, [], environment=env)
 
     @property
     def ticks(self) -> np.ndarray:
