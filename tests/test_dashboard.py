@@ -60,7 +60,8 @@ def test_the_api_serves_the_series_and_the_summary(served):
     live = json.loads(get(url + "/api/live"))
     assert live["status"]["passages"] == 15697 and live["status"]["in_progress"] is False
     assert len(live["error"]["t"]) > 200 and len(live["rate"]["t"]) > 200
-    assert live["stability"]["adev"][0] > 0 and sum(live["histogram"]["count"]) > 15000
+    assert live["stability"] is None  # the page draws the analysis' own, from /api/summary
+    assert sum(live["histogram"]["count"]) > 15000
     assert "KEITHLEY" in live["metadata"]["keithley_identity"]
     summary = json.loads(get(url + "/api/summary"))
     assert summary["events"] == 15697 and summary["in_progress"] is False
@@ -224,7 +225,13 @@ def test_one_summary_per_state_of_the_file_shared_by_every_client(served, monkey
     monkeypatch.setattr(sphbench.analyze, "analyze_run", lambda *a, **k: calls.append(1) or real(*a, **k))
     bodies = {_status(url + "/api/summary")[1] for _ in range(5)}
     assert len(calls) == 1 and len(bodies) == 1
-    os.utime(run)  # the file changed (as a flush does): analysed again, once
+    os.utime(run)  # the file changed (as a flush does) within SUMMARY_EVERY_S: not yet
+    _status(url + "/api/summary")
+    assert len(calls) == 1
+    import sphbench.dashboard.server
+
+    monkeypatch.setattr(sphbench.dashboard.server, "SUMMARY_EVERY_S", 0.0)
+    os.utime(run)  # changed again, the interval past: analysed again, once
     _status(url + "/api/summary")
     _status(url + "/api/summary")
     assert len(calls) == 2

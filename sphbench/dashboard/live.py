@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.analysis.indexing import PieceIndexer, estimate_period
-from sphbench.analysis.stability import stability
 from sphbench.runfile import RunTail
 from sphbench.sim.model.quantities import SECONDS_PER_DAY
 
@@ -175,6 +174,8 @@ class LiveRun:
         period = self.period()
         out: dict = {"status": self._status(period), "metadata": self._metadata(),
                      "rate": {"t": [], "rate": []}, "error": {"t": [], "e": []},
+                     # the stability is /api/summary's: the analysis' own, never across
+                     # drive steps (docs/dashboard.md)
                      "stability": None, "histogram": self._histogram(),
                      "drive": self._drive(), "events": list(self.events)[-60:],
                      "event_counts": dict(self.event_counts),
@@ -183,7 +184,6 @@ class LiveRun:
             return out
         span = sum((p.last_tick - p.first_tick) / self.frequency_hz for p in self.pieces) or 1.0
         base = 0.0
-        longest = max(self.pieces, key=lambda q: q.n)
         for p in self.pieces:
             i = np.asarray(p.points_i, dtype=float)
             t = np.asarray(p.points_t)
@@ -201,24 +201,7 @@ class LiveRun:
                 out["rate"]["t"].extend((start + 0.5 * (t[w:] + t[:-w])).tolist())
                 out["rate"]["rate"].extend((SECONDS_PER_DAY * (tw - period) / tw).tolist())
             base = start + t[-1]
-            if p is longest and i.size >= 16:
-                out["stability"] = self._stability(i, res, period)
         return out
-
-    def _stability(self, i: np.ndarray, res: np.ndarray, period: float) -> dict:
-        # the decimated phase of the longest piece: tau from DECIMATE periods up
-        x = np.interp(np.arange(i[0], i[-1] + 1, DECIMATE), i, res)
-        st = stability(x, DECIMATE * period)
-
-        def clean(v):
-            return [None if not math.isfinite(q) else float(q) for q in v]
-
-        k = np.isfinite(st.adev.value)  # the taus of the Allan family
-        return {"tau_s": st.tau[k].tolist(), "adev": clean(st.adev.value[k]),
-                "lo": clean(st.adev.lo[k]), "hi": clean(st.adev.hi[k]),
-                "mdev": clean(st.mdev.value[k]), "hdev": clean(st.hdev.value[k]),
-                "note": f"from one point every {DECIMATE} cycles of the longest piece; "
-                        "`sphbench analyze` has the full set"}
 
     def _histogram(self) -> dict:
         if not self.hist:

@@ -1,4 +1,5 @@
-"""The dashboard's one page: plotly.js draws what /api/live returns, every few seconds."""
+"""The dashboard's one page: plotly.js draws what /api/live returns, every few seconds, and the
+stability and the outliers from /api/summary (the analysis itself), every half minute."""
 
 PAGE = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
@@ -26,7 +27,7 @@ PAGE = """<!doctype html>
 </div>
 <div class="cols">
  <div><h2>Run</h2><table id="meta"></table></div>
- <div><h2>Events</h2><table id="events"></table></div>
+ <div><h2>Events</h2><div id="outliers"></div><table id="events"></table></div>
 </div>
 <script>
 const L = (title, x, y, extra) => Object.assign({title: {text: title}, margin: {t: 40, l: 70, r: 20, b: 45},
@@ -34,6 +35,38 @@ const L = (title, x, y, extra) => Object.assign({title: {text: title}, margin: {
 const C = {displayModeBar: false, responsive: true};
 function mark(id, n) { document.getElementById(id).dataset.points = n; }
 function esc(s) { return String(s).replace(/[&<>]/g, c => ({'&': '&amp;', '<': '&lt;', '>': '&gt;'}[c])); }
+// the stability is the analysis' own (/api/summary): the steady segment of a sweep, never
+// across drive steps, the same numbers as `sphbench analyze`; fetched every half minute
+const SUMMARY_EVERY_MS = 30000;
+let lastSummary = -1e12;
+async function summary() {
+  let j;
+  try { j = await (await fetch('/api/summary')).json(); } catch (e) { return; }
+  const st = j.stability;
+  if (!st) return;
+  const tau = [], tr = [];
+  const pick = (dev) => st.tau_s.map((t, i) => [t, dev.value[i], dev.lo[i], dev.hi[i]])
+    .filter(r => r[1] !== null);
+  for (const [name, key] of [['ADEV', 'adev'], ['MDEV', 'mdev'], ['HDEV', 'hdev']]) {
+    const r = pick(st[key]);
+    tr.push({x: r.map(q => q[0]), y: r.map(q => q[1]), mode: 'lines+markers', name: name,
+      error_y: {type: 'data', symmetric: false, array: r.map(q => q[3] - q[1]),
+                arrayminus: r.map(q => q[1] - q[2])}});
+  }
+  if (st.tick_floor) tr.push({x: st.tau_s, y: st.tick_floor, mode: 'lines', name: 'counter tick',
+    line: {dash: 'dash', color: '#666'}});
+  const as = j.in_progress ? ' (run in progress: as of the last analysis)' : '';
+  Plotly.react('stability', tr,
+    L('Stability, as sphbench analyze' + as, 'tau (s)', 'sigma_y(tau)',
+      {xaxis: {type: 'log', title: {text: 'tau (s)'}},
+       // powers of ten, not SI prefixes: a fractional frequency of 10 u would read as a unit
+       yaxis: {type: 'log', title: {text: 'sigma_y(tau)'}, exponentformat: 'power'}}), C);
+  mark('stability', tr[0].x.length);
+  const o = j.outliers || {count: 0, list: []};
+  document.getElementById('outliers').innerHTML = o.count ?
+    `${o.count} outlier(s) left out of the fits: ` + o.list.slice(0, 20).map(q =>
+      `${(q.time_s / 3600).toFixed(4)} h (${(q.displacement_s * 1e3).toFixed(3)} ms)`).join(', ') : '';
+}
 async function refresh() {
   let d;
   try { d = await (await fetch('/api/live')).json(); } catch (e) { return; }
@@ -54,17 +87,7 @@ async function refresh() {
   Plotly.react('error', [{x: d.error.t.map(t => t / 3600), y: d.error.e, mode: 'lines', name: 'e_i'}],
     L('Time error e_i (paper fig. 29)', 'counter time (h)', 'e_i (s/day)'), C);
   mark('error', d.error.t.length);
-  if (d.stability) {
-    const st = d.stability;
-    Plotly.react('stability', [{x: st.tau_s, y: st.adev, mode: 'lines+markers', name: 'ADEV',
-      error_y: {type: 'data', symmetric: false, array: st.hi.map((h, i) => h - st.adev[i]),
-                arrayminus: st.lo.map((l, i) => st.adev[i] - l)}},
-      {x: st.tau_s, y: st.mdev, mode: 'lines+markers', name: 'MDEV'}],
-      L('Stability', 'tau (s)', 'sigma_y(tau)', {xaxis: {type: 'log', title: {text: 'tau (s)'}},
-        // powers of ten, not SI prefixes: a fractional frequency of 10 u would read as a unit
-        yaxis: {type: 'log', title: {text: 'sigma_y(tau)'}, exponentformat: 'power'}}), C);
-    mark('stability', st.tau_s.length);
-  }
+  if (Date.now() - lastSummary > SUMMARY_EVERY_MS) { lastSummary = Date.now(); summary(); }
   const h = d.histogram;
   Plotly.react('histogram', [{x: h.ticks, y: h.count, type: 'bar', name: 'periods'}],
     L('Periods T_i', '', 'count',

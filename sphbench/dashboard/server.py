@@ -10,6 +10,7 @@ import os
 import secrets
 import socket
 import threading
+import time
 from pathlib import Path
 
 from sphbench.dashboard.live import LiveRun
@@ -64,6 +65,9 @@ class Guard:
             return await PlainTextResponse("a token is needed: open the URL sphbench watch "
                                            "printed\n", status_code=403)(scope, receive, send)
         return await self.app(scope, receive, send)
+
+
+SUMMARY_EVERY_S = 30.0  # least time between two analyses of a file being written (s)
 
 
 def _identity(path: Path) -> tuple[int, int, int] | None:
@@ -141,12 +145,17 @@ def make_app(path: Path, token: str | None = None):
             if ident is None:
                 return gone()
             cached = state["summary"]
-            if cached is None or cached[0] != ident:
+            # a run being written changes with every flush: analysed again at most every
+            # SUMMARY_EVERY_S (a week-long file takes seconds to analyse)
+            fresh = cached is not None and (
+                cached[0] == ident or (time.monotonic() - cached[2] < SUMMARY_EVERY_S
+                                       and cached[0][0] == ident[0]))
+            if not fresh:
                 try:
                     data = clean_json(to_json(analyze_run(path, predict=False)))
                 except SphbenchError as exc:
                     return JSONResponse({"error": str(exc)}, status_code=409)
-                state["summary"] = cached = (ident, json.dumps(data))
+                state["summary"] = cached = (ident, json.dumps(data), time.monotonic())
         return Response(cached[1], media_type="application/json")
 
     app = Starlette(routes=[Route("/", page), Route("/plotly.min.js", script),
