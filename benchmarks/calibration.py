@@ -7,12 +7,12 @@ analyze`` does (sphbench.analyze.analyze_data), and prints for T* and for the ra
 standard deviation of z = (estimate - truth) / quoted uncertainty and the share of runs with
 |z| > 3. An honest uncertainty gives std(z) near 1 and about 0.3 % beyond 3.
 
-With ``--thermal`` it also runs the simulated bench (6 h, a 1 K daily swing compressed into
-the run) over ``--seeds`` seeds and prints the same figures for the thermal coefficient
-against the model's.
+With ``--thermal`` it also runs the simulated bench (6 h from the mean of a daily swing of
+``--swing`` K, coldest to warmest) over ``--seeds`` seeds and prints the same figures for
+the thermal coefficient against the model's.
 
-Usage: python benchmarks/calibration.py [--runs 200] [--case NAME] [--thermal --seeds 24]
-       [--markdown]
+Usage: python benchmarks/calibration.py [--runs 200] [--case NAME] [--markdown]
+       [--thermal --seeds 24 --swing 2 --swing-period 86400]
 """
 
 from __future__ import annotations
@@ -52,19 +52,17 @@ def summarise(z: np.ndarray) -> tuple[float, float, int]:
     return float(np.std(z)), float(100 * np.mean(np.abs(z) > 3)), int(z.size)
 
 
-def thermal_z(seeds: int, hours: float = 6.0) -> tuple[np.ndarray, np.ndarray, float]:
+def thermal_z(seeds: int, hours: float = 6.0, swing_k: float = 2.0, period_s: float = 86400.0
+              ) -> tuple[np.ndarray, np.ndarray, float]:
     """(z, coefficient / model - 1, model coefficient) of the thermal coefficient over
     simulated runs with their own seeds (sphbench.sim.truth.thermal_run), against the
-    model's coefficient with the orbit's response (analysis.temperature.
-    model_thermal_coefficient), computed once: every seed has the same bench."""
-    from sphbench.analysis.temperature import model_thermal_coefficient
+    model's coefficient, -86400 c / 2 (the bench scales its restoring torque by 1 + c dT)."""
     from sphbench.sim.truth import thermal_run
 
     zs, rel, model = [], [], float("nan")
     for seed in range(seeds):
-        tr = thermal_run(seed, hours)
-        if seed == 0:
-            model = model_thermal_coefficient(tr.params, 0.08)
+        tr = thermal_run(seed, hours, swing_k, period_s)
+        model = tr.linear_coefficient
         run = RunData.from_passages(tr.ticks, None, tr.frequency_hz, f"thermal-{seed}",
                                     (tr.reading_ticks, tr.reading_c))
         a = analyze_data(run, with_stability=False, predict=False)
@@ -80,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--case", action="append", help="only this case (repeatable)")
     ap.add_argument("--thermal", action="store_true", help="also the thermal coefficient")
     ap.add_argument("--seeds", type=int, default=24)
+    ap.add_argument("--swing", type=float, default=2.0,
+                    help="coldest to warmest (K); 2 K is thermal.amplitude_k=1.0")
+    ap.add_argument("--swing-period", type=float, default=86400.0, help="s")
     ap.add_argument("--markdown", action="store_true", help="a table for docs/analysis.md")
     args = ap.parse_args(argv)
     cases = [case_named(c) for c in args.case] if args.case else CATALOGUE
@@ -95,11 +96,11 @@ def main(argv: list[str] | None = None) -> int:
               f"trend: std z {t[0]:5.2f}, |z|>3 {t[1]:4.1f} % ({t[2]} runs)", flush=True)
     print(f"{len(cases)} cases x {args.runs} runs in {time.perf_counter() - t0:.0f} s")
     if args.thermal:
-        z, rel, model = thermal_z(args.seeds)
-        print(f"thermal coefficient over {z.size} seeds: std z {np.std(z):.2f}, |z|>3 "
+        z, rel, model = thermal_z(args.seeds, 6.0, args.swing, args.swing_period)
+        print(f"thermal coefficient, 6 h of a {args.swing:g} K swing over {args.swing_period:g} s, "
+              f"over {z.size} seeds: std z {np.std(z):.2f}, |z|>3 "
               f"{100 * np.mean(np.abs(z) > 3):.1f} %, mean {100 * np.mean(rel):+.2f} % "
-              f"of the model's {model:+.4f} s/day/K (spread {100 * np.std(rel):.2f} %; the linear "
-              "law's closed form would say 10.80)")
+              f"of the model's {model:+.4f} s/day/K (spread {100 * np.std(rel):.2f} %)")
     if args.markdown:
         print("\n| case | passages | T*: std z | T*: \\|z\\| > 3 | trend: std z | "
               "trend: \\|z\\| > 3 |\n| --- | --- | --- | --- | --- | --- |")

@@ -188,16 +188,18 @@ class ThermalRun:
     frequency_hz: float = COUNTER_HZ
 
 
-def thermal_run(seed: int, hours: float = 6.0, swing_k: float = 1.0) -> ThermalRun:
+def thermal_run(seed: int, hours: float = 6.0, swing_k: float = 1.0,
+                period_s: float = 86400.0) -> ThermalRun:
     """A run of the simulated bench (sim/twins/bench.py, every one of its noises) whose lab
-    temperature swings by ``swing_k`` from coldest to warmest once over ``hours``, latched
+    temperature swings by ``swing_k`` from coldest to warmest over ``period_s`` (the run
+    starts at the swing's mean: 6 h of a daily swing rise to its top), latched
     by its RTC as the counter twin latches them, with the DS3231's readings every 64 s of
     counts: for the calibration of the thermal coefficient."""
     from sphbench.sim.model.thermal import ThermalParams
     from sphbench.sim.twins.bench import BenchParams, SimulatedBench
 
     span = hours * 3600.0
-    thermal = ThermalParams(amplitude_k=swing_k / 2.0, period_s=span)
+    thermal = ThermalParams(amplitude_k=swing_k / 2.0, period_s=period_s)
     params = BenchParams(thermal=thermal)
     bench = SimulatedBench(params, seed=seed)
     bench.set_drive(setpoint=params.start_current_a, output=True)

@@ -24,7 +24,6 @@ from sphbench.analysis.temperature import (
     ThermalFit,
     corrected_trend,
     fit_thermal,
-    model_thermal_coefficient,
     readings_of,
 )
 from sphbench.analysis.uncertainty import (
@@ -78,7 +77,6 @@ class Analysis:
     phase: np.ndarray | None = None  # time error x_i (s) at tau0 = trend.period: the stability's input
     outliers: list[Outlier] | None = None  # displaced passages left out of the fits
     outlier_sigma: float = OUTLIER_SIGMA
-    thermal_model: float | None = None  # the model's thermal coefficient (s/day/K), simulated runs
 
     def residuals_frame(self):
         """One row per fitted passage: ``piece``, ``cycle`` (index within the piece),
@@ -253,7 +251,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                      "uncertainties assume white residuals, with Student's coverage factor "
                      "for their few degrees of freedom and never below the counter tick's "
                      "floor")
-    readings, thermal, thermal_model = None, None, None
+    readings, thermal = None, None
     if run.environment is not None:
         readings = readings_of(run, trend_ch.pieces, trend_sessions)
         # one noise model for the coefficient and the corrected T* too: the run's
@@ -265,12 +263,6 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         if thermal is not None and tu is not None:
             thermal.trend = corrected_trend(trend_ch.pieces, trend_ch.period, thermal,
                                             trend_ch.rate_trend, tu.stderr)
-        if thermal is not None and predict and run.attrs.get("sim_params"):
-            try:
-                flat = json.loads(run.attrs["sim_params"])
-                thermal_model = model_thermal_coefficient(flat, _steady_current(run, flat))
-            except (ValueError, TypeError, AttributeError, KeyError):
-                pass  # the prediction of the isochronism says so already
     if segments is not None and len(segments) > 1 and is_sweep(segments["current_a"]):
         if thermal is not None:
             correct_segments(segs, run, thermal)
@@ -300,18 +292,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
     if not with_stability:
         stab = None
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu,
-                    readings, thermal, trend_ch.pieces, x, outliers, outlier_sigma,
-                    thermal_model)
-
-
-def _steady_current(run: RunData, flat: dict) -> float:
-    """The drive (A) of the part the thermal fit describes: the longest segment's set
-    current, or the simulated bench's start current."""
-    seg = run.segments
-    if seg is not None and len(seg):
-        end = np.where(seg["end_tick"] < 0, np.iinfo(np.int64).max // 2, seg["end_tick"])
-        return float(seg["current_a"][int(np.argmax(end - seg["settle_tick"]))])
-    return float(flat.get("start_current_a", 0.08))
+                    readings, thermal, trend_ch.pieces, x, outliers, outlier_sigma)
 
 
 def _floor(ch: Chronometry, tick: float, kind: str = "period") -> float:

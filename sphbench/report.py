@@ -80,6 +80,13 @@ def results(d: dict) -> list[tuple[str, str]]:
     nz = d.get("noise")
     rows.append(("uncertainties", nz["period"]["basis"] + "; " + nz["rate_trend"]["basis"]
                  if nz else "white residuals assumed (too few passages for a noise model)"))
+    out = d.get("outliers") or {}
+    if out.get("count"):
+        rows.append(("outliers", f"{out['count']} passage(s) displaced beyond "
+                                 f"{out['sigma']:g} robust sigma, left out of the fits: "
+                     + ", ".join(f"cycle {o['cycle']} of piece {o['piece'] + 1} "
+                                 f"({o['displacement_s'] * 1e3:+.3f} ms)"
+                                 for o in out["list"][:10])))
     tp = d.get("temperature")
     if tp and tp.get("readings"):
         rows.append(("lab temperature", f"{_num(tp['mean_c'], '.2f')} °C mean, "
@@ -92,6 +99,10 @@ def results(d: dict) -> list[tuple[str, str]]:
                          f"{_num(tp['coefficient_s_per_day_per_k'], '+.3f')} ± "
                          f"{_num(tp['coefficient_stderr'], '.3f')} s/day per K "
                          f"({tp['describes']}); {tp['coefficient_basis']}"))
+            if tp.get("corrected_rate_trend_s_per_day_per_day") is not None:
+                rows.append(("rate trend corrected for temperature",
+                             f"{_num(tp['corrected_rate_trend_s_per_day_per_day'], '+.4f')} ± "
+                             f"{_num(tp['corrected_rate_trend_stderr'], '.4f')} s/day per day"))
             rows.append(("corrected to " + _num(tp["reference_c"], ".2f") + " °C",
                          f"T* {_num(tp['corrected_period_s'], '.7f', 1e3)} ms ± "
                          f"{_num(tp['corrected_period_stderr_s'], '.2f', 1e9)} ns, e_i "
@@ -125,15 +136,31 @@ def write_report(analysis, data: dict, path: Path) -> None:
              f"<h2>Results</h2><table>{_rows(results(data))}</table>"]
     iso = data.get("isochronism")
     if iso:
-        body = [[_num(p["current_a"], ".2f", 1e3), _num(p["energy_percent"], "+.2f"),
-                 _num(p["rate_s_per_day"], "+.3f"), _num(p["period_s"], ".7f", 1e3),
+        body = [[_num(p["current_a"], ".2f", 1e3), _num(p.get("energy_percent_e0"), "+.2f"),
+                 _num(p["energy_percent"], "+.2f"),
+                 f"{_num(p['rate_s_per_day'], '+.4f')} ± "
+                 f"{_num(p.get('rate_stderr_s_per_day'), '.4f')}",
+                 f"{_num(p['period_s'], '.7f', 1e3)} ± {_num(p['period_stderr_s'], '.2f', 1e9)}",
+                 _num(p["period_stderr_white_s"], ".2f", 1e9),
                  str(p["events"]), "yes" if p["nominal"] else "",
                  "yes" if p["compliance"] else ""] for p in iso["points"]]
-        parts.append("<h2>Isochronism</h2><p>slope "
-                     f"{_num(iso['slope_s_per_day_per_percent'], '+.4f')} ± "
-                     f"{_num(iso['slope_stderr'], '.4f')} s/day per % energy</p>"
-                     + _table(["current (mA)", "E%", "rate (s/day)", "T* (ms)", "passages",
-                               "nominal", "compliance"], body))
+
+        def scaled(flag):
+            return " (error scaled by √(χ²/dof): the points scatter beyond their errors)" \
+                if flag else ""
+
+        parts.append(
+            "<h2>Isochronism</h2><p>slope "
+            f"{_num(iso.get('slope_e0_s_per_day_per_percent'), '+.4f')} ± "
+            f"{_num(iso.get('slope_e0_stderr'), '.2g')} s/day per % of 100 ΔE/E0, the "
+            "maintaining torque relative to the nominal segment's (χ²/dof "
+            f"{_num(iso.get('chi2_dof_e0'), '.3g')}){scaled(iso.get('slope_e0_stderr_scaled'))}; "
+            f"against the paper's 100 ΔE/E: {_num(iso['slope_s_per_day_per_percent'], '+.4f')} ± "
+            f"{_num(iso['slope_stderr'], '.2g')} (χ²/dof {_num(iso.get('chi2_dof'), '.3g')})"
+            f"{scaled(iso.get('slope_stderr_scaled'))}. Each point's error is its T*'s under "
+            "the run's noise model, never below its white figure.</p>"
+            + _table(["current (mA)", "ΔE/E0 (%)", "ΔE/E (%)", "rate (s/day)", "T* (ms ± ns)",
+                      "white figure (ns)", "passages", "nominal", "compliance"], body))
     st = data.get("stability")
     if st:
         from sphbench.analysis.noise import NOISE_NAMES

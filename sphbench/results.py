@@ -126,12 +126,8 @@ def _temperature_json(a: Analysis) -> dict | None:
     if flat:
         c = json.loads(flat).get("thermal.coefficient_per_k")
         if c is not None:
-            # the dynamic model's (the orbit follows the springs) where it was computed;
-            # the linear law's closed form beside
-            linear = ThermalParams(coefficient_per_k=float(c)).rate_coefficient()
-            out["model_coefficient_linear_law_s_per_day_per_k"] = linear
-            out["model_coefficient_s_per_day_per_k"] = (a.thermal_model if a.thermal_model
-                                                        is not None else linear)
+            out["model_coefficient_s_per_day_per_k"] = ThermalParams(
+                coefficient_per_k=float(c)).rate_coefficient()
     t = a.thermal
     if t is not None:
         out.update({

@@ -265,12 +265,8 @@ def test_six_hours_of_a_1_k_swing_give_the_model_coefficient(tmp_path):
     assert rc == 0, err
     j = json.loads(text)
     tp = j["temperature"]
-    # the model's own (the orbit follows the softer springs at the same torque), and the
-    # linear law's closed form -86400 c / 2 beside it
-    assert tp["model_coefficient_linear_law_s_per_day_per_k"] == pytest.approx(10.8)
-    assert tp["model_coefficient_s_per_day_per_k"] == pytest.approx(11.35, rel=2e-3)
-    assert tp["coefficient_s_per_day_per_k"] == pytest.approx(
-        tp["model_coefficient_s_per_day_per_k"], rel=0.02)
+    assert tp["model_coefficient_s_per_day_per_k"] == pytest.approx(10.8)
+    assert tp["coefficient_s_per_day_per_k"] == pytest.approx(10.8, rel=0.02)
     span = j["error_s_per_day"]["max"] - j["error_s_per_day"]["min"]
     corrected = tp["corrected_error_s_per_day"]["max"] - tp["corrected_error_s_per_day"]["min"]
     assert corrected <= span / 3

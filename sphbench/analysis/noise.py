@@ -119,8 +119,8 @@ _SHAPES = {"allan": (1.0, 1.0, 1.0, 1.0),
 
 
 def fit_noise_model(m: np.ndarray, dev: np.ndarray, n: int, tau0: float,
-                    allowed: set[str] | None = None, statistic: str = "hadamard"
-                    ) -> NoiseModel:
+                    allowed: set[str] | None = None, statistic: str = "hadamard",
+                    edf: np.ndarray | None = None) -> NoiseModel:
     """Non-negative least squares of the levels to the variance ``dev``^2 at factors m
     (the overlapping Hadamard by default: a linear frequency drift, which the rate trend
     measures, does not pass for noise), each octave weighted alike in relative terms.
@@ -130,7 +130,8 @@ def fit_noise_model(m: np.ndarray, dev: np.ndarray, n: int, tau0: float,
     use = [k for k in names if allowed is None or k in allowed]
     m = np.asarray(m, dtype=float)
     ok = np.isfinite(dev) & (dev > 0)
-    m, var = m[ok], dev[ok] ** 2
+    e = np.full(m.size, np.nan) if edf is None else np.asarray(edf, dtype=float)
+    m, var, e = m[ok], dev[ok] ** 2, e[ok]
     levels = dict.fromkeys(names, 0.0)
     if m.size and use:
         cols = {"wpm": 1 / m**2, "wfm": 1 / m, "ffm": np.ones_like(m), "rwfm": m}
@@ -143,7 +144,9 @@ def fit_noise_model(m: np.ndarray, dev: np.ndarray, n: int, tau0: float,
         # the points that came out low (and biases every level down), by the model's alone
         # makes a model far above a measured point cost little (a level fitted to a bump at
         # short taus then runs away at the long ones); iterated from the measured start
+        nu = edf_or_count(e, n, m)
         dof = np.sqrt(np.maximum(n / m - 3.0, 1.0))
+        var = var * log_bias(nu)
         model = var
         for _ in range(6):
             w = dof / np.sqrt(var * model)
@@ -154,6 +157,25 @@ def fit_noise_model(m: np.ndarray, dev: np.ndarray, n: int, tau0: float,
             model = fitted
         levels.update({k: float(c) for k, c in zip(use, coef)})
     return NoiseModel(tau0, **levels)
+
+
+def edf_or_count(edf: np.ndarray, n: int, m: np.ndarray) -> np.ndarray:
+    """The degrees of freedom of each variance: Greenhall's where known, else the count of
+    independent samples (at least 1)."""
+    m = np.asarray(m, dtype=float)
+    return np.where(np.isfinite(edf) & (edf > 0), edf, np.maximum(n / m - 3.0, 1.0))
+
+
+def log_bias(nu: np.ndarray) -> np.ndarray:
+    """The factor by which the geometric mean of a variance estimate with ``nu`` degrees of
+    freedom (chi-square) falls below its mean, exp(ln(nu/2) - psi(nu/2)) (1.78 for nu = 2,
+    1.01 for nu = 100): a fit in log-ratio terms divides the measured variances by it, or
+    the few points at the longest taus, which fix the noises that move T* most, pull every
+    level down."""
+    from scipy.special import digamma
+
+    nu = np.asarray(nu, dtype=float)
+    return np.exp(np.log(nu / 2.0) - digamma(nu / 2.0))
 
 
 def model_variance(model: NoiseModel, m: np.ndarray, statistic: str = "hadamard") -> np.ndarray:

@@ -189,8 +189,12 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
     # third column takes it, so a lag is not mistaken for noise (nor biases kappa)
     cols = [[q.i - q.i.mean() for q, _, _ in use], [p - p.mean() for p in phis],
             [th - th.mean() for th in theta]]
-    if np.ptp(np.concatenate(theta)) <= 0.5 + 1e-9 or sum(q.t.size for q, _, _ in use) < 64:
-        cols = cols[:2]  # two sensor steps or fewer: the lag cannot be told from kappa
+    if (is_quantized(readings.all) or np.ptp(np.concatenate(theta)) <= 0.5 + 1e-9
+            or sum(q.t.size for q, _, _ in use) < 64):
+        # the DS3231's 0.25 K steps: a dequantized staircase cannot carry a lag (fitted,
+        # the lag takes the staircase's errors and biases kappa by a few per cent); an
+        # external thermometer's readings can
+        cols = cols[:2]
     tc = [q.t - q.t.mean() for q, _, _ in use]
     k = len(cols)
     a = np.array([[sum(float(x @ y) for x, y in zip(cols[r], cols[c])) for c in range(k)]
@@ -280,26 +284,6 @@ def windowed_rates(pieces: list[PieceFit], passage_c: list[np.ndarray], period: 
             temps.append(float(th[lo:hi].mean()))
             rates.append(float(SECONDS_PER_DAY * (slope - period) / slope))
     return np.array(temps), np.array(rates)
-
-
-def model_thermal_coefficient(flat: dict, current_a: float, step_k: float = 0.5) -> float:
-    """The model's rate coefficient (s/day per K) of a simulated bench, from its dotted-name
-    parameters (a run file's ``sim_params``): the steady period at the drive ``current_a``
-    (A) with Young's modulus at +-``step_k`` of the thermoelastic coefficient, as the bench
-    feels a temperature. At a fixed maintaining torque a softer spring also changes the
-    orbit, so this differs from the linear law's -86400 c / 2 (ThermalParams.
-    rate_coefficient) by the isochronism of the orbit: +5 % on the default bench."""
-    from sphbench.sim.model.dynamics import steady_period
-    from sphbench.sim.model.params import model_from_flat
-
-    c = float(flat.get("thermal.coefficient_per_k", -2.5e-4))
-    e = float(flat.get("flexure.E", 210e9))
-    periods = []
-    for dk in (-step_k, step_k):
-        law, body, motor, theta0 = model_from_flat({**flat, "flexure.E": e * (1 + c * dk)})
-        periods.append(steady_period(law, body, motor, current_a, theta_guess=theta0))
-    mean = 0.5 * (periods[0] + periods[1])
-    return float(SECONDS_PER_DAY * (periods[1] - periods[0]) / mean / (2 * step_k))
 
 
 def corrected_trend(pieces: list[PieceFit], period: float, thermal: ThermalFit,

@@ -39,7 +39,7 @@ def noise_model(st: Stability) -> NoiseModel:
     seen = {int(a) for a in st.alpha[ok]}
     # white PM always: the counter's rounding is one, named or not
     allowed = {"wpm"} | {k for k, alphas in _COMPONENT_ALPHA.items() if seen & set(alphas)}
-    model = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed)
+    model = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed, edf=st.hdev.edf)
     # a noise the identification missed (it names the dominant type only, and at the long
     # taus from a few points) is added when the variances carry it: when the model with it
     # fits the measured Hadamard variances significantly better, each tau weighted by its
@@ -47,7 +47,8 @@ def noise_model(st: Stability) -> NoiseModel:
     for k in ("ffm", "rwfm"):
         if k in allowed:
             continue
-        trial = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed | {k})
+        trial = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed | {k},
+                                edf=st.hdev.edf)
         if misfit(model, st) - misfit(trial, st) > ADD_NOISE_CHI2:
             model, allowed = trial, allowed | {k}
     return capped(model, st)
@@ -81,7 +82,7 @@ def capped(model: NoiseModel, st: Stability) -> NoiseModel:
 
 
 _HADAMARD = dict(zip(("wpm", "wfm", "ffm", "rwfm"), _SHAPES["hadamard"]))
-ADD_NOISE_CHI2 = 6.0  # chi-square gain that admits a noise the identification missed
+ADD_NOISE_CHI2 = 10.0  # chi-square gain that admits a noise the identification missed
 
 
 def misfit(model: NoiseModel, st: Stability) -> float:
@@ -89,7 +90,7 @@ def misfit(model: NoiseModel, st: Stability) -> float:
     (edf / 2) ln(measured / model)^2 (for small differences the relative residual squared),
     the edf Greenhall's where a noise was identified, else the count of independent
     samples."""
-    from sphbench.analysis.noise import model_variance
+    from sphbench.analysis.noise import log_bias, model_variance
 
     hd = st.hdev.value
     ok = np.isfinite(hd) & (hd > 0)
@@ -100,7 +101,7 @@ def misfit(model: NoiseModel, st: Stability) -> float:
         return float("inf")
     # the log of the ratio: a model far above a measured point costs as much as one as
     # far below (a relative residual would cost at most 1 for the first)
-    return float(np.sum(edf / 2 * np.log(hd[ok] ** 2 / pred) ** 2))
+    return float(np.sum(edf / 2 * np.log(hd[ok] ** 2 * log_bias(edf) / pred) ** 2))
 
 
 def period_uncertainty(pieces: list[PieceFit], white_stderr: float, model: NoiseModel,
