@@ -1,6 +1,6 @@
 """Are the quoted uncertainties honest? Monte Carlo over runs of known truth.
 
-For every case of the catalogue (sphbench.sim.truth.CATALOGUE: the basic power-law noises,
+For every case of the catalogue (sphbench.sim.twins.truth.CATALOGUE: the basic power-law noises,
 drift, missing and doubled passages, a reset, a gap, late passages, 3/5/20 passages, the
 tick alone) it makes ``--runs`` runs with their own seeds, analyses each as ``sphbench
 analyze`` does (sphbench.analyze.analyze_data), and prints for T* and for the rate trend the
@@ -25,7 +25,7 @@ import numpy as np
 
 from sphbench.analyze import analyze_data
 from sphbench.runfile.reader import RunData
-from sphbench.sim.truth import CATALOGUE, Case, case_named, known_run
+from sphbench.sim.twins.truth import CATALOGUE, Case, case_named, known_run
 
 
 def z_scores(case: Case, runs: int, seed0: int = 0) -> dict[str, np.ndarray]:
@@ -55,9 +55,9 @@ def summarise(z: np.ndarray) -> tuple[float, float, int]:
 def thermal_z(seeds: int, hours: float = 6.0, swing_k: float = 2.0, period_s: float = 86400.0
               ) -> tuple[np.ndarray, np.ndarray, float]:
     """(z, coefficient / model - 1, model coefficient) of the thermal coefficient over
-    simulated runs with their own seeds (sphbench.sim.truth.thermal_run), against the
+    simulated runs with their own seeds (sphbench.sim.twins.truth.thermal_run), against the
     model's coefficient, -86400 c / 2 (the bench scales its restoring torque by 1 + c dT)."""
-    from sphbench.sim.truth import thermal_run
+    from sphbench.sim.twins.truth import thermal_run
 
     zs, rel, model = [], [], float("nan")
     for seed in range(seeds):

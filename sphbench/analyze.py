@@ -125,7 +125,7 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
 def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bool = True,
                  predict: bool = True, outlier_sigma: float = OUTLIER_SIGMA) -> Analysis:
     """The analysis of a run already in memory (a file read, or a run of known truth built
-    by sphbench.sim.truth for the calibration)."""
+    by sphbench.sim.twins.truth for the calibration)."""
     path = run.path
     notes: list[str] = []
     if run.in_progress:
@@ -205,9 +205,11 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         if filled:
             notes.append(f"stability: {filled} missed cycles filled by linear interpolation "
                          "in the longest piece")
-        saw, dither = sawtooth(x, np.arange(x.size, dtype=float), trend_ch.period,
-                               run.frequency_hz)
-        undithered = dither < UNDITHERED and ch.n <= QUANT_MAX_PASSAGES
+        undithered = False
+        if ch.n <= QUANT_MAX_PASSAGES:  # beyond, the rounding is taken as white (and tiny)
+            saw, dither = sawtooth(x, np.arange(x.size, dtype=float), trend_ch.period,
+                                   run.frequency_hz)
+            undithered = dither < UNDITHERED
         # an undithered rounding beats against the period and passes for noise in the
         # variances: the model is fitted to the series without it, its effect added below
         model = noise_model(stability(x - saw, trend_ch.period) if undithered else stab)

@@ -1,4 +1,4 @@
-"""The uncertainties hold on runs of known truth (sphbench.sim.truth), case by case, with
+"""The uncertainties hold on runs of known truth (sphbench.sim.twins.truth), case by case, with
 fixed seeds; the full Monte Carlo with more runs is benchmarks/calibration.py, whose table
 is in docs/analysis.md. Also: outliers, the tick's sawtooth, the noise identification's
 independence of the unit of time, and estimates from a handful of passages."""
@@ -12,7 +12,7 @@ from sphbench.analysis.stability import stability
 from sphbench.analyze import analyze_data
 from sphbench.results import clean_json, to_json
 from sphbench.runfile.reader import RunData
-from sphbench.sim.truth import CATALOGUE, Case, Noise, case_named, known_run
+from sphbench.sim.twins.truth import CATALOGUE, Case, Noise, case_named, known_run
 from sphbench.summary import format_summary
 
 RUNS = 12
@@ -131,7 +131,7 @@ def test_noise_type_does_not_depend_on_the_unit_of_time():
 
 def test_truth_generator_levels_are_what_they_say():
     rng = np.random.default_rng(0)
-    from sphbench.sim.truth import phase_noise
+    from sphbench.sim.twins.truth import phase_noise
 
     x = phase_noise(Noise(white_fm_s=2e-6), 100_000, rng)
     assert np.std(np.diff(x)) == pytest.approx(2e-6, rel=0.02)

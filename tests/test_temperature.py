@@ -380,3 +380,28 @@ def test_the_driver_reads_v1_firmware_and_refuses_an_unknown_protocol(monkeypatc
         c.close()
     finally:
         tw.stop()
+
+
+def test_the_rate_trend_is_corrected_for_temperature_beside_the_uncorrected_one():
+    """lab-3h warms through the morning: its uncorrected trend is the warming, the corrected
+    one is the oscillator's (the simulated bench has none beyond its slow random walk)."""
+    from sphbench.analyze import analyze_run
+    from sphbench.results import clean_json, to_json
+    from sphbench.summary import format_summary
+
+    j = clean_json(to_json(analyze_run(ROOT_SAMPLES / "lab-3h.h5", predict=False)))
+    tp = j["temperature"]
+    corrected, err = tp["corrected_rate_trend_s_per_day_per_day"], tp["corrected_rate_trend_stderr"]
+    assert abs(j["rate_trend_s_per_day_per_day"]) > 20 * j["rate_trend_stderr"]
+    assert abs(corrected) < 3 * err and err >= j["rate_trend_stderr"]
+    assert "rate trend corrected for temperature" in format_summary(j)
+    # one noise model: the corrected T* is as uncertain as the uncorrected one
+    assert tp["corrected_period_stderr_s"] == pytest.approx(j["period_stderr_s"], rel=0.05)
+
+
+def test_the_sensor_steps_are_carried_in_the_coefficient_uncertainty():
+    from sphbench.analyze import analyze_run
+
+    a = analyze_run(ROOT_SAMPLES / "lab-3h.h5", predict=False)
+    u = a.thermal.coefficient_u
+    assert u.parts["temperature steps"] > 0 and "0.25 C steps" in u.basis

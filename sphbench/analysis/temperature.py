@@ -108,8 +108,8 @@ def readings_of(run, pieces: list[PieceFit], piece_session: list[int | None]) ->
                                env.get("session"), run.frequency_hz)
 
 
-def dequantize(times: np.ndarray, celsius: np.ndarray, step: float = SENSOR_STEP_C
-               ) -> tuple[np.ndarray, np.ndarray]:
+def dequantize(times: np.ndarray, celsius: np.ndarray, step: float = SENSOR_STEP_C,
+               rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Points (s, C) through which a slowly varying temperature passed, from readings
     quantized to ``step``: where the reading changes between two conversions, the
     temperature crossed the boundary between the two levels (their mean) between them; where
@@ -123,7 +123,11 @@ def dequantize(times: np.ndarray, celsius: np.ndarray, step: float = SENSOR_STEP
     if t.size < 2:
         return t, v
     change = np.flatnonzero(np.diff(v) != 0)  # a transition between k and k + 1
-    pt = [0.5 * (t[k] + t[k + 1]) for k in change]
+    # with ``rng``: one temperature path the readings allow, for the uncertainty the steps
+    # leave (the crossing anywhere between the two readings, a turning point or an end
+    # anywhere in its level's band)
+    u = (lambda: rng.uniform()) if rng is not None else (lambda: 0.5)
+    pt = [t[k] + u() * (t[k + 1] - t[k]) for k in change]
     pv = [0.5 * (v[k] + v[k + 1]) for k in change]
     # dwells between transitions: (first, last) index of each run of one level
     starts = np.concatenate([[0], change + 1])
@@ -134,7 +138,7 @@ def dequantize(times: np.ndarray, celsius: np.ndarray, step: float = SENSOR_STEP
         if a == 0 or b == t.size - 1 or before != after:
             # a turning point at its middle; the first and last level where the series is
             pt.append(t[a] if a == 0 else t[b] if b == t.size - 1 else 0.5 * (t[a] + t[b]))
-            pv.append(v[a])
+            pv.append(v[a] + (u() - 0.5) * step)
     o = np.argsort(pt, kind="stable")
     return np.asarray(pt)[o], np.asarray(pv)[o]
 
@@ -145,11 +149,13 @@ def is_quantized(celsius: np.ndarray, step: float = SENSOR_STEP_C) -> bool:
     return bool(c.size and np.allclose(c / step, np.rint(c / step), atol=1e-6))
 
 
-def passage_temperatures(q: PieceFit, times: np.ndarray, celsius: np.ndarray) -> np.ndarray:
-    """The temperature (C) at each passage of ``q``: quantized readings dequantized, then
-    interpolated linearly, held constant before the first and after the last."""
+def passage_temperatures(q: PieceFit, times: np.ndarray, celsius: np.ndarray,
+                         rng: np.random.Generator | None = None) -> np.ndarray:
+    """The temperature (C) at each passage of ``q``: quantized readings dequantized (one of
+    the paths they allow, with ``rng``), then interpolated linearly, held constant before
+    the first and after the last."""
     if is_quantized(celsius) and celsius.size >= 2:
-        times, celsius = dequantize(times, celsius)
+        times, celsius = dequantize(times, celsius, rng=rng)
     order = np.argsort(times, kind="stable")
     return np.interp(q.t, times[order], celsius[order])
 
@@ -224,12 +230,51 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
                        SECONDS_PER_DAY, "thermal-coefficient uncertainty")
     p_u = _uncertainty(noise, weights(0), [q.i for q, _, _ in use], "slope", se_period, 1.0,
                        "corrected-T* uncertainty")
+    if is_quantized(readings.all):
+        # the sensor's 0.25 K steps leave the temperature between them unknown: kappa
+        # refitted over temperature paths the readings allow, its spread carried as one
+        # more part of the uncertainty
+        spread = _steps_spread(use, cols[0], tc, reference)
+        k_u = _with_part(k_u, "temperature steps", (spread * SECONDS_PER_DAY) ** 2)
     return ThermalFit(float(kappa * SECONDS_PER_DAY), k_u, reference, float(period), p_u,
                       errors, residuals, theta, lag_s=lag, heat=phis,
                       used=[j for j, (q, tt, cc) in enumerate(zip(pieces, readings.times,
                                                                   readings.celsius))
                             if cc.size and q.t.size >= 3],
                       lag_term=float(beta[2]) if k == 3 else 0.0)
+
+
+STEP_PATHS = 24  # temperature paths the steps' part of kappa's uncertainty is taken over
+
+
+def _steps_spread(use, icols, tc, reference: float) -> float:
+    """Standard deviation of kappa (1/K) refitted (period and kappa, as fit_thermal) over
+    STEP_PATHS temperature paths that the quantized readings allow."""
+    rng = np.random.default_rng(0x7E3)
+    out = []
+    for _ in range(STEP_PATHS):
+        th = [passage_temperatures(q, tt, cc, rng) for q, tt, cc in use]
+        ph = [heat_integral(q.t, x, reference) for (q, _, _), x in zip(use, th)]
+        pc = [p - p.mean() for p in ph]
+        a = np.array([[sum(float(x @ x) for x in icols), sum(float(x @ y) for x, y in zip(icols, pc))],
+                      [0.0, sum(float(y @ y) for y in pc)]])
+        a[1, 0] = a[0, 1]
+        b = np.array([sum(float(x @ t) for x, t in zip(icols, tc)),
+                      sum(float(y @ t) for y, t in zip(pc, tc))])
+        try:
+            out.append(float(np.linalg.solve(a, b)[1]))
+        except np.linalg.LinAlgError:
+            continue
+    return float(np.std(out, ddof=1)) if len(out) > 2 else 0.0
+
+
+def _with_part(u: Uncertainty, name: str, var: float) -> Uncertainty:
+    parts = {**u.parts, name: var}
+    total = float(np.sqrt(u.stderr**2 + var))
+    share = 100 * var / total**2 if total > 0 else 0.0
+    return Uncertainty(total, u.white_stderr, parts,
+                       f"{u.basis}; and the sensor's 0.25 C steps ({share:.0f} %: the "
+                       "coefficient refitted over the temperature paths the readings allow)")
 
 
 def _uncertainty(noise: NoiseModel | None, weights: list[np.ndarray], cycles: list[np.ndarray],
