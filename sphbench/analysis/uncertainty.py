@@ -192,7 +192,7 @@ QUANT_MAX_PASSAGES = 2_000_000  # beyond, the rounding is taken as white (and it
 
 
 def sawtooth(residual: np.ndarray, i: np.ndarray, period: float, frequency_hz: float,
-             grid: int = 128, sample: int = 50_000) -> tuple[np.ndarray, float]:
+             grid: int = 256, sample: int = 200_000) -> tuple[np.ndarray, float]:
     """The counter's rounding in a fit's residual (s) at cycle indices ``i``: the sawtooth
     floor(f_k + phi) - (f_k + phi), f_k = frac(i_k T F), of the phase phi (searched on a
     grid over a strided sample) that leaves the least scatter, and that scatter's rms in
