@@ -14,10 +14,11 @@ B1 mistakes for it on a few points.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+MAX_LEVEL_FACTOR = 5.0
 NOISE_NAMES = {2: "white PM", 1: "flicker PM", 0: "white FM", -1: "flicker FM",
                -2: "random-walk FM"}
 
@@ -108,6 +109,18 @@ class NoiseModel:
     wfm: float
     ffm: float
     rwfm: float
+    # degrees of freedom behind the flicker and random-walk levels (the taus where each is
+    # most of the model): their variances are scaled by nu / (nu - 2), the mean of 1/chi2
+    # (a level read from a few long taus is as often low as high, and a low one under-quotes)
+    edf: dict = field(default_factory=dict)
+
+    def level_factor(self, name: str) -> float:
+        """nu / (nu - 2) for the level ``name`` ("ffm", "rwfm"), at most MAX_LEVEL_FACTOR;
+        1 where its degrees of freedom are unknown."""
+        nu = self.edf.get(name)
+        if nu is None or not np.isfinite(nu):
+            return 1.0
+        return float(min(nu / (nu - 2.0), MAX_LEVEL_FACTOR)) if nu > 2.5 else MAX_LEVEL_FACTOR
 
 
 # sigma^2(m) of each component for the Allan and the Hadamard variance, in the levels of
@@ -268,6 +281,8 @@ def _variance_from_forms(model: NoiseModel, forms: list[tuple], cycles: list[np.
     q = model.wfm * tau0 * tau0
     c_f = model.ffm * tau0 * tau0 / (4.0 * np.log(2.0))
     c_r = model.rwfm * tau0 * tau0 / 4.0
+    c_f *= model.level_factor("ffm")
+    c_r *= model.level_factor("rwfm")
     parts = {"white PM": 0.0, "white FM": 0.0, "flicker FM": 0.0, "random-walk FM": 0.0}
     for s2, absf, wb, centre in forms:
         parts["white PM"] += s2x * s2
@@ -281,8 +296,8 @@ def _variance_from_forms(model: NoiseModel, forms: list[tuple], cycles: list[np.
                 parts["random-walk FM"] += c_r * float(wb @ lag**3 @ wb)
     if kind == "slope":
         span = float(sum(i[-1] - i[0] for i in cycles)) + 1.0
-        parts["flicker FM"] = tau0 * tau0 * model.ffm
-        parts["random-walk FM"] = tau0 * tau0 * model.rwfm * span
+        parts["flicker FM"] = tau0 * tau0 * model.ffm * model.level_factor("ffm")
+        parts["random-walk FM"] = tau0 * tau0 * model.rwfm * span * model.level_factor("rwfm")
     return {k: max(v, 0.0) for k, v in parts.items()}
 
 

@@ -51,7 +51,33 @@ def noise_model(st: Stability) -> NoiseModel:
                                 edf=st.hdev.edf)
         if misfit(model, st) - misfit(trial, st) > ADD_NOISE_CHI2:
             model, allowed = trial, allowed | {k}
-    return capped(model, st)
+    model = capped(model, st)
+    model.edf = level_edf(model, st)
+    return model
+
+
+def level_edf(model: NoiseModel, st: Stability) -> dict[str, float]:
+    """The degrees of freedom behind the flicker and random-walk levels: the sum of the
+    Hadamard edf (Greenhall's, or the count of independent samples) over the taus where the
+    level is half the model's variance or more (none: its largest share's tau alone)."""
+    from sphbench.analysis.noise import edf_or_count, model_variance
+
+    hd = st.hdev.value
+    ok = np.isfinite(hd) & (hd > 0)
+    m = st.m[ok].astype(float)
+    if not m.size:
+        return {}
+    nu = edf_or_count(st.hdev.edf[ok], st.n, m)
+    total = model_variance(model, m, "hadamard")
+    out = {}
+    for k, shape in (("ffm", _HADAMARD["ffm"] * np.ones_like(m)), ("rwfm", _HADAMARD["rwfm"] * m)):
+        level = getattr(model, k)
+        if not level > 0:
+            continue
+        share = level * shape / total
+        where = share >= 0.5
+        out[k] = float(nu[where].sum()) if np.any(where) else float(nu[np.argmax(share)])
+    return out
 
 
 def capped(model: NoiseModel, st: Stability) -> NoiseModel:
@@ -66,7 +92,7 @@ def capped(model: NoiseModel, st: Stability) -> NoiseModel:
     ok = np.isfinite(hd) & np.isfinite(hi) & (hd > 0)
     m, top = st.m[ok].astype(float), hi[ok] ** 2
     shape = {"ffm": _HADAMARD["ffm"] * np.ones_like(m), "rwfm": _HADAMARD["rwfm"] * m}
-    out = NoiseModel(model.tau0, model.wpm, model.wfm, model.ffm, model.rwfm)
+    out = NoiseModel(model.tau0, model.wpm, model.wfm, model.ffm, model.rwfm, dict(model.edf))
     for k in ("rwfm", "ffm"):  # the one that grows fastest with tau first
         level = getattr(out, k)
         if not level > 0:
