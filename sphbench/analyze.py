@@ -41,6 +41,7 @@ from sphbench.analysis.uncertainty import (
 )
 from sphbench.errors import RunFileError
 from sphbench.runfile import RunData, read_run
+from sphbench.sim.model.quantities import SECONDS_PER_DAY
 
 
 @dataclass
@@ -250,7 +251,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                           _floor(trend_ch, tick, "trend"),
                           "rate-trend uncertainty")
         notes.append("too few passages for a stability analysis or a noise model: the "
-                     "uncertainties assume white residuals, with Student's coverage factor "
+                     "uncertainties assume white residuals, with Student's factor "
                      "for their few degrees of freedom and never below the counter tick's "
                      "floor")
     readings, thermal = None, None
@@ -265,7 +266,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         if thermal is not None and tu is not None:
             thermal.trend = corrected_trend(trend_ch.pieces, trend_ch.period, thermal,
                                             trend_ch.rate_trend, tu.stderr)
-    if segments is not None and len(segments) > 1 and is_sweep(segments["current_a"]):
+    if sweep:
         if thermal is not None:
             correct_segments(segs, run, thermal)
             notes.append(f"sweep: each segment's T* is corrected to {thermal.reference_c:.2f} C "
@@ -282,7 +283,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                 # the correction's own error: the coefficient's, times the distance from
                 # the reference temperature (s/day per K x K -> fractional -> s)
                 dt = abs(sg.temperature_c - thermal.reference_c)
-                se = float(np.hypot(se, thermal.coefficient_u.stderr * dt / 86400.0
+                se = float(np.hypot(se, thermal.coefficient_u.stderr * dt / SECONDS_PER_DAY
                                     * sg.period_s))
             sg.period_stderr_s = se
         iso = isochronism(segs)

@@ -53,12 +53,12 @@ def to_json(a: Analysis) -> dict:
     }
     if a.iso is not None:
         out["isochronism"] = {
-            "slope_s_per_day_per_percent": a.iso.slope,
-            "slope_stderr": a.iso.slope_stderr,
-            "residual_rms_s_per_day": a.iso.residual_rms,
-            "slope_e0_s_per_day_per_percent": a.iso.slope_e0,
-            "slope_e0_stderr": a.iso.slope_e0_stderr,
-            "residual_e0_rms_s_per_day": a.iso.residual_e0_rms,
+            "slope_s_per_day_per_percent": a.iso.paper.slope,
+            "slope_stderr": a.iso.paper.slope_stderr,
+            "residual_rms_s_per_day": a.iso.paper.residual_rms,
+            "slope_e0_s_per_day_per_percent": a.iso.e0.slope,
+            "slope_e0_stderr": a.iso.e0.slope_stderr,
+            "residual_e0_rms_s_per_day": a.iso.e0.residual_rms,
             "headline": "slope_e0_s_per_day_per_percent",
             "chi2_dof": a.iso.paper.chi2_dof,
             "chi2_dof_e0": a.iso.e0.chi2_dof,

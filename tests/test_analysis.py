@@ -92,11 +92,11 @@ def test_isochronism_slope_matches_plain_numpy(tmp_path):
     epct = 100 * (tau - tau[[0, 5]].mean()) / tau
     # weighted by each point's rate error (numpy's w is 1/sigma)
     slope = np.polyfit(epct, rho, 1, w=1 / iso.rate_stderr)[0]
-    assert iso.slope == pytest.approx(slope, rel=1e-9)
+    assert iso.paper.slope == pytest.approx(slope, rel=1e-9)
     e0 = 100 * (tau - tau[[0, 5]].mean()) / tau[[0, 5]].mean()
-    assert iso.slope_e0 == pytest.approx(np.polyfit(e0, rho, 1, w=1 / iso.rate_stderr)[0],
+    assert iso.e0.slope == pytest.approx(np.polyfit(e0, rho, 1, w=1 / iso.rate_stderr)[0],
                                          rel=1e-9)
-    assert iso.slope == pytest.approx(slope_true, rel=0.02)
+    assert iso.paper.slope == pytest.approx(slope_true, rel=0.02)
     assert [s.period_s for s in iso.segments] == pytest.approx(list(periods), rel=1e-12)
 
 

@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from sphbench.analysis.noise import identify_alpha
-from sphbench.analysis.outliers import find_outliers
+from sphbench.analysis.outliers import (
+    OUTLIER_SIGMA,
+    displacements,
+    find_outliers,
+    robust_scale,
+)
 from sphbench.analysis.stability import stability
 from sphbench.analyze import analyze_data
 from sphbench.results import clean_json, to_json
@@ -79,9 +84,13 @@ def test_a_step_of_the_period_is_not_eaten():
     rng = np.random.default_rng(5)
     n = 4000
     i = np.arange(n)
-    period = np.where(i < n // 2, 0.2378, 0.2378 * (1 + 2e-4))
+    # a step of 1.2 ms in the period: the passage at the step sits 24 robust sigma off the
+    # line through its neighbours, far past the threshold; the neighbours' pattern saves it
+    period = np.where(i < n // 2, 0.2378, 0.2378 * (1 + 5e-3))
     t = 1.0 + np.concatenate([[0.0], np.cumsum(period[:-1])]) + 20e-6 * rng.standard_normal(n)
     ticks = np.floor(t * 32768).astype(np.int64)
+    d = displacements(ticks, i)
+    assert np.max(np.abs(d[1:-1])) > 3 * OUTLIER_SIGMA * robust_scale(d[1:-1])
     assert find_outliers(ticks, i).size == 0
 
 

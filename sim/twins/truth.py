@@ -59,7 +59,6 @@ class Case:
     double: bool = False
     period_lo_s: float = 0.2370
     period_hi_s: float = 0.2386
-    notes: tuple[str, ...] = field(default=())
 
 
 @dataclass

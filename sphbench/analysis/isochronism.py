@@ -67,35 +67,6 @@ class Isochronism:
     paper: LineFit
     rate_stderr: np.ndarray
 
-    # the older names, read by plots, report and JSON
-    @property
-    def slope(self) -> float:
-        return self.paper.slope
-
-    @property
-    def slope_stderr(self) -> float:
-        return self.paper.slope_stderr
-
-    @property
-    def intercept(self) -> float:
-        return self.paper.intercept
-
-    @property
-    def residual_rms(self) -> float:
-        return self.paper.residual_rms
-
-    @property
-    def slope_e0(self) -> float:
-        return self.e0.slope
-
-    @property
-    def slope_e0_stderr(self) -> float:
-        return self.e0.slope_stderr
-
-    @property
-    def residual_e0_rms(self) -> float:
-        return self.e0.residual_rms
-
 
 def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: float,
                  segments: Table, drive: Table | None, torque_constant: float,

@@ -136,7 +136,9 @@ def fit_noise_model(m: np.ndarray, dev: np.ndarray, n: int, tau0: float,
                     edf: np.ndarray | None = None) -> NoiseModel:
     """Non-negative least squares of the levels to the variance ``dev``^2 at factors m
     (the overlapping Hadamard by default: a linear frequency drift, which the rate trend
-    measures, does not pass for noise), each octave weighted alike in relative terms.
+    measures, does not pass for noise), in log-ratio terms (iterated), each tau weighted by
+    the square root of its independent samples, the measured variances raised by the
+    chi-square log bias of their ``edf`` (Greenhall's; the count of samples where NaN).
     ``allowed`` limits the components (names of NoiseModel's levels); the others stay 0."""
     names = ["wpm", "wfm", "ffm", "rwfm"]
     shape = dict(zip(names, _SHAPES[statistic]))

@@ -73,14 +73,18 @@ def robust_scale(d: np.ndarray) -> float:
     return float(MAD_TO_SIGMA * np.median(np.abs(s - np.median(s))))
 
 
-def find_outliers(ticks: np.ndarray, index: np.ndarray, sigma: float = OUTLIER_SIGMA,
-                  scale: float | None = None) -> np.ndarray:
+def find_outliers(ticks: np.ndarray, index: np.ndarray, sigma: float = OUTLIER_SIGMA
+                  ) -> np.ndarray:
     """Positions (into the piece) of the displaced passages of one piece."""
-    n = ticks.size
+    return displaced(displacements(ticks, index), sigma)
+
+
+def displaced(d: np.ndarray, sigma: float = OUTLIER_SIGMA) -> np.ndarray:
+    """Positions of the displaced passages, from the displacements ``d`` of one piece."""
+    n = d.size
     if n < 5 or not sigma > 0:
         return np.zeros(0, dtype=np.int64)
-    d = displacements(ticks, index)
-    s = robust_scale(d[1:-1]) if scale is None else scale
+    s = robust_scale(d[1:-1])
     if not s > 0:
         s = 1.0  # a run with no scatter at all: the tick (one count) is the scale
     limit = np.full(n, sigma * s)
@@ -106,11 +110,11 @@ def reject_outliers(ix: Indexed, frequency_hz: float, sigma: float = OUTLIER_SIG
     found: list[Outlier] = []
     pieces = []
     for p_no, p in enumerate(ix.pieces):
-        bad = find_outliers(p.ticks, p.index, sigma)
+        d = displacements(p.ticks, p.index)
+        bad = displaced(d, sigma)
         if not bad.size:
             pieces.append(p)
             continue
-        d = displacements(p.ticks, p.index)
         for k in bad:
             found.append(Outlier(p_no, int(p.index[k] - p.index[0]),
                                  float((p.ticks[k] - p.ticks[0]) / frequency_hz),

@@ -203,9 +203,7 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
         cols = cols[:2]
     tc = [q.t - q.t.mean() for q, _, _ in use]
     k = len(cols)
-    a = np.array([[sum(float(x @ y) for x, y in zip(cols[r], cols[c])) for c in range(k)]
-                  for r in range(k)])
-    b = np.array([sum(float(x @ t) for x, t in zip(cols[r], tc)) for r in range(k)])
+    a, b = normal_equations(cols, tc)
     if not np.isfinite(a).all() or np.linalg.cond(a) > 1e14:
         return None
     inv = np.linalg.inv(a)
@@ -247,6 +245,17 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
 STEP_PATHS = 24  # temperature paths the steps' part of kappa's uncertainty is taken over
 
 
+def normal_equations(cols: list[list[np.ndarray]], tc: list[np.ndarray]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(X'X, X't) of the columns ``cols[r][piece]`` against the times ``tc[piece]``, all
+    centred in their pieces (the pieces' own intercepts)."""
+    k = len(cols)
+    a = np.array([[sum(float(x @ y) for x, y in zip(cols[r], cols[c])) for c in range(k)]
+                  for r in range(k)])
+    b = np.array([sum(float(x @ t) for x, t in zip(cols[r], tc)) for r in range(k)])
+    return a, b
+
+
 def _steps_spread(use, icols, tc, reference: float) -> float:
     """Standard deviation of kappa (1/K) refitted (period and kappa, as fit_thermal) over
     STEP_PATHS temperature paths that the quantized readings allow."""
@@ -255,12 +264,7 @@ def _steps_spread(use, icols, tc, reference: float) -> float:
     for _ in range(STEP_PATHS):
         th = [passage_temperatures(q, tt, cc, rng) for q, tt, cc in use]
         ph = [heat_integral(q.t, x, reference) for (q, _, _), x in zip(use, th)]
-        pc = [p - p.mean() for p in ph]
-        a = np.array([[sum(float(x @ x) for x in icols), sum(float(x @ y) for x, y in zip(icols, pc))],
-                      [0.0, sum(float(y @ y) for y in pc)]])
-        a[1, 0] = a[0, 1]
-        b = np.array([sum(float(x @ t) for x, t in zip(icols, tc)),
-                      sum(float(y @ t) for y, t in zip(pc, tc))])
+        a, b = normal_equations([icols, [p - p.mean() for p in ph]], tc)
         try:
             out.append(float(np.linalg.solve(a, b)[1]))
         except np.linalg.LinAlgError:

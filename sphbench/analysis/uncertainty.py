@@ -70,7 +70,7 @@ def level_edf(model: NoiseModel, st: Stability) -> dict[str, float]:
     nu = edf_or_count(st.hdev.edf[ok], st.n, m)
     total = model_variance(model, m, "hadamard")
     out = {}
-    for k, shape in (("ffm", _HADAMARD["ffm"] * np.ones_like(m)), ("rwfm", _HADAMARD["rwfm"] * m)):
+    for k, shape in _fm_shapes(m).items():
         level = getattr(model, k)
         if not level > 0:
             continue
@@ -78,6 +78,11 @@ def level_edf(model: NoiseModel, st: Stability) -> dict[str, float]:
         where = share >= 0.5
         out[k] = float(nu[where].sum()) if np.any(where) else float(nu[np.argmax(share)])
     return out
+
+
+def _fm_shapes(m: np.ndarray) -> dict[str, np.ndarray]:
+    """The Hadamard variance per unit level of flicker and random-walk FM at factors m."""
+    return {"ffm": _HADAMARD["ffm"] * np.ones_like(m), "rwfm": _HADAMARD["rwfm"] * m}
 
 
 def capped(model: NoiseModel, st: Stability) -> NoiseModel:
@@ -91,7 +96,7 @@ def capped(model: NoiseModel, st: Stability) -> NoiseModel:
     hi = np.where(np.isfinite(st.hdev.hi), st.hdev.hi, 2.0 * hd)
     ok = np.isfinite(hd) & np.isfinite(hi) & (hd > 0)
     m, top = st.m[ok].astype(float), hi[ok] ** 2
-    shape = {"ffm": _HADAMARD["ffm"] * np.ones_like(m), "rwfm": _HADAMARD["rwfm"] * m}
+    shape = _fm_shapes(m)
     out = NoiseModel(model.tau0, model.wpm, model.wfm, model.ffm, model.rwfm, dict(model.edf))
     for k in ("rwfm", "ffm"):  # the one that grows fastest with tau first
         level = getattr(out, k)
@@ -166,15 +171,6 @@ def trend_uncertainty(ch: Chronometry, model: NoiseModel) -> Uncertainty:
     u = Uncertainty(float(np.sqrt(sum(parts.values()))), ch.rate_trend_stderr, parts, "")
     u.basis = describe(u, "rate-trend uncertainty")
     return u
-
-
-def tick_floor(white_stderr: float, residual_rms: float, tick_s: float) -> float:
-    """The least uncertainty the counter's tick allows a least-squares estimate whose
-    white-residual standard error is ``white_stderr`` with residuals of rms
-    ``residual_rms`` (s): the same estimate with residuals of the quantisation's own rms,
-    tick / sqrt(12). Rounding to the tick can never be undone by fitting, so no estimate
-    is quoted below this."""
-    return white_stderr * (tick_s / np.sqrt(12.0)) / residual_rms
 
 
 def floored(u: Uncertainty, floor: float, what: str) -> Uncertainty:
