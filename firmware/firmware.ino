@@ -3,28 +3,35 @@
 // Timer1 counts the DS3231's 32768 Hz output on T1 (D5). The encoder's reference pulse on
 // ICP1 (D8) latches TCNT1 in hardware, so the passage time has no interrupt-latency jitter.
 // Overflows extend the 16-bit counter to 32 bits; a capture and an overflow that arrive
-// together are told apart by the captured value. Encoder A/B on INT0 (D2) and INT1 (D3)
-// keep a quadrature position count. Every 64 s of counts the loop reads the DS3231's
-// temperature over I2C (SDA A4, SCL A5), off the interrupts' path: a slow or silent sensor
-// can never delay a latch. Lines follow protocol v2 (docs/protocol.md):
-// "PAYLOAD*CCCC\n" with CCCC the CRC-16/XMODEM of PAYLOAD.
+// together are told apart by the captured value. Encoder A on D4 (pin change PCINT20) and B
+// on INT1 (D3) keep a quadrature position count. A GPS receiver's 1 PPS on INT0 (D2), the
+// highest-priority interrupt, latches the same counter at each rising edge ("S" lines): its
+// handler reads TCNT1 first, and no handler or critical section of this sketch lasts long
+// enough to hold it off by a tick (docs/firmware.md, "Latency"). Every 64 s of counts the loop reads
+// the DS3231's temperature over I2C (SDA A4, SCL A5), off the interrupts' path: a slow or
+// silent sensor can never delay a latch; AGING reads or writes its aging register.
+// Lines follow protocol v3 (docs/protocol.md): "PAYLOAD*CCCC\n" with CCCC the CRC-16/XMODEM
+// of PAYLOAD.
 
 #include <Arduino.h>
 #include <avr/sleep.h>
 #include <util/crc16.h>
 
-#define PROTOCOL_VERSION 2
+#define PROTOCOL_VERSION 3
 #define TEXT(x) #x
 #define AS_TEXT(x) TEXT(x)
-#define FIRMWARE_VERSION "1.1.0"
+#define FIRMWARE_VERSION "1.2.0"
 #define COUNTER_HZ 32768UL
 #define BAUD 500000UL
 #define COUNTS_PER_TURN 4096L
 #define DS3231_ADDRESS 0x68
 #define DS3231_TEMPERATURE 0x11  // MSB, then LSB: a 10-bit two's complement, 0.25 C steps
+#define DS3231_AGING 0x10        // aging offset, signed: about 0.1 ppm per LSB, + is slower
+#define DS3231_CONTROL 0x0E      // control (bit 5 CONV: convert now), then status (bit 2 BSY)
+#define ENCODER_A_MASK _BV(4)    // D4 = PD4 = PCINT20 (encoder A); B is PD3 = INT1
 #define TEMPERATURE_MASK 0x1FFFFFUL  // a reading at every multiple of 64 * 32768 counts
 
-enum Kind : uint8_t { EV_REF = 'R', EV_HEART = 'H', EV_POS = 'P' };
+enum Kind : uint8_t { EV_REF = 'R', EV_HEART = 'H', EV_POS = 'P', EV_PPS = 'S' };
 
 struct Event {
   uint8_t kind;
@@ -43,6 +50,7 @@ static volatile uint16_t overflows = 0;  // high word of the 32-bit counter
 static volatile int32_t position = 0;    // quadrature count since reset
 static volatile uint8_t ab_state = 0;
 static volatile int32_t next_sample = 0;  // next position that latches a sample
+static volatile uint16_t sample_phase = 0;  // (turn of next_sample) modulo pos_every
 static volatile bool running = true;
 static volatile bool temperature_due = false;  // set by the heartbeat, served by loop()
 static volatile uint32_t temperature_tick = 0;
@@ -52,7 +60,9 @@ static uint8_t pos_div = 1;      // samples per turn (0 = off)
 static uint16_t pos_every = 64;  // one sampled turn in this many
 static int32_t sample_step = COUNTS_PER_TURN;
 
-static void push(uint8_t kind, uint32_t tick, int32_t pos) {
+// inlined into each interrupt: a call would make the handler save every call-clobbered
+// register, and the handlers' length is what holds the PPS latch off (docs/firmware.md)
+static inline __attribute__((always_inline)) void push(uint8_t kind, uint32_t tick, int32_t pos) {
   uint8_t next = (ring_head + 1) % RING;
   if (next == ring_tail) {  // full: loop() skips a sequence number so the host sees a gap
     ring_lost++;
@@ -65,7 +75,7 @@ static void push(uint8_t kind, uint32_t tick, int32_t pos) {
 }
 
 // The 32-bit counter value of a 16-bit capture taken while interrupts were off.
-static uint32_t extend(uint16_t low) {
+static inline __attribute__((always_inline)) uint32_t extend(uint16_t low) {
   uint16_t high = overflows;
   // An overflow not yet serviced belongs to this value only if the capture came after it,
   // that is if the captured low word is small.
@@ -96,23 +106,52 @@ ISR(TIMER1_COMPA_vect) {
 // Quadrature: 00 -> 10 -> 11 -> 01 is forward.
 static const int8_t QUAD[16] = {0, -1, 1, 0, 1, 0, 0, -1, -1, 0, 0, 1, 0, 1, -1, 0};
 
-static void encoder_edge() {
-  uint8_t a = (PIND >> 2) & 1, b = (PIND >> 3) & 1;
-  uint8_t s = (a << 1) | b;
-  position += QUAD[(ab_state << 2) | s];
+// A position sample latched by the encoder interrupt, handed to loop() (which queues it):
+// the ring's bookkeeping stays out of the handler that runs 17,600 times a second
+static volatile uint32_t sample_tick;
+static volatile int32_t sample_pos;
+static volatile bool sample_full = false;
+
+// Every volatile is read once into a local and written once: the handler's length is what
+// holds a PPS latch off (docs/firmware.md, "Latency").
+static inline __attribute__((always_inline)) void encoder_edge() {
+  uint8_t pins = PIND;  // A on PD4, B on PD3, read together
+  // tests, not shifts: -Os makes a shift by 3 a loop (firmware/latency.py bounds no loops)
+  uint8_t s = ((pins & _BV(4)) ? 2 : 0) | ((pins & _BV(3)) ? 1 : 0);
+  int32_t pos = position + QUAD[(ab_state << 2) | s];
+  position = pos;
   ab_state = s;
-  if (pos_div && position >= next_sample) {
-    int32_t turn = position / COUNTS_PER_TURN;
-    if (running && (turn % pos_every) == 0) {
+  int32_t next = next_sample;
+  if (pos_div && pos >= next) {
+    uint16_t phase = sample_phase;
+    // the turn's place in the cycle of pos_every is counted, never divided for: a 32-bit
+    // modulo here would hold the PPS interrupt off for 40 us, more than a tick
+    if (running && phase == 0) {
       uint16_t low = TCNT1;
-      push(EV_POS, extend(low), position);
+      if (sample_full) {
+        ring_lost++;  // loop() has not taken the last one: the host sees a gap
+      } else {
+        sample_tick = extend(low);
+        sample_pos = pos;
+        sample_full = true;
+      }
     }
-    next_sample += sample_step;
+    next += sample_step;
+    next_sample = next;
+    if ((next & (COUNTS_PER_TURN - 1)) == 0 && ++phase == pos_every) phase = 0;
+    sample_phase = phase;
   }
 }
 
-ISR(INT0_vect) { encoder_edge(); }
 ISR(INT1_vect) { encoder_edge(); }
+// D4 is the only enabled pin of its group: any change of the group is a change of A
+ISR(PCINT2_vect, ISR_ALIASOF(INT1_vect));  // one handler for both channels, no call between
+
+// The 1 PPS on INT0 (rising edges only): TCNT1 is read first, before anything else.
+ISR(INT0_vect) {
+  uint16_t low = TCNT1;
+  if (running) push(EV_PPS, extend(low), 0);
+}
 
 // Output -------------------------------------------------------------------------------
 static char line[64];
@@ -195,29 +234,61 @@ static void twi_stop() {
   }
 }
 
-// The register pair 0x11-0x12 as quarter degrees C; false when the sensor did not answer.
-static bool read_temperature(int16_t *quarters) {
-  uint8_t msb, lsb;
-  if (!twi_step(_BV(TWSTA), 0x08)) goto fail;  // START
+// START and the register pointer: the first half of every transfer
+static bool twi_address(uint8_t reg) {
+  if (!twi_step(_BV(TWSTA), 0x08)) return false;  // START
   TWDR = DS3231_ADDRESS << 1;
   // SLA+W acknowledged: 0x18 on the chip; simavr 1.6 reports it as 0x28 (data
   // acknowledged), which on the chip cannot follow an address, so taking it loses nothing
-  if (!twi_step(0, 0x18, 0x28)) goto fail;
-  TWDR = DS3231_TEMPERATURE;
-  if (!twi_step(0, 0x28)) goto fail;  // register address acknowledged
+  if (!twi_step(0, 0x18, 0x28)) return false;
+  TWDR = reg;
+  return twi_step(0, 0x28);  // register address acknowledged
+}
+
+// n registers from reg on; false (and the bus released) when the chip did not answer
+static bool twi_read(uint8_t reg, uint8_t *out, uint8_t n) {
+  if (!twi_address(reg)) goto fail;
   if (!twi_step(_BV(TWSTA), 0x10)) goto fail;  // repeated START
   TWDR = (DS3231_ADDRESS << 1) | 1;
   if (!twi_step(0, 0x40)) goto fail;  // SLA+R acknowledged
-  if (!twi_step(_BV(TWEA), 0x50)) goto fail;  // MSB received, ACK returned
-  msb = TWDR;
-  if (!twi_step(0, 0x58)) goto fail;  // LSB received, NACK returned: the last byte
-  lsb = TWDR;
+  for (uint8_t i = 0; i < n; i++) {
+    bool last = i + 1 == n;  // the last byte is answered with NACK
+    if (!twi_step(last ? 0 : _BV(TWEA), last ? 0x58 : 0x50)) goto fail;
+    out[i] = TWDR;
+  }
   twi_stop();
-  *quarters = (int16_t)(((uint16_t)msb << 8) | lsb) >> 6;
   return true;
 fail:
   twi_stop();
   return false;
+}
+
+static bool twi_write(uint8_t reg, uint8_t value) {
+  bool ok = twi_address(reg);
+  if (ok) {
+    TWDR = value;
+    ok = twi_step(0, 0x28);  // data acknowledged
+  }
+  twi_stop();
+  return ok;
+}
+
+// The register pair 0x11-0x12 as quarter degrees C; false when the sensor did not answer.
+static bool read_temperature(int16_t *quarters) {
+  uint8_t r[2];
+  if (!twi_read(DS3231_TEMPERATURE, r, 2)) return false;
+  *quarters = (int16_t)(((uint16_t)r[0] << 8) | r[1]) >> 6;
+  return true;
+}
+
+// Write the aging register, then force a conversion (CONV) so that it takes effect now;
+// a conversion already running (BSY) applies it when it ends, so CONV is left alone then.
+static bool write_aging(int8_t value) {
+  uint8_t ctl[2];
+  if (!twi_write(DS3231_AGING, (uint8_t)value)) return false;
+  if (!twi_read(DS3231_CONTROL, ctl, 2)) return false;
+  if (ctl[1] & _BV(2)) return true;
+  return twi_write(DS3231_CONTROL, ctl[0] | _BV(5));
 }
 
 static uint8_t put_i32(uint8_t n, int32_t v) {
@@ -265,6 +336,14 @@ static bool parse_number(const char *w, long *out) {
   return true;
 }
 
+// an optional minus sign, then digits
+static bool parse_signed(const char *w, long *out) {
+  bool minus = *w == '-';
+  if (!parse_number(w + minus, out)) return false;
+  if (minus) *out = -*out;
+  return true;
+}
+
 static bool word_is(const char *a, const char *b) {
   while (*a && *b) {
     char x = *a++, y = *b++;
@@ -296,6 +375,28 @@ static void handle_command() {
   } else if (word_is(w[0], "STOP")) {
     running = false;
     reply("K STOP");
+  } else if (word_is(w[0], "AGING") && nw <= 2) {
+    if (nw == 2) {
+      long v;
+      if (!parse_signed(w[1], &v) || v < -128 || v > 127) {
+        reply("N AGING bad-number");
+        return;
+      }
+      if (!write_aging((int8_t)v)) {
+        reply("N AGING i2c-error");
+        return;
+      }
+    }
+    uint8_t a;
+    if (!twi_read(DS3231_AGING, &a, 1)) {
+      reply("N AGING i2c-error");
+      return;
+    }
+    uint8_t n = 0;
+    const char *head = "K AGING ";
+    while (*head) line[n++] = *head++;
+    n = put_i32(n, (int8_t)a);
+    send_line(n);
   } else if (word_is(w[0], "CONFIG") && nw == 4 && word_is(w[1], "POS")) {
     long div, every;
     if (!parse_number(w[2], &div) || !parse_number(w[3], &every)) {
@@ -306,11 +407,20 @@ static void handle_command() {
       reply("N CONFIG bad-division");
       return;
     }
+    // the divisions are done with interrupts on (a 32-bit one takes 40 us, over a tick of
+    // the PPS's latency); an encoder edge meanwhile at most delays the first sample a turn
+    noInterrupts();
+    int32_t now = position;
+    interrupts();
+    int32_t step = div ? COUNTS_PER_TURN / div : COUNTS_PER_TURN;
+    int32_t ns = (now / step + 1) * step;
+    uint16_t phase = (uint16_t)((ns / COUNTS_PER_TURN) % every);
     noInterrupts();
     pos_div = div;
     pos_every = every;
-    sample_step = div ? COUNTS_PER_TURN / div : COUNTS_PER_TURN;
-    next_sample = (position / sample_step + 1) * sample_step;
+    sample_step = step;
+    next_sample = ns;
+    sample_phase = phase;
     interrupts();
     uint8_t n = 0;
     const char *head = "K CONFIG POS ";
@@ -326,8 +436,9 @@ static void handle_command() {
 
 void setup() {
   Serial.begin(BAUD);
-  pinMode(2, INPUT_PULLUP);
+  pinMode(2, INPUT);  // the PPS: a push-pull output of the receiver (or its 5 V buffer)
   pinMode(3, INPUT_PULLUP);
+  pinMode(4, INPUT_PULLUP);
   pinMode(5, INPUT);
   pinMode(8, INPUT);
   // I2C to the DS3231: the internal pull-ups beside the ChronoDot's own, 100 kHz
@@ -337,11 +448,15 @@ void setup() {
   TWCR = _BV(TWEN);
   noInterrupts();
   // encoder first, counter last: the position count and the counter start together
-  EICRA = _BV(ISC00) | _BV(ISC10);  // any change on INT0 and INT1
+  EICRA = _BV(ISC01) | _BV(ISC00) | _BV(ISC10);  // INT0 (PPS) rising, INT1 (B) any change
   EIFR = _BV(INTF0) | _BV(INTF1);
   EIMSK = _BV(INT0) | _BV(INT1);
-  ab_state = (((PIND >> 2) & 1) << 1) | ((PIND >> 3) & 1);
+  PCMSK2 = ENCODER_A_MASK;  // D4 (A) alone in its group
+  PCIFR = _BV(PCIF2);
+  PCICR = _BV(PCIE2);
+  ab_state = (((PIND >> 4) & 1) << 1) | ((PIND >> 3) & 1);
   next_sample = sample_step;
+  sample_phase = 1;  // next_sample is the start of turn 1
   TCCR1A = 0;
   TCCR1B = 0;
   TCNT1 = 0;
@@ -359,7 +474,7 @@ void setup() {
 static void idle() {
   set_sleep_mode(SLEEP_MODE_IDLE);
   noInterrupts();
-  if (ring_tail == ring_head && !Serial.available() && !temperature_due) {
+  if (ring_tail == ring_head && !Serial.available() && !temperature_due && !sample_full) {
     sleep_enable();
     interrupts();  // the instruction after SEI runs before any interrupt: no lost wake-up
     sleep_cpu();
@@ -370,6 +485,12 @@ static void idle() {
 
 void loop() {
   idle();
+  if (sample_full) {
+    noInterrupts();
+    push(EV_POS, sample_tick, sample_pos);
+    sample_full = false;
+    interrupts();
+  }
   while (ring_tail != ring_head) {
     Event e;
     noInterrupts();
@@ -387,7 +508,7 @@ void loop() {
     n = put_u32(n, seq++);
     line[n++] = ' ';
     n = put_u32(n, e.tick);
-    if (e.kind != EV_REF) {
+    if (e.kind != EV_REF && e.kind != EV_PPS) {
       line[n++] = ' ';
       n = put_u32(n, (uint32_t)e.pos);
     }

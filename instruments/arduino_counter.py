@@ -1,5 +1,5 @@
-"""Driver for the Arduino Uno counter (firmware/, protocol v2 in docs/protocol.md; v1
-firmware, which sends no temperature, is read as well).
+"""Driver for the Arduino Uno counter (firmware/, protocol v3 in docs/protocol.md; v1 and
+v2 firmware, which send no temperature or no PPS edges, are read as well).
 
 Opens any pyserial port or URL, waits out the Uno's reset for the banner, reads in
 chunks, validates every line and the sequence numbers, unwraps the 32-bit counter and
@@ -21,6 +21,7 @@ import serial
 import serial.tools.list_ports
 
 from sphbench.instruments.counter_protocol import (
+    AGING_RANGE,
     COUNTER_MODULUS,
     SEQ_MODULUS,
     SUPPORTED_PROTOCOLS,
@@ -31,6 +32,7 @@ from sphbench.instruments.counter_protocol import (
     Missing,
     Passage,
     PositionSample,
+    PpsEdge,
     Reply,
     Temperature,
     Unwrapper,
@@ -52,8 +54,8 @@ INT32 = 1 << 31
 REPEAT_WINDOW = 64  # a sequence number this close behind the expected one is a repeat
 BANNER_PROBE_S = 1.0  # s without a banner after opening before asking VERSION
 
-Event = (Banner | Passage | Heartbeat | PositionSample | Temperature | Reply | Corrupt | Missing
-         | LinkEvent)
+Event = (Banner | Passage | Heartbeat | PositionSample | Temperature | PpsEdge | Reply | Corrupt
+         | Missing | LinkEvent)
 
 
 class ArduinoCounter:
@@ -132,7 +134,8 @@ class ArduinoCounter:
                     log.warning("counter on %s sent no banner; identified by VERSION", self.port)
                 if isinstance(ev, Banner):
                     if ev.protocol not in SUPPORTED_PROTOCOLS:
-                        speaks = " and ".join(f"v{v}" for v in SUPPORTED_PROTOCOLS)
+                        names = [f"v{v}" for v in SUPPORTED_PROTOCOLS]
+                        speaks = ", ".join(names[:-1]) + " and " + names[-1]
                         raise ProtocolError(
                             f"counter on {self.port}: protocol v{ev.protocol}, this sphbench "
                             f"reads {speaks}; flash the firmware in firmware/")
@@ -194,6 +197,33 @@ class ArduinoCounter:
     def configure_positions(self, div: int, every: int) -> None:
         """Position samples at ``div`` points of one turn in every ``every`` turns (0 = off)."""
         self.command(f"CONFIG POS {div} {every}")
+
+    def aging(self) -> int:
+        """The DS3231's aging offset register 0x10 (signed LSB; about 0.1 ppm each, a
+        positive value slowing the 32768 Hz clock). Protocol v3 firmware."""
+        return self._aging_reply(self.command("AGING"))
+
+    def set_aging(self, value: int) -> int:
+        """Write the aging register (-128 to 127 LSB) and force a temperature conversion so
+        that it takes effect; returns the value the firmware reports written."""
+        lo, hi = AGING_RANGE
+        if not lo <= int(value) <= hi:
+            raise ValueError(f"aging {value}: the register is a signed byte, {lo} to {hi}")
+        return self._aging_reply(self.command(f"AGING {int(value)}"))
+
+    def _aging_reply(self, reply: Reply) -> int:
+        w = reply.words
+        try:
+            if reply.kind != "K" or len(w) != 2 or w[0].upper() != "AGING":
+                raise ValueError
+            value = int(w[1])
+        except ValueError:
+            raise ProtocolError(f"counter on {self.port}: unexpected reply to AGING: "
+                                f"{reply.kind} {' '.join(w)}") from None
+        lo, hi = AGING_RANGE
+        if not lo <= value <= hi:
+            raise ProtocolError(f"counter on {self.port}: aging {value} out of its range")
+        return value
 
     # reading -------------------------------------------------------------------
     def read_events(self, reconnect_timeout: float = 0.0) -> list[Event]:
@@ -278,7 +308,7 @@ class ArduinoCounter:
             words = payload.split(b" ")
             kind = words[0]
             try:
-                if kind in (b"R", b"H", b"P", b"T"):
+                if kind in (b"R", b"H", b"P", b"T", b"S"):
                     seq = _ranged(words[1], 0, SEQ_MODULUS)
                     exp = self._expect
                     lost = 0
@@ -307,6 +337,10 @@ class ArduinoCounter:
                     tick = unwrap(raw)
                     if kind == b"R":
                         append(Passage(seq, raw, tick, now))
+                    elif kind == b"S":
+                        if len(words) != 3:
+                            raise ValueError
+                        append(PpsEdge(seq, raw, tick, now))
                     elif kind == b"H":
                         append(Heartbeat(seq, raw, tick, _ranged(words[3], -INT32, INT32), now))
                     elif kind == b"T":

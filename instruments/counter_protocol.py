@@ -1,10 +1,11 @@
-"""Counter protocol v2 (docs/protocol.md): line framing and parsing, host side.
+"""Counter protocol v3 (docs/protocol.md): line framing and parsing, host side.
 
 Each device line is ``PAYLOAD*CCCC\\n`` with CCCC the CRC-16/XMODEM of PAYLOAD in
 uppercase hex. Payload kinds: ``B`` banner, ``R`` reference passage, ``H`` heartbeat,
-``P`` position sample, ``T`` temperature reading (v2), ``V`` version reply, ``K``
-acknowledgement, ``N`` refusal. v2 adds only the ``T`` line, so the host reads v1 firmware
-(which sends none) unchanged.
+``P`` position sample, ``T`` temperature reading (v2), ``S`` a pulse of the 1 PPS
+reference (v3), ``V`` version reply, ``K`` acknowledgement, ``N`` refusal. v2 added only the
+``T`` line and v3 only the ``S`` line (and the AGING command), so the host reads v1 and v2
+firmware (which send neither) unchanged.
 """
 
 from __future__ import annotations
@@ -12,8 +13,10 @@ from __future__ import annotations
 import binascii
 from dataclasses import dataclass
 
-PROTOCOL_VERSION = 2
-SUPPORTED_PROTOCOLS = (1, 2)  # the versions this host reads (v1 lacks temperature lines)
+PROTOCOL_VERSION = 3
+SUPPORTED_PROTOCOLS = (1, 2, 3)  # the versions this host reads (v1 lacks temperature lines,
+# v1 and v2 the PPS input)
+AGING_RANGE = (-128, 127)  # the DS3231's aging offset register 0x10, a signed byte (LSB)
 TEMPERATURE_LSB_C = 0.25  # the DS3231's register resolution (degrees C)
 TEMPERATURE_VALID_C = (-40.0, 85.0)  # its rated range: a reading outside is garbage
 SEQ_MODULUS = 1 << 16
@@ -88,6 +91,17 @@ class Temperature:
         """A reading within the sensor's rated range."""
         lo, hi = TEMPERATURE_VALID_C
         return self.quarter_c is not None and lo <= self.celsius <= hi
+
+
+@dataclass(frozen=True, slots=True)
+class PpsEdge:
+    """A rising edge of the 1 PPS reference on D2 (INT0; protocol v3): line sequence number, the
+    32-bit counter latched in its pin-change interrupt, and the unwrapped tick."""
+
+    seq: int
+    raw: int
+    tick: int
+    host_time: float
 
 
 @dataclass(frozen=True, slots=True)

@@ -6,7 +6,8 @@ simulated seconds with an optional unit (s, m, h), several joined by ``;``. Name
 truncate, badcrc, drop, miss, double, sensor-garbage (rates; sensor-garbage per temperature
 reading); noise, reset, unplug, vanish, block, sensor-silent (the DS3231 answers nothing for
 10 simulated minutes), keithley-timeout, keithley-drop, keithley-error, keithley-babble (a
-300 kB reply), keithley-garble (a reply with a non-ASCII byte) (times). See docs/reliability.md.
+300 kB reply), keithley-garble (a reply with a non-ASCII byte), pps-lost (the GPS receiver sends no pulse
+for 10 simulated minutes), pps-jump (one pulse 2 ms off: a receiver glitch) (times). See docs/reliability.md.
 Example: ``drop=1e-3,garble=1e-3,reset@2h,unplug@30m;5h``.
 """
 
@@ -24,7 +25,8 @@ RATES = {"garble": "garble_rate", "truncate": "truncate_rate", "badcrc": "bad_cr
 TIMES = {"noise": ("counter", "noise_burst_at"), "reset": ("counter", "reset_at"),
          "unplug": ("counter", "unplug_at"), "vanish": ("counter", "vanish_at"),
          "block": ("counter", "block_at"), "sensor-silent": ("counter", "sensor_silent_at"),
-         "hostile": ("counter", "hostile_at"),
+         "hostile": ("counter", "hostile_at"), "pps-lost": ("counter", "pps_lost_at"),
+         "pps-jump": ("counter", "pps_jump_at"),
          "keithley-timeout": ("keithley", "timeout_at"), "keithley-drop": ("keithley", "drop_at"),
          "keithley-error": ("keithley", "error_at"), "keithley-babble": ("keithley", "babble_at"),
          "keithley-garble": ("keithley", "garble_at")}

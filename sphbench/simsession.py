@@ -74,7 +74,8 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
         raise ConfigError(str(exc)) from None
     counter_faults = faults and any(
         v for k, v in vars(faults.counter).items()
-        if k not in ("unplug_wall_s", "block_s", "sensor_silent_at", "sensor_silent_s"))
+        if k not in ("unplug_wall_s", "block_s", "sensor_silent_at", "sensor_silent_s",
+                     "pps_lost_at", "pps_lost_s", "pps_jump_at"))
     if firmware and counter_faults:
         raise ConfigError("--firmware runs the real sketch: serial-line faults need the Python "
                           "counter twin (drop --firmware)")

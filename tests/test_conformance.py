@@ -33,6 +33,13 @@ SCRIPT = [
     "BOGUS",
     "X" * 40,
     "version",
+    "AGING",
+    "AGING 15",
+    "AGING",
+    "AGING -3",
+    "AGING 200",
+    "AGING x",
+    "AGING 0",
 ]
 
 
@@ -64,17 +71,25 @@ def run_script(twin) -> list[str]:
 
 
 EXPECTED = [
-    "B 2 1.1.0 32768 1 64",
-    "V 2 1.1.0 32768 1 64 1",
+    "B 3 1.2.0 32768 1 64",
+    "V 3 1.2.0 32768 1 64 1",
     "K CONFIG POS 8 1",
     "N CONFIG bad-division",
     "N CONFIG bad-number",
     "K STOP",
-    "V 2 1.1.0 32768 8 1 0",
+    "V 3 1.2.0 32768 8 1 0",
     "K START",
     "N unknown-command",
     "N line-too-long",
-    "V 2 1.1.0 32768 8 1 1",
+    "V 3 1.2.0 32768 8 1 1",
+    # the DS3231's aging register, over I2C; it is the RTC's, so a reset keeps it
+    "K AGING 0",
+    "K AGING 15",
+    "K AGING 15",
+    "K AGING -3",
+    "N AGING bad-number",
+    "N AGING bad-number",
+    "K AGING 0",
 ]
 
 

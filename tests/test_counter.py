@@ -77,7 +77,7 @@ def test_passage_ticks_equal_ground_truth_quantised():
     tw = twin()
     try:
         with ArduinoCounter(tw.path) as c:
-            assert c.banner.protocol == 2 and c.banner.counter_hz == 32768
+            assert c.banner.protocol == 3 and c.banner.counter_hz == 32768
             evs = collect(c, passages=2000)
         got = np.array([e.tick for e in evs if isinstance(e, Passage)])
         truth = tw.bench.ground_truth()
@@ -133,7 +133,7 @@ def test_host_commands():
     try:
         with ArduinoCounter(tw.path) as c:
             r = c.command("VERSION")
-            assert r.kind == "V" and r.words[0] == "2"
+            assert r.kind == "V" and r.words[0] == "3"
             # stop the stream, so that every line after START's reply was made with the new
             # CONFIG: the twin runs ahead of the host by whatever the pty holds
             c.command("STOP")

@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 
 from sphbench.instruments.arduino_counter import ArduinoCounter
-from sphbench.instruments.counter_protocol import Corrupt, Heartbeat, Missing, Passage, PositionSample
+from sphbench.instruments.counter_protocol import (
+    Corrupt,
+    Heartbeat,
+    Missing,
+    Passage,
+    PositionSample,
+    PpsEdge,
+)
 from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench
 from sphbench.sim.twins.counter import CounterTwin
 from sphbench.sim.twins.firmware import CPU_HZ, FirmwareTwin, default_paths
@@ -75,14 +82,25 @@ def test_python_twin_and_firmware_send_the_same_stream():
 
     def stream(events):
         return [(type(e).__name__, e.seq, e.tick) for e in events
-                if isinstance(e, (Passage, Heartbeat, PositionSample)) and e.tick <= 60 * 32768]
+                if isinstance(e, (Passage, Heartbeat, PositionSample, PpsEdge))
+                and e.tick <= 60 * 32768]
 
     def kinds_and_ticks(events):
-        return [(k, t) for k, _, t in stream(events) if k != "PositionSample"]
+        return [(k, t) for k, _, t in stream(events) if k not in ("PositionSample", "PpsEdge")]
 
     assert kinds_and_ticks(fw_events) == kinds_and_ticks(py_events)
+    # the PPS edges: the same ones, latched in the pin-change interrupt at most a tick later
+    # than the Python twin's exact instant (docs/firmware.md, "Latency")
+    fw_pps = [e.tick for e in fw_events if isinstance(e, PpsEdge) and e.tick <= 59 * 32768]
+    py_pps = [e.tick for e in py_events if isinstance(e, PpsEdge) and e.tick <= 59 * 32768]
+    assert len(fw_pps) == len(py_pps) >= 35  # a fix after 20 s, then one a second
+    late = np.array(fw_pps) - np.array(py_pps)
+    assert set(late.tolist()) <= {0, 1}
     if not any(k == "PositionSample" for k, _, _ in stream(fw_events) + stream(py_events)):
-        assert stream(fw_events) == stream(py_events)  # sequence numbers too
+        def seqs(events):  # sequence numbers too; a PPS tick may be one later (above)
+            return [(k, q, None if k == "PpsEdge" else t) for k, q, t in stream(events)]
+
+        assert seqs(fw_events) == seqs(py_events)
     fw_pos = [e.position for e in fw_events if isinstance(e, Heartbeat)]
     py_pos = [e.position for e in py_events if isinstance(e, Heartbeat)]
     n = min(len(fw_pos), len(py_pos))
@@ -91,6 +109,33 @@ def test_python_twin_and_firmware_send_the_same_stream():
     # interrupt a few cycles after the match; the Python twin uses the exact instants.
     diff = np.array(fw_pos[:n]) - np.array(py_pos[:n])
     assert np.max(np.abs(diff)) <= 2 and np.ptp(diff) <= 1
+
+
+def test_pps_edges_are_latched_within_a_tick_while_the_encoder_and_passages_run():
+    """Every PPS edge through D9's pin-change interrupt, with the encoder's edges (17,600 a
+    second) and passages beside it: the latched count is the counter at the edge or one
+    later, never more (the worst-case latency is below one tick), and the aging register
+    written through the firmware moves the simulated RTC."""
+    b = bench()
+    twin = FirmwareTwin(b, SimClock(None)).start()
+    try:
+        with ArduinoCounter(twin.path, banner_timeout=10) as c:
+            assert c.set_aging(20) == 20
+            events = read_until(c, twin, 200)
+            assert c.aging() == 20
+        assert twin.aging_writes and twin.aging_writes[-1][1] == 20
+        assert b.rtc.aging == 20
+        edges = [e.tick for e in events if isinstance(e, PpsEdge)]
+        assert not [e for e in events if isinstance(e, (Corrupt, Missing))]
+        _, start, epoch = twin._starts[-1]
+        te = b.gps.edges(start, 200.0)
+        want = np.floor(b.rtc.phase(te)).astype(np.int64) - epoch
+        n = len(edges)
+        assert n >= 170
+        late = np.array(edges) - want[:n]
+        assert set(late.tolist()) <= {0, 1}, late
+    finally:
+        twin.stop()
 
 
 def test_reopening_the_port_resets_the_uno():
@@ -109,3 +154,22 @@ def test_reopening_the_port_resets_the_uno():
         assert ticks == expected[: len(ticks)]
     finally:
         twin.stop()
+
+
+def test_the_worst_case_pps_latency_is_below_one_tick():
+    """firmware/latency.py bounds it from the compiled instructions: the longest handler or
+    critical section, the AVR's response and the PPS handler's own cycles up to its read of
+    TCNT1 (docs/firmware.md, "Latency")."""
+    import importlib.util
+    import shutil
+    from pathlib import Path
+
+    if shutil.which("avr-objdump") is None:
+        pytest.skip("avr-objdump not installed (binutils-avr)")
+    root = Path(__file__).parents[1]
+    spec = importlib.util.spec_from_file_location("latency", root / "firmware/latency.py")
+    latency = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(latency)
+    worst, handlers = latency.report(default_paths()[1])
+    assert len(handlers) >= 8  # every handler of the sketch was read
+    assert 100 < worst < latency.TICK_CYCLES

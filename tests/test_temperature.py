@@ -357,7 +357,8 @@ def test_the_lab_sample_reads_its_thermal_coefficient():
 
 
 def test_the_driver_reads_v1_firmware_and_refuses_an_unknown_protocol(monkeypatch):
-    """v2 only adds the T line: a v1 banner is accepted (no temperatures will come), a
+    """v2 only adds the T line (and v3 the S line): a v1 banner is accepted (no temperatures
+    will come), a
     protocol this host does not know is a one-line ProtocolError naming the fix."""
     import sphbench.sim.twins.counter as twin_module
     from sphbench.instruments.errors import ProtocolError
@@ -371,11 +372,11 @@ def test_the_driver_reads_v1_firmware_and_refuses_an_unknown_protocol(monkeypatc
             assert c.banner.protocol == 1
     finally:
         tw.stop()
-    monkeypatch.setattr(twin_module, "PROTOCOL_VERSION", 3)
+    monkeypatch.setattr(twin_module, "PROTOCOL_VERSION", 4)
     tw = CounterTwin(SimulatedBench(BenchParams(boot_delay=0.05), seed=1), SimClock(None)).start()
     try:
         c = ArduinoCounter(tw.path)
-        with pytest.raises(ProtocolError, match="reads v1 and v2"):
+        with pytest.raises(ProtocolError, match="reads v1, v2 and v3"):
             c.open()
         c.close()
     finally:

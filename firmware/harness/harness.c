@@ -17,7 +17,7 @@
  *   uint8  kind   1 = clock rate, 2 = reference pin level, 3 = encoder A/B state
  *                 (bit 1 = A, bit 0 = B), 4 = horizon (all records up to t were sent),
  *                 5 = a DS3231 temperature conversion: x degrees C (NaN: from t on the
- *                 sensor answers nothing on the bus)
+ *                 sensor answers nothing on the bus), 6 = the 1 PPS pin level (D2)
  *   uint8  value  pin level or A/B state
  *   6 bytes pad
  * When the firmware starts Timer1 on the external clock (its write of TCCR1B) the harness
@@ -30,7 +30,9 @@
  * A DS3231 sits on the AVR's TWI bus at address 0x68: a register pointer set by the first
  * byte written, reads that return register after register. Its temperature registers
  * 0x11-0x12 hold the latest conversion as the chip stores it (10-bit two's complement,
- * 0.25 C steps, upper bits of 0x12).
+ * 0.25 C steps, upper bits of 0x12). A write of the aging register 0x10 is printed as
+ * "AGING <value> <cycle>" (value signed) and one that sets CONV (bit 5 of 0x0E) as
+ * "CONV <cycle>", for the bench to follow; the conversion ends at once (CONV clears).
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -63,10 +65,10 @@ typedef struct {
 } record_t;
 #pragma pack(pop)
 
-enum { K_RATE = 1, K_REF = 2, K_ENC = 3, K_HORIZON = 4, K_TEMP = 5 };
+enum { K_RATE = 1, K_REF = 2, K_ENC = 3, K_HORIZON = 4, K_TEMP = 5, K_PPS = 6 };
 
 static avr_t *avr;
-static avr_irq_t *pin_clock, *pin_ref, *pin_a, *pin_b, *uart_in;
+static avr_irq_t *pin_clock, *pin_ref, *pin_a, *pin_b, *pin_pps, *uart_in;
 static int pty_master = -1;
 static double horizon = 0.0;
 static double offset = 0.0;
@@ -129,8 +131,22 @@ static void ds3231_hook(avr_irq_t *irq, uint32_t value, void *param) {
   if (!rtc.selected) return;
   if (v.u.twi.msg & TWI_COND_WRITE) {
     avr_raise_irq(rtc.irq + TWI_IRQ_INPUT, avr_twi_irq_msg(TWI_COND_ACK, v.u.twi.addr, 1));
-    if (rtc.first_write) rtc.pointer = v.u.twi.data % sizeof rtc.reg;
-    else rtc.reg[rtc.pointer++ % sizeof rtc.reg] = v.u.twi.data;
+    if (rtc.first_write) {
+      rtc.pointer = v.u.twi.data % sizeof rtc.reg;
+    } else {
+      uint8_t at = rtc.pointer++ % sizeof rtc.reg, data = v.u.twi.data;
+      double cycle = (double)avr->cycle + offset;
+      if (at == 0x10) {
+        printf("AGING %d %.0f\n", (int)(int8_t)data, cycle);
+        fflush(stdout);
+      }
+      if (at == 0x0E && (data & 0x20)) {
+        printf("CONV %.0f\n", cycle);
+        fflush(stdout);
+        data &= ~0x20;  /* the conversion is over before the firmware can look */
+      }
+      rtc.reg[at] = data;
+    }
     rtc.pointer %= sizeof rtc.reg;
     rtc.first_write = 0;
   }
@@ -145,6 +161,8 @@ static void ds3231_attach(void) {
   static const char *names[2] = {"8>ds3231.out", "32<ds3231.in"};
   memset(&rtc, 0, sizeof rtc);
   rtc.present = 1;
+  rtc.reg[0x0E] = 0x1C;  /* the control register at power-up: INTCN, RS2, RS1 */
+  rtc.reg[0x0F] = 0x08;  /* status: EN32kHz */
   ds3231_set_temperature(25.0);
   rtc.irq = avr_alloc_irq(&avr->irq_pool, 0, 2, names);
   avr_irq_register_notify(rtc.irq + TWI_IRQ_OUTPUT, ds3231_hook, NULL);
@@ -215,6 +233,9 @@ static void apply(const record_t *r) {
       break;
     case K_TEMP:
       ds3231_set_temperature(r->x);
+      break;
+    case K_PPS:
+      avr_raise_irq(pin_pps, r->value ? 1 : 0);
       break;
   }
 }
@@ -331,6 +352,7 @@ static void reset_avr(void) {
   /* the pins keep the levels the outside world drives */
   avr_raise_irq(pin_clock, clk_level);
   avr_raise_irq(pin_ref, 0);
+  avr_raise_irq(pin_pps, 0);
   avr_raise_irq(pin_a, (enc_state >> 1) & 1);
   avr_raise_irq(pin_b, enc_state & 1);
   avr_cycle_timer_register(avr, 1, tick, NULL);
@@ -373,7 +395,8 @@ int main(int argc, char **argv) {
                           xoff_hook, NULL);
   pin_clock = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 5);  /* T1 */
   pin_ref = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 0);    /* ICP1 */
-  pin_a = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2);      /* INT0 */
+  pin_a = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 4);      /* D4, PCINT20 */
+  pin_pps = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2);    /* D2, INT0 */
   pin_b = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 3);      /* INT1 */
 
   avr_irq_register_notify(avr_iomem_getirq(avr, 0x81, NULL, 8), tccr1b_hook, NULL);

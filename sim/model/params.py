@@ -58,6 +58,9 @@ def _as_type(current, value):
     if isinstance(current, str):
         return str(value)
     if isinstance(current, bool):
+        # 1/0, or the True/False a run file's table of parameters holds
+        if isinstance(value, str) and value.strip().lower() in ("true", "false"):
+            return value.strip().lower() == "true"
         return bool(float(value))
     if isinstance(current, int):
         number = float(value)

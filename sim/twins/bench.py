@@ -25,6 +25,7 @@ from sphbench.sim.model.orbits import circular_phi_dot
 from sphbench.sim.model.params import flatten, with_dotted
 from sphbench.sim.model.quantities import COUNTS_PER_TURN, SECONDS_PER_DAY
 from sphbench.sim.model.thermal import ThermalParams
+from sphbench.sim.twins.gps import GpsReceiver, PpsParams
 from sphbench.sim.twins.rtc import Rtc, RtcParams, Thermometer
 
 
@@ -61,7 +62,8 @@ class BenchParams:
             on a grid fixed in simulated time: the physics does not depend on ``chunk``, so
             a seed gives the same bench at every speed.
         boot_delay: Uno reset-to-banner delay, in wall seconds (s).
-        flexure, body, motor, rtc, thermal: the parts' own parameters (see their classes).
+        flexure, body, motor, rtc, thermal, pps: the parts' own parameters (see their
+            classes; pps is the GPS receiver's 1 PPS on the counter's reference input).
     """
 
     law: str = "design"
@@ -85,6 +87,7 @@ class BenchParams:
     motor: MotorParams = field(default_factory=MotorParams)
     rtc: RtcParams = field(default_factory=RtcParams)
     thermal: ThermalParams = field(default_factory=ThermalParams)
+    pps: PpsParams = field(default_factory=PpsParams)
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
@@ -138,6 +141,7 @@ class SimulatedBench:
         self.oscillator.run(0.0)
         self.rtc = Rtc(p.rtc, seed)
         self.thermometer = Thermometer(p.thermal, p.rtc, seed)
+        self.gps = GpsReceiver(p.pps, seed)
         self._rng = np.random.default_rng([seed, 0xBE7C])
         # the oscillator's own noises draw from their own stream, so that switching them
         # off leaves every other random draw of a seed as it was
@@ -305,6 +309,19 @@ class SimulatedBench:
         if self.output_on and not self.tripped and self.actual_current:
             drive += noise
         return starts, drive, scale
+
+    def pps_edges(self, t0: float, t1: float) -> np.ndarray:
+        """True times (s) of the GPS receiver's pulses in (t0, t1]."""
+        with self.lock:
+            return self.gps.edges(t0, t1)
+
+    def set_aging(self, value: int, t: float | None = None) -> int:
+        """Write the DS3231's aging register (LSB) at bench time ``t`` (default now): the
+        RTC's frequency follows from the next 64 s boundary after the bench's current
+        chunk (the chunk's latches are already made)."""
+        with self.lock:
+            t = self.t if t is None else max(t, self.t)
+            return self.rtc.set_aging(t, int(value))
 
     def temperature_register(self, t: float) -> int:
         """The DS3231's temperature register at bench time ``t`` (s): quarter degrees C."""

@@ -1,9 +1,10 @@
-"""The Arduino Uno counter twin: protocol v2 (docs/protocol.md) on a pseudo-terminal.
+"""The Arduino Uno counter twin: protocol v3 (docs/protocol.md) on a pseudo-terminal.
 
 The twin behaves as the firmware does: opening the port resets it (banner, counter from
 zero), it streams reference passages, heartbeats (every 32768 counts), position samples
-latched by the simulated RTC and the DS3231's temperature (every 64 heartbeats), and answers
-VERSION, CONFIG POS, START and STOP. A closed
+latched by the simulated RTC, the DS3231's temperature (every 64 heartbeats) and the GPS
+receiver's pulses (``S`` lines, latched through the same RTC phase), and answers VERSION,
+CONFIG POS, START, STOP and AGING (the DS3231's aging register). A closed
 port (no process holds the slave side) is seen as POLLHUP on the master. What the line
 does to the lines (dropped, garbled, noise, hostile lines) is the cable's
 (``sim/twins/cable.py``); resets, missed and double pulses, a blocked crank and a silent
@@ -30,8 +31,8 @@ from sphbench.sim.twins.ttywatch import PortWatch
 
 log = logging.getLogger(__name__)
 
-PROTOCOL_VERSION = 2
-FIRMWARE_VERSION = "1.1.0"
+PROTOCOL_VERSION = 3
+FIRMWARE_VERSION = "1.2.0"
 HEARTBEAT_TICKS = 32768
 TEMPERATURE_TICKS = 64 * HEARTBEAT_TICKS  # the firmware reads the DS3231 every 64 s of counts
 DEFAULT_DIV, DEFAULT_EVERY = 1, 64  # position samples after a reset (as the firmware)
@@ -67,6 +68,11 @@ class CounterFaults:
     # sim times a hostile cable sends CRC-valid lines no counter sends: a passage whose
     # counter overflows 64 bits, a heartbeat at 4294967295, the last line twice
     hostile_at: list[float] = field(default_factory=list)
+    # the GPS receiver (the bench's, seen by every counter twin): sim times its pulses stop
+    # for pps_lost_s, and times of one edge moved by pps.jump_s (a receiver glitch)
+    pps_lost_at: list[float] = field(default_factory=list)
+    pps_lost_s: float = 600.0
+    pps_jump_at: list[float] = field(default_factory=list)
 
 
 class CounterTwin:
@@ -275,6 +281,8 @@ class CounterTwin:
             elif cmd == "STOP":
                 self.running = False
                 out += self._line("K STOP")
+            elif cmd == "AGING" and len(words) <= 2:
+                out += self._aging(words[1:])
             elif cmd == "CONFIG" and len(words) == 4 and words[1].upper() == "POS":
                 if not (words[2].isdigit() and words[3].isdigit()):
                     out += self._line("N CONFIG bad-number")
@@ -292,9 +300,28 @@ class CounterTwin:
                 out += self._line("N unknown-command")
         return out
 
+    def _aging(self, args: list[str]) -> bytes:
+        """AGING [value]: read or write the DS3231's aging register over I2C, as the
+        firmware does (a silent sensor is a bus that does not answer)."""
+        value = None
+        if args:
+            text = args[0]
+            body = text[1:] if text[:1] == "-" else text
+            if not body.isdigit() or len(body) > 4 or not -128 <= int(text) <= 127:
+                return self._line("N AGING bad-number")
+            value = int(text)
+        f = self.faults
+        t = self.bench.t
+        if any(a <= t < a + f.sensor_silent_s for a in f.sensor_silent_at):
+            return self._line("N AGING i2c-error")
+        if value is not None:
+            self.bench.set_aging(value)
+        return self._line(f"K AGING {self.bench.rtc.aging}")
+
     def _chunk_lines(self) -> bytes:
         """Advance the bench one chunk and format what the firmware would send."""
         bench = self.bench
+        t_prev = bench.t
         cr = bench.advance()
         grid = bench.params.grid
         parts: list[tuple[float, str, str, int]] = []
@@ -330,6 +357,12 @@ class CounterTwin:
                                    cr.index[sample].tolist()):
                     pos = (k * COUNTS_PER_TURN // grid - self._pos_zero) & 0xFFFFFFFF
                     parts.append((t, "P", f"{c & 0xFFFFFFFF} {pos}", 0))
+            # the GPS receiver's pulses, latched by the same counter (INT0, D2)
+            te = bench.pps_edges(max(t_prev, self._t_start), bench.t)
+            if te.size:
+                pc = np.floor(bench.rtc.phase(te)).astype(np.int64) - int(self._epoch_phase)
+                parts += [(t, "S", str(c & 0xFFFFFFFF), 0)
+                          for t, c in zip(te.tolist(), pc.tolist()) if c >= 0]
             # heartbeats at every multiple of 32768 counts inside the chunk
             top = math.floor(bench.rtc.phase_at(bench.t) - self._epoch_phase)
             if self._next_hb <= top:

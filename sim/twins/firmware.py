@@ -4,9 +4,10 @@ The harness (firmware/harness/sphbench-avr) bridges the AVR's UART to a pseudo-t
 so the counter driver opens it exactly as a real Uno. This twin streams the bench's
 signals to the harness in AVR cycles (16 MHz): the 32768 Hz clock as rate segments (the
 harness places every edge where the counter phase reaches it), the reference pulse on
-ICP1, the encoder's A/B edges and the DS3231's temperature conversions (the harness's
-DS3231 model on the AVR's I2C bus holds them for the firmware to read). It never lets the
-AVR run past the bench's time.
+ICP1, the encoder's A/B edges, the GPS receiver's 1 PPS on D2 (INT0) and the DS3231's temperature
+conversions (the harness's DS3231 model on the AVR's I2C bus holds them for the firmware to
+read, and reports the firmware's writes of the aging register, which the bench's RTC then
+follows). It never lets the AVR run past the bench's time.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ CPU_HZ = 16_000_000.0
 PULSE_S = 20e-6  # width of the reference pulse
 RECORD = np.dtype([("t", "<f8"), ("x", "<f8"), ("y", "<f8"), ("kind", "u1"), ("value", "u1"),
                    ("pad", "V6")])
-K_RATE, K_REF, K_ENC, K_HORIZON, K_TEMP = 1, 2, 3, 4, 5
+K_RATE, K_REF, K_ENC, K_HORIZON, K_TEMP, K_PPS = 1, 2, 3, 4, 5, 6
+PPS_PULSE_S = 20e-6  # width of a PPS pulse here (a receiver's is 1-100 ms; only the edge counts)
 ROOT = Path(__file__).parents[2]  # the repository: this file is sim/twins/firmware.py
 
 
@@ -88,6 +90,7 @@ class FirmwareTwin:
         self.injected: dict[str, int] = {}
         self.injected_ticks: dict[str, list[int]] = {}
         self._last_count: int | None = None
+        self.aging_writes: list[tuple[float, int]] = []  # (bench time s, value) of each write
 
     @property
     def path(self) -> str:
@@ -123,6 +126,11 @@ class FirmwareTwin:
                 self._counting.clear()
                 self._resets_at.append(self.t_open + float(words[1]) / CPU_HZ)
                 self._opened.set()
+            elif words[:1] == ["AGING"] and len(words) == 3:
+                # the firmware wrote the DS3231's aging register: the RTC follows it
+                t = self.t_open + float(words[2]) / CPU_HZ
+                self.aging_writes.append((t, int(words[1])))
+                self.bench.set_aging(int(words[1]), t + self.bench.params.chunk)
             elif words[:1] == ["CLOSED"]:
                 with self._closed:
                     self.closes += 1
@@ -205,6 +213,13 @@ class FirmwareTwin:
     def _chunk_records(self, cr, t0: float, t1: float, first: bool) -> np.ndarray:
         grid = self.bench.params.grid
         parts = [self._rate_records(t0, t1, first), self._temperature_records(t0, t1, first)]
+        pps = self.bench.pps_edges(t0, t1)
+        if pps.size:
+            up = np.zeros(pps.size, RECORD)
+            up["t"], up["kind"], up["value"] = self._cycles(pps), K_PPS, 1
+            down = up.copy()
+            down["t"], down["value"] = self._cycles(pps + PPS_PULSE_S), 0
+            parts += [up, down]
         ref = cr.index % grid == 0
         te = cr.t_edge[ref]
         if self.probe_wraps:
@@ -233,16 +248,22 @@ class FirmwareTwin:
                 q = counts % 4
                 enc["value"] = np.where(np.isin(q, (1, 2)), 2, 0) + np.where(np.isin(q, (2, 3)), 1, 0)
                 parts.append(enc)
-        rec = np.concatenate(parts)
+        rec = np.concatenate([self._held, *parts])
         rec = rec[np.argsort(rec["t"], kind="stable")]
         # the AVR may run up to the last grid crossing: every encoder edge before it is known
         self._horizon = float(self._last_grid[1]) if cr.index.size else t1
         horizon = np.zeros(1, RECORD)
         horizon["t"], horizon["kind"] = self._cycles(np.array([self._horizon])), K_HORIZON
-        return np.concatenate([rec, horizon])
+        # the harness applies records in the order sent: one beyond the horizon (a pulse's
+        # fall, a PPS edge, a 64 s boundary after the last crossing) waits for the next
+        # chunk, whose encoder edges before it would otherwise reach the AVR late, together
+        later = rec["t"] > horizon["t"][0]
+        self._held = rec[later]
+        return np.concatenate([rec[~later], horizon])
 
     def _feed(self) -> None:
         self._horizon = 0.0
+        self._held = np.zeros(0, RECORD)
         self._last_probe = 0
         while not self._opened.wait(0.05):
             if self._stop.is_set():

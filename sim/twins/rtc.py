@@ -27,6 +27,9 @@ class RtcParams:
     step_ppm: standard deviation of the 64 s temperature-compensation steps (ppm).
     temperature_noise_k: standard deviation of one temperature conversion (K), before the
         register's 0.25 K quantization.
+    aging: the aging offset register 0x10 at the start (signed LSB, -128 to 127).
+    aging_ppm_per_lsb: frequency change of one LSB of the aging register (ppm; a positive
+        value slows the oscillator, as in the datasheet).
     """
 
     nominal_hz: float = 32768.0
@@ -34,6 +37,12 @@ class RtcParams:
     drift_ppm_per_day: float = 0.0
     step_ppm: float = 0.02
     temperature_noise_k: float = 0.03
+    aging: int = 0
+    aging_ppm_per_lsb: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not -128 <= self.aging <= 127:
+            raise ValueError("rtc.aging is a signed byte: -128 to 127")
 
 
 class Rtc:
@@ -44,6 +53,27 @@ class Rtc:
         self._rng = np.random.default_rng([seed, 0x3231])
         self._y = np.zeros(0)
         self._phase = np.zeros(1)  # phase at the start of each interval (ticks)
+        self.aging = params.aging  # the aging register now (LSB)
+
+    def _aging_y(self, value: int) -> float:
+        """Fractional frequency of an aging register value (positive slows)."""
+        return -1e-6 * self.params.aging_ppm_per_lsb * value
+
+    def set_aging(self, t: float, value: int) -> int:
+        """Write the aging register at true time ``t`` (s): the frequency changes at the next
+        64 s compensation boundary (a chip applies it at its next conversion, which CONV
+        forces within milliseconds; the twin's boundary is at most 64 s later). Returns the
+        interval it takes effect from."""
+        if not -128 <= value <= 127:
+            raise ValueError(f"aging {value}: a signed byte, -128 to 127")
+        k = int(math.floor(t / COMPENSATION_INTERVAL_S)) + 1
+        self._extend(k + 2)
+        delta = self._aging_y(value) - self._aging_y(self.aging)
+        self.aging = int(value)
+        self._y[k:] += delta
+        inc = self.params.nominal_hz * COMPENSATION_INTERVAL_S * (1.0 + self._y[k:])
+        self._phase[k + 1:] = self._phase[k] + np.cumsum(inc)
+        return k
 
     def _extend(self, n: int) -> None:
         have = self._y.size
@@ -53,7 +83,7 @@ class Rtc:
         p = self.params
         t = np.arange(have, n) * COMPENSATION_INTERVAL_S
         y = 1e-6 * (p.offset_ppm + p.drift_ppm_per_day * t / SECONDS_PER_DAY
-                    + p.step_ppm * self._rng.standard_normal(n - have))
+                    + p.step_ppm * self._rng.standard_normal(n - have)) + self._aging_y(self.aging)
         self._y = np.concatenate([self._y, y])
         inc = p.nominal_hz * COMPENSATION_INTERVAL_S * (1.0 + y)
         self._phase = np.concatenate([self._phase, self._phase[-1] + np.cumsum(inc)])

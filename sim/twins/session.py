@@ -40,6 +40,10 @@ class SimSession:
         self.faults = faults or SimFaults()
         self.bench = SimulatedBench(self.params, seed)
         self.bench.break_at(self.faults.event_times())
+        cf = self.faults.counter
+        # the receiver is the bench's: both counter twins see its outages and glitches
+        self.bench.gps.outages = [(t, t + cf.pps_lost_s) for t in cf.pps_lost_at]
+        self.bench.gps.jumps = list(cf.pps_jump_at)
         self.clock = SimClock(speed)
         # a by-id style link, as udev makes for a real Uno: it follows the pty when the
         # simulated cable is pulled and plugged back
