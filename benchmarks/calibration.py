@@ -2,7 +2,8 @@
 
 For every case of the catalogue (sphbench.sim.twins.truth.CATALOGUE: the basic power-law noises,
 drift, missing and doubled passages, a reset, a gap, late passages, 3/5/20 passages, the
-tick alone) it makes ``--runs`` runs with their own seeds, analyses each as ``sphbench
+tick alone, and a counter on a DS3231 of unknown offset with a GPS 1 PPS beside it, with and
+without an outage) it makes ``--runs`` runs with their own seeds, analyses each as ``sphbench
 analyze`` does (sphbench.analyze.analyze_data), and prints for T* and for the rate trend the
 standard deviation of z = (estimate - truth) / quoted uncertainty and the share of runs with
 |z| > 3. An honest uncertainty gives std(z) near 1 and about 0.3 % beyond 3.
@@ -33,7 +34,9 @@ def z_scores(case: Case, runs: int, seed0: int = 0) -> dict[str, np.ndarray]:
     zp, zt = [], []
     for k in range(runs):
         truth = known_run(case, seed0 + k)
-        a = analyze_data(RunData.from_passages(truth.ticks, truth.session, truth.frequency_hz),
+        ref = None if truth.reference_ticks is None else (truth.reference_ticks, None)
+        a = analyze_data(RunData.from_passages(truth.ticks, truth.session, truth.frequency_hz,
+                                               reference=ref),
                          with_stability=False, predict=False)
         zp.append((a.chrono.period - truth.period_s) / a.period_u.stderr)
         tu = a.trend_u

@@ -12,7 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sphbench.analysis.chronometry import Chronometry, chronometry
+from sphbench.analysis.chronometry import (
+    Chronometry,
+    chronometry,
+    fit_shared_period,
+    period_weight_coefficients,
+    piece_coordinates,
+)
 from sphbench.analysis.indexing import LONG_GAP, Indexed, index_cycles
 from sphbench.analysis.isochronism import Isochronism, isochronism, segment_fits
 from sphbench.analysis.noise import NoiseModel, Uncertainty
@@ -26,6 +32,7 @@ from sphbench.analysis.temperature import (
     fit_thermal,
     readings_of,
 )
+from sphbench.analysis.timebase import Timebase, fit_timebase
 from sphbench.analysis.uncertainty import (
     QUANT_MAX_PASSAGES,
     UNDITHERED,
@@ -37,6 +44,7 @@ from sphbench.analysis.uncertainty import (
     sawtooth,
     small_sample,
     trend_uncertainty,
+    with_reference,
     with_rounding,
 )
 from sphbench.errors import RunFileError
@@ -78,6 +86,8 @@ class Analysis:
     phase: np.ndarray | None = None  # time error x_i (s) at tau0 = trend.period: the stability's input
     outliers: list[Outlier] | None = None  # displaced passages left out of the fits
     outlier_sigma: float = OUTLIER_SIGMA
+    timebase: Timebase | None = None  # the counter against the PPS (or the DS3231 alone)
+    period_counter: float = float("nan")  # T* in counter seconds (s), before the time base
 
     def residuals_frame(self):
         """One row per fitted passage: ``piece``, ``cycle`` (index within the piece),
@@ -150,6 +160,9 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                          "file's ticks are out of order (damaged, or not written by sphbench "
                          "acquire); each starts a new piece, and the fit across them is not to "
                          "be trusted")
+    # the time base first: every fit below is in its seconds (reference seconds with a PPS)
+    tb = fit_timebase(run.reference, run.session, run.frequency_hz)
+    notes.extend(tb.notes)
     ix, outliers = reject_outliers(ix, run.frequency_hz, outlier_sigma)
     if outliers:
         worst = max(outliers, key=lambda o: abs(o.displacement_s))
@@ -158,7 +171,10 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                      f"deviations (the largest {worst.displacement_s * 1e3:+.3f} ms at "
                      f"{worst.time_s:.1f} s of piece {worst.piece + 1}; --outlier-sigma "
                      "changes the threshold)")
-    ch = chronometry(ix, run.frequency_hz)
+    ch = chronometry(ix, run.frequency_hz, tb)
+    period_counter = ch.period
+    if tb.referenced:  # the same fit in the counter's own seconds, kept beside
+        period_counter = fit_shared_period(piece_coordinates(ix, run.frequency_hz))[0]
     piece_session = [None if run.session is None else int(run.session[p.first_event])
                      for p in ix.pieces]
     iso = None
@@ -177,8 +193,8 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         settle = None
         if settle_s is not None:
             settle = segments["start_tick"] + int(round(settle_s * run.frequency_hz))
-        segs = segment_fits(ix, piece_session, run.frequency_hz, segments, drive, kt, settle)
-        trend_ch, trend_note, trend_sessions = steady_part(ix, run, segs, settle)
+        segs = segment_fits(ix, piece_session, run.frequency_hz, segments, drive, kt, settle, tb)
+        trend_ch, trend_note, trend_sessions = steady_part(ix, run, segs, settle, tb)
         notes.append(trend_note)
         for s in segs:
             if s.compliance:
@@ -254,6 +270,16 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                      "uncertainties assume white residuals, with Student's factor "
                      "for their few degrees of freedom and never below the counter tick's "
                      "floor")
+    if tb.referenced:
+        # the map's own error through the fit's weights, never below the undithered
+        # rounding of the PPS at the run's two ends
+        pu = with_reference(pu, float(np.hypot(
+            tb.reference_stderr(ch.pieces, ch.period_weight_coefficients()),
+            ch.period * tb.rounding_floor(ch.duration))))
+        if trend_ch.trend_row is not None:
+            tu = with_reference(tu, tb.reference_stderr(trend_ch.pieces,
+                                                        trend_ch.trend_weight_coefficients())
+                                * trend_ch.trend_factor())
     readings, thermal = None, None
     if run.environment is not None:
         readings = readings_of(run, trend_ch.pieces, trend_sessions)
@@ -285,6 +311,9 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                 dt = abs(sg.temperature_c - thermal.reference_c)
                 se = float(np.hypot(se, thermal.coefficient_u.stderr * dt / SECONDS_PER_DAY
                                     * sg.period_s))
+            if tb.referenced:
+                se = float(np.hypot(se, tb.reference_stderr(
+                    sg.pieces, period_weight_coefficients(sg.pieces))))
             sg.period_stderr_s = se
         iso = isochronism(segs)
         for name, fit in (("100 dE/E0", iso.e0), ("the paper's 100 dE/E", iso.paper)):
@@ -295,7 +324,8 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
     if not with_stability:
         stab = None
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu,
-                    readings, thermal, trend_ch.pieces, x, outliers, outlier_sigma)
+                    readings, thermal, trend_ch.pieces, x, outliers, outlier_sigma, tb,
+                    float(period_counter))
 
 
 def _floor(ch: Chronometry, tick: float, kind: str = "period") -> float:

@@ -270,6 +270,51 @@ def export(
                    "TimeLab this tau")
 
 
+@app.command("calibrate-rtc")
+def calibrate_rtc(
+    config: Annotated[Path | None, typer.Option(help="Bench configuration (bench.toml): its "
+                                                "counter.")] = None,
+    sim: Annotated[bool, typer.Option("--sim", help="Calibrate the simulated bench's RTC.")] = False,
+    measure: Annotated[str, typer.Option("--measure", help="Counter time of each of the two "
+                                         "measurements, with a unit (15m, 1h).")] = "15m",
+    seed: Annotated[int, typer.Option(help="Simulator seed (integer).")] = 0,
+    set_: SetOption = None,
+    sim_faults: Annotated[str | None, typer.Option("--sim-faults", help="Faults to inject, "
+                                                   "see docs/reliability.md.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """Measure the DS3231 against the GPS 1 PPS, write its aging register to cancel the
+    offset, and measure again (docs/firmware.md, "Calibrating the RTC")."""
+    from sphbench.calibrate_rtc import run_calibrate_rtc
+    from sphbench.config import load_config
+    from sphbench.units import parse_duration
+
+    seconds = parse_duration(measure, "--measure")
+    echo = (lambda *_: None) if as_json else typer.echo
+    if sim == (config is not None):
+        raise ConfigError("calibrate-rtc: give --config bench.toml (a real bench) or --sim")
+    if not sim and (set_ or sim_faults):
+        raise ConfigError("--set and --sim-faults change the simulated bench: add --sim")
+    if sim:
+        from sphbench.simsession import start_child_sim_session
+
+        session = start_child_sim_session("max", seed, set_ or [], sim_faults)
+        try:
+            cal = run_calibrate_rtc(session.counter_port, seconds, echo)
+        finally:
+            session.stop()
+    else:
+        cfg = load_config(config)
+        if not cfg.counter:
+            raise ConfigError(f"--config {config}: no [instruments] counter")
+        cal = run_calibrate_rtc(cfg.counter, seconds, echo, cfg.baudrate)
+    if as_json:
+        typer.echo(json.dumps(cal.as_dict(), indent=2))
+    else:
+        for note in cal.notes:
+            typer.echo(f"note: {note}")
+
+
 @app.command()
 def instruments(
     config: Annotated[Path | None, typer.Option(help="bench.toml: its visa_backend is used.")] = None,

@@ -74,10 +74,12 @@ def write_plots(a, directory: Path) -> list[Path]:
                                        "(cf. paper fig. 29)")
     if same:
         ax.legend(fontsize=8)
+    when = ("time (h, GPS reference)" if a.timebase is not None and a.timebase.referenced
+            else "counter time (h)")
     if tx is None:
-        ax.set(xlabel="counter time (h)")
+        ax.set(xlabel=when)
     else:
-        tx.set(xlabel="counter time (h)", ylabel="lab temperature (C)")
+        tx.set(xlabel=when, ylabel="lab temperature (C)")
         tx.grid(True, alpha=0.3)
     save(fig, "fig29_time_error.png")
 
@@ -104,6 +106,9 @@ def write_plots(a, directory: Path) -> list[Path]:
 
     if a.stability is not None:
         save(stability_figure(plt, a.stability), "allan_deviation.png")
+
+    if a.timebase is not None and a.timebase.referenced:
+        save(timebase_figure(plt, a.timebase), "timebase.png")
 
     if ch.periods.size:
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -137,6 +142,38 @@ def _piece_temperatures(a):
                          for p in a.indexed.pieces]
         rd = readings_of(a.run, a.chrono.pieces, piece_session)
     return list(zip(rd.times, rd.celsius))
+
+
+def timebase_figure(plt, tb):
+    """The counter against the 1 PPS: its frequency offset over each knot interval (ppm),
+    gaps shaded, and the edges' residuals from the map (us: the counter's rounding, the
+    receiver's jitter), glitched edges marked."""
+    m = max(tb.maps.values(), key=lambda q: q.span_s)
+    t0 = m.origin_tick / tb.frequency_hz
+    fig, (ax, rx) = plt.subplots(2, 1, figsize=(7, 5.6), sharex=True,
+                                 gridspec_kw={"height_ratios": [3, 2]})
+    ax.step((t0 + m.knots) / 3600, 1e6 * np.append(m.y, m.y[-1]), where="post", color="C0",
+            label="counter against the PPS, per knot interval")
+    ax.axhline(tb.offset_ppm, color="C3", lw=1,
+               label=f"mean {tb.offset_ppm:+.4f} +- {tb.offset_u_ppm:.4f} ppm")
+    for a_, b_ in m.gaps:
+        for axis in (ax, rx):
+            axis.axvspan((t0 + a_) / 3600, (t0 + b_) / 3600, color="0.85", zorder=0)
+    ax.set(ylabel="frequency offset (ppm, fast > 0)",
+           title=f"Time base: the DS3231 against the GPS 1 PPS ({tb.edges} edges, "
+                 f"{tb.missing_edges} missing)")
+    ax.legend(fontsize=8)
+    step = max(1, m.c.size // 20000)
+    r = (m.n - m.c) - m.correction(m.c)
+    rx.plot((t0 + m.c[::step]) / 3600, 1e6 * r[::step], ".", ms=1, color="C0")
+    if tb.glitches:
+        g = (np.asarray(tb.glitch_ticks) - m.origin_tick) / tb.frequency_hz
+        rx.plot((t0 + g) / 3600, np.zeros(g.size), "x", color="C3", ms=8,
+                label="glitched edges (left out)")
+        rx.legend(fontsize=8)
+    rx.set(xlabel="counter time (h)", ylabel="edge residual (us)")
+    fig.tight_layout()
+    return fig
 
 
 def isochronism_figure(plt, iso, prediction=None):

@@ -65,11 +65,29 @@ def metadata(attrs: dict) -> list[tuple[str, str]]:
     return [(k, v) for k, v in rows if v not in (None, "")]
 
 
+def _timebase_text(d: dict) -> str:
+    """The seconds of every figure: the GPS PPS's (SI), or the DS3231's with its bound."""
+    tb = d.get("timebase") or {}
+    if tb.get("source") != "gps-pps":
+        return (f"the DS3231 alone, no 1 PPS reference: every rate is relative to it, within "
+                f"its datasheet's ±{_num(tb.get('systematic_ppm'), 'g')} ppm "
+                f"(±{_num(tb.get('systematic_s_per_day'), '.2f')} s/day), a systematic not in "
+                "the uncertainties")
+    return (f"GPS 1 PPS (reference seconds): the counter {_num(tb['offset_ppm'], '+.4f')} ± "
+            f"{_num(tb['offset_stderr_ppm'], '.4f')} ppm, drift "
+            f"{_num(tb['drift_ppm_per_day'], '+.4f')} ± "
+            f"{_num(tb['drift_stderr_ppm_per_day'], '.4f')} ppm/day; {tb['edges']} edges, "
+            f"{tb['missing_edges']} missing (largest gap {_num(tb['largest_gap_s'], '.0f')} s), "
+            f"{tb['glitches']} glitch(es); T* in counter seconds "
+            f"{_num(d.get('period_counter_s'), '.7f', 1e3)} ms")
+
+
 def results(d: dict) -> list[tuple[str, str]]:
     rows = [("passages", f"{d['events']} ({d['fitted']} fitted, {d['missed']} missed, "
                          f"{d['rejected']} rejected)"),
             ("pieces", f"{d['pieces']} ({d['resets']} resets, {d['long_gaps']} long gaps)"),
-            ("fitted counter time", f"{_num(d['duration_s'], '.4f', 1 / 3600)} h"),
+            ("fitted time", f"{_num(d['duration_s'], '.4f', 1 / 3600)} h"),
+            ("time base", _timebase_text(d)),
             ("best-fit period T*", f"{_num(d['period_s'], '.7f', 1e3)} ms "
                                    f"± {_num(d['period_stderr_s'], '.2f', 1e9)} ns"),
             ("frequency", f"{_num(d['frequency_hz'], '.7f')} Hz"),

@@ -17,6 +17,38 @@ if TYPE_CHECKING:
     from sphbench.analyze import Analysis
 
 
+def _timebase_json(a: Analysis) -> dict | None:
+    """The time base the fits are in: the counter against the 1 PPS reference
+    (``gps-pps``), or the DS3231 alone (``ds3231``) with its datasheet systematic."""
+    tb = a.timebase
+    if tb is None:
+        return None
+
+    def fin(v):
+        return float(v) if v is not None and math.isfinite(v) else None
+
+    out = {"source": tb.source, "offset_ppm": fin(tb.offset_ppm),
+           "offset_stderr_ppm": fin(tb.offset_u_ppm),
+           "drift_ppm_per_day": fin(tb.drift_ppm_per_day),
+           "drift_stderr_ppm_per_day": fin(tb.drift_u_ppm_per_day),
+           "edges": tb.edges, "missing_edges": tb.missing_edges,
+           "largest_gap_s": tb.largest_gap_s, "glitches": tb.glitches,
+           "glitch_ticks": tb.glitch_ticks[:100], "residual_rms_s": fin(tb.rms_s),
+           "adev": [{"tau_s": t, "adev": d} for t, d in tb.adev],
+           "systematic_ppm": tb.systematic_ppm,
+           "systematic_s_per_day": (None if tb.systematic_ppm is None
+                                    else tb.systematic_ppm * 1e-6 * 86400.0),
+           "period_reference_stderr_s": (math.sqrt(a.period_u.parts.get("reference", 0.0))
+                                         if a.period_u else None)}
+    if tb.referenced:
+        m = max(tb.maps.values(), key=lambda q: q.span_s)
+        t0 = m.origin_tick / tb.frequency_hz
+        mid = 0.5 * (m.knots[1:] + m.knots[:-1])
+        out["frequency_ppm"] = [{"time_s": float(t0 + t), "offset_ppm": float(1e6 * y)}
+                                for t, y in zip(mid, m.y)]
+    return out
+
+
 def to_json(a: Analysis) -> dict:
     ch, ix = a.chrono, a.indexed
     out = {
@@ -33,6 +65,8 @@ def to_json(a: Analysis) -> dict:
         "period_stderr_s": a.period_u.stderr if a.period_u else ch.period_stderr,
         "period_stderr_white_s": ch.period_stderr,
         "frequency_hz": 1.0 / ch.period,
+        "period_counter_s": a.period_counter if math.isfinite(a.period_counter) else ch.period,
+        "timebase": _timebase_json(a),
         "error_s_per_day": {"min": float(min(e.min() for e in ch.errors_s_per_day)),
                             "max": float(max(e.max() for e in ch.errors_s_per_day))},
         "periods_s": _stats(ch.periods),

@@ -15,6 +15,27 @@ def _num(value, fmt: str, scale: float = 1.0) -> str:
     return format(value * scale, fmt)
 
 
+def timebase_lines(j: dict) -> list[str]:
+    """What the seconds of every figure are: the PPS's (SI) or the DS3231's."""
+    tb = j.get("timebase")
+    if not tb:
+        return []
+    if tb["source"] != "gps-pps":
+        return [f"time base      the DS3231 alone (no 1 PPS reference): every rate is relative "
+                f"to it, within its datasheet's +-{_num(tb['systematic_ppm'], 'g')} ppm "
+                f"(+-{_num(tb['systematic_s_per_day'], '.2f')} s/day), a systematic not in the "
+                "uncertainties"]
+    out = [f"time base      GPS 1 PPS: the counter {_num(tb['offset_ppm'], '+.4f')} +- "
+           f"{_num(tb['offset_stderr_ppm'], '.4f')} ppm (drift "
+           f"{_num(tb['drift_ppm_per_day'], '+.4f')} +- "
+           f"{_num(tb['drift_stderr_ppm_per_day'], '.4f')} ppm/day), {tb['edges']} edges, "
+           f"{tb['missing_edges']} missing (largest gap {_num(tb['largest_gap_s'], '.0f')} s), "
+           f"{tb['glitches']} glitch(es)",
+           f"               times in reference seconds; in counter seconds T* would be "
+           f"{_num(j.get('period_counter_s'), '.7f', 1e3)} ms"]
+    return out
+
+
 def format_summary(j: dict) -> str:
     status = j.get("status") or "unknown"
     if j.get("in_progress"):
@@ -25,7 +46,7 @@ def format_summary(j: dict) -> str:
         f"passages       {j['events']} ({j['fitted']} fitted, {j['missed']} missed, "
         f"{j['rejected']} rejected, {j['pieces']} piece(s): {j['resets']} reset(s), "
         f"{j['long_gaps']} long gap(s))",
-        f"duration       {_num(j['duration_s'], '.4f', 1 / 3600)} h of fitted counter time",
+        f"duration       {_num(j['duration_s'], '.4f', 1 / 3600)} h of fitted time",
         f"period T*      {_num(j['period_s'], '.7f', 1e3)} ms +- "
         f"{_num(j['period_stderr_s'], '.2f', 1e9)} ns   ({_num(j['frequency_hz'], '.7f')} Hz; "
         f"white residuals would give +- {_num(j.get('period_stderr_white_s'), '.2f', 1e9)} ns)",
@@ -35,6 +56,7 @@ def format_summary(j: dict) -> str:
         f"{_num(j['rate_trend_stderr'], '.4f')} s/day per day (white residuals: +- "
         f"{_num(j.get('rate_trend_stderr_white'), '.4f')})",
     ]
+    lines.extend(timebase_lines(j))
     out = j.get("outliers") or {}
     if out.get("count"):
         big = max(out["list"], key=lambda o: abs(o["displacement_s"]))

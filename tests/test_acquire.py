@@ -227,7 +227,7 @@ def test_dry_run_changes_nothing():
     rc, out, err = run_cli("acquire", "--sim", "--dry-run", "--hours", "1")
     assert rc == 0, err
     assert "MODEL 2460" in out or "2460" in out
-    assert "protocol v2" in out and "would run" in out
+    assert "protocol v3" in out and "would run" in out
 
 
 def test_the_live_panel_shows_the_run_on_a_terminal(tmp_path, monkeypatch):

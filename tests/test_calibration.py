@@ -26,7 +26,9 @@ KNOWN_SHORT = {"random-walk FM, weak"}
 
 
 def analyse(truth):
-    return analyze_data(RunData.from_passages(truth.ticks, truth.session, truth.frequency_hz),
+    ref = None if truth.reference_ticks is None else (truth.reference_ticks, None)
+    return analyze_data(RunData.from_passages(truth.ticks, truth.session, truth.frequency_hz,
+                                              reference=ref),
                         with_stability=False, predict=False)
 
 

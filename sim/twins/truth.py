@@ -44,7 +44,10 @@ class Case:
     late_s: one passage at ``late_at`` (fraction of the run) that much late (s);
     gap_cycles: that many passages absent from the middle (the counter runs on);
     reset: the counter restarts from another value at the middle (a new session);
-    missing: share of passages absent at random; double: one passage latched twice 0.5 ms apart.
+    missing: share of passages absent at random; double: one passage latched twice 0.5 ms apart;
+    reference: the counter counts a DS3231 (an offset drawn in +-2 ppm, its 64 s steps) and a
+    GPS 1 PPS (30 ns jitter) is latched beside the passages: the truth is in true seconds;
+    pps_outage_s: that long without PPS edges from the middle of the run (s).
     """
 
     name: str
@@ -59,6 +62,8 @@ class Case:
     double: bool = False
     period_lo_s: float = 0.2370
     period_hi_s: float = 0.2386
+    reference: bool = False
+    pps_outage_s: float = 0.0
 
 
 @dataclass
@@ -72,6 +77,7 @@ class KnownRun:
     rate_trend: float
     frequency_hz: float = COUNTER_HZ
     displaced: list[int] = field(default_factory=list)
+    reference_ticks: np.ndarray | None = None  # counter ticks of the PPS edges, if any
 
 
 def flicker(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -120,7 +126,21 @@ def known_run(case: Case, seed: int) -> KnownRun:
     if case.missing:
         keep &= rng.uniform(size=n) >= case.missing
         keep[0] = keep[-1] = True
-    ticks = np.floor(t * COUNTER_HZ).astype(np.int64)
+    reference = None
+    if case.reference:
+        # the counter's clock is a DS3231: latched through its phase, as the twins latch
+        from sphbench.sim.twins.rtc import Rtc, RtcParams
+
+        rtc = Rtc(RtcParams(offset_ppm=float(rng.uniform(-2.0, 2.0))), seed)
+        ticks = np.floor(rtc.phase(t)).astype(np.int64)
+        sec = np.arange(1, int(t[-1]) + 1, dtype=float)
+        if case.pps_outage_s:
+            mid = 0.5 * (t[0] + t[-1])
+            sec = sec[(sec < mid) | (sec >= mid + case.pps_outage_s)]
+        edges = sec + 30e-9 * rng.standard_normal(sec.size)
+        reference = np.floor(rtc.phase(edges)).astype(np.int64)
+    else:
+        ticks = np.floor(t * COUNTER_HZ).astype(np.int64)
     session = np.zeros(n, dtype=np.int64)
     if case.reset:
         # the Uno restarts: its counter starts from zero at an instant nobody knows
@@ -138,7 +158,7 @@ def known_run(case: Case, seed: int) -> KnownRun:
         # slope of the ideal times over the passages kept
         period = float(np.polyfit(i[keep], ideal[keep], 1)[0])
     trend = 2.0 * case.drift * SECONDS_PER_DAY**2
-    return KnownRun(ticks, session, period, trend, COUNTER_HZ, displaced)
+    return KnownRun(ticks, session, period, trend, COUNTER_HZ, displaced, reference)
 
 
 BASE = Noise(white_pm_s=20e-6, white_fm_s=2e-6)
@@ -162,6 +182,8 @@ CATALOGUE = [
     Case("5 passages", BASE, n=5),
     Case("20 passages", BASE, n=20),
     Case("the tick alone", Noise()),
+    Case("PPS reference", BASE, reference=True),
+    Case("PPS reference, a 10-minute outage", BASE, reference=True, pps_outage_s=600.0),
 ]
 
 

@@ -21,11 +21,13 @@ from sphbench.instruments.counter_protocol import (
     Missing,
     Passage,
     PositionSample,
+    PpsEdge,
     Temperature,
 )
 from sphbench.plan import Step
 
 STALL_AFTER_S = 3.0  # counter seconds of heartbeats without a passage
+PPS_LOST_AFTER_S = 3.0  # counter seconds of heartbeats without a PPS edge, once there were some
 # a babbling cable must not grow the file without bound: of each kind of line fault, the
 # first EVENTS_IN_FULL are each an event; after that one event every SUMMARY_EVERY, saying
 # how many were counted since (the counts in the summary stay exact)
@@ -89,6 +91,8 @@ class Stats:
     temperatures: int = 0
     bad_temperatures: int = 0
     temperature_c: float = math.nan  # the latest good reading (degrees C)
+    pps_edges: int = 0  # edges of the 1 PPS reference
+    pps_outages: int = 0  # times the edges stopped
     current_a: float = math.nan
     voltage_v: float = math.nan
     tripped: bool = False
@@ -121,6 +125,8 @@ class RunReducer:
         self._last_passage_elapsed = elapsed0
         self._stalled = False
         self._sensor_bad = False
+        self._last_pps_elapsed: float | None = None  # counter s of the latest PPS edge
+        self._pps_lost = False
         self.segment = -1
         self._fault_counts: dict[str, int] = {}
         self.set_current_a: float | None = None  # the segment's set level (A)
@@ -177,6 +183,25 @@ class RunReducer:
                 self._stalled = True
                 out.append(self.record("stall", "heartbeats but no passage", now, W,
                                        "oscillator stalled: heartbeats arrive, passages do not"))
+            last = self._last_pps_elapsed
+            if (last is not None and not self._pps_lost
+                    and self.elapsed - last > PPS_LOST_AFTER_S):
+                self._pps_lost = True
+                s.pps_outages += 1
+                out.append(self.record("pps-lost", f"no PPS edge for {self.elapsed - last:.0f} s",
+                                       now, W, "GPS reference lost: no PPS edge; the analysis "
+                                       "bridges the gap with the RTC"))
+            return out
+        if isinstance(ev, PpsEdge):
+            self._tick(ev.tick, now)
+            s.pps_edges += 1
+            out = [Row("reference", {"ticks": ev.tick, "host_time": ev.host_time,
+                                     "session": self.session})]
+            if self._pps_lost:
+                self._pps_lost = False
+                out.append(self.record("pps-back", f"after {self.elapsed - self._last_pps_elapsed:.0f} "
+                                       "s without", now, logging.INFO))
+            self._last_pps_elapsed = self.elapsed
             return out
         if isinstance(ev, PositionSample):
             self._tick(ev.tick, now)

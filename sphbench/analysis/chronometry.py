@@ -18,11 +18,14 @@ from sphbench.sim.model.quantities import SECONDS_PER_DAY
 
 @dataclass
 class PieceFit:
-    """Local coordinates of one piece: t (s from its first tick), i (from its first index)."""
+    """Local coordinates of one piece: t (s from its first tick: reference seconds when the
+    run has a time base, else counter seconds), i (from its first index), and the counter
+    session it lies in (None when the time base does not say)."""
 
     t: np.ndarray
     i: np.ndarray
     t_origin_tick: int
+    session: int | None = None
 
 
 @dataclass
@@ -73,14 +76,22 @@ def period_weight_coefficients(pieces: list[PieceFit], sxx: float | None = None
     return [(float(p.i.mean()), 1.0, 1.0 / sxx, 0.0, 0.0) for p in pieces]
 
 
-def piece_coordinates(ix: Indexed, frequency_hz: float) -> list[PieceFit]:
+def piece_coordinates(ix: Indexed, frequency_hz: float, timebase=None) -> list[PieceFit]:
+    """Each piece's times (s from its first passage) and cycle indices. With a
+    ``timebase`` (sphbench.analysis.timebase.Timebase with a reference) the counter seconds
+    become reference seconds: the map's correction relative to the piece's first passage
+    is added."""
     from sphbench.analysis._kernels import piece_times
 
     out = []
     for p in ix.pieces:
         t, i = piece_times(np.ascontiguousarray(p.ticks, dtype=np.int64),
                            np.ascontiguousarray(p.index, dtype=np.int64), float(frequency_hz))
-        out.append(PieceFit(t, i, int(p.ticks[0])))
+        session = None
+        if timebase is not None and timebase.referenced:
+            session = timebase.session_of(p.first_event)
+            t = t + timebase.piece_correction(p.ticks, p.first_event)
+        out.append(PieceFit(t, i, int(p.ticks[0]), session))
     return out
 
 
@@ -157,8 +168,10 @@ def _trend_scale(pieces: list[PieceFit]) -> float:
     return max(max(float(q.i[-1] - q.i[0]) for q in pieces), 1.0) / 2
 
 
-def chronometry(ix: Indexed, frequency_hz: float) -> Chronometry:
-    pieces = piece_coordinates(ix, frequency_hz)
+def chronometry(ix: Indexed, frequency_hz: float, timebase=None) -> Chronometry:
+    """The whole fit of the pieces of ``ix``, in reference seconds when ``timebase`` has a
+    reference (see piece_coordinates)."""
+    pieces = piece_coordinates(ix, frequency_hz, timebase)
     sums = _sums(pieces, _trend_scale(pieces))
     period, c, means, sxx, dof = fit_shared_period(pieces, sums)
     from sphbench.analysis._kernels import consecutive_periods, linear_residuals

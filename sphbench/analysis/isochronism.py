@@ -70,7 +70,7 @@ class Isochronism:
 
 def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: float,
                  segments: Table, drive: Table | None, torque_constant: float,
-                 settle_ticks: np.ndarray | None = None) -> list[SegmentResult]:
+                 settle_ticks: np.ndarray | None = None, timebase=None) -> list[SegmentResult]:
     """T* of each segment of ``segments`` (the run file's table) from its settle tick to its
     end, with the mean measured current of ``drive`` over the same span (A) and the torque
     k_t I (N m). ``settle_ticks`` overrides the table's own column."""
@@ -83,7 +83,7 @@ def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: 
     drive_session = drive.get("session") if drive is not None else None
     drive_tripped = drive.get("tripped") if drive is not None else None
     out = []
-    pieces = piece_coordinates(ix, frequency_hz)
+    pieces = piece_coordinates(ix, frequency_hz, timebase)
     for k in range(len(seg_start)):
         start = int(settle_ticks[k])
         end = int(seg_end[k]) if int(seg_end[k]) >= 0 else np.iinfo(np.int64).max
@@ -94,7 +94,7 @@ def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: 
                 continue
             sel = (p.ticks >= start) & (p.ticks <= end)
             if np.count_nonzero(sel) >= 1:
-                sub.append(type(q)(q.t[sel], q.i[sel], q.t_origin_tick))
+                sub.append(type(q)(q.t[sel], q.i[sel], q.t_origin_tick, q.session))
         n = sum(s.t.size for s in sub)
         if n < 3:
             raise AnalysisError(f"segment {k + 1} ({seg_current[k] * 1e3:g} mA) has {n} passages "

@@ -28,7 +28,7 @@ def correct_segments(segs, run: RunData, thermal: ThermalFit) -> None:
             sg.period_s = sg.period_s / (1.0 + kappa * (theta - thermal.reference_c))
 
 
-def steady_part(ix: Indexed, run: RunData, segs, settle
+def steady_part(ix: Indexed, run: RunData, segs, settle, timebase=None
                  ) -> tuple[Chronometry, str, list[int | None]]:
     """The chronometry of the longest constant-drive segment after settling: a trend or a
     stability across drive steps would measure the steps, not the oscillator."""
@@ -51,7 +51,7 @@ def steady_part(ix: Indexed, run: RunData, segs, settle
     note = (f"sweep: the rate trend and the stability are those of segment {k + 1} "
             f"({best.set_current_a * 1e3:g} mA) after settling, the longest at one drive; "
             "across the drive steps they would measure the steps")
-    return chronometry(sub, run.frequency_hz), note, sessions
+    return chronometry(sub, run.frequency_hz, timebase), note, sessions
 
 
 def is_sweep(currents: np.ndarray, rtol: float = 1e-6) -> bool:

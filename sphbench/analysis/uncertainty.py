@@ -260,6 +260,19 @@ def quantisation_variance(weights: list[tuple], cycles: list[np.ndarray], period
     return (float(np.var(total)) + scatter * scatter * white) / frequency_hz**2
 
 
+def with_reference(u: Uncertainty, reference_se: float) -> Uncertainty:
+    """``u`` with the time base's own standard error (s, Timebase.reference_stderr) added
+    as the part "reference": the PPS map's rounding averaged at its knots, and the RTC
+    bridging its gaps."""
+    if not reference_se > 0:
+        return u
+    parts = dict(u.parts)
+    parts["reference"] = reference_se**2
+    out = Uncertainty(float(np.hypot(u.stderr, reference_se)), u.white_stderr, parts,
+                      u.basis + "; with the PPS time base's own uncertainty")
+    return out
+
+
 def with_rounding(u: Uncertainty, rounding_var: float, what: str) -> Uncertainty:
     """``u`` with its white PM part replaced by the undithered rounding's own variance
     (quantisation_variance, noise included): where the tick is the white noise, neither

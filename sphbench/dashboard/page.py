@@ -1,5 +1,6 @@
 """The dashboard's one page: plotly.js draws what /api/live returns, every few seconds, and the
-stability and the outliers from /api/summary (the analysis itself), every half minute."""
+stability, the time base and the outliers from /api/summary (the analysis itself), every half
+minute."""
 
 PAGE = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
@@ -24,6 +25,7 @@ PAGE = """<!doctype html>
  <div id="rate" class="plot"></div><div id="error" class="plot"></div>
  <div id="stability" class="plot"></div><div id="histogram" class="plot"></div>
  <div id="drive" class="plot"></div><div id="temperature" class="plot" style="display:none"></div>
+ <div id="timebase" class="plot" style="display:none"></div>
 </div>
 <div class="cols">
  <div><h2>Run</h2><table id="meta"></table></div>
@@ -42,6 +44,7 @@ let lastSummary = -1e12;
 async function summary() {
   let j;
   try { j = await (await fetch('/api/summary')).json(); } catch (e) { return; }
+  timebase(j);
   const st = j.stability;
   if (!st) return;
   const tau = [], tr = [];
@@ -66,6 +69,26 @@ async function summary() {
   document.getElementById('outliers').innerHTML = o.count ?
     `${o.count} outlier(s) left out of the fits: ` + o.list.slice(0, 20).map(q =>
       `${(q.time_s / 3600).toFixed(4)} h (${(q.displacement_s * 1e3).toFixed(3)} ms)`).join(', ') : '';
+}
+// the counter against the GPS 1 PPS: its offset (ppm) over each knot interval of the map
+function timebase(j) {
+  const tb = j.timebase;
+  if (!tb) return;
+  const el = document.getElementById('timebase');
+  el.style.display = '';
+  if (tb.source !== 'gps-pps') {
+    Plotly.react('timebase', [], L(`Time base: the DS3231 alone, no PPS (rates within ` +
+      `+-${tb.systematic_ppm} ppm, a systematic)`, 'counter time (h)', 'offset (ppm)'), C);
+    mark('timebase', 0);
+    return;
+  }
+  const f = tb.frequency_ppm || [];
+  Plotly.react('timebase', [{x: f.map(q => q.time_s / 3600), y: f.map(q => q.offset_ppm),
+    mode: 'lines+markers', line: {shape: 'hv'}, name: 'DS3231 vs PPS'}],
+    L(`Time base: DS3231 ${tb.offset_ppm.toFixed(4)} +- ${tb.offset_stderr_ppm.toFixed(4)} ppm ` +
+      `against the GPS PPS (${tb.missing_edges} edges missing, ${tb.glitches} glitches)`,
+      'counter time (h)', 'offset (ppm, fast > 0)'), C);
+  mark('timebase', f.length);
 }
 async function refresh() {
   let d;

@@ -58,15 +58,18 @@ class RunData:
     events: list[tuple[int, float, str, str]]
     in_progress: bool = False  # a writer still has the file open (read as of its last flush)
     environment: Table | None = None  # temperature readings (ticks, temperature_c in C)
+    reference: Table | None = None  # edges of the 1 PPS reference (ticks, host_time, session)
 
     @classmethod
     def from_passages(cls, ticks: np.ndarray, session: np.ndarray | None, frequency_hz: float,
                       name: str = "in-memory", readings: tuple | None = None,
-                      sim_params: dict | None = None) -> RunData:
+                      sim_params: dict | None = None, reference: tuple | None = None
+                      ) -> RunData:
         """A run of passages (counter values, sessions) held in memory: a run of known truth
         for the calibration, or a notebook's own data through the same analysis.
         ``readings`` (counter ticks, degrees C) is a temperature channel; ``sim_params``
-        the simulated bench's dotted parameters, as a simulated run file carries them."""
+        the simulated bench's dotted parameters, as a simulated run file carries them;
+        ``reference`` the counter ticks of 1 PPS edges (and their sessions, or None)."""
         ticks = np.asarray(ticks, dtype=np.int64)
         cols = {"ticks": ticks, "seq": np.arange(ticks.size, dtype=np.int64) % 65536,
                 "host_time": np.zeros(ticks.size)}
@@ -83,8 +86,15 @@ class RunData:
             env = Table("environment", {"ticks": rt, "temperature_c": np.asarray(readings[1], float),
                                         "host_time": np.zeros(rt.size),
                                         "session": np.zeros(rt.size, dtype=np.int64)})
+        ref = None
+        if reference is not None:
+            et = np.asarray(reference[0], dtype=np.int64)
+            es = (np.zeros(et.size, np.int64) if len(reference) < 2 or reference[1] is None
+                  else np.asarray(reference[1], np.int64))
+            ref = Table("reference", {"ticks": et, "host_time": np.zeros(et.size),
+                                      "session": es})
         return cls(Path(name), float(frequency_hz), Table("counter", cols), None, None, None,
-                   attrs, [], environment=env)
+                   attrs, [], environment=env, reference=ref)
 
     @property
     def ticks(self) -> np.ndarray:
@@ -113,6 +123,10 @@ class RunData:
             e = self.environment.to_frame()
             e.insert(1, "time_s", e["ticks"] / self.frequency_hz)
             out["environment"] = e
+        if self.reference is not None:
+            r = self.reference.to_frame()
+            r.insert(1, "time_s", r["ticks"] / self.frequency_hz)
+            out["reference"] = r
         out["events"] = pd.DataFrame(self.events, columns=["ticks", "host_time", "kind", "detail"])
         return out
 
@@ -311,8 +325,14 @@ def _read_run(path: Path) -> RunData:
                 raise RunFileError(f"{path}: /environment needs both ticks and temperature_c")
             if not len(environment):
                 environment = None
+        reference = _read_table(f, "reference", path)
+        if reference is not None:
+            if len(reference) and "ticks" not in reference:
+                raise RunFileError(f"{path}: /reference has no ticks dataset")
+            if not len(reference):
+                reference = None
         return RunData(path, freq, counter, drive, segments, kt, _text_attrs(f), events,
-                       environment=environment)
+                       environment=environment, reference=reference)
 
 
 def read_resume_attrs(path: Path) -> dict:

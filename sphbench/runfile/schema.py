@@ -49,13 +49,14 @@ COLUMNS: dict[str, dict[str, Column]] = {
                "kind": Column(STR, "text"), "detail": Column(STR, "text")},
     "environment": {"ticks": _TICKS, "temperature_c": Column(np.float64, "degrees C"),
                     "host_time": _HOST, "session": _SESSION},
+    "reference": {"ticks": _TICKS, "host_time": _HOST, "session": _SESSION},
 }
 # group -> column name -> dtype (what the writer, the reader and the tail use)
 TABLES: dict[str, dict[str, object]] = {g: {n: c.dtype for n, c in cols.items()}
                                         for g, cols in COLUMNS.items()}
-# groups created at the first row written to them: a run without a thermometer has none,
-# and a schema v1 reader that never heard of them is unaffected
-OPTIONAL = ("environment",)
+# groups created at the first row written to them: a run without a thermometer (or without a
+# 1 PPS reference) has none, and a schema v1 reader that never heard of them is unaffected
+OPTIONAL = ("environment", "reference")
 
 
 class SchemaError(ValueError):

@@ -31,7 +31,7 @@ class RunTail:
     the previous one (as of the writer's last flush), so a refresh of a week-long run costs
     what is new, not the week. Opened read-only without HDF5's lock, like read_run."""
 
-    GROUPS = ("counter", "drive", "segments", "events", "environment")
+    GROUPS = ("counter", "drive", "segments", "events", "environment", "reference")
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)

@@ -1,0 +1,160 @@
+"""``sphbench calibrate-rtc``: the DS3231 measured against the 1 PPS reference, its aging
+register set to cancel the offset, and measured again.
+
+The counter is the only instrument it opens (the drive is not touched), under the bench's
+lock like ``acquire``. Each measurement collects the PPS edges for the chosen time and fits
+them with the analysis' own time base (sphbench.analysis.timebase), so the offset and its
+uncertainty are those ``analyze`` would give. The register takes about 0.1 ppm per LSB (a
+positive value slows the clock): the new value is the old plus the offset over that
+sensitivity, rounded, within -128 to 127.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sphbench.analysis.timebase import fit_timebase
+from sphbench.benchlock import BenchLock
+from sphbench.errors import ConfigError
+from sphbench.instruments.arduino_counter import ArduinoCounter
+from sphbench.instruments.counter_protocol import AGING_RANGE, Banner, Heartbeat, PpsEdge
+from sphbench.instruments.errors import InstrumentError, InstrumentTimeout
+from sphbench.runfile import Table
+
+PPM_PER_LSB = 0.1  # the DS3231's aging sensitivity at 25 C (ppm per LSB)
+FIX_WAIT_S = 120.0  # counter seconds to wait for a receiver's first edges
+SETTLE_S = 70.0  # counter seconds after a write: the next 64 s conversion has applied it
+
+
+class NoReference(InstrumentError):
+    """No PPS edges reach the counter: nothing to calibrate against."""
+
+
+@dataclass
+class Measurement:
+    """One measurement: the RTC's offset (ppm, fast > 0) with its standard uncertainty,
+    the edges it used, over how long (counter s), and the aging register during it."""
+
+    offset_ppm: float
+    offset_u_ppm: float
+    edges: int
+    span_s: float
+    aging: int
+
+    def as_dict(self) -> dict:
+        return {"offset_ppm": self.offset_ppm, "offset_stderr_ppm": self.offset_u_ppm,
+                "edges": self.edges, "span_s": self.span_s, "aging": self.aging}
+
+
+@dataclass
+class Calibration:
+    before: Measurement
+    after: Measurement | None
+    written: int | None  # the register value written (None: no change needed)
+    notes: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"before": self.before.as_dict(),
+                "after": None if self.after is None else self.after.as_dict(),
+                "written": self.written, "ppm_per_lsb": PPM_PER_LSB, "notes": self.notes}
+
+
+def aging_for(offset_ppm: float, current: int, ppm_per_lsb: float = PPM_PER_LSB) -> int:
+    """The register value that cancels ``offset_ppm`` (fast > 0) from ``current``: a
+    positive LSB slows the clock by ``ppm_per_lsb``; clipped to the register's range."""
+    lo, hi = AGING_RANGE
+    return int(min(max(current + round(offset_ppm / ppm_per_lsb), lo), hi))
+
+
+def _edges_for(counter: ArduinoCounter, seconds: float, echo) -> np.ndarray:
+    """PPS edge ticks over ``seconds`` of counter time after the first edge; NoReference
+    when none comes within FIX_WAIT_S of counter time. A counter reset restarts it."""
+    edges: list[int] = []
+    first_tick: int | None = None
+    start_tick: int | None = None
+    wall = time.monotonic()
+    while True:
+        for ev in counter.read_events():
+            if isinstance(ev, Banner):  # a reset: its ticks start again from zero
+                edges, first_tick, start_tick = [], None, None
+            tick = getattr(ev, "tick", None)
+            if tick is None:
+                continue
+            if start_tick is None:
+                start_tick = tick
+            if isinstance(ev, PpsEdge):
+                edges.append(ev.tick)
+                first_tick = ev.tick if first_tick is None else first_tick
+            if first_tick is not None and tick - first_tick >= seconds * counter_hz(counter):
+                return np.asarray(edges, dtype=np.int64)
+            if (first_tick is None and isinstance(ev, Heartbeat)
+                    and tick - start_tick > FIX_WAIT_S * counter_hz(counter)):
+                raise NoReference(f"counter on {counter.port}: no PPS edge in "
+                                  f"{FIX_WAIT_S:g} s; calibrate-rtc needs a GPS 1 PPS on D2 "
+                                  "(docs/firmware.md, wiring)")
+        if time.monotonic() - wall > 3 * 3600 + 2 * seconds:
+            raise InstrumentTimeout(f"counter on {counter.port}: the measurement made no "
+                                    "progress")
+
+
+def counter_hz(counter: ArduinoCounter) -> float:
+    return counter.banner.counter_hz if counter.banner else 32768.0
+
+
+def measure(counter: ArduinoCounter, seconds: float, echo=print) -> Measurement:
+    """The RTC's offset against the PPS over ``seconds`` of counter time."""
+    aging = counter.aging()
+    ticks = _edges_for(counter, seconds, echo)
+    tb = fit_timebase(Table("reference", {"ticks": ticks}), None, counter_hz(counter))
+    if not tb.referenced:
+        raise NoReference(f"counter on {counter.port}: too few PPS edges to measure")
+    m = next(iter(tb.maps.values()))
+    return Measurement(tb.offset_ppm, tb.offset_u_ppm, int(ticks.size), m.span_s, aging)
+
+
+def calibrate(counter: ArduinoCounter, seconds: float, echo=print,
+              ppm_per_lsb: float = PPM_PER_LSB) -> Calibration:
+    """Measure, write the aging register, let a conversion apply it, measure again."""
+    if counter.banner is not None and counter.banner.protocol < 3:
+        raise ConfigError(f"counter on {counter.port}: firmware {counter.banner.firmware} "
+                          f"speaks protocol v{counter.banner.protocol}; the PPS input and the "
+                          "AGING command need v3 (flash firmware/)")
+    echo(f"measuring the DS3231 against the PPS for {seconds / 60:g} min of counter time")
+    before = measure(counter, seconds, echo)
+    echo(f"before: offset {before.offset_ppm:+.4f} +- {before.offset_u_ppm:.4f} ppm "
+         f"(aging register {before.aging}, {before.edges} edges)")
+    value = aging_for(before.offset_ppm, before.aging, ppm_per_lsb)
+    cal = Calibration(before, None, None)
+    lo, hi = AGING_RANGE
+    if value in (lo, hi):
+        cal.notes.append(f"the register is at its limit ({value}): the offset is beyond what "
+                         "the aging register can cancel")
+    if value == before.aging:
+        cal.notes.append("the offset is within half an LSB: the register stays as it is")
+        return cal
+    echo(f"writing the aging register: {before.aging} -> {value} ({ppm_per_lsb:g} ppm per LSB)")
+    cal.written = counter.set_aging(value)
+    _edges_for(counter, SETTLE_S, echo)  # the next conversion applies it
+    cal.after = measure(counter, seconds, echo)
+    a = cal.after
+    echo(f"after:  offset {a.offset_ppm:+.4f} +- {a.offset_u_ppm:.4f} ppm "
+         f"(aging register {a.aging}, {a.edges} edges)")
+    if abs(a.offset_ppm) > ppm_per_lsb:
+        cal.notes.append(f"the offset after ({a.offset_ppm:+.3f} ppm) is more than an LSB: the "
+                         "register's sensitivity differs from "
+                         f"{ppm_per_lsb:g} ppm per LSB at this temperature; run it again")
+    return cal
+
+
+def run_calibrate_rtc(counter_port: str, seconds: float, echo=print, baudrate: int = 500000
+                      ) -> Calibration:
+    """Open the counter under the bench's lock and calibrate."""
+    if not (seconds > 0 and math.isfinite(seconds)):
+        raise ConfigError(f"--measure {seconds:g} s: must be a positive time")
+    with BenchLock(counter_port):
+        with ArduinoCounter(counter_port, baudrate=baudrate, banner_timeout=10) as c:
+            return calibrate(c, seconds, echo)

@@ -1,0 +1,200 @@
+"""The time base: the counter against a GPS 1 PPS (sphbench.analysis.timebase), its map of
+counter ticks to reference seconds, outages, glitches, the DS3231's systematic without a
+reference, the RTC's aging register, and calibrate-rtc."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sphbench.analysis.timebase import fit_timebase, no_reference
+from sphbench.analyze import analyze_data
+from sphbench.results import to_json
+from sphbench.runfile import Table
+from sphbench.runfile.reader import RunData
+from sphbench.sim.twins.rtc import COMPENSATION_INTERVAL_S, Rtc, RtcParams
+from sphbench.sim.twins.truth import case_named, known_run
+from sphbench.summary import format_summary
+
+F = 32768.0
+
+
+def pps_ticks(rtc, seconds, jitter=30e-9, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.asarray(seconds, float) + jitter * rng.standard_normal(len(seconds))
+    return np.floor(rtc.phase(t)).astype(np.int64)
+
+
+def reference(ticks):
+    return Table("reference", {"ticks": np.asarray(ticks, np.int64)})
+
+
+def test_the_map_gives_true_seconds_of_a_known_rtc_within_a_microsecond():
+    rtc = Rtc(RtcParams(offset_ppm=1.5, step_ppm=0.02), seed=3)
+    sec = np.arange(5, 4 * 3600)
+    tb = fit_timebase(reference(pps_ticks(rtc, sec)), None, F)
+    assert tb.referenced and tb.edges == sec.size and tb.missing_edges == 0
+    # the RTC's own mean offset over the span, against the map's, within its uncertainty
+    k = np.arange(int(sec[0] // 64) + 1, int(sec[-1] // 64))
+    true_mean = 1e6 * float(np.mean(rtc._y[k]))
+    assert abs(tb.offset_ppm - true_mean) < 3 * tb.offset_u_ppm
+    assert tb.offset_u_ppm < 0.01
+    # a passage latched at tick c (the instant t the counter reached c) is mapped to t
+    # within a microsecond: the DS3231's 64 s steps walk its phase by 1.3 us each, and the
+    # map follows them with knots a few hundred seconds apart (not the 30 us of one tick)
+    c = np.linspace(100 * F, (4 * 3600 - 100) * F, 500).astype(np.int64)
+    t = rtc.time_of_phase(c.astype(float))
+    m = next(iter(tb.maps.values()))
+    mapped = m.counter_s(c) + tb.correction(c, None)
+    err = (mapped - mapped[0]) - (t - t[0])
+    assert np.std(err) < 1e-6 and np.max(np.abs(err)) < 3e-6
+    assert 64 <= np.median(np.diff(m.knots)) <= 1024
+    # and the map's own uncertainty holds its error
+    assert np.std(err) < np.sqrt(np.median(np.diag(m.cov)))
+
+
+def test_an_outage_is_bridged_with_an_uncertainty_that_grows_across_it():
+    rtc = Rtc(RtcParams(offset_ppm=-0.8), seed=4)
+    sec = np.arange(5, 3 * 3600)
+    keep = (sec < 5000) | (sec >= 5600)
+    tb = fit_timebase(reference(pps_ticks(rtc, sec[keep])), None, F)
+    m = next(iter(tb.maps.values()))
+    assert tb.missing_edges == 600 and 600 <= tb.largest_gap_s <= 602
+    assert len(m.gaps) == 1 and any("bridged" in n for n in tb.notes)
+    c0 = m.gaps[0][0]
+    inside = m.bridge_variance(np.array([c0 + 300.0]))[0]
+    edge = m.bridge_variance(np.array([c0 + 1.0]))[0]
+    outside = m.bridge_variance(np.array([c0 - 100.0]))[0]
+    assert inside > edge > 0 and outside == 0
+    # the bridge holds the true time within its own uncertainty (a few of them)
+    t = np.array([5300.0])
+    c = np.floor(rtc.phase(t)).astype(np.int64)
+    t_ref = np.floor(rtc.phase(np.array([1000.0]))).astype(np.int64)
+    got = (m.counter_s(c) + tb.correction(c, None)) - (m.counter_s(t_ref) + tb.correction(t_ref, None))
+    assert abs(got[0] - 4300.0) < 4 * np.sqrt(inside) + 2e-6
+
+
+def test_a_glitched_edge_is_flagged_and_left_out():
+    rtc = Rtc(RtcParams(), seed=5)
+    sec = np.arange(5, 2 * 3600, dtype=float)
+    edges = sec.copy()
+    edges[1000] += 2e-3  # a receiver glitch
+    ticks = np.floor(rtc.phase(edges)).astype(np.int64)
+    tb = fit_timebase(reference(ticks), None, F)
+    assert tb.glitches == 1 and tb.glitch_ticks == [int(ticks[1000])]
+    assert any("glitch" in n for n in tb.notes)
+    clean = fit_timebase(reference(np.delete(ticks, 1000)), None, F)
+    assert tb.offset_ppm == pytest.approx(clean.offset_ppm, abs=1e-4)
+
+
+def test_too_few_edges_is_no_reference():
+    assert not fit_timebase(reference([1, 32769]), None, F).referenced
+    assert not fit_timebase(None, None, F).referenced
+
+
+def test_t_star_is_in_reference_seconds_and_the_counter_seconds_are_kept_beside():
+    truth = known_run(case_named("PPS reference"), 3)
+    with_ref = analyze_data(RunData.from_passages(truth.ticks, truth.session, F,
+                                                  reference=(truth.reference_ticks, None)),
+                            with_stability=False, predict=False)
+    without = analyze_data(RunData.from_passages(truth.ticks, truth.session, F),
+                           with_stability=False, predict=False)
+    tb = with_ref.timebase
+    assert abs(with_ref.chrono.period - truth.period_s) < 4 * with_ref.period_u.stderr
+    # without the reference T* is the counter's: off by the DS3231's offset (here -2.0 ppm,
+    # many of its sigma)
+    assert abs(tb.offset_ppm) > 1.5
+    assert abs(without.chrono.period - truth.period_s) > 10 * without.period_u.stderr
+    assert with_ref.period_counter == pytest.approx(without.chrono.period, rel=1e-12)
+    ratio = with_ref.period_counter / with_ref.chrono.period - 1
+    assert 1e6 * ratio == pytest.approx(tb.offset_ppm, abs=3 * tb.offset_u_ppm + 1e-3)
+    j = to_json(with_ref)
+    assert j["timebase"]["source"] == "gps-pps" and j["timebase"]["systematic_ppm"] is None
+    assert j["period_counter_s"] == with_ref.period_counter
+    assert "reference" in with_ref.period_u.parts
+    assert "GPS 1 PPS" in format_summary(j)
+
+
+def test_a_run_without_reference_says_its_rates_are_the_ds3231s():
+    truth = known_run(case_named("white FM"), 1)
+    a = analyze_data(RunData.from_passages(truth.ticks, truth.session, F), with_stability=False,
+                     predict=False)
+    j = to_json(a)
+    tb = j["timebase"]
+    assert tb["source"] == "ds3231" and tb["systematic_ppm"] == 3.0
+    assert tb["systematic_s_per_day"] == pytest.approx(0.2592)
+    assert j["period_counter_s"] == j["period_s"]
+    text = format_summary(j)
+    assert "relative to it" in text and "systematic" in text
+    # the systematic is never inside the statistical uncertainty
+    assert "reference" not in a.period_u.parts
+    assert no_reference(F).systematic_ppm == 3.0
+
+
+def test_the_aging_register_moves_the_rtc_from_the_next_boundary_with_a_continuous_phase():
+    rtc = Rtc(RtcParams(offset_ppm=1.5, step_ppm=0.0), seed=0)
+    before = rtc.phase(np.array([500.0]))[0]
+    k = rtc.set_aging(130.0, 15)
+    assert k == 3 and rtc.aging == 15
+    assert rtc.phase(np.array([500.0]))[0] != before  # later phases follow the new rate
+    assert rtc.phase(np.array([100.0]))[0] == pytest.approx(100.0 * F * (1 + 1.5e-6))
+    edge = k * COMPENSATION_INTERVAL_S
+    lo, hi = rtc.phase(np.array([edge - 1e-6, edge + 1e-6]))
+    assert hi - lo == pytest.approx(2e-6 * F, rel=1e-3)  # no jump at the boundary
+    rate = (rtc.phase(np.array([400.0]))[0] - rtc.phase(np.array([300.0]))[0]) / 100.0
+    assert rate / F - 1 == pytest.approx(0.0, abs=1e-9)  # 1.5 ppm - 15 x 0.1 ppm
+    with pytest.raises(ValueError):
+        rtc.set_aging(200.0, 128)
+
+
+def run_cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "sphbench", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_two_simulated_runs_of_different_rtc_offsets_agree_in_si_seconds(tmp_path):
+    """The issue's check, shortened to 0.6 h: the counter-second T* differ by the RTC's
+    1.5 ppm, the reference-second T* agree within their uncertainty, the offset is measured
+    within its own; a 10-minute outage in one of them is bridged, flagged and loses nothing."""
+    out = {}
+    for name, sets, faults in (("a", ["--set", "rtc.offset_ppm=1.5"], ["--sim-faults",
+                                                                       "pps-lost@12m"]),
+                               ("b", ["--set", "rtc.offset_ppm=0"], [])):
+        path = tmp_path / f"{name}.h5"
+        r = run_cli("acquire", "--sim", "--speed", "max", "--hours", "0.6", "--seed", "7",
+                    "--set", "pps.enabled=1", *sets, *faults, "-o", str(path), "--quiet")
+        assert r.returncode == 0, r.stderr
+        r = run_cli("analyze", str(path), "--json")
+        assert r.returncode == 0, r.stderr
+        out[name] = json.loads(r.stdout)
+    a, b = out["a"], out["b"]
+    ratio = a["period_counter_s"] / b["period_counter_s"] - 1
+    assert 1e6 * ratio == pytest.approx(1.5, abs=0.02)
+    assert abs(a["period_s"] - b["period_s"]) < np.hypot(a["period_stderr_s"], b["period_stderr_s"])
+    tb = a["timebase"]
+    assert abs(tb["offset_ppm"] - 1.5) < 3 * tb["offset_stderr_ppm"]
+    assert b["timebase"]["missing_edges"] == 0
+    assert tb["missing_edges"] == 600 and tb["largest_gap_s"] == pytest.approx(601, abs=1)
+    assert a["events_log"].get("pps-lost") == 1 and a["events_log"].get("pps-back") == 1
+    assert any("bridged" in n for n in a["notes"])
+    assert a["events"] == b["events"]  # every passage kept through the outage
+
+
+def test_calibrate_rtc_brings_the_simulated_offset_to_zero():
+    r = run_cli("calibrate-rtc", "--sim", "--measure", "5m", "--set", "rtc.offset_ppm=1.23",
+                "--json")
+    assert r.returncode == 0, r.stderr
+    cal = json.loads(r.stdout)
+    assert cal["before"]["offset_ppm"] == pytest.approx(1.23, abs=0.1)
+    assert cal["written"] == 12 and cal["after"]["aging"] == 12
+    assert abs(cal["after"]["offset_ppm"]) < 0.1
+
+
+def test_calibrate_rtc_refuses_without_a_pps_in_one_line():
+    r = run_cli("calibrate-rtc", "--sim", "--measure", "1m", "--set", "pps.enabled=0")
+    assert r.returncode == 4
+    assert r.stderr.count("\n") == 1 and "no PPS edge" in r.stderr
+    r = run_cli("calibrate-rtc")
+    assert r.returncode == 2 and "--config bench.toml" in r.stderr
