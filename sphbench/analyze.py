@@ -161,7 +161,8 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                          "acquire); each starts a new piece, and the fit across them is not to "
                          "be trusted")
     # the time base first: every fit below is in its seconds (reference seconds with a PPS)
-    tb = fit_timebase(run.reference, run.session, run.frequency_hz)
+    tb = fit_timebase(run.reference, run.session, run.frequency_hz,
+                      passage_ticks=run.ticks)
     notes.extend(tb.notes)
     ix, outliers = reject_outliers(ix, run.frequency_hz, outlier_sigma)
     if outliers:

@@ -236,6 +236,9 @@ def import_(
     temperature: Annotated[Path | None, typer.Option(
         "--temperature", help="A temperature log of its own: 'time_s celsius' per line, the "
         "time in counter seconds from the log's first passage.")] = None,
+    pps: Annotated[Path | None, typer.Option(
+        "--pps", help="A 1 PPS log: the counter value at each PPS edge, one a line, from the "
+        "same counter: the run's rates then come in the reference's seconds.")] = None,
 ) -> None:
     """Turn a plain text log of counter values into a run file."""
     from sphbench.convert import import_log
@@ -243,7 +246,7 @@ def import_(
     if not 0 < frequency <= 1e9:  # (False for NaN and infinity too)
         raise ConfigError(f"--frequency {frequency:g}: must be a positive number of Hz, at most "
                           "1e9 (a counter's clock)")
-    n = import_log(log, output, frequency, temperature)
+    n = import_log(log, output, frequency, temperature, pps)
     typer.echo(f"{output}: {n} passages")
 
 

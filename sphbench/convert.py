@@ -50,17 +50,50 @@ def read_temperature_log(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.array(times), np.array(values)
 
 
+_PPS_LINE = re.compile(r"^\s*(\d+)\s*$")
+
+
+def unwrap32(values: np.ndarray) -> np.ndarray:
+    """A 32-bit counter's values unwrapped (a wrap is a fall of more than half its range)."""
+    v = np.asarray(values, dtype=np.int64)
+    wraps = np.cumsum(np.concatenate([[0], (np.diff(v) < -(2**31)).astype(np.int64)]))
+    return v + wraps * 2**32
+
+
+def read_pps_log(path: Path) -> np.ndarray:
+    """A PPS log for ``import --pps``: the counter value latched at each rising edge of the
+    1 PPS, one a line, from the same counter as the passages (int64, unwrapped)."""
+    values = []
+    for n, line in _lines(_read_text(path)):
+        m = _PPS_LINE.match(line)
+        if not m or len(m.group(1)) > 18:
+            raise RunFileError(f"{path}:{n}: expected one counter value per line (the counter "
+                               f"at a PPS edge), got {line[:40]!r}")
+        values.append(int(m.group(1)))
+    if len(values) < 3:
+        raise RunFileError(f"{path}: {len(values)} PPS edge(s); a time base needs at least 3")
+    ticks = unwrap32(np.array(values))
+    if np.any(np.diff(ticks) <= 0):
+        k = int(np.flatnonzero(np.diff(ticks) <= 0)[0]) + 2
+        raise RunFileError(f"{path}: edge {k} does not come after the one before; the edges "
+                           "must be in the order they were latched, from one counter")
+    return ticks
+
+
 def import_log(log: Path, out: Path, frequency_hz: float = 32768.0,
-               temperature_log: Path | None = None) -> int:
+               temperature_log: Path | None = None, pps_log: Path | None = None) -> int:
     """Counter values, one per line (``value``, ``seq value``, or ``seq value celsius``
     with the lab's temperature at that passage), into a run file; ``temperature_log``
-    gives the temperatures from a log of their own instead (read_temperature_log).
+    gives the temperatures from a log of their own instead (read_temperature_log), and
+    ``pps_log`` the counter values of a 1 PPS reference's edges (read_pps_log), which make
+    the run's /reference group.
 
     Blank lines and ``#`` comments are skipped; a 32-bit counter that wraps is unwrapped;
     anything else is an error naming the line. Returns the number of passages.
     """
     text = _read_text(log)
     extra = read_temperature_log(temperature_log) if temperature_log is not None else None
+    pps = read_pps_log(pps_log) if pps_log is not None else None
     out = output_file(out, "-o", overwrite=False)
     seqs, values, temps = [], [], []
     for n, line in _lines(text):
@@ -83,9 +116,14 @@ def import_log(log: Path, out: Path, frequency_hz: float = 32768.0,
     if np.any(np.isfinite(t)) and extra is not None:
         raise RunFileError(f"{log}: has a temperature column and --temperature was given too; "
                            "use one of them")
-    v = np.array(values, dtype=np.int64)
-    wraps = np.cumsum(np.concatenate([[0], (np.diff(v) < -(2**31)).astype(np.int64)]))
-    ticks = v + wraps * 2**32
+    ticks = unwrap32(np.array(values, dtype=np.int64))
+    if pps is not None:
+        # the two logs are one counter: a PPS log unwrapped on its own may be a wrap apart
+        shift = np.rint((ticks[0] - pps[0]) / 2**32).astype(np.int64) * 2**32
+        pps = pps + shift
+        if pps[-1] < ticks[0] or pps[0] > ticks[-1]:
+            raise RunFileError(f"{pps_log}: its edges do not overlap the passages of {log} "
+                               "in counter time; is it the same counter and run?")
     w = RunWriter(out, counter_hz=float(frequency_hz))
     w.set_attrs(imported_from=str(log), simulated=False)
     for s, tk in zip(seqs, ticks):
@@ -100,6 +138,10 @@ def import_log(log: Path, out: Path, frequency_hz: float = 32768.0,
         for tk, c in zip(ticks[np.isfinite(t)], t[np.isfinite(t)]):
             w.append("environment", ticks=int(tk), temperature_c=float(c), host_time=np.nan,
                      session=0)
+    if pps is not None:
+        for tk in pps:
+            w.append("reference", ticks=int(tk), host_time=np.nan, session=0)
+        w.set_attrs(reference_from=str(pps_log))
     w.close("complete", f"imported from {log}")
     return int(ticks.size)
 

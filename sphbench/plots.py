@@ -152,8 +152,11 @@ def timebase_figure(plt, tb):
     t0 = m.origin_tick / tb.frequency_hz
     fig, (ax, rx) = plt.subplots(2, 1, figsize=(7, 5.6), sharex=True,
                                  gridspec_kw={"height_ratios": [3, 2]})
+    mid, y = m.windowed_offset()
+    ax.plot((t0 + mid) / 3600, 1e6 * y, ".", ms=3, color="0.6",
+            label="in 256 s windows (the DS3231's 64 s steps and the rounding)")
     ax.step((t0 + m.knots) / 3600, 1e6 * np.append(m.y, m.y[-1]), where="post", color="C0",
-            label="counter against the PPS, per knot interval")
+            label="the map, per knot interval")
     ax.axhline(tb.offset_ppm, color="C3", lw=1,
                label=f"mean {tb.offset_ppm:+.4f} +- {tb.offset_u_ppm:.4f} ppm")
     for a_, b_ in m.gaps:

@@ -43,9 +43,9 @@ def _timebase_json(a: Analysis) -> dict | None:
     if tb.referenced:
         m = max(tb.maps.values(), key=lambda q: q.span_s)
         t0 = m.origin_tick / tb.frequency_hz
-        mid = 0.5 * (m.knots[1:] + m.knots[:-1])
-        out["frequency_ppm"] = [{"time_s": float(t0 + t), "offset_ppm": float(1e6 * y)}
-                                for t, y in zip(mid, m.y)]
+        mid, y = m.windowed_offset()
+        out["frequency_ppm"] = [{"time_s": float(t0 + t), "offset_ppm": float(1e6 * v)}
+                                for t, v in zip(mid, y)]
     return out
 
 

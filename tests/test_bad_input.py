@@ -152,6 +152,19 @@ CASES = [
     ["analyze", "{d}/good.h5", "--report", "{d}/" + "r" * 300 + ".html"],
     ["import", "{d}/log.txt", "-o", "{d}/f.h5", "--frequency", "1e300"],
     ["import", "{d}/log.txt", "-o", "{d}/f2.h5", "--frequency", "nan"],
+    # calibrate-rtc: no bench named, two named, a time that is no time, sim options without
+    # --sim, a parameter that does not exist, a bench without a receiver, a bad config
+    ["calibrate-rtc"],
+    ["calibrate-rtc", "--sim", "--config", "bench.example.toml"],
+    ["calibrate-rtc", "--sim", "--measure", "soon"],
+    ["calibrate-rtc", "--sim", "--measure", "0s"],
+    ["calibrate-rtc", "--config", "bench.example.toml", "--set", "pps.enabled=0"],
+    ["calibrate-rtc", "--sim", "--set", "pps.nope=1"],
+    ["calibrate-rtc", "--sim", "--measure", "1m", "--set", "pps.enabled=0"],
+    ["calibrate-rtc", "--config", "{d}/bad.toml"],
+    ["calibrate-rtc", "--config", "bench.example.toml", "--measure", "1m"],
+    ["acquire", "--sim", "--set", "rtc.aging=300", "-o", "{d}/aging.h5"],
+    ["acquire", "--sim", "--set", "pps.jitter_s=-1", "-o", "{d}/jitter.h5"],
 ]
 
 

@@ -140,6 +140,26 @@ def test_the_page_in_a_real_browser_holds_data(served, tmp_path):
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
+def test_the_page_draws_the_time_base_of_a_run_with_a_pps(tmp_path):
+    run = tmp_path / "gps.h5"
+    shutil.copy(ROOT / "data_samples" / "gps-1h.h5", run)
+    port = free_port()
+    d = Dashboard(run, port=port).start()
+    try:
+        summary = json.loads(get(f"http://127.0.0.1:{port}/api/summary"))
+        assert summary["timebase"]["source"] == "gps-pps"
+        args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1400,1600",
+                "--virtual-time-budget=6000"]
+        dom = subprocess.run(args + ["--dump-dom", f"http://127.0.0.1:{port}/"],
+                             capture_output=True, text=True, timeout=120).stdout
+    finally:
+        d.stop()
+    m = re.search(r'id="timebase"[^>]*data-points="(\d+)"', dom)
+    assert m and int(m.group(1)) >= 5  # the offset of every knot interval
+    assert "against the GPS PPS" in dom
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
 def test_the_report_is_one_self_contained_page_a_browser_renders(tmp_path):
     from support.cli import run_cli
 

@@ -91,6 +91,8 @@ CASES = [
     ("keithley-error", "keithley-error@150", {"source-error"}, True, None),
     ("keithley-babble", "keithley-babble@150", {"source-error"}, True, None),
     ("keithley-garble", "keithley-garble@150", {"source-error"}, True, None),
+    ("pps-lost", "pps-lost@100", {"pps-lost"}, True, "pps-end"),
+    ("pps-jump", "pps-jump@200", {"pps-glitch"}, True, "pps-glitch"),
 ]
 
 
@@ -125,7 +127,18 @@ def test_fault(tmp_path, clean, name, spec, kinds, exact, check):
         assert j["rejected"] == injected("double") > 0
     elif check == "gap":
         assert j["long_gaps"] == 1 and j["pieces"] == 2
-    if check != "gap":  # a stall slips the phase and restarts from rest: another orbit
+    elif check == "pps-end":  # the outage lasts past the run's end: the RTC carries on
+        assert any("extrapolated" in n for n in j["notes"])
+    elif check == "pps-glitch":
+        assert j["timebase"]["glitches"] == 1
+    if check == "pps-end":
+        # the last 330 s in the RTC's seconds extrapolated from 80 s of edges: the time
+        # base's own uncertainty, not the white residuals', holds the difference
+        ref = clean.chrono
+        diff = abs(a.chrono.period - ref.period)
+        assert diff <= 4 * np.hypot(a.period_u.stderr, clean.period_u.stderr)
+        assert a.period_u.parts["reference"] > 10 * clean.period_u.parts["reference"]
+    elif check != "gap":  # a stall slips the phase and restarts from rest: another orbit
         ref = clean.chrono
         diff = abs(a.chrono.period - ref.period)
         assert diff <= 4 * np.hypot(a.chrono.period_stderr, ref.period_stderr)

@@ -198,3 +198,24 @@ def test_calibrate_rtc_refuses_without_a_pps_in_one_line():
     assert r.stderr.count("\n") == 1 and "no PPS edge" in r.stderr
     r = run_cli("calibrate-rtc")
     assert r.returncode == 2 and "--config bench.toml" in r.stderr
+
+
+def test_import_takes_a_pps_log_into_the_reference_group(tmp_path):
+    truth = known_run(case_named("PPS reference"), 3)
+    log, pps, out = tmp_path / "passages.txt", tmp_path / "pps.txt", tmp_path / "imported.h5"
+    # as a 32-bit counter sends them: both logs wrap (here, from an offset near the top)
+    base = 2**32 - 40_000_000
+    log.write_text("\n".join(str((int(t) + base) % 2**32) for t in truth.ticks) + "\n")
+    pps.write_text("# the counter at each PPS edge\n"
+                   + "\n".join(str((int(t) + base) % 2**32) for t in truth.reference_ticks))
+    r = run_cli("import", str(log), "--pps", str(pps), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    r = run_cli("analyze", str(out), "--json")
+    j = json.loads(r.stdout)
+    assert j["timebase"]["source"] == "gps-pps"
+    assert j["timebase"]["edges"] == truth.reference_ticks.size
+    assert abs(j["period_s"] - truth.period_s) < 4 * j["period_stderr_s"]
+    bad = tmp_path / "backwards.txt"
+    bad.write_text("100\n50\n200\n")
+    r = run_cli("import", str(log), "--pps", str(bad), "-o", str(tmp_path / "b.h5"))
+    assert r.returncode == 3 and "edge 2 does not come after" in r.stderr

@@ -41,6 +41,8 @@ def summary_lines(engine, path, passages_before: int = 0) -> list[str]:
                 else "no good reading")
         lines.append(f"temperature    {last}"
                      + (f", {s.bad_temperatures} unreadable" if s.bad_temperatures else ""))
+    lines.append(f"reference      {s.pps_edges} PPS edges, {s.pps_outages} outage(s)"
+                 if s.pps_edges else "reference      no PPS edges: rates will be the DS3231's")
     if period:
         lines.append(f"running period {period * 1e3:.6f} ms ({1 / period:.6f} Hz); see "
                      "`sphbench analyze` for the full fit")
@@ -103,6 +105,9 @@ class LiveDisplay:
                       + f" (DS3231, {s.temperatures} "
                                      "readings" + (f", {s.bad_temperatures} unreadable" if
                                                    s.bad_temperatures else "") + ")")
+        t.add_row("reference", f"GPS PPS, {s.pps_edges} edges"
+                  + (f", {s.pps_outages} outage(s)" if s.pps_outages else "")
+                  if s.pps_edges else "no PPS edges (rates will be the DS3231's)")
         t.add_row("faults", f"corrupt {s.corrupt}, missing {s.missing_lines}, resets {s.resets},"
                             f" reconnects {s.reconnects}")
         for w in s.warnings[-3:]:

@@ -28,6 +28,9 @@ from sphbench.plan import Step
 
 STALL_AFTER_S = 3.0  # counter seconds of heartbeats without a passage
 PPS_LOST_AFTER_S = 3.0  # counter seconds of heartbeats without a PPS edge, once there were some
+# an edge this many ticks from a whole number of seconds after the last good one (at the
+# counter's measured rate) is a glitch
+PPS_GLITCH_TICKS = 10
 # a babbling cable must not grow the file without bound: of each kind of line fault, the
 # first EVENTS_IN_FULL are each an event; after that one event every SUMMARY_EVERY, saying
 # how many were counted since (the counts in the summary stay exact)
@@ -127,6 +130,9 @@ class RunReducer:
         self._sensor_bad = False
         self._last_pps_elapsed: float | None = None  # counter s of the latest PPS edge
         self._pps_lost = False
+        # (session, first good tick, 0, last good tick, seconds between them)
+        self._pps_good: tuple[int, int, int, int, int] | None = None
+        self._pps_odd = 0  # glitched edges in a row since it
         self.segment = -1
         self._fault_counts: dict[str, int] = {}
         self.set_current_a: float | None = None  # the segment's set level (A)
@@ -197,6 +203,7 @@ class RunReducer:
             s.pps_edges += 1
             out = [Row("reference", {"ticks": ev.tick, "host_time": ev.host_time,
                                      "session": self.session})]
+            out += self._pps_glitch(ev.tick, now)
             if self._pps_lost:
                 self._pps_lost = False
                 out.append(self.record("pps-back", f"after {self.elapsed - self._last_pps_elapsed:.0f} "
@@ -248,6 +255,31 @@ class RunReducer:
                 text = f"counter reconnected on {ev.detail}"
             return [self.record(f"link-{ev.what}", ev.detail, now, W, text)]
         return []  # replies to commands belong to whoever sent them
+
+    def _pps_glitch(self, tick: int, now: float) -> list[Output]:
+        """A PPS edge that is not a whole number of seconds after the last good one, counted
+        at the counter's own rate (measured from the session's good edges, so that an outage
+        of any length, at the DS3231's ppm, is no glitch): a receiver glitch (kept in
+        /reference; the analysis leaves it out). Three in a row are a new phase of the
+        receiver, taken as good from then on."""
+        g = self._pps_good
+        if g is None or g[0] != self.session:
+            self._pps_good, self._pps_odd = (self.session, tick, 0, tick, 0), 0
+            return []
+        _, first, _, last, seconds = g
+        rate = (last - first) / seconds if seconds >= 16 else self.f
+        d = tick - last
+        steps = round(d / rate)
+        off = abs(d - steps * rate)
+        if steps >= 1 and off <= PPS_GLITCH_TICKS:
+            self._pps_good, self._pps_odd = (self.session, first, 0, tick, seconds + steps), 0
+            return []
+        self._pps_odd += 1
+        if self._pps_odd >= 3:  # the receiver's new phase: counting starts again from it
+            self._pps_good, self._pps_odd = (self.session, tick, 0, tick, 0), 0
+        return self._limited("pps-glitch", f"edge {off:.0f} ticks off the whole seconds", now,
+                             "GPS reference glitch: a PPS edge off its second (left out of "
+                             "the time base)")
 
     def _limited(self, kind: str, detail: str, now: float, message: str) -> list[Output]:
         """An event of a line fault, rate-limited (EVENTS_IN_FULL, then every SUMMARY_EVERY)."""

@@ -38,6 +38,7 @@ GLITCH_SIGMA = 8.0  # ... or further than this many robust standard deviations
 DS3231_BOUND_PPM = 2.0  # DS3231SN frequency accuracy over 0-40 C (datasheet)
 DS3231_AGING_PPM = 1.0  # its aging in the first year (datasheet "frequency vs. aging")
 MIN_EDGES = 3
+WINDOW_S = 256.0  # the windows of the offset's time series (reference s)
 
 
 @dataclass
@@ -99,6 +100,23 @@ class SessionMap:
     @property
     def span_s(self) -> float:
         return float(self.c[-1] - self.c[0])
+
+    def windowed_offset(self, window_s: float = WINDOW_S) -> tuple[np.ndarray, np.ndarray]:
+        """The counter's fractional frequency (fast > 0) in windows of ``window_s`` of
+        reference seconds, each from a straight line through its edges: (mid counter s from
+        the first edge, y). Windows with fewer than a quarter of their edges are left out.
+        Finer than the map's knots, and noisier: the rounding alone gives about 0.007 ppm
+        over 256 s, the DS3231's 0.02 ppm steps every 64 s about 0.01 ppm more."""
+        k = np.floor((self.n - self.n[0]) / window_s).astype(np.int64)
+        mids, ys = [], []
+        for j in np.unique(k):
+            sel = k == j
+            if np.count_nonzero(sel) < window_s / 4:
+                continue
+            slope = np.polyfit(self.n[sel], self.c[sel], 1)[0]  # counter s per reference s
+            mids.append(float(self.c[sel].mean()))
+            ys.append(float(slope - 1.0))
+        return np.array(mids), np.array(ys)
 
 
 @dataclass
@@ -375,10 +393,15 @@ def session_map(ticks: np.ndarray, session: int | None, frequency_hz: float,
                       diffusion, float(np.sqrt(s2)), float(frequency_hz))
 
 
+EXTRAPOLATE_NOTE_S = 120.0  # passages this far beyond the edges are worth a note (s)
+
+
 def fit_timebase(reference, passage_session: np.ndarray | None, frequency_hz: float,
-                 knot_s: float | None = None) -> Timebase:
+                 knot_s: float | None = None, passage_ticks: np.ndarray | None = None
+                 ) -> Timebase:
     """The run's time base from its /reference table (ticks, session) and the passages'
-    sessions; ``no_reference`` when there are too few edges."""
+    sessions (and ticks, to say where passages lie beyond the edges); ``no_reference``
+    when there are too few edges."""
     if reference is None or len(reference) < MIN_EDGES:
         return no_reference(frequency_hz)
     ticks = np.asarray(reference["ticks"], dtype=np.int64)
@@ -399,6 +422,19 @@ def fit_timebase(reference, passage_session: np.ndarray | None, frequency_hz: fl
         if missing:
             tb.notes.append(f"counter session(s) {', '.join(str(s + 1) for s in missing)} have "
                             "no PPS edges: their times are mapped with the run's mean RTC offset")
+    if passage_ticks is not None and len(passage_ticks):
+        beyond = 0.0
+        for key, m in tb.maps.items():
+            sel = (slice(None) if passage_session is None or key is None
+                   else np.asarray(passage_session) == key)
+            c = m.counter_s(np.asarray(passage_ticks)[sel])
+            if c.size:
+                beyond = max(beyond, float(c.max() - m.c[-1]), float(m.c[0] - c.min()))
+        if beyond > EXTRAPOLATE_NOTE_S:
+            tb.notes.append(f"passages lie up to {beyond:.0f} s beyond the PPS edges (an "
+                            "outage at an end of the run): their times are extrapolated by "
+                            "the RTC at its last measured frequency, the uncertainty growing "
+                            "with the distance")
     return tb
 
 

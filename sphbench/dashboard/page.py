@@ -77,8 +77,9 @@ function timebase(j) {
   const el = document.getElementById('timebase');
   el.style.display = '';
   if (tb.source !== 'gps-pps') {
-    Plotly.react('timebase', [], L(`Time base: the DS3231 alone, no PPS (rates within ` +
-      `+-${tb.systematic_ppm} ppm, a systematic)`, 'counter time (h)', 'offset (ppm)'), C);
+    Plotly.react('timebase', [], L(`Time base: the DS3231 alone, no PPS<br><sub>rates ` +
+      `within +-${tb.systematic_ppm} ppm, a systematic</sub>`, 'counter time (h)', 'offset (ppm)',
+      {margin: {t: 60, l: 70, r: 20, b: 45}}), C);
     mark('timebase', 0);
     return;
   }
@@ -86,8 +87,9 @@ function timebase(j) {
   Plotly.react('timebase', [{x: f.map(q => q.time_s / 3600), y: f.map(q => q.offset_ppm),
     mode: 'lines+markers', line: {shape: 'hv'}, name: 'DS3231 vs PPS'}],
     L(`Time base: DS3231 ${tb.offset_ppm.toFixed(4)} +- ${tb.offset_stderr_ppm.toFixed(4)} ppm ` +
-      `against the GPS PPS (${tb.missing_edges} edges missing, ${tb.glitches} glitches)`,
-      'counter time (h)', 'offset (ppm, fast > 0)'), C);
+      `against the GPS PPS<br><sub>256 s windows; ${tb.missing_edges} edges missing, ` +
+      `${tb.glitches} glitches</sub>`, 'counter time (h)', 'offset (ppm, fast > 0)',
+      {margin: {t: 60, l: 70, r: 20, b: 45}}), C);
   mark('timebase', f.length);
 }
 async function refresh() {
