@@ -25,10 +25,11 @@ def timebase_lines(j: dict) -> list[str]:
                 f"to it, within its datasheet's +-{_num(tb['systematic_ppm'], 'g')} ppm "
                 f"(+-{_num(tb['systematic_s_per_day'], '.2f')} s/day), a systematic not in the "
                 "uncertainties"]
+    drift = ("" if tb.get("drift_ppm_per_day") is None else
+             f" (drift {_num(tb['drift_ppm_per_day'], '+.4f')} +- "
+             f"{_num(tb['drift_stderr_ppm_per_day'], '.4f')} ppm/day)")
     out = [f"time base      GPS 1 PPS: the counter {_num(tb['offset_ppm'], '+.4f')} +- "
-           f"{_num(tb['offset_stderr_ppm'], '.4f')} ppm (drift "
-           f"{_num(tb['drift_ppm_per_day'], '+.4f')} +- "
-           f"{_num(tb['drift_stderr_ppm_per_day'], '.4f')} ppm/day), {tb['edges']} edges, "
+           f"{_num(tb['offset_stderr_ppm'], '.4f')} ppm{drift}, {tb['edges']} edges, "
            f"{tb['missing_edges']} missing (largest gap {_num(tb['largest_gap_s'], '.0f')} s), "
            f"{tb['glitches']} glitch(es)",
            f"               times in reference seconds; in counter seconds T* would be "

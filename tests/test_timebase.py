@@ -52,7 +52,7 @@ def test_the_map_gives_true_seconds_of_a_known_rtc_within_a_microsecond():
     assert np.std(err) < 1e-6 and np.max(np.abs(err)) < 3e-6
     assert 64 <= np.median(np.diff(m.knots)) <= 1024
     # and the map's own uncertainty holds its error
-    assert np.std(err) < np.sqrt(np.median(np.diag(m.cov)))
+    assert np.std(err) < m.knot_sd(m.knots.size // 2)
 
 
 def test_an_outage_is_bridged_with_an_uncertainty_that_grows_across_it():

@@ -44,16 +44,21 @@ WINDOW_S = 256.0  # the windows of the offset's time series (reference s)
 @dataclass
 class SessionMap:
     """The map of one counter session: knots (counter s from ``origin_tick``), the
-    correction D = reference - counter (s) at them and its covariance (s^2); the edges'
-    counter times and reference seconds; gaps (start, end counter s) without edges; the
-    glitched edges' ticks; ``diffusion`` the RTC's phase diffusion (s^2 per s) that
-    bridges a gap; ``rms_s`` the fit's residual rms (the rounding and the jitter)."""
+    correction D = reference - counter (s) at them, and what its covariance is made of:
+    ``bands`` the tridiagonal normal matrix of the fit (banded storage, upper form) times
+    ``s2`` its residual variance (s^2), plus ``extra`` (s^2) on every knot (covariance
+    s2 M^-1 + extra I, never formed: a week has thousands of knots); the edges' counter
+    times and reference seconds; gaps (start, end counter s) without edges; the glitched
+    edges' ticks; ``diffusion`` the RTC's phase diffusion (s^2 per s) that bridges a gap;
+    ``rms_s`` the fit's residual rms (the rounding and the jitter)."""
 
     session: int | None
     origin_tick: int
     knots: np.ndarray
     values: np.ndarray
-    cov: np.ndarray
+    bands: np.ndarray
+    s2: float
+    extra: float
     c: np.ndarray
     n: np.ndarray
     gaps: list[tuple[float, float]]
@@ -61,6 +66,18 @@ class SessionMap:
     diffusion: float
     rms_s: float
     frequency_hz: float
+
+    def variance_of(self, g: np.ndarray) -> float:
+        """Variance (s^2) of sum_j g_j D_j, the knots' values weighted by ``g``."""
+        from scipy.linalg import solveh_banded
+
+        return float(self.s2 * (g @ solveh_banded(self.bands, g)) + self.extra * (g @ g))
+
+    def knot_sd(self, j: int) -> float:
+        """Standard uncertainty (s) of the correction at knot ``j``."""
+        g = np.zeros(self.knots.size)
+        g[j] = 1.0
+        return float(np.sqrt(self.variance_of(g)))
 
     def counter_s(self, ticks: np.ndarray) -> np.ndarray:
         """Counter seconds of ``ticks`` from the session's first edge."""
@@ -226,7 +243,7 @@ class Timebase:
         for m in self.maps.values():
             g = per_map.get(id(m))
             if g is not None:
-                total += float(g @ m.cov @ g)
+                total += m.variance_of(g)
         return float(np.sqrt(total + bridge))
 
 
@@ -303,41 +320,43 @@ def _knots(c: np.ndarray, knot_s: float) -> np.ndarray:
     return grid
 
 
-def _fit(c: np.ndarray, dval: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Least-squares piecewise-linear fit: (values at knots, their covariance with unit
-    variance, residuals)."""
+def _fit(c: np.ndarray, dval: np.ndarray, knots: np.ndarray
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-squares piecewise-linear fit: (values at knots, the normal matrix in banded
+    storage (upper form, for scipy.linalg.solveh_banded), residuals)."""
+    from scipy.linalg import LinAlgError, solveh_banded
+
     m = knots.size
     j = np.clip(np.searchsorted(knots, c, side="right") - 1, 0, m - 2)
     w = (c - knots[j]) / (knots[j + 1] - knots[j])
     a, b = 1.0 - w, w
-    diag = np.bincount(j, a * a, m) + np.bincount(j + 1, b * b, m)
-    off = np.bincount(j, a * b, m)[:-1]
+    bands = np.zeros((2, m))
+    bands[1] = np.bincount(j, a * a, m) + np.bincount(j + 1, b * b, m)
+    bands[0, 1:] = np.bincount(j, a * b, m)[:-1]
     rhs = np.bincount(j, a * dval, m) + np.bincount(j + 1, b * dval, m)
-    mat = np.diag(diag) + np.diag(off, 1) + np.diag(off, -1)
     try:
-        cov = np.linalg.inv(mat)
-    except np.linalg.LinAlgError:
+        values = solveh_banded(bands, rhs)
+    except (LinAlgError, ValueError):
         raise AnalysisError("the PPS edges do not determine the time base") from None
-    values = cov @ rhs
     fit = values[j] * a + values[j + 1] * b
-    return values, cov, dval - fit
+    return values, bands, dval - fit
 
 
 def _fit_pass(c_all: np.ndarray, n: np.ndarray, spacing: float, tick: float):
     """One least-squares map with knots ``spacing`` apart, glitched edges found and left
-    out: (knots, values, unit covariance, residuals, glitch mask, c, n kept)."""
+    out: (knots, values, normal matrix bands, residuals, glitch mask, c, n kept)."""
     glitch = np.zeros(c_all.size, bool)
     for _ in range(3):
         c, nn = c_all[~glitch], n[~glitch]
         knots = _knots(c, spacing)
-        values, cov, resid = _fit(c, nn - c, knots)
+        values, bands, resid = _fit(c, nn - c, knots)
         scale = 1.4826 * float(np.median(np.abs(resid - np.median(resid))))
         limit = max(GLITCH_TICKS * tick, GLITCH_SIGMA * scale)
         new = np.abs((n - c_all) - np.interp(c_all, knots, values)) > limit
         if np.array_equal(new, glitch):
             break
         glitch = new
-    return knots, values, cov, resid, glitch, c, nn
+    return knots, values, bands, resid, glitch, c, nn
 
 
 def _wander(knots: np.ndarray, values: np.ndarray) -> float:
@@ -367,7 +386,7 @@ def session_map(ticks: np.ndarray, session: int | None, frequency_hz: float,
     tick = 1.0 / frequency_hz
     origin = int(ticks[kept[0]])
     c_all = (ticks[kept] - origin) / frequency_hz
-    knots, values, cov, resid, glitch, c, nn = _fit_pass(c_all, n, KNOT_S, tick)
+    knots, values, bands, resid, glitch, c, nn = _fit_pass(c_all, n, KNOT_S, tick)
     s2 = max(float(resid @ resid) / max(c.size - knots.size, 1), tick * tick / 12.0)
     diffusion = _wander(knots, values)
     if knot_s is None:
@@ -375,21 +394,21 @@ def session_map(ticks: np.ndarray, session: int | None, frequency_hz: float,
                   if diffusion > 0 else KNOT_S)
     spacing, period = aligned_spacing(c_all, n, frequency_hz, knot_s)
     if spacing != KNOT_S:
-        knots, values, cov, resid, glitch, c, nn = _fit_pass(c_all, n, spacing, tick)
+        knots, values, bands, resid, glitch, c, nn = _fit_pass(c_all, n, spacing, tick)
         s2 = max(float(resid @ resid) / max(c.size - knots.size, 1), tick * tick / 12.0)
-    cov = cov * s2
     # beyond the fit's own error, a knot carries what the rounding's sawtooth leaves of a
     # period beyond the whole ones (rms about tick P / (sqrt 12 K)), and the RTC's wander
     # between the knots (D K / 6)
     part = tick * min(period, spacing) / (np.sqrt(12.0) * spacing)
-    cov[np.diag_indices_from(cov)] += part * part + diffusion * spacing / 6.0
+    extra = part * part + diffusion * spacing / 6.0
     gaps = [(float(c[k]), float(c[k + 1])) for k in np.flatnonzero(np.diff(nn) > 1.5)]
     # rejected edges of the first pass were never whole-second ones: count them as glitches
     dropped = np.setdiff1d(np.arange(ticks.size), kept)
     glitch_ticks = np.concatenate([ticks[kept][glitch], ticks[dropped]])
     if diffusion == 0.0 and c.size > 1:
         diffusion = (tick / float(c[-1] - c[0])) ** 2 * KNOT_S
-    return SessionMap(session, origin, knots, values, cov, c, nn, gaps, np.sort(glitch_ticks),
+    return SessionMap(session, origin, knots, values, bands, s2, extra, c, nn, gaps,
+                      np.sort(glitch_ticks),
                       diffusion, float(np.sqrt(s2)), float(frequency_hz))
 
 
@@ -450,7 +469,9 @@ def _summarise(tb: Timebase, received: int) -> None:
         y_mean = -d / (m.span_s + d) if m.span_s > 0 else np.nan
         spans.append(m.span_s)
         ys.append(y_mean)
-        var_d = m.cov[0, 0] + m.cov[-1, -1] - 2 * m.cov[0, -1]
+        ends = np.zeros(m.knots.size)
+        ends[0], ends[-1] = -1.0, 1.0
+        var_d = m.variance_of(ends)
         fit_var += (m.span_s / span) ** 2 * var_d / max(m.span_s, 1e-9) ** 2 if span > 0 else 0
         mid = 0.5 * (m.knots[1:] + m.knots[:-1])
         yt.append((m.origin_tick / tb.frequency_hz + mid, m.y))
