@@ -31,7 +31,15 @@ from sphbench.instruments.arduino_counter import ArduinoCounter
 from sphbench.instruments.errors import InstrumentError
 from sphbench.instruments.keithley2460 import Keithley2460, SafeState, open_resource_manager
 from sphbench.paths import output_file
-from sphbench.plan import constant_plan, plan_from_json, plan_to_json, step_at, sweep_plan
+from sphbench.plan import (
+    Step,
+    constant_plan,
+    plan_from_json,
+    plan_to_json,
+    position_plan,
+    step_at,
+    sweep_plan,
+)
 from sphbench.runfile import RunWriter, default_name, read_resume_attrs
 from sphbench.simsession import start_child_sim_session
 from sphbench.units import parse_current, parse_current_list, parse_duration
@@ -60,6 +68,8 @@ class AcquireOptions:
     quiet: bool = False
     firmware: bool = False
     watch: int | None = None  # port of the live dashboard, or None
+    position: str | None = None  # the bench's position for the whole run
+    positions: str | None = None  # a position program: A,B,C (with --dwell)
 
 
 def build_config(o: AcquireOptions) -> BenchConfig:
@@ -84,11 +94,62 @@ def build_config(o: AcquireOptions) -> BenchConfig:
     return cfg
 
 
+def parse_positions(o: AcquireOptions) -> list[str]:
+    """The run's positions as canonical names (sim.model.positions): one for --position,
+    the program for --positions, none for neither. One-line ConfigError otherwise."""
+    from sphbench.sim.model.positions import PositionError, parse_position
+
+    if o.position is not None and o.positions is not None:
+        raise ConfigError("--position and --positions: give one (a run in one position, or a "
+                          "program of several)")
+    if o.position is not None:
+        items = [o.position]
+    else:
+        # names separate with commas; a program with a vector (which has commas of its own)
+        # separates with semicolons: --positions "i-up;0.1,0,-1"
+        sep = ";" if ";" in o.positions else ","
+        items = [t for t in o.positions.split(sep) if t.strip()]
+    if not items:
+        raise ConfigError(f"--positions {o.positions!r}: no position given")
+    out = []
+    for item in items:
+        try:
+            out.append(parse_position(item)[0])
+        except PositionError as exc:
+            raise ConfigError(f"--position{'s' if o.positions is not None else ''}: {exc}") from None
+    if o.positions is not None and len(out) < 2:
+        raise ConfigError(f"--positions {o.positions}: a program needs two positions or more; "
+                          "for one, use --position")
+    return out
+
+
 def build_plan(o: AcquireOptions, cfg: BenchConfig):
+    positions = parse_positions(o)
+    if o.positions is not None:
+        if o.hours is not None:
+            raise ConfigError("--positions sets its own length (dwell x positions); drop --hours")
+        if o.dwell is None:
+            raise ConfigError("--positions needs --dwell, the time in each position, e.g. "
+                              "--dwell 24h")
+        dwell = parse_duration(o.dwell, "--dwell")
+        settle = parse_duration(o.settle, "--settle") if o.settle else 0.0
+        if dwell <= 0:
+            raise ConfigError("--dwell must be longer than zero")
+        if settle >= dwell:
+            raise ConfigError(f"--settle {o.settle} must be shorter than --dwell {o.dwell}")
+        if o.sweep is None:
+            steps = [Step(cfg.current_a, dwell, settle)]
+        else:
+            levels = parse_current_list(o.sweep)
+            for c in levels:
+                cfg.check_current(c, "--sweep current")
+            steps = sweep_plan(cfg.current_a, levels, dwell, settle)
+        return position_plan(steps, positions)
     if o.sweep is None:
         if o.dwell or o.settle:
-            raise ConfigError("--dwell and --settle belong to --sweep")
-        return constant_plan(cfg.current_a, None if o.hours is None else o.hours * 3600.0)
+            raise ConfigError("--dwell and --settle belong to --sweep or --positions")
+        plan = constant_plan(cfg.current_a, None if o.hours is None else o.hours * 3600.0)
+        return position_plan(plan, positions) if positions else plan
     if o.hours is not None:
         raise ConfigError("--sweep sets its own length (dwell x steps); drop --hours")
     if o.dwell is None:
@@ -102,7 +163,8 @@ def build_plan(o: AcquireOptions, cfg: BenchConfig):
         raise ConfigError(f"--settle {o.settle} must be shorter than --dwell {o.dwell}")
     for c in levels:
         cfg.check_current(c, "--sweep current")
-    return sweep_plan(cfg.current_a, levels, dwell, settle)
+    plan = sweep_plan(cfg.current_a, levels, dwell, settle)
+    return position_plan(plan, positions) if positions else plan
 
 
 def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
@@ -144,8 +206,12 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
         # a sweep changes the drive: the bench keeps its short step, so that each change
         # lands within a chunk of where the host asked for it
         sweep = len({round(step.current_a, 9) for step in plan}) > 1
-        session = start_child_sim_session(o.speed, o.seed, o.sets, o.sim_faults, o.firmware,
-                                          profile=o.profile, drive_changes=sweep)
+        moves = len({step.position for step in plan}) > 1
+        sets = list(o.sets)
+        if plan[0].position and not any(x.startswith("position=") for x in sets):
+            sets.append(f"position={plan[0].position}")  # the bench is set up in the first
+        session = start_child_sim_session(o.speed, o.seed, sets, o.sim_faults, o.firmware,
+                                          profile=o.profile, drive_changes=sweep or moves)
     try:
         if session is not None:
             cfg.keithley, cfg.counter = session.keithley_resource, session.counter_port
@@ -161,12 +227,26 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
             session.stop()
 
 
+def operator_for(plan, session, o: AcquireOptions):
+    """Who turns the bench in a position program: the simulated operator on a simulated
+    bench, else the person at the terminal (None for a run in one position)."""
+    if len({step.position for step in plan}) <= 1:
+        return None
+    from sphbench.acquisition.operators import SimulatedOperator, TerminalOperator
+
+    if session is not None:
+        return SimulatedOperator(session)
+    return TerminalOperator()
+
+
 def refuse_options_a_resume_ignores(o: AcquireOptions) -> None:
     """--resume continues the file's own plan into the file itself: options that would
     change them are refused in one line, not ignored without a word."""
     given = [name for name, value in (("--hours", o.hours), ("--current", o.current),
                                       ("--vlim", o.vlim), ("--sweep", o.sweep),
                                       ("--dwell", o.dwell), ("--settle", o.settle),
+                                      ("--position", o.position),
+                                      ("--positions", o.positions),
                                       ("-o", o.output)) if value is not None]
     if given:
         raise ConfigError(f"--resume {o.resume} continues the file's own plan in the file "
@@ -269,7 +349,10 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
         session0 = resume_attrs["next_session"]
         gap = max(time.time() - float(resume_attrs.get("last_host_time", time.time())), 0.0)
         elapsed0 = float(resume_attrs.get("elapsed_s", 0.0)) + gap
-    first = step_at(plan, elapsed0)  # the segment the run starts (or resumes) in
+        held0 = float(resume_attrs.get("held_s", 0.0) or 0.0)
+    else:
+        held0 = 0.0
+    first = step_at(plan, elapsed0 - held0)  # the segment the run starts (or resumes) in
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -287,7 +370,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
                 plan=plan_to_json(plan), config=cfg.source_text, simulated=bool(session),
                 description=cfg.description, keithley_identity=str(ident),
                 keithley_resource=cfg.keithley, counter_port=cfg.counter,
-                reference=cfg.reference,
+                reference=cfg.reference, position=plan[0].position,
                 firmware_version=banner.firmware, protocol_version=banner.protocol,
                 command=json.dumps(o.__dict__, default=str))
             writer.set_attrs("drive", torque_constant_nm_per_a=cfg.torque_constant_nm_per_a)
@@ -316,7 +399,8 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
                            counter_hz=banner.counter_hz,
                            vlim_v=cfg.vlim_v, drive_poll_s=cfg.drive_poll_s,
                            give_up_s=cfg.give_up_s, session0=session0, elapsed0=elapsed0,
-                           driven=True)
+                           driven=True, operator=operator_for(plan, session, o),
+                           held0=held0)
         if resume_attrs is not None:
             engine.note("resume", f"gap of about {gap:.1f} s host time; counter restarted")
         for w in caught:

@@ -23,6 +23,7 @@ from sphbench.analysis.indexing import LONG_GAP, Indexed, index_cycles
 from sphbench.analysis.isochronism import Isochronism, isochronism, segment_fits
 from sphbench.analysis.noise import NoiseModel, Uncertainty
 from sphbench.analysis.outliers import OUTLIER_SIGMA, Outlier, reject_outliers
+from sphbench.analysis.positions import PositionAnalysis, by_position, model_periods
 from sphbench.analysis.stability import Stability, regular_phase, stability
 from sphbench.analysis.sweep import correct_segments, is_sweep, predict_segments, steady_part
 from sphbench.analysis.temperature import (
@@ -88,6 +89,8 @@ class Analysis:
     outlier_sigma: float = OUTLIER_SIGMA
     timebase: Timebase | None = None  # the counter against the PPS (or the DS3231 alone)
     period_counter: float = float("nan")  # T* in counter seconds (s), before the time base
+    positions: PositionAnalysis | None = None  # a position program's rates by position
+    segments: list | None = None  # a sweep's or a program's segments (isochronism.SegmentResult)
 
     def residuals_frame(self):
         """One row per fitted passage: ``piece``, ``cycle`` (index within the piece),
@@ -183,7 +186,12 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
     trend_ch = ch  # what the rate trend and the stability describe
     trend_sessions = piece_session
     segments, drive = run.segments, run.drive
-    if segments is not None and len(segments) > 1 and not is_sweep(segments["current_a"]):
+    seg_positions = ([str(x) for x in segments["position"]]
+                     if segments is not None and "position" in segments else [])
+    moved = len(set(seg_positions)) > 1  # a position program
+    segs = None
+    if (segments is not None and len(segments) > 1 and not is_sweep(segments["current_a"])
+            and not moved):
         notes.append(f"{len(segments)} segments at one drive current (a resumed or restarted "
                      "run): one chronometry run with gaps, no isochronism sweep")
     elif segments is not None and len(segments) > 1:
@@ -201,7 +209,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
             if s.compliance:
                 notes.append(f"segment {s.index + 1} ({s.set_current_a * 1e3:g} mA) was in "
                              "compliance: the current was limited by the voltage limit")
-        if predict and run.attrs.get("sim_params"):
+        if predict and run.attrs.get("sim_params") and not moved:
             try:
                 flat = json.loads(run.attrs["sim_params"])
                 pred = predict_segments(flat, [s.current_a for s in segs])
@@ -214,6 +222,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                      f"{tripped.size} readings: the voltage limit held the current down")
     stab, filled, model, pu, tu, x = None, 0, None, None, None, None
     sweep = segments is not None and len(segments) > 1 and is_sweep(segments["current_a"])
+    stepped = segs is not None  # a sweep or a position program: fitted segment by segment
     tick = 1.0 / run.frequency_hz
     longest = max(range(len(trend_ch.pieces)), key=lambda j: trend_ch.pieces[j].t.size)
     q = trend_ch.pieces[longest]
@@ -250,10 +259,12 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
             notes.append(f"the timing noise ({dither:.2f} tick rms) is below half a tick: "
                          "the counter's rounding is a sawtooth, not white noise, and the "
                          "uncertainties carry its computed effect")
-        if sweep:
-            notes.append("sweep: the whole run's T* and its uncertainty span the drive steps; "
-                         "the noise model is the steady segment's, and serves every "
-                         "isochronism point. The per-segment T* are in the isochronism points")
+        if stepped:
+            what = "position program" if moved else "sweep"
+            notes.append(f"{what}: the whole run's T* and its uncertainty span its "
+                         f"{'positions' if moved else 'drive steps'}; the noise model is the "
+                         "steady segment's, and serves every segment's T* (in the "
+                         f"{'positions' if moved else 'isochronism points'})")
             if pu.stderr < pu.white_stderr:
                 # the steps themselves are in the residual: never quote less than their scatter
                 pu.stderr = pu.white_stderr
@@ -293,12 +304,14 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         if thermal is not None and tu is not None:
             thermal.trend = corrected_trend(trend_ch.pieces, trend_ch.period, thermal,
                                             trend_ch.rate_trend, tu.stderr)
-    if sweep:
+    positions = None
+    if stepped:
         if thermal is not None:
             correct_segments(segs, run, thermal)
-            notes.append(f"sweep: each segment's T* is corrected to {thermal.reference_c:.2f} C "
-                         f"with the fitted coefficient {thermal.coefficient:+.3f} s/day/K "
-                         "before the isochronism fit")
+            notes.append(f"{'position program' if moved else 'sweep'}: each segment's T* is "
+                         f"corrected to {thermal.reference_c:.2f} C with the fitted coefficient "
+                         f"{thermal.coefficient:+.3f} s/day/K before the "
+                         f"{'positions are compared' if moved else 'isochronism fit'}")
         for sg in segs:
             # one noise model for every point: the steady segment's (a segment's own, from
             # a few thousand passages, names its noises by chance and its errors spread)
@@ -316,8 +329,14 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                 se = float(np.hypot(se, tb.reference_stderr(
                     sg.pieces, period_weight_coefficients(sg.pieces))))
             sg.period_stderr_s = se
-        iso = isochronism(segs)
-        for name, fit in (("100 dE/E0", iso.e0), ("the paper's 100 dE/E", iso.paper)):
+        if moved:
+            positions = _by_position(run, segs, seg_positions, predict, notes)
+        iso = isochronism(segs) if sweep and not moved else None
+        if sweep and moved:
+            notes.append("a sweep in several positions: the isochronism is not fitted across "
+                         "positions (the rate of each position is in the positions table)")
+        for name, fit in (() if iso is None else
+                          (("100 dE/E0", iso.e0), ("the paper's 100 dE/E", iso.paper))):
             if fit.scaled:
                 notes.append(f"isochronism against {name}: the points scatter beyond their "
                              f"errors (chi2/dof {fit.chi2_dof:.3g}); the slope's error is "
@@ -326,7 +345,27 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         stab = None
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu,
                     readings, thermal, trend_ch.pieces, x, outliers, outlier_sigma, tb,
-                    float(period_counter))
+                    float(period_counter), positions, segs)
+
+
+def _by_position(run: RunData, segs, seg_positions: list[str], predict: bool,
+                 notes: list[str]) -> PositionAnalysis:
+    """The positions table of a position program, with the model's rates for a simulated
+    run."""
+    periods = None
+    names = list(dict.fromkeys(seg_positions))
+    if predict and run.attrs.get("sim_params"):
+        try:
+            periods = model_periods(json.loads(run.attrs["sim_params"]), names,
+                                    float(np.median([sg.current_a for sg in segs])))
+        except (ValueError, TypeError, AttributeError, KeyError):
+            notes.append("sim_params is not the table of parameters sphbench writes: no "
+                         "model prediction for the positions")
+    out = by_position(segs, seg_positions, periods)
+    notes.append(f"position program: {len(names)} positions, rates against "
+                 f"{out.reference}; each position's segments from the settle after the "
+                 "operator's confirmation of the turn")
+    return out
 
 
 def _floor(ch: Chronometry, tick: float, kind: str = "period") -> float:

@@ -145,15 +145,25 @@ def acquire(
                                            "counter firmware in simavr.")] = False,
     watch: Annotated[int | None, typer.Option("--watch", help="Also serve the live dashboard "
                                               "on this port (e.g. 8050) of 127.0.0.1.")] = None,
+    position: Annotated[str | None, typer.Option("--position", help="The bench's position, "
+                                                 "recorded with the run: i-up (the paper's), "
+                                                 "i-down, k-down, j-down, k-up, j-up, or the "
+                                                 "direction of gravity gi,gj,gk.")] = None,
+    positions: Annotated[str | None, typer.Option("--positions", help="A position program, "
+                                                  "e.g. i-up,i-down,k-up with --dwell 24h "
+                                                  "(and --settle): the operator turns the "
+                                                  "bench at each change and confirms.")] = None,
 ) -> None:
-    """Record a chronometry run (constant drive) or an isochronism sweep into an HDF5 file."""
+    """Record a chronometry run (constant drive), an isochronism sweep or a position program
+    into an HDF5 file."""
     from sphbench.acquire_cmd import AcquireOptions, run_acquire
 
     opts = AcquireOptions(hours=hours, sim=sim, config=config, output=output, current=current,
                           vlim=vlim, sweep=sweep, dwell=dwell, settle=settle, speed=speed,
                           seed=seed, sets=set_ or [], profile=profile, sim_faults=sim_faults,
                           dry_run=dry_run,
-                          resume=resume, quiet=quiet, firmware=firmware, watch=watch)
+                          resume=resume, quiet=quiet, firmware=firmware, watch=watch,
+                          position=position, positions=positions)
     raise typer.Exit(run_acquire(opts, echo=typer.echo))
 
 
@@ -271,6 +281,46 @@ def export(
         path, n, tau0 = export_phase(run, phase)
         typer.echo(f"{path}: {n} phase points (s) at tau0 = {tau0:.12f} s; give Stable32 or "
                    "TimeLab this tau")
+
+
+@app.command()
+def certificate(
+    runs: Annotated[list[Path], typer.Argument(help="Run files (HDF5) of the test, in any "
+                                               "order: they are taken in the order recorded.")],
+    day: Annotated[str, typer.Option("--day", help="Length of a test day, with a unit "
+                                     "(the standard's: 24h).")] = "24h",
+    nominal_period: Annotated[float | None, typer.Option(
+        "--nominal-period", help="The clock's nominal period (s), against which the daily "
+        "rates are taken; without it the mean daily rate is not determined.")] = None,
+    limits: Annotated[Path | None, typer.Option("--limits", help="TOML file of limits "
+                                                "(name = [low, high], s/day) replacing "
+                                                "COSC's.")] = None,
+    reference_c: Annotated[float, typer.Option("--reference-c", help="The test's reference "
+                                               "temperature (C).")] = 23.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    html: Annotated[Path | None, typer.Option("--html", help="Write the report as one HTML "
+                                              "page.")] = None,
+) -> None:
+    """A chronometer-style test report (ISO 3159, COSC's seven criteria) from runs across
+    days, positions and temperatures (docs/certificate.md)."""
+    from sphbench.certificate import certificate as make, format_certificate, write_html
+    from sphbench.paths import output_file
+    from sphbench.units import parse_duration
+
+    day_s = parse_duration(day, "--day")
+    if not math.isfinite(reference_c):
+        raise ConfigError(f"--reference-c {reference_c}: must be a temperature in C")
+    if html is not None:
+        html = output_file(html, "--html")
+    cert = make(runs, day_s, nominal_period, limits, reference_c)
+    if html is not None:
+        write_html(cert, html)
+    if as_json:
+        from sphbench.results import clean_json
+
+        typer.echo(json.dumps(clean_json(cert.as_dict()), indent=2))
+    else:
+        typer.echo(format_certificate(cert))
 
 
 @app.command("calibrate-rtc")

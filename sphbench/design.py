@@ -19,6 +19,7 @@ from sphbench.sim.model.flexure import (
 from sphbench.sim.model.laws import LAWS, DesignLaw, law_by_name
 from sphbench.sim.model.listing import I_AXIS, axis_m, axis_n
 from sphbench.sim.model.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
+from sphbench.sim.model.positions import PAPER, predict
 
 RATE_THETAS_DEG = (1.0, 2.0, 5.0, 10.0)
 # a ratio T/T0 - 1 this close to zero is rounding: the law is isochronous there
@@ -105,6 +106,8 @@ def compute(p: FlexureParams) -> dict:
         "torque_ratios": ratios,
         "isotropy_defect_ppm": isotropy,
         "stiffness_fit": fit_laws(curve_t, curve_k),
+        "positions": [asdict(r) for r in predict(p)],
+        "positions_reference": PAPER,
     }
 
 
@@ -216,6 +219,18 @@ def format_report(r: dict) -> str:
         f"  stiffness 0.5-10 deg: rms residual scissors fit {fit['scissors_rms_residual']:.3e},"
         f" linear fit {fit['linear_rms_residual']:.3e} N m/rad"
     )
+    lines.append(f"  positions (gravity in the frame i, j, k; rate against {r['positions_reference']}, "
+                 "the paper's orientation, of a circular orbit's mean stiffness):")
+    lines.append("    position  class       gravity           stiffness     rate (s/day)  "
+                 "isotropy defect (gravity's)")
+    for q in r["positions"]:
+        g = ",".join(f"{x + 0.0:.4g}" for x in q["gravity"])  # (+ 0.0: no -0)
+        line = (f"    {q['name']:<9} {q['position_class'] or '':<11} {g:<17} "
+                f"{q['stiffness_nm_per_rad']:.6f}  {q['rate_s_per_day']:+12.3f}  "
+                f"{q['isotropy_defect_ppm']:.3g} ppm")
+        if q["buckled"]:
+            line += f"  NOT HELD: {q['buckled']}"
+        lines.append(line)
     return "\n".join(lines)
 
 

@@ -1,18 +1,23 @@
-"""Drive plans: constant drive, or an isochronism sweep of current steps (paper 4.3)."""
+"""Drive plans: constant drive, or an isochronism sweep of current steps (paper 4.3), and
+position programs (each step in a position of the bench, ISO 3159 style)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 
 @dataclass(frozen=True)
 class Step:
-    """One constant-drive segment: current (A), dwell (s of counter time), settle (s)."""
+    """One constant-drive segment: current (A), dwell (s of counter time), settle (s), and
+    the bench's position (a name of sim.model.positions or gi,gj,gk; "" = as set up). A
+    change of position between steps waits for the operator to turn the bench; the dwell
+    counts from the turn's confirmation, and the settle after it is left out of the fits."""
 
     current_a: float
     dwell_s: float
     settle_s: float = 0.0
+    position: str = ""
 
 
 def constant_plan(current_a: float, duration_s: float | None) -> list[Step]:
@@ -24,6 +29,11 @@ def sweep_plan(nominal_a: float, levels: list[float], dwell_s: float, settle_s: 
     """Nominal, each level, nominal again: the two nominal ends separate drift from energy."""
     currents = [nominal_a, *levels, nominal_a]
     return [Step(c, dwell_s, settle_s) for c in currents]
+
+
+def position_plan(steps: list[Step], positions: list[str]) -> list[Step]:
+    """The steps (a constant drive, or a sweep) repeated in each of ``positions``."""
+    return [replace(s, position=p) for p in positions for s in steps]
 
 
 def plan_duration(plan: list[Step]) -> float:
@@ -54,7 +64,13 @@ def plan_from_json(rows: list[dict]) -> list[Step]:
     if not isinstance(rows, list):
         raise TypeError("a plan is a list of steps")
     return [Step(_number(r["current_a"]), math.inf if r["dwell_s"] is None else _number(r["dwell_s"]),
-                 _number(r.get("settle_s", 0.0))) for r in rows]
+                 _number(r.get("settle_s", 0.0)), _text(r.get("position", ""))) for r in rows]
+
+
+def _text(value) -> str:
+    if not isinstance(value, str):
+        raise TypeError(f"{value!r} is not a position")
+    return value
 
 
 def _number(value) -> float:

@@ -110,6 +110,10 @@ def write_plots(a, directory: Path) -> list[Path]:
     if a.timebase is not None and a.timebase.referenced:
         save(timebase_figure(plt, a.timebase), "timebase.png")
 
+    if a.positions is not None:
+        save(positions_figure(plt, a.positions), "rate_by_position.png")
+        save(errors_by_position_figure(plt, a), "time_error_by_position.png")
+
     if ch.periods.size:
         fig, ax = plt.subplots(figsize=(6, 4))
         # one bin a counter tick (30.5 us): the periods are whole numbers of ticks
@@ -142,6 +146,70 @@ def _piece_temperatures(a):
                          for p in a.indexed.pieces]
         rd = readings_of(a.run, a.chrono.pieces, piece_session)
     return list(zip(rd.times, rd.celsius))
+
+
+def positions_figure(plt, pa):
+    """Each position's rate against the reference with its 1-sigma bar, the model's beside."""
+    model = [q.model_rate_s_per_day for q in pa.points]
+    has_model = all(m is not None for m in model)
+    if has_model:  # the differences from the model are where the error bars can be seen
+        fig, (ax, rx) = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True,
+                                     gridspec_kw={"height_ratios": [3, 1.4]})
+    else:
+        fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    x = np.arange(len(pa.points))
+    y = np.array([q.rate_s_per_day for q in pa.points])
+    e = np.array([q.rate_stderr_s_per_day for q in pa.points])
+    if has_model:
+        ax.plot(x, model, "s", mfc="none", ms=11, color="tab:orange", label="model", zorder=2)
+        rx.errorbar(x, y - np.array(model), yerr=e, fmt="o", ms=5, capsize=4, color="tab:blue")
+        rx.axhline(0, color="tab:orange", lw=1)
+        rx.set(ylabel="measured - model\n(s/day)")
+    ax.errorbar(x, y, yerr=e, fmt="o", ms=5, capsize=4, color="tab:blue",
+                label="measured (1 sigma)", zorder=3)
+    for xi, yi in zip(x, y):
+        ax.annotate(f"{yi:+.3f}", (xi, yi), textcoords="offset points", xytext=(8, -3),
+                    fontsize=8)
+    (rx if has_model else ax).set_xticks(
+        x, [f"{q.name}\n({q.position_class or 'vector'})" for q in pa.points])
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set(ylabel=f"rate against {pa.reference} (s/day, + = slow)",
+           title="Rate by position of the bench")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def errors_by_position_figure(plt, a):
+    """e_i against time, coloured by the position the bench was in (grey: turning and
+    settling, left out of the positions' fits)."""
+    ch = a.chrono
+    seg = a.run.segments
+    fig, ax = plt.subplots(figsize=(7, 4))
+    colours = {q.name: f"C{k}" for k, q in enumerate(a.positions.points)}
+    step = max(1, ch.n // 20000)
+    offset = 0.0
+    labelled = set()
+    f = a.run.frequency_hz
+    for q, e in zip(ch.pieces, ch.errors_s_per_day):
+        ticks = q.t_origin_tick + np.rint(q.t * f).astype(np.int64)
+        hours = (offset + q.t) / 3600
+        ax.plot(hours[::step], e[::step], ".", ms=1, color="0.75")
+        for k in range(len(seg)):
+            name = str(seg["position"][k])
+            end = int(seg["end_tick"][k]) if int(seg["end_tick"][k]) >= 0 else np.iinfo(np.int64).max
+            sel = (ticks >= int(seg["settle_tick"][k])) & (ticks <= end)
+            if np.any(sel):
+                label = name if name not in labelled else None
+                labelled.add(name)
+                ax.plot(hours[sel][::step], e[sel][::step], ".", ms=1.5, color=colours.get(name, "k"),
+                        label=label)
+        offset += q.t[-1]
+    ax.set(xlabel="time (h)", ylabel="e_i (s/day)",
+           title="Time error by position (grey: turning and settling)")
+    ax.legend(fontsize=8, markerscale=6)
+    fig.tight_layout()
+    return fig
 
 
 def timebase_figure(plt, tb):

@@ -179,6 +179,22 @@ def write_report(analysis, data: dict, path: Path) -> None:
             "the run's noise model, never below its white figure.</p>"
             + _table(["current (mA)", "ΔE/E0 (%)", "ΔE/E (%)", "rate (s/day)", "T* (ms ± ns)",
                       "white figure (ns)", "passages", "nominal", "compliance"], body))
+    pos = data.get("positions")
+    if pos:
+        body = [[q["position"], q["class"] or "vector",
+                 f"{_num(q['period_s'], '.7f', 1e3)} ± {_num(q['period_stderr_s'], '.2f', 1e9)}",
+                 f"{_num(q['rate_s_per_day'], '+.3f')} ± {_num(q['rate_stderr_s_per_day'], '.3f')}",
+                 _num(q.get("model_rate_s_per_day"), "+.3f"), str(q["events"])]
+                for q in pos["points"]]
+        big = pos.get("largest") or {}
+        parts.append(
+            f"<h2>Positions</h2><p>Rates against {_e(pos['reference'])}, each position's T* "
+            "from its segments after the settle that follows the operator's confirmation of "
+            f"the turn. Largest difference {_e(big.get('b', ''))} − {_e(big.get('a', ''))}: "
+            f"{_num(big.get('difference_s_per_day'), '+.3f')} ± "
+            f"{_num(big.get('stderr_s_per_day'), '.3f')} s/day.</p>"
+            + _table(["position", "class", "T* (ms ± ns)", "rate (s/day)", "model (s/day)",
+                      "passages"], body))
     st = data.get("stability")
     if st:
         from sphbench.analysis.noise import NOISE_NAMES

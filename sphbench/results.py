@@ -17,6 +17,29 @@ if TYPE_CHECKING:
     from sphbench.analyze import Analysis
 
 
+def _positions_json(a: Analysis) -> dict | None:
+    """A position program's table: each position's T* and rate against the reference, the
+    differences of every pair, the largest, and the model's beside each."""
+    pa = a.positions
+    if pa is None:
+        return None
+    big = pa.largest
+    return {
+        "reference": pa.reference,
+        "points": [{"position": q.name, "class": q.position_class, "segments": q.segments,
+                    "period_s": q.period_s, "period_stderr_s": q.period_stderr_s,
+                    "events": q.events, "rate_s_per_day": q.rate_s_per_day,
+                    "rate_stderr_s_per_day": q.rate_stderr_s_per_day,
+                    "model_rate_s_per_day": q.model_rate_s_per_day} for q in pa.points],
+        "differences": [{"a": d.a, "b": d.b, "difference_s_per_day": d.difference_s_per_day,
+                         "stderr_s_per_day": d.stderr_s_per_day,
+                         "model_s_per_day": d.model_s_per_day} for d in pa.differences],
+        "largest": None if big is None else {"a": big.a, "b": big.b,
+                                              "difference_s_per_day": big.difference_s_per_day,
+                                              "stderr_s_per_day": big.stderr_s_per_day},
+    }
+
+
 def _timebase_json(a: Analysis) -> dict | None:
     """The time base the fits are in: the counter against the 1 PPS reference
     (``gps-pps``), or the DS3231 alone (``ds3231``) with its datasheet systematic."""
@@ -67,6 +90,7 @@ def to_json(a: Analysis) -> dict:
         "frequency_hz": 1.0 / ch.period,
         "period_counter_s": a.period_counter if math.isfinite(a.period_counter) else ch.period,
         "timebase": _timebase_json(a),
+        "positions": _positions_json(a),
         "error_s_per_day": {"min": float(min(e.min() for e in ch.errors_s_per_day)),
                             "max": float(max(e.max() for e in ch.errors_s_per_day))},
         "periods_s": _stats(ch.periods),
@@ -155,7 +179,7 @@ def _temperature_json(a: Analysis) -> dict | None:
            "corrected_period_s": None, "corrected_period_stderr_s": None,
            "corrected_error_s_per_day": None,
            "describes": ("the longest constant-drive segment after settling"
-                         if a.iso is not None else "the whole run")}
+                         if a.segments else "the whole run")}
     flat = a.run.attrs.get("sim_params")
     if flat:
         c = json.loads(flat).get("thermal.coefficient_per_k")

@@ -114,6 +114,25 @@ class ChildSimSession:
         self.counter_port: str = ready["counter"]
         self.seed: int = ready["seed"]
         self._flat: dict = ready["params"]
+        self.position: str = ready.get("position", "")  # where the bench is (the child says)
+        self._io = threading.Lock()
+        threading.Thread(target=self._listen, daemon=True, name="sim-session").start()
+
+    def _listen(self) -> None:
+        """The child's reports after the first line: ``{"turned": position}``."""
+        for line in self.proc.stdout:
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                continue
+            if isinstance(msg, dict) and isinstance(msg.get("turned"), str):
+                self.position = msg["turned"]
+
+    def turn_to(self, position: str) -> None:
+        """The simulated operator turns the bench (a line to the child)."""
+        with self._io:
+            self.proc.stdin.write(json.dumps({"turn": position}) + "\n")
+            self.proc.stdin.flush()
 
     class _Params:
         def __init__(self, flat: dict) -> None:
@@ -174,16 +193,38 @@ def _child_main(options: str) -> int:
     try:
         print(json.dumps({"keithley": session.keithley_resource,
                           "counter": session.counter_port, "seed": session.seed,
-                          "params": session.params.flat()}), flush=True)
+                          "params": session.params.flat(), "position": session.position}),
+              flush=True)
 
         def watch_stdin() -> None:
+            # one JSON command a line ({"turn": position}); the end of stdin stops the bench
             try:
-                sys.stdin.read()
+                for line in sys.stdin:
+                    try:
+                        cmd = json.loads(line)
+                    except ValueError:
+                        continue
+                    if isinstance(cmd, dict) and isinstance(cmd.get("turn"), str):
+                        try:
+                            session.turn_to(cmd["turn"])
+                        except ValueError as exc:
+                            print(json.dumps({"error": str(exc)}), flush=True)
             except (OSError, ValueError):
                 pass
             done.set()
 
+        def report_turns() -> None:
+            # the bench turns at a chunk's start: say so, for the host's operator
+            seen = len(session.bench.turns)
+            while not done.wait(0.02):
+                turns = session.bench.turns
+                while seen < len(turns):
+                    print(json.dumps({"turned": turns[seen][1], "t": turns[seen][0]}),
+                          flush=True)
+                    seen += 1
+
         threading.Thread(target=watch_stdin, daemon=True).start()
+        threading.Thread(target=report_turns, daemon=True).start()
         done.wait()
     finally:
         session.stop()

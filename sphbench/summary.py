@@ -129,6 +129,23 @@ def format_summary(j: dict) -> str:
                          f"{_num(pt['energy_percent'], '+7.2f')} %  rate "
                          f"{_num(pt['rate_s_per_day'], '+8.4f')} +- "
                          f"{_num(pt.get('rate_stderr_s_per_day'), '.4f')} s/day{extra}{flag}")
+    pos = j.get("positions")
+    if pos:
+        lines.append(f"positions      rate against {pos['reference']} (s/day, + = slow), each "
+                     "from its segments after the turn's settle:")
+        for q in pos["points"]:
+            m = q.get("model_rate_s_per_day")
+            model = f"   model {m:+9.3f}" if m is not None else ""
+            lines.append(f"  {q['position']:<10} {q['class'] or '':<10} T* "
+                         f"{_num(q['period_s'], '.7f', 1e3)} ms +- "
+                         f"{_num(q['period_stderr_s'], '.2f', 1e9)} ns   rate "
+                         f"{_num(q['rate_s_per_day'], '+9.3f')} +- "
+                         f"{_num(q['rate_stderr_s_per_day'], '.3f')}{model}")
+        big = pos.get("largest")
+        if big:
+            lines.append(f"               largest difference {big['b']} - {big['a']}: "
+                         f"{_num(big['difference_s_per_day'], '+.3f')} +- "
+                         f"{_num(big['stderr_s_per_day'], '.3f')} s/day")
     st = j.get("stability")
     if st:
         lines.append("stability      tau (s)     noise           ADEV       MDEV       HDEV       "

@@ -199,6 +199,32 @@ class DesignLaw:
         return np.asarray(series.coef)
 
 
+@dataclass(frozen=True)
+class ScaledLaw:
+    """``law`` with its whole restoring torque times ``factor``: the design in another
+    position of the bench (sim.model.positions.stiffness_factor), to the orbit stiffness."""
+
+    law: RestoringLaw
+    factor: float
+
+    def dV(self, theta: np.ndarray) -> np.ndarray:
+        return self.factor * self.law.dV(theta)
+
+    def potential(self, theta: np.ndarray) -> np.ndarray:
+        return self.factor * self.law.potential(theta)
+
+    def torque_vector(self, theta: float, phi: float) -> np.ndarray:
+        return self.factor * self.law.torque_vector(theta, phi)
+
+    @property
+    def small_angle_stiffness(self) -> float:
+        return self.factor * self.law.small_angle_stiffness
+
+    def compiled_form(self) -> tuple[int, np.ndarray]:
+        kind, coefficients = self.law.compiled_form()
+        return kind, self.factor * np.asarray(coefficients)
+
+
 LAWS = ("design", "linear", "scissors", "springs")
 
 

@@ -26,6 +26,9 @@ class ThermalParams:
         coefficient_per_k: relative change of Young's modulus per kelvin (1/K); about
             -2.5e-4 for spring steel, so a warmer lab means a softer spring, a longer period.
         sensor_lag_s: time constant of the sensor's first-order lag behind the springs (s).
+        reference_c: the temperature at which the springs have the design's stiffness
+            (degrees C): a lab held at another mean (a chronometer test's 8 or 38 C leg)
+            shifts the rate by its difference.
     """
 
     mean_c: float = 22.0
@@ -34,14 +37,17 @@ class ThermalParams:
     phase_rad: float = 0.0
     coefficient_per_k: float = -2.5e-4
     sensor_lag_s: float = 120.0
+    reference_c: float = 22.0
 
     def temperature_offset(self, t: np.ndarray | float) -> np.ndarray:
         """Temperature of the springs minus its mean (K) at simulated time ``t`` (s)."""
         return self.amplitude_k * np.sin(2 * np.pi * np.asarray(t) / self.period_s + self.phase_rad)
 
     def stiffness_scale(self, t: np.ndarray | float) -> np.ndarray:
-        """Factor on the restoring torque at time ``t`` (s): 1 + coefficient * dT."""
-        return 1.0 + self.coefficient_per_k * self.temperature_offset(t)
+        """Factor on the restoring torque at time ``t`` (s): 1 + coefficient * dT, dT the
+        springs' temperature less reference_c."""
+        return 1.0 + self.coefficient_per_k * (self.mean_c - self.reference_c
+                                               + self.temperature_offset(t))
 
     def sensor_temperature(self, t: np.ndarray | float) -> np.ndarray:
         """What a sensor with lag ``sensor_lag_s`` reads (degrees C) at time ``t`` (s): the

@@ -23,6 +23,7 @@ from sphbench.sim.model.laws import LAWS, law_by_name
 from sphbench.sim.model.motor import MotorParams, limited_current, terminal_voltage
 from sphbench.sim.model.orbits import circular_phi_dot
 from sphbench.sim.model.params import flatten, with_dotted
+from sphbench.sim.model.positions import buckled, oriented, parse_position, stiffness_factor
 from sphbench.sim.model.quantities import COUNTS_PER_TURN, SECONDS_PER_DAY
 from sphbench.sim.model.thermal import ThermalParams
 from sphbench.sim.twins.gps import GpsReceiver, PpsParams
@@ -62,6 +63,12 @@ class BenchParams:
             on a grid fixed in simulated time: the physics does not depend on ``chunk``, so
             a seed gives the same bench at every speed.
         boot_delay: Uno reset-to-banner delay, in wall seconds (s).
+        position: the bench's orientation at the start (sim.model.positions: a name such as
+            i-up, or gi,gj,gk); "" keeps the flexure's own gravity (the paper's). The
+            bench follows a position through its orbit stiffness (positions.stiffness_factor):
+            the isotropy defect gravity adds is not simulated, the central law stays.
+        operator_delay_s: simulated seconds the simulated operator takes to turn the bench
+            to the next position of a program (s).
         flexure, body, motor, rtc, thermal, pps: the parts' own parameters (see their
             classes; pps is the GPS receiver's 1 PPS on the counter's reference input).
     """
@@ -82,6 +89,8 @@ class BenchParams:
     rate_walk_s_per_day: float = 0.02
     noise_cell: float = 0.5
     boot_delay: float = 0.05
+    position: str = ""
+    operator_delay_s: float = 120.0
     flexure: FlexureParams = field(default_factory=FlexureParams)
     body: OscillatorParams = field(default_factory=OscillatorParams)
     motor: MotorParams = field(default_factory=MotorParams)
@@ -94,6 +103,10 @@ class BenchParams:
             raise ValueError(f"law {self.law!r}: use one of {', '.join(LAWS)}")
         if not self.noise_cell > 0 or not self.chunk > 0:
             raise ValueError("chunk and noise_cell must be positive (s)")
+        if not self.operator_delay_s >= 0:
+            raise ValueError("operator_delay_s must be zero or positive (s)")
+        if self.position:
+            check_position(self.flexure, self.position)
         method_code(self.method)
 
     def flat(self) -> dict[str, float | str]:
@@ -107,6 +120,16 @@ class BenchParams:
         Raises KeyError for unknown names and ValueError for bad values.
         """
         return with_dotted(self, values)
+
+
+def check_position(flexure: FlexureParams, position: str) -> str:
+    """The canonical name of ``position``; ValueError (a PositionError) for one the model
+    does not know or the design cannot hold (a beam past its buckling load)."""
+    name, g = parse_position(position)
+    why = buckled(oriented(flexure, g))
+    if why:
+        raise ValueError(f"position {name}: {why}; the design cannot hold the sphere so")
+    return name
 
 
 @dataclass
@@ -142,6 +165,11 @@ class SimulatedBench:
         self.rtc = Rtc(p.rtc, seed)
         self.thermometer = Thermometer(p.thermal, p.rtc, seed)
         self.gps = GpsReceiver(p.pps, seed)
+        # the bench's orientation: its name and the factor on the restoring stiffness
+        self.position = check_position(p.flexure, p.position) if p.position else ""
+        self._orientation = stiffness_factor(p.flexure, p.position) if p.position else 1.0
+        self._turn: tuple[float, str] | None = None  # (sim time due, position) of a turn
+        self.turns: list[tuple[float, str]] = []  # (sim time, position) of every turn made
         self._rng = np.random.default_rng([seed, 0xBE7C])
         # the oscillator's own noises draw from their own stream, so that switching them
         # off leaves every other random draw of a seed as it was
@@ -221,6 +249,7 @@ class SimulatedBench:
         with self._stepping:
             with self.lock:
                 p = self.params
+                self._apply_turn()
                 t1 = self.t + p.chunk if t_end is None else t_end
                 if t_end is None:
                     while self._breaks and self._breaks[0] <= self.t:
@@ -304,11 +333,33 @@ class SimulatedBench:
         starts[0] = t0
         # the period goes as k^-1/2: a fractional period offset y is a stiffness factor
         # (1 + y)^-2; the temperature is taken at the middle of the cell
-        scale = p.thermal.stiffness_scale((k + 0.5) * cell) / (1.0 + walk) ** 2
+        scale = (self._orientation * p.thermal.stiffness_scale((k + 0.5) * cell)
+                 / (1.0 + walk) ** 2)
         drive = np.full(m, self.actual_current)
         if self.output_on and not self.tripped and self.actual_current:
             drive += noise
         return starts, drive, scale
+
+    def turn_to(self, position: str, delay_s: float | None = None) -> str:
+        """The simulated operator turns the bench to ``position`` ``delay_s`` simulated
+        seconds from now (default operator_delay_s): from the first chunk after it, the
+        restoring stiffness follows. Returns the position's name; ValueError for one the
+        design cannot hold."""
+        with self.lock:
+            name = check_position(self.params.flexure, position)
+            delay = self.params.operator_delay_s if delay_s is None else delay_s
+            self._turn = (self.t + delay, position)
+            self.break_at([self.t + delay])
+            return name
+
+    def _apply_turn(self) -> None:
+        """Called with ``lock`` held at a chunk's start: a turn that is due takes effect."""
+        if self._turn is not None and self.t >= self._turn[0] - 1e-9:
+            _, position = self._turn
+            self._turn = None
+            self.position = check_position(self.params.flexure, position)
+            self._orientation = stiffness_factor(self.params.flexure, position)
+            self.turns.append((self.t, self.position))
 
     def pps_edges(self, t0: float, t1: float) -> np.ndarray:
         """True times (s) of the GPS receiver's pulses in (t0, t1]."""

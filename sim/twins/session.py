@@ -63,6 +63,16 @@ class SimSession:
         self.keithley = KeithleyTwin(self.bench, port=keithley_port, model=keithley_model,
                                      faults=self.faults.keithley)
 
+    def turn_to(self, position: str) -> None:
+        """The simulated operator turns the bench to ``position`` (sim.model.positions)
+        after the bench's operator_delay_s of simulated time."""
+        self.bench.turn_to(position)
+
+    @property
+    def position(self) -> str:
+        """The bench's position now ("" as set up)."""
+        return self.bench.position
+
     @property
     def counter_port(self) -> str:
         return self.counter.path

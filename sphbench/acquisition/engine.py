@@ -9,12 +9,20 @@ how long the counter has been silent. Signals belong to the command layer, which
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from sphbench.acquisition.protocols import Clock, CurrentSource, PassageCounter, SystemClock, bring_up
+from sphbench.acquisition.protocols import (
+    Clock,
+    CurrentSource,
+    Operator,
+    PassageCounter,
+    SystemClock,
+    bring_up,
+)
 from sphbench.acquisition.reducer import Output, RunReducer
 from sphbench.instruments.errors import InstrumentError, InstrumentUnreachable
 from sphbench.plan import Step, plan_duration, step_at, step_start
@@ -58,7 +66,9 @@ class RunEngine:
     (None: no drive control). ``vlim_v`` is the source's voltage limit (V), ``drive_poll_s``
     the counter seconds between source readings, ``give_up_s`` the host seconds of silence
     after which the run stops. ``session0`` and ``elapsed0`` (s) continue a resumed run;
-    ``driven`` says the source already drives the first segment's current."""
+    ``driven`` says the source already drives the first segment's current. ``operator``
+    turns the bench where the plan changes position (None: a plan in one position); the
+    plan's clock stops while it is turned (``held0`` s already held, for a resumed run)."""
 
     def __init__(self, plan: Sequence[Step], counter: PassageCounter,
                  source: CurrentSource | None, subscribers: Sequence[Subscriber] = (), *,
@@ -66,7 +76,8 @@ class RunEngine:
                  give_up_s: float = LINK_GIVE_UP_S, session0: int = 0, elapsed0: float = 0.0,
                  clock: Clock | None = None,
                  bring_up_source: Callable[[CurrentSource, float, float], None] = bring_up,
-                 driven: bool = False) -> None:
+                 driven: bool = False, operator: Operator | None = None,
+                 held0: float = 0.0) -> None:
         self.plan = list(plan)
         self.duration = plan_duration(self.plan)
         self.counter = counter
@@ -89,6 +100,10 @@ class RunEngine:
         self._last_line = self.clock.monotonic()
         self._silent = False
         self._source_lost = False
+        self.operator = operator
+        self.held = held0  # counter seconds the plan's clock stood while the bench was turned
+        self._awaiting: tuple[int, float] | None = None  # (step, elapsed at the request)
+        self.position = self.plan[step_at(self.plan, max(elapsed0 - held0, 0.0))].position
 
     # what the display and the summary read ---------------------------------------
     @property
@@ -104,13 +119,24 @@ class RunEngine:
         """Counter seconds since the run began (s)."""
         return self.reducer.elapsed
 
+    @property
+    def plan_elapsed(self) -> float:
+        """Counter seconds of the plan done (s): elapsed time less the turns' waits."""
+        waiting = self.elapsed - self._awaiting[1] if self._awaiting is not None else 0.0
+        return self.elapsed - self.held - waiting
+
+    @property
+    def awaiting(self) -> str | None:
+        """The position the operator is asked to turn the bench to, or None."""
+        return None if self._awaiting is None else self.plan[self._awaiting[0]].position
+
     def remaining(self) -> float:
-        return max(self.duration - self.elapsed, 0.0)
+        return max(self.duration - self.plan_elapsed, 0.0)
 
     def step_info(self) -> tuple[int, Step, float]:
         """(segment index, its step, counter seconds into it)."""
         j = max(self.reducer.segment, 0)
-        return j, self.plan[j], self.elapsed - step_start(self.plan, j)
+        return j, self.plan[j], self.plan_elapsed - step_start(self.plan, j)
 
     # control -----------------------------------------------------------------------
     def stop(self, reason: str) -> None:
@@ -129,6 +155,30 @@ class RunEngine:
 
     # drive -------------------------------------------------------------------------
     def _enter_step(self, j: int, send: bool = True) -> None:
+        step = self.plan[j]
+        if step.position != self.position and self.operator is not None:
+            # the bench must be turned first: the segment before ends, the plan waits
+            self._awaiting = (j, self.elapsed)
+            message = (f"turn the bench to position {step.position} (from "
+                       f"{self.position or 'as set up'}), then confirm; the run goes on "
+                       "recording meanwhile")
+            self._emit(self.reducer.await_position(step.position, self.clock.wall(), message))
+            self.operator.request(step.position, message)
+            return
+        self._start_step(j, send)
+
+    def _confirm_position(self) -> None:
+        j, since = self._awaiting
+        self.held += self.elapsed - since
+        self._awaiting = None
+        self.position = self.plan[j].position
+        self.note("position", json.dumps({"position": self.position,
+                                          "turn_s": round(self.elapsed - since, 3)}),
+                  logging.WARNING, f"bench in position {self.position}: settling, then "
+                  "measuring")
+        self._start_step(j, True)
+
+    def _start_step(self, j: int, send: bool = True) -> None:
         step = self.plan[j]
         if self.source is not None and send:
             try:
@@ -169,7 +219,7 @@ class RunEngine:
         """Run to the plan's end, a stop() or a lost counter (raised as CounterLost after the
         end is recorded). Instrument errors propagate after the end is recorded."""
         end = RunEnd("complete", "")
-        self._enter_step(step_at(self.plan, self.elapsed), send=not self._driven)
+        self._enter_step(step_at(self.plan, self.plan_elapsed), send=not self._driven)
         self._poll_source()
         try:
             end = self._loop()
@@ -199,7 +249,7 @@ class RunEngine:
                         self._emit(out)
                         raise ForeignCounter(f"counter {self.counter.port}: {red.foreign}; the "
                                              "run stops, its file holds everything before")
-                    if red.elapsed >= self.duration:
+                    if self._awaiting is None and self.plan_elapsed >= self.duration:
                         # the run ends at its duration; lines read with this one are later
                         break
                 self._emit(out)
@@ -213,12 +263,17 @@ class RunEngine:
                     raise CounterLost(
                         f"counter {self.counter.port}: nothing received for "
                         f"{self.give_up_s:g} s; run stopped, file closed")
+            if self._awaiting is not None:
+                if self.operator.confirmed():
+                    self._confirm_position()
+            else:
+                el = self.plan_elapsed
+                if el >= self.duration:
+                    return RunEnd("complete", "duration reached")
+                j = step_at(self.plan, el)
+                if j != red.segment:
+                    self._enter_step(j)
             el = red.elapsed
-            if el >= self.duration:
-                return RunEnd("complete", "duration reached")
-            j = step_at(self.plan, el)
-            if j != red.segment:
-                self._enter_step(j)
             if el >= self._next_poll:
                 self._next_poll = el + self.drive_poll_s
                 self._poll_source()

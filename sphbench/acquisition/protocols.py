@@ -57,6 +57,19 @@ class CurrentSource(Protocol):
         ...
 
 
+class Operator(Protocol):
+    """Whoever turns the bench between the positions of a program: told what to do, then
+    asked (each turn of the engine's loop, never blocking) whether it is done."""
+
+    def request(self, position: str, message: str) -> None:
+        """Ask for the bench to be turned to ``position``; ``message`` says it for a person."""
+        ...
+
+    def confirmed(self) -> bool:
+        """True once the bench is in the position last requested."""
+        ...
+
+
 class Clock(Protocol):
     """Host time. ``wall`` is metadata (s since the epoch); ``monotonic`` (s) only measures
     how long the counter has been silent. Timing of the run comes from counter ticks."""

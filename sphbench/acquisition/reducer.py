@@ -331,10 +331,23 @@ class RunReducer:
         settle = self.last_tick + int(round(step.settle_s * self.f))
         out.append(Row("segments", {"start_tick": self.last_tick, "end_tick": -1,
                                     "current_a": step.current_a, "settle_tick": settle,
-                                    "session": self.session}))
-        out.append(self.record("segment", json.dumps({"index": index,
-                                                      "current_a": step.current_a,
-                                                      "settle_s": step.settle_s}), now))
+                                    "session": self.session, "position": step.position}))
+        detail = {"index": index, "current_a": step.current_a, "settle_s": step.settle_s}
+        if step.position:
+            detail["position"] = step.position
+        out.append(self.record("segment", json.dumps(detail), now))
+        return out
+
+    def await_position(self, position: str, now: float, message: str) -> list[Output]:
+        """The bench is to be turned to ``position``: the running segment ends here (its
+        passages after this belong to no segment: the turn and what follows it up to the
+        operator's confirmation are in no fit)."""
+        out: list[Output] = []
+        if self.segment >= 0:
+            out.append(SegmentEnd(self.last_tick))
+            self.fit.restart()
+        self.segment = -1
+        out.append(self.record("position-turn", position, now, logging.WARNING, message))
         return out
 
     def on_drive(self, voltage_v: float, current_a: float, tripped: bool, vlim_v: float,

@@ -34,7 +34,8 @@ class RunFileSink:
     def mark(self, engine) -> None:
         """Store how far the run has come (for --resume)."""
         if not self.writer.broken:
-            self.writer.set_attrs(elapsed_s=engine.elapsed, last_host_time=engine.reducer.last_host)
+            self.writer.set_attrs(elapsed_s=engine.elapsed, last_host_time=engine.reducer.last_host,
+                                  held_s=engine.held)
 
 
 class LogSink:

@@ -310,6 +310,8 @@ def _read_run(path: Path) -> RunData:
                     raise RunFileError(f"{path}: no /segments/{need} dataset")
             if "settle_tick" not in segments:  # files from before the settle column
                 segments.columns["settle_tick"] = segments["start_tick"].copy()
+            if "position" not in segments:  # files from before positions: as set up
+                segments.columns["position"] = np.full(len(segments), "", dtype=object)
         elif segments is not None:
             segments = None
         events = []

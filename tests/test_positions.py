@@ -1,0 +1,274 @@
+"""Positions of the bench: gravity in any direction in the model (its limits), a position
+program in the engine (the operator, the held plan clock, the settle after a turn), on the
+simulated bench end to end (rates against the model), and the chronometer certificate."""
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sphbench.acquisition import RunEngine
+from sphbench.acquisition.reducer import Row
+from sphbench.certificate import COSC_LIMITS, Day, certify
+from sphbench.plan import Step, position_plan
+from sphbench.sim.model.flexure import (
+    FlexureParams,
+    beam_column,
+    design_torque_vector,
+    polar_beam_restoring_torque,
+)
+from sphbench.sim.model.positions import (
+    POSITIONS,
+    PositionError,
+    buckled,
+    isotropy_defect_ppm,
+    oriented,
+    parse_position,
+    predict,
+)
+
+from test_engine import HZ, PERIOD, Collector, FakeClock, FakeCounter, passages
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+# the model -------------------------------------------------------------------------------
+def test_the_paper_orientation_reproduces_todays_numbers_exactly():
+    p = FlexureParams()
+    assert p.polar_load == pytest.approx(p.mass * p.g, rel=1e-15)
+    assert all(p.equatorial_load(k) == 0.0 for k in range(3))
+    h = 1e-4
+    assert polar_beam_restoring_torque(p, h) / h == pytest.approx(0.37310155859, rel=1e-10)
+    k = -(design_torque_vector(p, h, 0.0) @ np.array([0.0, 0.0, 1.0])) / h
+    assert k == pytest.approx(0.91451836, rel=1e-7)
+    rows = {r.name: r for r in predict(p, ["i-up"], isotropy=False)}
+    assert rows["i-up"].rate_s_per_day == 0.0
+
+
+def test_without_gravity_every_position_is_the_same_oscillator():
+    for r in predict(FlexureParams(g=0.0), isotropy=False):
+        assert r.rate_s_per_day == pytest.approx(0.0, abs=1e-9) and r.buckled is None
+
+
+def test_beam_column_functions_are_continuous_through_zero_load_and_buckle_at_pi():
+    for rho in (-2e-4, -1.01e-4, -0.99e-4, 0.0, 0.99e-4, 1.01e-4, 2e-4):
+        k11, k12, k22 = beam_column(rho)  # the series' next terms are of order rho^2
+        assert k11 == pytest.approx(12 - 1.2 * rho, abs=1e-6)
+        assert k12 == pytest.approx(-6 + rho / 10, abs=1e-6)
+        assert k22 == pytest.approx(4 - 2 * rho / 15, abs=1e-6)
+    for side in (1, -1):  # no step where the series hands over to the closed form
+        inner, outer = beam_column(side * (1 - 1e-7)), beam_column(side * (1 + 1e-7))
+        assert np.allclose(inner, outer, atol=1e-6)
+    assert beam_column(np.pi**2)[0] == pytest.approx(0.0, abs=1e-9)  # sway buckling
+    assert beam_column(-5.0)[0] > 12 > beam_column(5.0)[0]  # tension stiffens
+
+
+def test_gravity_across_the_primary_axis_makes_the_law_elliptical_and_beams_buckle():
+    p = FlexureParams()
+    tilt = np.radians(1.0)
+    tilted = oriented(p, (-np.cos(tilt), 0.0, -np.sin(tilt)))
+    assert isotropy_defect_ppm(p) < 0.01  # the design's own, about 1e-3 ppm
+    assert 1e4 < isotropy_defect_ppm(tilted) < 2e4  # 1.4 % from a 1 degree tilt
+    loads = [oriented(p, (0, 0, -1)).equatorial_load(k) for k in range(3)]
+    assert sum(loads) == pytest.approx(0.0, abs=1e-12)
+    assert loads[0] == pytest.approx(2 / 3 * p.mass * p.g)
+    assert "buckling" in buckled(oriented(p, (0, 0, -1)))
+    assert buckled(oriented(p, (0, 0, 1))) is None and buckled(p) is None
+
+
+def test_positions_are_names_or_directions_and_nonsense_is_one_error():
+    assert parse_position("i-down")[0] == "i-down"
+    assert parse_position("0,0,-2")[0] == "k-down"  # a named one by its direction
+    name, u = parse_position("1,1,0")
+    assert np.linalg.norm(u) == pytest.approx(1.0) and name.count(",") == 2
+    for bad, why in (("sideways", "unknown"), ("0,0,0", "zero vector"), ("1,nan,0", "zero"),
+                     ("1,2", "unknown")):
+        with pytest.raises(PositionError, match=why):
+            parse_position(bad)
+    assert set(POSITIONS) >= {"i-up", "i-down", "k-up", "k-down", "j-up", "j-down"}
+
+
+def test_design_prints_the_positions_table():
+    r = subprocess.run([sys.executable, "-m", "sphbench", "design"], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    table = r.stdout[r.stdout.index("positions"):]
+    assert "i-down" in table and "-538.38" in table and "NOT HELD" in table
+    r = subprocess.run([sys.executable, "-m", "sphbench", "design", "--set", "g=0", "--json"],
+                       capture_output=True, text=True, timeout=300)
+    rows = json.loads(r.stdout)["positions"]
+    assert all(abs(q["rate_s_per_day"]) < 1e-9 for q in rows)
+
+
+# the engine ----------------------------------------------------------------------------
+class Operator:
+    """Confirms a turn after ``after`` reads of the counter."""
+
+    def __init__(self, counter, after=20):
+        self.counter, self.after = counter, after
+        self.requests = []
+        self._at = None
+
+    def request(self, position, message):
+        self.requests.append(position)
+        self._at = self.counter.reads + self.after
+
+    def confirmed(self):
+        return self._at is not None and self.counter.reads >= self._at
+
+
+def test_a_turn_holds_the_plan_and_its_settle_starts_at_the_confirmation():
+    plan = position_plan([Step(0.08, 60.0, 10.0)], ["i-up", "i-down"])
+    batches = [passages(1000 + k * PERIOD, 1, seq0=k) for k in range(1200)]
+    clock = FakeClock()
+    counter = FakeCounter(clock, batches)
+    op = Operator(counter, after=200)  # 200 passages (46 s) to turn the bench
+    sink = Collector()
+    e = RunEngine(plan, counter, None, [sink], counter_hz=HZ, clock=clock, operator=op)
+    end = e.run()
+    assert end.status == "complete" and op.requests == ["i-down"]
+    segs = sink.rows("segments")
+    assert [s["position"] for s in segs] == ["i-up", "i-down"]
+    kinds = sink.kinds()
+    assert kinds.index("position-turn") < kinds.index("position")
+    # the second segment starts when the operator confirmed, not when the turn was asked
+    ticks = [r["ticks"] for r in sink.rows("counter")]
+    turn = next(o.ticks for o in sink.out if getattr(o, "kind", "") == "position-turn")
+    assert (segs[1]["start_tick"] - turn) / HZ == pytest.approx(200 * PERIOD / HZ, abs=0.5)
+    assert segs[1]["settle_tick"] - segs[1]["start_tick"] == 10 * HZ
+    # the plan's clock stood while the bench was turned: 120 s of plan, 166 s of run
+    assert e.held == pytest.approx(200 * PERIOD / HZ, abs=0.5)
+    assert (ticks[-1] - ticks[0]) / HZ == pytest.approx(120 + e.held, abs=1.0)
+
+
+def test_a_plan_in_one_position_never_asks_the_operator():
+    plan = position_plan([Step(0.08, 30.0)], ["k-up"])
+    clock = FakeClock()
+    counter = FakeCounter(clock, [passages(1000 + k * PERIOD, 1, seq0=k) for k in range(300)])
+    op = Operator(counter)
+    sink = Collector()
+    RunEngine(plan, counter, None, [sink], counter_hz=HZ, clock=clock, operator=op).run()
+    assert op.requests == [] and [s["position"] for s in sink.rows("segments")] == ["k-up"]
+    assert not any(isinstance(o, Row) and o.table == "segments" and o.values["position"] != "k-up"
+                   for o in sink.out)
+
+
+# the simulated bench, end to end ----------------------------------------------------------
+def run_cli(*args, timeout=900):
+    return subprocess.run([sys.executable, "-m", "sphbench", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def program(tmp_path_factory):
+    """Three positions of 12 minutes, 3 of settle, the simulated operator taking 2 minutes
+    of simulated time for each turn; a lab at constant temperature (no thermal drift to
+    mix into the differences)."""
+    out = tmp_path_factory.mktemp("program") / "program.h5"
+    r = run_cli("acquire", "--sim", "--speed", "max", "--positions", "i-up,i-down,k-up",
+                "--dwell", "12m", "--settle", "3m", "--seed", "4", "--set",
+                "thermal.amplitude_k=0", "-o", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_the_measured_rates_by_position_agree_with_the_model(program):
+    j = json.loads(run_cli("analyze", str(program), "--json").stdout)
+    pos = j["positions"]
+    assert pos["reference"] == "i-up"
+    assert [q["position"] for q in pos["points"]] == ["i-up", "i-down", "k-up"]
+    for q in pos["points"][1:]:
+        # the model's steady orbit of the turned design at the same drive
+        assert abs(q["rate_s_per_day"] - q["model_rate_s_per_day"]) < 2 * q["rate_stderr_s_per_day"] + 1e-3
+    assert pos["largest"]["b"] == "i-down" and pos["largest"]["difference_s_per_day"] < -500
+    assert any("position program" in n for n in j["notes"])
+
+
+def test_the_turn_and_its_settle_are_left_out_of_each_position(program):
+    import h5py
+
+    with h5py.File(program, "r") as f:
+        seg = {k: f["segments"][k][...] for k in ("start_tick", "settle_tick", "end_tick")}
+        positions = list(f["segments/position"].asstr()[...])
+        kinds = list(f["events/kind"].asstr()[...])
+        ticks = f["events/ticks"][...]
+        assert json.loads(f.attrs["plan"])[1]["position"] == "i-down"
+        assert f.attrs["position"] == "i-up"
+    assert positions == ["i-up", "i-down", "k-up"]
+    turns = ticks[[k == "position-turn" for k in kinds]]
+    done = ticks[[k == "position" for k in kinds]]
+    assert len(turns) == len(done) == 2
+    for k in (1, 2):
+        # the previous segment ends at the request; this one starts at the confirmation,
+        # which comes once the simulated operator's 2 minutes are over (how much later
+        # depends on the machine, not on the protocol), and is fitted from 3 minutes after it
+        assert seg["end_tick"][k - 1] <= turns[k - 1] < seg["start_tick"][k]
+        assert (seg["start_tick"][k] - turns[k - 1]) / 32768 >= 120 - 0.5
+        assert (seg["settle_tick"][k] - seg["start_tick"][k]) / 32768 == pytest.approx(180, abs=0.1)
+
+
+def test_acquire_refuses_bad_positions_in_one_line(tmp_path):
+    for args, words in ((["--position", "sideways"], "unknown"),
+                        (["--position", "0,0,0"], "zero vector"),
+                        (["--positions", "i-up,i-down", "--dwell", "1h", "--settle", "2h"],
+                         "shorter than --dwell"),
+                        (["--positions", "i-up"], "two positions"),
+                        (["--positions", "i-up,i-down"], "needs --dwell"),
+                        (["--position", "k-down", "--hours", "0.01"], "buckling")):
+        out = tmp_path / "x.h5"
+        r = run_cli("acquire", "--sim", "--speed", "max", *args, "-o", str(out))
+        lines = [x for x in r.stderr.splitlines() if x.strip()]
+        assert r.returncode == 2 and len(lines) == 1 and words in lines[0], (args, r.stderr)
+        assert not out.exists()  # nothing recorded
+
+
+# the certificate -------------------------------------------------------------------------
+def day(position, cls, rate, temp=23.0, se=0.1):
+    d = Day("run.h5", position, cls, temp, 0.0, 1000, 0.23, 1e-9)
+    d.rate_s_per_day, d.rate_stderr_s_per_day = rate, se
+    return d
+
+
+def test_the_seven_criteria_as_the_standard_defines_them():
+    days = [day("k-up", "vertical", 1.0), day("k-up", "vertical", 2.0),
+            day("j-up", "vertical", 3.0), day("j-up", "vertical", 1.0),
+            day("i-up", "horizontal", 4.0), day("i-up", "horizontal", 5.0),
+            day("i-up", "horizontal", 9.0, temp=8.0), day("i-up", "horizontal", 3.0),
+            day("i-up", "horizontal", -3.0, temp=38.0), day("i-up", "horizontal", 0.5)]
+    c = certify(days, dict(COSC_LIMITS), 0.23, 86400.0)
+    v = {k.name: k for k in c.criteria}
+    assert v["mean_daily_rate"].value == pytest.approx(16.0 / 6)
+    assert v["mean_variation"].value == pytest.approx((1 + 2 + 1) / 3)
+    assert v["greatest_variation"].value == pytest.approx(2.0)
+    assert v["horizontal_minus_vertical"].value == pytest.approx(4.5 - 7.0 / 4)
+    assert v["largest_variation"].value == pytest.approx(5.0 - 1.0)
+    assert v["thermal_variation"].value == pytest.approx((-3.0 - 9.0) / 30.0)
+    assert v["thermal_variation"].passed is True
+    assert v["rate_resumption"].value == pytest.approx(1.5 - 0.5)
+    assert v["mean_variation"].stderr == pytest.approx(math.sqrt(3 * 0.02) / 3)
+    assert c.passed is True
+    days[0].rate_s_per_day = -20.0  # a bad day fails the mean and the largest variation
+    c = certify(days, dict(COSC_LIMITS), 0.23, 86400.0)
+    assert c.passed is False
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
+def test_certificate_on_a_program_prints_json_and_a_page_a_browser_renders(program, tmp_path):
+    page = tmp_path / "certificate.html"
+    r = run_cli("certificate", str(program), "--day", "4m", "--nominal-period", "0.2303",
+                "--json", "--html", str(page))
+    assert r.returncode == 0, r.stderr
+    j = json.loads(r.stdout)
+    names = [c["name"] for c in j["criteria"]]
+    assert names == list(COSC_LIMITS)
+    hv = j["criteria"][names.index("horizontal_minus_vertical")]
+    assert hv["value"] is not None and hv["passed"] is False  # i-down's -538 s/day
+    assert j["passed"] is False and any("not the standard's 24 h" in n for n in j["notes"])
+    dom = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
+                          "--dump-dom", page.as_uri()], capture_output=True, text=True,
+                         timeout=120).stdout
+    assert "Chronometer test report" in dom and dom.count("<tr") >= 8 and "FAIL" in dom
