@@ -342,7 +342,7 @@ class ArduinoCounter:
                             raise ValueError
                         append(PpsEdge(seq, raw, tick, now))
                     elif kind == b"H":
-                        append(Heartbeat(seq, raw, tick, _ranged(words[3], -INT32, INT32), now))
+                        append(Heartbeat(seq, raw, tick, _position(words[3]), now))
                     elif kind == b"T":
                         field = words[3].decode("ascii")
                         # "ERR": the sensor did not answer; anything but a signed integer is
@@ -351,7 +351,7 @@ class ArduinoCounter:
                         q = int(field) if body.isdigit() and len(body) <= 20 else None
                         append(Temperature(seq, raw, tick, q, field, now))
                     else:
-                        append(PositionSample(seq, raw, tick, _ranged(words[3], -INT32, INT32), now))
+                        append(PositionSample(seq, raw, tick, _position(words[3]), now))
                 elif kind == b"B":
                     unwrap.reset()
                     self._expect = 0
@@ -386,6 +386,17 @@ def _ranged(word: bytes, lo: int, hi: int) -> int:
     if not lo <= value < hi:
         raise _OutOfRange(word)
     return value
+
+
+def _position(word: bytes) -> int:
+    """The encoder position field: the firmware's int32 count sent as an unsigned 32-bit
+    value (docs/protocol.md), back to its signed value. At 17,800 counts a second it passes
+    2^31 after 33.5 h: a week-long run's positions wrap, its heartbeats stay good lines.
+    (A signed value, as older twins sent, is read too.)"""
+    if word[:1] == b"-":
+        return _ranged(word, -INT32, 0)
+    value = _ranged(word, 0, COUNTER_MODULUS)
+    return value - COUNTER_MODULUS if value >= INT32 else value
 
 
 def _serial_number(port: str) -> str | None:

@@ -303,7 +303,8 @@ def certificate(
 ) -> None:
     """A chronometer-style test report (ISO 3159, COSC's seven criteria) from runs across
     days, positions and temperatures (docs/certificate.md)."""
-    from sphbench.certificate import certificate as make, format_certificate, write_html
+    from sphbench.certificate import certificate as make
+    from sphbench.certificate import format_certificate, write_html
     from sphbench.paths import output_file
     from sphbench.units import parse_duration
 

@@ -164,6 +164,21 @@ CASES = [
     ["calibrate-rtc", "--config", "{d}/bad.toml"],
     ["calibrate-rtc", "--config", "bench.example.toml", "--measure", "1m"],
     ["acquire", "--sim", "--set", "rtc.aging=300", "-o", "{d}/aging.h5"],
+    # positions and the certificate
+    ["acquire", "--sim", "--position", "upside", "-o", "{d}/p1.h5"],
+    ["acquire", "--sim", "--position", "0,0,0", "-o", "{d}/p2.h5"],
+    ["acquire", "--sim", "--positions", "i-up,i-down", "--dwell", "1h", "--settle", "1h",
+     "-o", "{d}/p3.h5"],
+    ["acquire", "--sim", "--positions", "i-up,i-down", "--hours", "1", "-o", "{d}/p4.h5"],
+    ["acquire", "--sim", "--position", "i-up", "--positions", "i-up,k-up", "-o", "{d}/p5.h5"],
+    ["acquire", "--sim", "--position", "j-up", "--hours", "0.01", "-o", "{d}/p6.h5"],
+    ["design", "--set", "gx=0", "--set", "gy=0", "--set", "gz=0"],
+    ["certificate", "{d}/nothere.h5"],
+    ["certificate", "{d}/good.h5", "--day", "0s"],
+    ["certificate", "{d}/good.h5", "--nominal-period", "-1"],
+    ["certificate", "{d}/good.h5", "--limits", "{d}/bad.toml"],
+    ["certificate", "{d}/good.h5", "--limits", "{d}/names.toml"],
+    ["certificate", "{d}/good.h5", "--html", "{d}/nodir/c.html"],
     ["acquire", "--sim", "--set", "pps.jitter_s=-1", "-o", "{d}/jitter.h5"],
 ]
 

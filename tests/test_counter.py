@@ -206,3 +206,17 @@ def test_reset_mid_run_gives_a_new_banner():
         assert after[0] < before[-1]  # the counter started again from zero
     finally:
         tw.stop()
+
+
+def test_a_position_past_2_to_the_31_is_a_good_line_read_as_the_firmwares_int32():
+    """A run passes 2^31 encoder counts after 33.5 h: its heartbeats stay good lines (until
+    2026-12 they were refused as out of range: every heartbeat of a long run was corrupt)."""
+    from sphbench.instruments.arduino_counter import ArduinoCounter as Driver
+
+    d = Driver("unused")
+    lines = [frame(f"H 0 32768 {2**31 + 5}")[:-1], frame(f"P 1 32800 {2**32 - 1}")[:-1],
+             frame("H 2 65536 -7")[:-1], frame(f"H 3 98304 {2**32}")[:-1]]
+    ev = d._parse(lines)
+    assert [type(e).__name__ for e in ev] == ["Heartbeat", "PositionSample", "Heartbeat",
+                                              "Corrupt"]
+    assert ev[0].position == -(2**31) + 5 and ev[1].position == -1 and ev[2].position == -7

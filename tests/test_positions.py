@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+from test_engine import HZ, PERIOD, Collector, FakeClock, FakeCounter, passages
 
 from sphbench.acquisition import RunEngine
 from sphbench.acquisition.reducer import Row
@@ -30,8 +31,6 @@ from sphbench.sim.model.positions import (
     parse_position,
     predict,
 )
-
-from test_engine import HZ, PERIOD, Collector, FakeClock, FakeCounter, passages
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
