@@ -102,6 +102,8 @@ def parse_positions(o: AcquireOptions) -> list[str]:
     if o.position is not None and o.positions is not None:
         raise ConfigError("--position and --positions: give one (a run in one position, or a "
                           "program of several)")
+    if o.position is None and o.positions is None:
+        return []
     if o.position is not None:
         items = [o.position]
     else:
@@ -180,6 +182,12 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
         o.sim = o.sim or bool(resume_attrs.get("simulated"))
         if o.sim:
             continue_simulated_bench(o, resume_attrs)
+            # the simulated bench resumes in the position its plan is in, not the first
+            done = (float(resume_attrs.get("elapsed_s", 0.0) or 0.0)
+                    - float(resume_attrs.get("held_s", 0.0) or 0.0))
+            here = plan[step_at(plan, max(done, 0.0))].position
+            if here:
+                o.sets = [x for x in o.sets if not x.startswith("position=")] + [f"position={here}"]
     else:
         plan = build_plan(o, cfg)
     o.speed = o.speed or "1"
@@ -272,7 +280,8 @@ def continue_simulated_bench(o: AcquireOptions, attrs: dict) -> None:
         raise RunFileError(f"{o.resume}: its sim_params attribute is not a table of parameters")
     # the chunk is pacing, not physics (a run stepped 30 s is the run stepped 0.5 s): it is
     # chosen again for the resumed part's own speed and plan
-    o.sets = [f"{k}={v}" for k, v in flat.items() if k != "chunk"]
+    # (an empty text, a position never set, is the default: not given again)
+    o.sets = [f"{k}={v}" for k, v in flat.items() if k != "chunk" and v != ""]
     o.seed = seed
     o.speed = o.speed or str(attrs.get("sim_speed") or "1")
 
@@ -395,12 +404,12 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
             log.info("bench: %s", json.dumps(cfg.description))
         sink = RunFileSink(writer)
         status = StatusLog()
+        operator = operator_for(plan, session, o)
         engine = RunEngine(plan, counter, source, [sink, LogSink(), status, display],
                            counter_hz=banner.counter_hz,
                            vlim_v=cfg.vlim_v, drive_poll_s=cfg.drive_poll_s,
                            give_up_s=cfg.give_up_s, session0=session0, elapsed0=elapsed0,
-                           driven=True, operator=operator_for(plan, session, o),
-                           held0=held0)
+                           driven=True, operator=operator, held0=held0)
         if resume_attrs is not None:
             engine.note("resume", f"gap of about {gap:.1f} s host time; counter restarted")
         for w in caught:
@@ -410,7 +419,8 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
             from sphbench.dashboard.server import Dashboard
 
             writer.flush()  # the dashboard reads the file from its first second
-            dashboard = Dashboard(path, port=o.watch, sock=watch_socket).start()
+            dashboard = Dashboard(path, port=o.watch, sock=watch_socket,
+                                  operator=operator).start()
             log.info("dashboard on %s", dashboard.url)
         with display, stop_on_signals(engine):
             try:

@@ -270,3 +270,28 @@ def test_a_vanished_or_replaced_file_is_said_so(served, tmp_path):
     code, body = _status(url + "/api/live")
     assert code == 404 and b"gone" in body and b"Traceback" not in body
     assert _status(url + "/")[0] == 404
+
+
+def test_the_button_confirms_a_turn_from_loopback_only(tmp_path):
+    from sphbench.acquisition.operators import TerminalOperator
+
+    run = tmp_path / "run.h5"
+    shutil.copy(ROOT / "data_samples" / "chronometry-1h.h5", run)
+    op = TerminalOperator(stream=open(os.devnull), echo=lambda *_: None)
+    port = free_port()
+    d = Dashboard(run, port=port, operator=op).start()
+    try:
+        url = f"http://127.0.0.1:{port}/api/operator"
+        assert json.loads(get(url)) == {"awaiting": None}
+        req = urllib.request.Request(url + "/confirm", method="POST")
+        with pytest.raises(urllib.error.HTTPError) as nothing:
+            urllib.request.urlopen(req, timeout=10)
+        assert nothing.value.code == 409  # no turn awaited
+        op._done.clear()
+        op._wanted = "i-down"  # (request() would also read stdin)
+        assert json.loads(get(url)) == {"awaiting": "i-down"}
+        with urllib.request.urlopen(req, timeout=10) as r:
+            assert json.loads(r.read()) == {"confirmed": "i-down"}
+        assert op.confirmed() and json.loads(get(url)) == {"awaiting": None}
+    finally:
+        d.stop()

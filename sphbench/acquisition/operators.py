@@ -9,7 +9,8 @@ import threading
 
 class TerminalOperator:
     """A person at the terminal: told on stderr (and in the run's log), confirms a turn with
-    Enter. Reading stdin runs in a thread of its own: the run never waits on it."""
+    Enter, or with the dashboard's button (``confirm``, acquire --watch). Reading stdin
+    runs in a thread of its own: the run never waits on it."""
 
     def __init__(self, stream=None, echo=None) -> None:
         self.stream = stream if stream is not None else sys.stdin
@@ -33,6 +34,15 @@ class TerminalOperator:
     def confirmed(self) -> bool:
         return self._done.is_set()
 
+    def confirm(self) -> None:
+        """The turn is done (the dashboard's button)."""
+        self._done.set()
+
+    @property
+    def awaiting(self) -> str | None:
+        """The position asked for and not yet confirmed, or None."""
+        return None if self._done.is_set() or self._wanted is None else self._wanted
+
 
 class SimulatedOperator:
     """The simulated bench's operator: turns it (after the bench's operator_delay_s of
@@ -49,3 +59,10 @@ class SimulatedOperator:
 
     def confirmed(self) -> bool:
         return self._wanted is not None and self.session.position == self._wanted
+
+    def confirm(self) -> None:
+        """The simulated operator needs no button: the bench says when it is turned."""
+
+    @property
+    def awaiting(self) -> str | None:
+        return None if self._wanted is None or self.confirmed() else self._wanted

@@ -21,6 +21,9 @@ PAGE = """<!doctype html>
 <body>
 <h1>sphbench watch &mdash; <code>{{FILE}}</code></h1>
 <div id="status">loading&hellip;</div>
+<div id="operator" style="display:none; margin:.4em 0; padding:.5em; background:#fff3cd;
+ border:1px solid #e0c060"><b>Turn the bench</b> to position <code id="next"></code>, then
+ <button id="turned">the bench is turned</button></div>
 <div class="grid">
  <div id="rate" class="plot"></div><div id="error" class="plot"></div>
  <div id="stability" class="plot"></div><div id="histogram" class="plot"></div>
@@ -146,8 +149,23 @@ async function refresh() {
       `<td>${esc(e[1])}</td><td>${esc(e[2]).slice(0, 80)}</td></tr>`).join('');
   document.body.dataset.ready = '1';
 }
+// a position program waits for the operator: the button confirms the turn (acquire --watch,
+// from this machine)
+async function operator() {
+  let o;
+  try { o = await (await fetch('/api/operator')).json(); } catch (e) { return; }
+  const el = document.getElementById('operator');
+  el.style.display = o.awaiting ? '' : 'none';
+  if (o.awaiting) document.getElementById('next').textContent = o.awaiting;
+}
+document.getElementById('turned').onclick = async () => {
+  await fetch('/api/operator/confirm', {method: 'POST'});
+  operator();
+};
 refresh();
+operator();
 setInterval(refresh, 3000);
+setInterval(operator, 3000);
 </script>
 </body></html>
 """

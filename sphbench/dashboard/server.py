@@ -79,9 +79,13 @@ def _identity(path: Path) -> tuple[int, int, int] | None:
     return st.st_ino, st.st_size, st.st_mtime_ns
 
 
-def make_app(path: Path, token: str | None = None):
+def make_app(path: Path, token: str | None = None, operator=None):
     """The Starlette application for the run file at ``path`` (``token``: required of every
-    request, for a dashboard bound beyond loopback)."""
+    request, for a dashboard bound beyond loopback). ``operator`` (acquire --watch of a
+    position program: sphbench.acquisition.operators.TerminalOperator) adds the button that
+    confirms a turn of the bench: GET /api/operator says which position is awaited, POST
+    /api/operator/confirm confirms it, from the loopback interface (or, bound beyond it,
+    with the token)."""
     from starlette.applications import Starlette
     from starlette.responses import FileResponse, HTMLResponse, JSONResponse, Response
     from starlette.routing import Route
@@ -158,8 +162,27 @@ def make_app(path: Path, token: str | None = None):
                 state["summary"] = cached = (ident, json.dumps(data), time.monotonic())
         return Response(cached[1], media_type="application/json")
 
+    def api_operator(request):
+        return JSONResponse({"awaiting": None if operator is None else operator.awaiting})
+
+    def api_confirm(request):
+        client = request.client.host if request.client else ""
+        if operator is None:
+            return JSONResponse({"error": "no position program on this dashboard"},
+                                status_code=404)
+        if token is None and not is_loopback(client):
+            return JSONResponse({"error": "a turn is confirmed from the bench's own machine"},
+                                status_code=403)
+        position = operator.awaiting
+        if position is None:
+            return JSONResponse({"error": "no turn is awaited"}, status_code=409)
+        operator.confirm()
+        return JSONResponse({"confirmed": position})
+
     app = Starlette(routes=[Route("/", page), Route("/plotly.min.js", script),
-                            Route("/api/live", api_live), Route("/api/summary", api_summary)])
+                            Route("/api/live", api_live), Route("/api/summary", api_summary),
+                            Route("/api/operator", api_operator),
+                            Route("/api/operator/confirm", api_confirm, methods=["POST"])])
     return Guard(app, token)
 
 
@@ -192,13 +215,13 @@ class Dashboard:
     port is taken when the object is made, so a busy one fails before anything else."""
 
     def __init__(self, path: Path, host: str = "127.0.0.1", port: int = 8050,
-                 sock: socket.socket | None = None) -> None:
+                 sock: socket.socket | None = None, operator=None) -> None:
         import uvicorn
 
         self.socket = sock if sock is not None else listen(host, port)
         # beyond loopback anyone on the network could read the run: a token is required
         self.token = None if is_loopback(host) else secrets.token_urlsafe(16)
-        config = uvicorn.Config(make_app(Path(path), self.token), host=host, port=port,
+        config = uvicorn.Config(make_app(Path(path), self.token, operator), host=host, port=port,
                                 log_level="warning", access_log=False, lifespan="off")
         self.server = uvicorn.Server(config)
         shown = f"[{host}]" if ":" in host else host

@@ -64,6 +64,19 @@ class SchemaError(ValueError):
     """A row whose table or columns are not the schema's (a defect of the caller)."""
 
 
+# columns added to a table after it was first written, with the value a row that predates
+# them means: a tool written for the older schema still writes valid rows
+DEFAULTS: dict[str, dict[str, object]] = {"segments": {"position": ""}}
+
+
+def with_defaults(table: str, row: dict) -> dict:
+    """``row`` with the later columns of ``table`` it lacks at their DEFAULTS."""
+    extra = DEFAULTS.get(table)
+    if not extra or extra.keys() <= row.keys():
+        return row
+    return {**{k: v for k, v in extra.items() if k not in row}, **row}
+
+
 def check_row(table: str, row: dict) -> None:
     """SchemaError unless ``row`` has exactly the columns of ``table``."""
     cols = TABLES.get(table)

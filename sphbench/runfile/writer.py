@@ -28,6 +28,7 @@ from sphbench.runfile.schema import (
     STR,
     TABLES,
     check_row,
+    with_defaults,
 )
 from sphbench.sim.model.quantities import COUNTER_HZ
 
@@ -122,7 +123,9 @@ class RunWriter:
     def append_row(self, group: str, row: dict) -> None:
         """Queue one row of ``group`` (a dict with every column of the schema); it reaches
         the file at the next flush. The caller must not change ``row`` afterwards. A row
-        whose columns are not the schema's is a SchemaError at once, not a damaged file."""
+        whose columns are not the schema's is a SchemaError at once, not a damaged file
+        (a column added to the schema later, schema.DEFAULTS, may be left out)."""
+        row = with_defaults(group, row)
         check_row(group, row)
         self._queued[group].append(row)
 
