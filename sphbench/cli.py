@@ -33,6 +33,8 @@ app = typer.Typer(
 )
 sim_app = typer.Typer(help="The simulated bench.", no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(sim_app, name="sim")
+study_app = typer.Typer(help="Studies of the design.", no_args_is_help=True, rich_markup_mode=None)
+app.add_typer(study_app, name="study")
 
 SetOption = Annotated[
     list[str] | None,
@@ -322,6 +324,88 @@ def certificate(
         typer.echo(json.dumps(clean_json(cert.as_dict()), indent=2))
     else:
         typer.echo(format_certificate(cert))
+
+
+@study_app.command("tolerance")
+def study_tolerance(
+    n: Annotated[int, typer.Option("--n", help="Number of variants.")] = 1000,
+    tolerances: Annotated[Path | None, typer.Option(
+        "--tolerances", help="TOML file: one table a parameter, distribution normal (sigma) "
+        "or uniform (pm), with units (docs/study.md). Default: a good workshop's.")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the draws (the same rows whatever the "
+                                      "workers).")] = 0,
+    output: Annotated[Path, typer.Option("-o", "--output", help="Parquet file of the rows.")
+                      ] = Path("study.parquet"),
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help="A running Dask scheduler (tcp://HOST:8786); default: a "
+        "LocalCluster on this machine's cores.")] = None,
+    workers: Annotated[int | None, typer.Option(help="Workers of the LocalCluster (default: "
+                                                "the cores).")] = None,
+    batch: Annotated[int, typer.Option(help="Variants a task.")] = 200,
+    set_: SetOption = None,
+    plots: Annotated[Path | None, typer.Option("--plots", help="Directory for the histograms "
+                                               "and the tornado plot.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Monte-Carlo study of the design over machining and material tolerances, on Dask."""
+    from sphbench import study
+    from sphbench.design import design_params
+    from sphbench.paths import output_dir, output_file
+
+    text = study.DEFAULT_TOLERANCES
+    if tolerances is not None:
+        try:
+            text = tolerances.read_text()
+        except OSError as exc:
+            raise ConfigError(f"--tolerances {tolerances}: cannot read ({exc.strerror})") from None
+    tol = study.parse_tolerances(text, f"--tolerances {tolerances}" if tolerances else "defaults")
+    if not 1 <= n <= 10_000_000:
+        raise ConfigError(f"--n {n}: give 1 to 10,000,000 variants")
+    if not 1 <= batch <= 100_000:
+        raise ConfigError(f"--batch {batch}: give 1 to 100,000 variants a task")
+    if workers is not None and not 1 <= workers <= 256:
+        raise ConfigError(f"--workers {workers}: give 1 to 256")
+    output = output_file(output, "-o")
+    if plots is not None:
+        plots = output_dir(plots, "--plots")
+    base = design_params(set_)
+    show = None
+    if not as_json:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        bar = Progress(TextColumn("variants"), BarColumn(), MofNCompleteColumn(),
+                       TextColumn("{task.fields[rate]}"), TimeRemainingColumn(),
+                       transient=True)
+        task = bar.add_task("study", total=n, rate="")
+        t0 = [None]
+
+        def show(done, total):
+            import time as _t
+
+            if t0[0] is None:
+                t0[0] = _t.monotonic()
+            el = max(_t.monotonic() - t0[0], 1e-9)
+            bar.update(task, completed=done, rate=f"{done / el:.0f}/s")
+    try:
+        if show is not None:
+            bar.start()
+        result = study.run_study(tol, n, seed, base, scheduler, workers, batch, show)
+    finally:
+        if show is not None:
+            bar.stop()
+    study.write_parquet(result, output, text)
+    s = study.summary(result)
+    if plots is not None:
+        study.write_plots(result, s["sensitivities"], plots)
+    if as_json:
+        from sphbench.results import clean_json
+
+        typer.echo(json.dumps(clean_json(s), indent=2))
+    else:
+        typer.echo(study.format_summary(s))
+        typer.echo(f"rows in {output}")
+    if not result.complete:
+        raise typer.Exit(EXIT_INTERRUPTED)
 
 
 @app.command("calibrate-rtc")

@@ -1,0 +1,345 @@
+"""``sphbench study tolerance``: a Monte-Carlo study of the design over machining and
+material tolerances, on Dask (a LocalCluster on this machine's cores, or a running cluster).
+
+Every variant is the design with its parameters drawn from their distributions (a TOML
+file; normal with a standard deviation, or uniform within +-, each with its unit). For each
+it computes, from the analytical model's closed routes (no dynamics):
+
+- the small-angle period T0 (s) and the rate against Table 1's design (s/day, + = slow);
+- the circular isochronism: the rate of the circular orbit at ISO_THETA_DEG against the
+  variant's own T0 (s/day; 0 for a scissors law, the paper's section 2.3);
+- the isotropy defect at 1 degree (ppm, over PHI_SAMPLES directions of n).
+
+Variants are drawn in the client from the seed before anything is sent, so a seed gives
+the same rows whatever the number of workers; they go to the workers in batches. Rows are
+written to Parquet (pyarrow), one a variant, with the seed, the tolerance file and whether
+the study completed in the file's metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from sphbench.errors import ConfigError
+from sphbench.sim.model.flexure import PARAM_UNITS, FlexureParams
+
+ISO_THETA_DEG = 5.0
+PHI_SAMPLES = 8
+BATCH = 200  # variants a task: enough to keep a worker busy for about a second
+OUTPUTS = ("period_s", "rate_s_per_day", "isochronism_s_per_day", "isotropy_defect_ppm")
+# the default tolerances: a good workshop's (1 sigma)
+DEFAULT_TOLERANCES = """\
+# sphbench study tolerance: one table a parameter of the design (docs/study.md)
+[L]
+distribution = "normal"
+sigma = "10um"
+[Lp]
+distribution = "normal"
+sigma = "10um"
+[r]
+distribution = "normal"
+sigma = "2um"
+[Ly]
+distribution = "normal"
+sigma = "10um"
+[Lz]
+distribution = "normal"
+sigma = "10um"
+[E]
+distribution = "normal"
+sigma = "2GPa"
+[mass]
+distribution = "uniform"
+pm = "5g"
+"""
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """One parameter's distribution: ``kind`` normal (``width`` the standard deviation)
+    or uniform (``width`` the half-width), in SI units of the parameter."""
+
+    name: str
+    kind: str
+    width: float
+
+
+@dataclass
+class StudyResult:
+    rows: object  # pandas DataFrame, one row a variant, in variant order
+    seed: int
+    n: int
+    complete: bool
+    wall_s: float
+    workers: int
+    tolerances: list[Tolerance] = field(default_factory=list)
+
+    @property
+    def per_second_per_core(self) -> float:
+        return len(self.rows) / self.wall_s / max(self.workers, 1) if self.wall_s > 0 else math.nan
+
+
+def parse_tolerances(text: str, source: str = "the tolerance file") -> list[Tolerance]:
+    """The tolerances of a TOML text; ConfigError naming the bad entry."""
+    from sphbench.units import parse_quantity
+
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not TOML ({exc})") from None
+    known = {f.name for f in fields(FlexureParams)} - {"gx", "gy", "gz", "g"}
+    out = []
+    for name, spec in data.items():
+        if name not in known:
+            raise ConfigError(f"{source}: [{name}] is no parameter of the design; known: "
+                              + ", ".join(sorted(known)))
+        if not isinstance(spec, dict):
+            raise ConfigError(f"{source}: [{name}] must be a table (distribution, sigma or pm)")
+        kind = spec.get("distribution", "normal")
+        key = {"normal": "sigma", "uniform": "pm"}.get(kind)
+        if key is None:
+            raise ConfigError(f"{source}: [{name}] distribution {kind!r}: use normal or uniform")
+        if key not in spec:
+            raise ConfigError(f"{source}: [{name}] needs {key} (with its unit, e.g. \"10um\")")
+        value = spec[key]
+        width = (float(value) if isinstance(value, int | float) else
+                 parse_quantity(name, str(value), PARAM_UNITS[name]))
+        if not (width > 0 and math.isfinite(width)):
+            raise ConfigError(f"{source}: [{name}] {key} must be a positive width")
+        out.append(Tolerance(name, kind, width))
+    if not out:
+        raise ConfigError(f"{source}: no tolerance given")
+    return out
+
+
+def draw(tolerances: list[Tolerance], base: FlexureParams, n: int, seed: int) -> dict[str, np.ndarray]:
+    """The parameters of ``n`` variants (SI), drawn from ``seed`` in the client: one stream
+    per parameter, in the file's order."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for t in tolerances:
+        nominal = getattr(base, t.name)
+        z = rng.standard_normal(n) if t.kind == "normal" else rng.uniform(-1.0, 1.0, n)
+        out[t.name] = nominal + t.width * z
+    return out
+
+
+def variant_outputs(p: FlexureParams, t_ref: float) -> tuple[float, float, float, float]:
+    """(T0 s, rate against t_ref s/day, circular isochronism s/day, isotropy ppm) of one
+    design, from the closed routes of the model."""
+    from sphbench.sim.model.laws import DesignLaw
+    from sphbench.sim.model.listing import axis_n
+    from sphbench.sim.model.orbits import circular_period
+    from sphbench.sim.model.quantities import daily_rate
+
+    law = DesignLaw(p)
+    k0 = law.small_angle_stiffness
+    t0 = 2.0 * np.pi * math.sqrt(p.I / k0)
+    t_iso = float(circular_period(law, p.I, np.radians([ISO_THETA_DEG]))[0])
+    theta = math.radians(1.0)
+    phis = 2 * np.pi * np.arange(PHI_SAMPLES) / PHI_SAMPLES
+    k = np.array([-(law.torque_vector(theta, f) @ axis_n(f)) / theta for f in phis])
+    return (t0, float(daily_rate(t0, t_ref)), float(daily_rate(t_iso, t0)),
+            float(1e6 * (k.max() - k.min()) / k.min()))
+
+
+def run_batch(start: int, values: dict[str, list[float]], base: dict, t_ref: float) -> dict:
+    """One task: the outputs of the variants ``start``, ``start + 1``, ... (values: one list
+    per drawn parameter). Runs on a worker: it takes and returns plain data."""
+    p0 = FlexureParams(**base)
+    names = list(values)
+    count = len(values[names[0]]) if names else 0
+    out = {"variant": list(range(start, start + count))}
+    for name in OUTPUTS:
+        out[name] = []
+    for j in range(count):
+        p = replace(p0, **{name: float(values[name][j]) for name in names})
+        for name, v in zip(OUTPUTS, variant_outputs(p, t_ref)):
+            out[name].append(v)
+    return out
+
+
+def _client(scheduler: str | None, workers: int | None):
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"--scheduler {scheduler}: no Dask scheduler answers there "
+                              f"({exc}); start one with `dask scheduler`") from None
+    import os
+
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=50)
+    return Client(cluster), cluster
+
+
+def run_study(tolerances: list[Tolerance], n: int, seed: int = 0,
+              base: FlexureParams | None = None, scheduler: str | None = None,
+              workers: int | None = None, batch: int = BATCH, progress=None,
+              stop=None) -> StudyResult:
+    """The study: draw, send in batches, gather (``progress(done, total)`` after each
+    batch; ``stop()`` True ends it early, keeping the rows computed)."""
+    import pandas as pd
+    from distributed import as_completed
+
+    if not n >= 1:
+        raise ConfigError(f"--n {n}: must be at least 1")
+    base = base or FlexureParams()
+    t_ref = 2 * np.pi * math.sqrt(base.I / _stiffness(base))
+    drawn = draw(tolerances, base, n, seed)
+    client, cluster = _client(scheduler, workers)
+    t_start = time.monotonic()
+    parts, complete = [], True
+    try:
+        base_dict = {f.name: getattr(base, f.name) for f in fields(FlexureParams)}
+        futures = [client.submit(run_batch, s, {k: v[s:s + batch].tolist() for k, v in drawn.items()},
+                                 base_dict, t_ref, pure=False)
+                   for s in range(0, n, batch)]
+        nworkers = len(client.scheduler_info().get("workers", {})) or 1
+        done = 0
+        try:
+            for fut in as_completed(futures):
+                part = fut.result()
+                parts.append(part)
+                done += len(part["variant"])
+                if progress is not None:
+                    progress(done, n)
+                if stop is not None and stop():
+                    complete = False
+                    break
+        except KeyboardInterrupt:
+            complete = False
+        if not complete:
+            client.cancel(futures)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    wall = time.monotonic() - t_start
+    rows = pd.concat([pd.DataFrame(p) for p in parts], ignore_index=True) if parts else pd.DataFrame()
+    if len(rows):
+        rows = rows.sort_values("variant").reset_index(drop=True)
+        for name, v in drawn.items():
+            rows.insert(len(rows.columns) - len(OUTPUTS), name, v[rows["variant"].to_numpy()])
+    return StudyResult(rows, seed, n, complete and len(rows) == n, wall, nworkers, tolerances)
+
+
+def _stiffness(p: FlexureParams) -> float:
+    from sphbench.sim.model.laws import DesignLaw
+
+    return DesignLaw(p).small_angle_stiffness
+
+
+def write_parquet(result: StudyResult, path: Path, tolerance_text: str) -> None:
+    """The rows as Parquet, the study's seed, tolerances and completeness in its metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(result.rows, preserve_index=False)
+    meta = dict(table.schema.metadata or {})
+    meta.update({b"sphbench.study": json.dumps({
+        "seed": result.seed, "n": result.n, "complete": result.complete,
+        "tolerances": tolerance_text, "outputs": list(OUTPUTS),
+        "iso_theta_deg": ISO_THETA_DEG}).encode()})
+    try:
+        pq.write_table(table.replace_schema_metadata(meta), path)
+    except OSError as exc:
+        raise ConfigError(f"-o {path}: cannot write ({exc})") from None
+
+
+def sensitivities(result: StudyResult) -> dict[str, list[dict]]:
+    """For each output, each tolerance's share: the least-squares slope of the output on
+    the standardised parameter (the output's change for one sigma of it, or one half-width)
+    and its share of the variance the linear model explains, largest first."""
+    rows = result.rows
+    out = {}
+    names = [t.name for t in result.tolerances]
+    if len(rows) < len(names) + 2:
+        return {}
+    x = np.column_stack([(rows[t.name] - rows[t.name].mean()) / t.width for t in result.tolerances])
+    a = np.column_stack([x, np.ones(len(rows))])
+    for name in OUTPUTS:
+        y = rows[name].to_numpy()
+        coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+        contrib = (coef[:-1] * np.array([np.std(x[:, j]) for j in range(len(names))])) ** 2
+        total = contrib.sum() or 1.0
+        order = np.argsort(-contrib)
+        out[name] = [{"parameter": names[j], "per_width": float(coef[j]),
+                      "share": float(contrib[j] / total)} for j in order]
+    return out
+
+
+def summary(result: StudyResult) -> dict:
+    rows = result.rows
+    pct = {}
+    for name in OUTPUTS:
+        if len(rows):
+            v = rows[name].to_numpy()
+            pct[name] = {"mean": float(v.mean()), "std": float(v.std()),
+                         **{f"p{q}": float(np.percentile(v, q)) for q in (5, 50, 95)}}
+    return {"variants": int(len(rows)), "requested": result.n, "complete": result.complete,
+            "seed": result.seed, "wall_s": result.wall_s, "workers": result.workers,
+            "variants_per_second_per_core": result.per_second_per_core,
+            "outputs": pct, "sensitivities": sensitivities(result),
+            "tolerances": [{"parameter": t.name, "distribution": t.kind, "width": t.width,
+                            "unit": PARAM_UNITS[t.name]} for t in result.tolerances]}
+
+
+def format_summary(s: dict) -> str:
+    units = {"period_s": "s", "rate_s_per_day": "s/day", "isochronism_s_per_day": "s/day",
+             "isotropy_defect_ppm": "ppm"}
+    lines = [f"tolerance study: {s['variants']} of {s['requested']} variants"
+             + ("" if s["complete"] else " (stopped early: the rows computed are kept)")
+             + f", seed {s['seed']}, {s['wall_s']:.1f} s on {s['workers']} worker(s): "
+             f"{s['variants_per_second_per_core']:.1f} variants/s per core",
+             "  output                     mean          std           5 %           50 %          95 %"]
+    for name, p in s["outputs"].items():
+        lines.append(f"  {name:<24} {p['mean']:+.6g}  {p['std']:.4g}  {p['p5']:+.6g}  "
+                     f"{p['p50']:+.6g}  {p['p95']:+.6g}  ({units[name]})")
+    for name, rows in s["sensitivities"].items():
+        top = ", ".join(f"{r['parameter']} {100 * r['share']:.0f} % ({r['per_width']:+.3g} a "
+                        "sigma)" for r in rows[:3])
+        lines.append(f"  {name} is dominated by: {top}")
+    return "\n".join(lines)
+
+
+def write_plots(result: StudyResult, sens: dict, directory: Path) -> list[Path]:
+    """Histograms of the outputs and a tornado plot of the rate's and the isochronism's
+    sensitivities."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory.mkdir(parents=True, exist_ok=True)
+    files = []
+    fig, axes = plt.subplots(2, 2, figsize=(9, 6.5))
+    for ax, name in zip(axes.flat, OUTPUTS):
+        ax.hist(result.rows[name], bins=60)
+        ax.set(title=name, ylabel="variants")
+    fig.tight_layout()
+    files.append(directory / "study_histograms.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    for ax, name in zip(axes, ("rate_s_per_day", "isochronism_s_per_day")):
+        rows = sens.get(name, [])[::-1]
+        ax.barh([r["parameter"] for r in rows], [abs(r["per_width"]) for r in rows],
+                color=["tab:blue" if r["per_width"] > 0 else "tab:orange" for r in rows])
+        ax.set(xlabel=f"|change of {name}| for one sigma (s/day)",
+               title=f"Tornado: {name} (blue +, orange -)")
+    fig.tight_layout()
+    files.append(directory / "study_tornado.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+    return files

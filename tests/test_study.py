@@ -1,0 +1,65 @@
+"""The tolerance study on a LocalCluster of two workers: the same rows whatever the
+workers, Parquet with its metadata, the sensitivities, and bad input."""
+
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from sphbench.errors import ConfigError
+from sphbench.sim.model.flexure import FlexureParams
+from sphbench.study import (
+    DEFAULT_TOLERANCES,
+    parse_tolerances,
+    run_study,
+    sensitivities,
+    variant_outputs,
+    write_parquet,
+)
+
+from support.cli import run_cli
+
+
+def test_a_seed_gives_the_same_rows_on_one_worker_and_on_two(tmp_path):
+    tol = parse_tolerances(DEFAULT_TOLERANCES)
+    two = run_study(tol, 60, seed=3, workers=2, batch=7)
+    one = run_study(tol, 60, seed=3, workers=1, batch=60)
+    assert two.complete and two.workers == 2
+    assert two.rows.equals(one.rows)
+    assert list(two.rows["variant"]) == list(range(60))
+    path = tmp_path / "s.parquet"
+    write_parquet(two, path, DEFAULT_TOLERANCES)
+    meta = json.loads(pq.read_schema(path).metadata[b"sphbench.study"])
+    assert meta["seed"] == 3 and meta["complete"] and "[L]" in meta["tolerances"]
+    assert pq.read_table(path).num_rows == 60
+
+
+def test_the_nominal_design_is_the_zero_of_the_rate_and_radius_dominates():
+    p = FlexureParams()
+    t_ref = 2 * np.pi * np.sqrt(p.I / 0.9145183615324665)
+    t0, rate, iso, defect = variant_outputs(p, t_ref)
+    assert t0 == pytest.approx(t_ref, rel=1e-9) and abs(rate) < 1e-6
+    assert iso < 0 and 0 < defect < 0.01  # the design is not scissors; isotropic to ppb
+    tol = parse_tolerances(DEFAULT_TOLERANCES)
+    s = sensitivities(run_study(tol, 80, seed=1, workers=2))
+    # the stiffness goes as r^4: 2 um on 0.5 mm is the largest share of the rate's spread
+    assert s["rate_s_per_day"][0]["parameter"] == "r"
+
+
+def test_bad_tolerances_are_one_line_errors(tmp_path):
+    for text, words in (("[wingspan]\nsigma = 1\n", "no parameter"),
+                        ("[L]\ndistribution = \"cauchy\"\nsigma = 1\n", "use normal or uniform"),
+                        ("[L]\ndistribution = \"uniform\"\nsigma = \"1um\"\n", "needs pm"),
+                        ("[L]\nsigma = \"-1um\"\n", "positive"),
+                        ("[L]\nsigma = \"1 furlong\"\n", "not a value"),
+                        ("L = [1, 2\n", "not TOML")):
+        with pytest.raises(ConfigError, match=words):
+            parse_tolerances(text)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[L]\nsigma = \"1 furlong\"\n")
+    for args in (["--tolerances", str(bad)], ["--n", "0"], ["--batch", "0"],
+                 ["--scheduler", "tcp://127.0.0.1:1"], ["--tolerances", str(tmp_path / "no.toml")]):
+        rc, _, err = run_cli("study", "tolerance", *args, "-o", str(tmp_path / "x.parquet"))
+        lines = [x for x in err.splitlines() if x.strip()]
+        assert rc == 2 and len(lines) == 1 and lines[0].startswith("sphbench: error:"), (args, err)
