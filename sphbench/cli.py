@@ -75,12 +75,27 @@ def design(
     plots: Annotated[
         Path | None, typer.Option("--plots", help="Directory for PNG figures 12 to 23.")
     ] = None,
+    tune_: Annotated[bool, typer.Option("--tune", help="Find the geometry change that meets "
+                                        "the --target values with the --free parameters.")] = False,
+    free: Annotated[str | None, typer.Option("--free", help="Parameters --tune may move: "
+                                             "some of L, Lp, r, Ly, Lz.")] = None,
+    target: Annotated[list[str] | None, typer.Option(
+        "--target", help="NAME=VALUE: isochronism=0 (s/day at 5 deg), period=230ms, rate=0, "
+        "position:i-down=0. Repeatable.")] = None,
 ) -> None:
     """Design numbers of the flexure oscillator (paper section 3.2) from the analytical model."""
     from sphbench import design as dz
     from sphbench.paths import output_dir
 
     params = dz.design_params(set_, config)
+    if (free or target) and not tune_:
+        raise ConfigError("--free and --target belong to --tune")
+    if tune_:
+        if not free:
+            raise ConfigError("--tune needs --free, the parameters it may move (e.g. Ly,Lz)")
+        result = dz.tune(params, dz.parse_free(free), dz.parse_targets(target or []))
+        typer.echo(json.dumps(result, indent=2) if as_json else dz.format_tune(result))
+        return
     if plots is not None:
         output_dir(plots, "--plots")
     result = dz.compute(params)
@@ -324,6 +339,36 @@ def certificate(
         typer.echo(json.dumps(clean_json(cert.as_dict()), indent=2))
     else:
         typer.echo(format_certificate(cert))
+
+
+@app.command()
+def fit(
+    run: Annotated[Path, typer.Argument(help="A sweep's run file (HDF5).")],
+    free: Annotated[str | None, typer.Option("--free", help="Parameters to fit: some of "
+                                             "stiffness_scale, isochronism, coulomb_friction "
+                                             "(default the first two).")] = None,
+    save: Annotated[Path | None, typer.Option("--save", help="Write the fitted parameters as "
+                                              "a file sphbench design --config reads.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """Identify the model's parameters from a sweep: least squares on its steady periods."""
+    from sphbench.fit import fit_run, format_fit, write_parameters
+    from sphbench.paths import output_file
+
+    names = None if free is None else [x.strip() for x in free.split(",") if x.strip()]
+    if save is not None:
+        save = output_file(save, "--save")
+    result = fit_run(run, names)
+    if save is not None:
+        from sphbench.sim.model.flexure import FlexureParams
+
+        write_parameters(result, save, FlexureParams().E)
+    if as_json:
+        from sphbench.results import clean_json
+
+        typer.echo(json.dumps(clean_json(result.as_dict()), indent=2))
+    else:
+        typer.echo(format_fit(result))
 
 
 @study_app.command("tolerance")

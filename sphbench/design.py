@@ -286,3 +286,143 @@ def format_orbits(law_name: str, t0: float, rows: list[dict]) -> str:
         lines.append(f"  theta {r['theta_deg']:6.2f} deg  T {r['period_s'] * 1e3:.6f} ms  "
                      f"defect {defect:>10}  rate {rate:>9} s/day")
     return "\n".join(lines)
+
+
+# tuning the geometry ---------------------------------------------------------------------
+TUNABLE = ("L", "Lp", "r", "Ly", "Lz")  # what a designer can move (m)
+ISO_THETA_DEG = 5.0
+
+
+def target_value(p: FlexureParams, name: str, t_ref: float) -> float:
+    """The value of a tuning target for design ``p``: ``isochronism`` (the circular orbit's
+    rate at 5 degrees against its small-angle period, s/day; 0 for a scissors law),
+    ``period`` (small-angle, s), ``rate`` (s/day against Table 1's period t_ref), or
+    ``position:NAME`` (the rate in that position against the paper's, s/day)."""
+    from sphbench.sim.model.positions import predict
+
+    law = DesignLaw(p)
+    t0 = small_angle_period(law, p.I)
+    if name == "isochronism":
+        return float(daily_rate(circular_period(law, p.I, np.radians([ISO_THETA_DEG]))[0], t0))
+    if name == "period":
+        return float(t0)
+    if name == "rate":
+        return float(daily_rate(t0, t_ref))
+    if name.startswith("position:"):
+        return float(predict(p, [name.split(":", 1)[1]], isotropy=False)[0].rate_s_per_day)
+    raise ConfigError(f"--target {name}: unknown; use isochronism, period, rate or "
+                      "position:NAME (a position of docs/model.md)")
+
+
+def parse_targets(texts: list[str]) -> dict[str, float]:
+    """``NAME=VALUE`` targets (isochronism=0, period=0.23 or 230ms, position:i-down=0)."""
+    from sphbench.sim.model.positions import PositionError, parse_position
+    from sphbench.units import parse_quantity
+
+    out = {}
+    for text in texts:
+        name, sep, value = text.partition("=")
+        name = name.strip()
+        if not sep:
+            raise ConfigError(f"--target {text}: expected NAME=VALUE, e.g. isochronism=0")
+        if name.startswith("position:"):
+            try:
+                name = "position:" + parse_position(name.split(":", 1)[1])[0]
+            except PositionError as exc:
+                raise ConfigError(f"--target {text}: {exc}") from None
+        elif name not in ("isochronism", "period", "rate"):
+            raise ConfigError(f"--target {text}: unknown target {name!r}; use isochronism, "
+                              "period, rate or position:NAME")
+        out[name] = parse_quantity(name, value.strip(), "s" if name == "period" else "")
+    if not out:
+        raise ConfigError("--tune needs at least one --target, e.g. --target isochronism=0")
+    return out
+
+
+def parse_free(text: str) -> list[str]:
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    bad = [n for n in names if n not in TUNABLE]
+    if not names or bad:
+        raise ConfigError(f"--free {text}: give some of {', '.join(TUNABLE)} (the geometry)")
+    return names
+
+
+def tune(p: FlexureParams, free: list[str], targets: dict[str, float],
+         iterations: int = 30, tol: float = 1e-9) -> dict:
+    """The geometry change that brings ``targets`` to their values: Gauss-Newton in
+    parameters scaled by their nominal values, the minimum-norm step where the free
+    parameters outnumber the targets (the solution nearest Table 1), least squares where
+    they are fewer. Returns the new parameters, the targets before and after and the
+    sensitivity of each target to each free parameter at the solution (per unit)."""
+    t_ref = small_angle_period(DesignLaw(FlexureParams()), FlexureParams().I)
+    names = list(targets)
+    goal = np.array([targets[n] for n in names])
+    x0 = np.array([getattr(p, f) for f in free])
+
+    def values(x):
+        q = p.with_overrides(**dict(zip(free, x)))
+        return np.array([target_value(q, n, t_ref) for n in names])
+
+    def jacobian(x):
+        j = np.empty((len(names), len(free)))
+        for k in range(len(free)):
+            h = 1e-6 * x0[k]
+            up, dn = x.copy(), x.copy()
+            up[k] += h
+            dn[k] -= h
+            j[:, k] = (values(up) - values(dn)) / (2 * h)
+        return j
+
+    before = values(x0)
+    scale = np.where(np.abs(goal) > 0, np.abs(goal), 1.0)
+    x, r = x0.copy(), before - goal
+    for _ in range(iterations):
+        if np.all(np.abs(r) <= tol * np.maximum(scale, 1.0)):
+            break
+        j = jacobian(x) * x0  # per relative change of each parameter
+        step = -np.linalg.pinv(j) @ r
+        lam = 1.0
+        while lam > 1e-4:
+            trial = x * 0 + x + lam * step * x0
+            if np.all(trial > 0):
+                rt = values(trial) - goal
+                if np.linalg.norm(rt / scale) < np.linalg.norm(r / scale):
+                    x, r = trial, rt
+                    break
+            lam /= 2
+        else:
+            break
+    after = values(x)
+    sens = jacobian(x)
+    q = p.with_overrides(**dict(zip(free, x)))
+    return {"free": free, "targets": targets,
+            "before": dict(zip(names, before.tolist())), "after": dict(zip(names, after.tolist())),
+            "parameters_before": dict(zip(free, x0.tolist())),
+            "parameters_after": dict(zip(free, x.tolist())),
+            "converged": bool(np.all(np.abs(after - goal) <= 1e-6 * np.maximum(scale, 1.0))),
+            "sensitivity": {n: dict(zip(free, sens[i].tolist())) for i, n in enumerate(names)},
+            "period_after_s": float(small_angle_period(DesignLaw(q), q.I)),
+            "unit": {n: ("s" if n == "period" else "s/day") for n in names}}
+
+
+def format_tune(t: dict) -> str:
+    lines = ["Tuned geometry (Gauss-Newton, the change nearest Table 1):"]
+    for f in t["free"]:
+        a, b = t["parameters_before"][f], t["parameters_after"][f]
+        lines.append(f"  {f:<3} {a * 1e3:9.4f} mm -> {b * 1e3:9.4f} mm  ({(b - a) * 1e6:+.1f} um)")
+    for n in t["targets"]:
+        u = t["unit"][n]
+        lines.append(f"  {n:<22} {t['before'][n]:+.6g} -> {t['after'][n]:+.6g} {u} "
+                     f"(target {t['targets'][n]:g})")
+    lines.append(f"  small-angle period after {t['period_after_s'] * 1e3:.4f} ms")
+    lines.append("  sensitivities at the solution:")
+    for n, row in t["sensitivity"].items():
+        u = t["unit"][n]
+        lines.append("    " + n + ": " + ", ".join(
+            f"{v * 1e-6:+.4g} {u} per um of {f}" for f, v in row.items()))
+    sets = " ".join(f"--set flexure.{f}={v * 1e3:.4f}mm" for f, v in t["parameters_after"].items())
+    lines.append(f"  simulate it: sphbench acquire --sim ... {sets}")
+    if not t["converged"]:
+        lines.append("  note: not converged: the targets cannot all be met with these free "
+                     "parameters (least squares shown)")
+    return "\n".join(lines)

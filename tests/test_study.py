@@ -2,6 +2,7 @@
 workers, Parquet with its metadata, the sensitivities, and bad input."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -63,3 +64,43 @@ def test_bad_tolerances_are_one_line_errors(tmp_path):
         rc, _, err = run_cli("study", "tolerance", *args, "-o", str(tmp_path / "x.parquet"))
         lines = [x for x in err.splitlines() if x.strip()]
         assert rc == 2 and len(lines) == 1 and lines[0].startswith("sphbench: error:"), (args, err)
+
+
+def test_tune_nulls_the_isochronism_near_the_papers_remark():
+    from sphbench.design import tune
+
+    t = tune(FlexureParams(), ["Ly", "Lz"], {"isochronism": 0.0})
+    assert t["converged"] and abs(t["after"]["isochronism"]) < 1e-6
+    assert t["before"]["isochronism"] < -50  # Table 1's: -54.4 s/day at 5 degrees
+    ly, lz = t["parameters_after"]["Ly"], t["parameters_after"]["Lz"]
+    # the paper's Remark moved the beams to Ly 90 mm, Lz 56 mm by hand
+    assert 0.080 < ly < 0.095 and 0.050 < lz < 0.065
+    assert set(t["sensitivity"]["isochronism"]) == {"Ly", "Lz"}
+    both = tune(FlexureParams(), ["Ly", "Lz"], {"isochronism": 0.0, "period": 0.2304})
+    assert both["converged"] and both["period_after_s"] == pytest.approx(0.2304, rel=1e-9)
+
+
+def test_fit_recovers_the_sample_sweeps_isochronism_within_two_sigma():
+    from pathlib import Path
+
+    from sphbench.fit import fit_run
+
+    f = fit_run(Path(__file__).parents[1] / "data_samples" / "sweep.h5")
+    b, s = f.values["isochronism"], f.stderr["isochronism"]
+    assert abs(b - f.truth["isochronism"]) < 2 * s
+    assert f.dof == 3 and np.isfinite(f.chi2_dof)
+    three = fit_run(Path(__file__).parents[1] / "data_samples" / "sweep.h5",
+                    ["stiffness_scale", "isochronism", "coulomb_friction"])
+    assert three.values["coulomb_friction"] is None  # correlated beyond 0.999: no number
+    assert any("not constrained" in n for n in three.notes)
+
+
+def test_tune_and_fit_refuse_nonsense_in_one_line(tmp_path):
+    for args in (["design", "--tune"], ["design", "--tune", "--free", "wingspan"],
+                 ["design", "--tune", "--free", "Ly", "--target", "beauty=1"],
+                 ["design", "--tune", "--free", "Ly", "--target", "position:sideways=0"],
+                 ["design", "--free", "Ly"], ["fit", str(tmp_path / "none.h5")],
+                 ["fit", str(Path(__file__).parents[1] / "data_samples" / "chronometry-1h.h5")]):
+        rc, _, err = run_cli(*args)
+        lines = [x for x in err.splitlines() if x.strip()]
+        assert rc != 0 and len(lines) == 1 and lines[0].startswith("sphbench: error:"), (args, err)
