@@ -189,12 +189,14 @@ def fit_run(path: Path, free: list[str] | None = None) -> FitResult:
         notes.append(f"a drift of the rate over the sweep was fitted beside: "
                      f"{-SECONDS_PER_DAY * x['drift']:+.4f} s/day per day")
     t_nom = t[0]
-    points = [{"current_a": float(c), "period_s": float(ti), "period_stderr_s": float(s),
+    e0 = [float(sg.energy_percent_e0) for sg in segs]
+    points = [{"current_a": float(c), "energy_percent_e0": e, "period_s": float(ti),
+               "period_stderr_s": float(s),
                "model_period_s": float(m),
                "rate_s_per_day": float(SECONDS_PER_DAY * (ti - t_nom) / ti),
                "model_rate_s_per_day": float(SECONDS_PER_DAY * (m - t_nom) / m),
                "residual_sigma": float((ti - m) / s)}
-              for c, ti, s, m in zip(cur, t, se, model_t)]
+              for c, e, ti, s, m in zip(cur, e0, t, se, model_t)]
     if a.timebase is not None and not a.timebase.referenced:
         notes.append("no PPS: the periods are the DS3231's, so the stiffness scale carries its "
                      "frequency offset (s = (1 + y)^2 for an offset y) beside the springs'")
@@ -216,9 +218,10 @@ def format_fit(f: FitResult) -> str:
                      + truth)
     lines.append(f"  (the design's own isochronism coefficient b0 = {f.b0:.6g}; a scissors law's "
                  "is -1/6)")
-    lines.append("  current (mA)  rate (s/day)   model (s/day)  residual (sigma)")
+    lines.append("  current (mA)  100 dE/E0 (%)  rate (s/day)   model (s/day)  residual (sigma)")
     for p in f.points:
-        lines.append(f"  {p['current_a'] * 1e3:9.2f}  {p['rate_s_per_day']:+12.4f}  "
+        lines.append(f"  {p['current_a'] * 1e3:9.2f}  {p['energy_percent_e0']:+12.2f}  "
+                     f"{p['rate_s_per_day']:+12.4f}  "
                      f"{p['model_rate_s_per_day']:+12.4f}  {p['residual_sigma']:+8.2f}")
     for n in f.notes:
         lines.append(f"  note: {n}")

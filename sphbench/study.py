@@ -178,8 +178,10 @@ def _client(scheduler: str | None, workers: int | None):
     import os
 
     n = workers or os.cpu_count() or 1
+    # the dashboard on any free port: a taken 8787 (another cluster) would only warn
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=50)
+                           dashboard_address=":0", worker_dashboard_address=None,
+                           silence_logs=50)
     return Client(cluster), cluster
 
 

@@ -179,6 +179,17 @@ CASES = [
     ["certificate", "{d}/good.h5", "--limits", "{d}/bad.toml"],
     ["certificate", "{d}/good.h5", "--limits", "{d}/names.toml"],
     ["certificate", "{d}/good.h5", "--html", "{d}/nodir/c.html"],
+    # the design side: fit, tune and the tolerance study
+    ["fit", "{d}/good.h5"],
+    ["fit", "{d}/text.h5"],
+    ["fit", "{d}/good.h5", "--free", "charm"],
+    ["design", "--tune", "--free", "Ly"],
+    ["design", "--tune", "--free", "Ly,wingspan", "--target", "isochronism=0"],
+    ["design", "--tune", "--free", "Ly", "--target", "isochronism"],
+    ["study", "tolerance", "--n", "-3", "-o", "{d}/s.parquet"],
+    ["study", "tolerance", "--tolerances", "{d}/bad.toml", "-o", "{d}/s.parquet"],
+    ["study", "tolerance", "--tolerances", "{d}/names.toml", "-o", "{d}/s.parquet"],
+    ["study", "tolerance", "-o", "{d}/nodir/s.parquet"],
     ["acquire", "--sim", "--set", "pps.jitter_s=-1", "-o", "{d}/jitter.h5"],
 ]
 

@@ -104,3 +104,16 @@ def test_tune_and_fit_refuse_nonsense_in_one_line(tmp_path):
         rc, _, err = run_cli(*args)
         lines = [x for x in err.splitlines() if x.strip()]
         assert rc != 0 and len(lines) == 1 and lines[0].startswith("sphbench: error:"), (args, err)
+
+
+def test_a_study_stopped_early_keeps_the_rows_it_computed(tmp_path):
+    tol = parse_tolerances(DEFAULT_TOLERANCES)
+    r = run_study(tol, 100, seed=5, workers=2, batch=10, stop=lambda: True)
+    assert not r.complete and 10 <= len(r.rows) < 100
+    assert list(r.rows["variant"]) == sorted(r.rows["variant"])
+    full = run_study(tol, 100, seed=5, workers=1, batch=100)
+    kept = full.rows.set_index("variant").loc[r.rows["variant"]].reset_index()
+    assert np.allclose(kept["rate_s_per_day"], r.rows["rate_s_per_day"])
+    path = tmp_path / "part.parquet"
+    write_parquet(r, path, DEFAULT_TOLERANCES)
+    assert json.loads(pq.read_schema(path).metadata[b"sphbench.study"])["complete"] is False
