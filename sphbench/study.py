@@ -261,8 +261,9 @@ def write_parquet(result: StudyResult, path: Path, tolerance_text: str) -> None:
 
 def sensitivities(result: StudyResult) -> dict[str, list[dict]]:
     """For each output, each tolerance's share: the least-squares slope of the output on
-    the standardised parameter (the output's change for one sigma of it, or one half-width)
-    and its share of the variance the linear model explains, largest first."""
+    the parameter, as the change for one width (a sigma, or a uniform's half-width) and for
+    one standard deviation of the draws, and its share of the variance the linear model
+    explains, largest first."""
     rows = result.rows
     out = {}
     names = [t.name for t in result.tolerances]
@@ -273,10 +274,12 @@ def sensitivities(result: StudyResult) -> dict[str, list[dict]]:
     for name in OUTPUTS:
         y = rows[name].to_numpy()
         coef, *_ = np.linalg.lstsq(a, y, rcond=None)
-        contrib = (coef[:-1] * np.array([np.std(x[:, j]) for j in range(len(names))])) ** 2
+        per_sigma = coef[:-1] * np.array([np.std(x[:, j]) for j in range(len(names))])
+        contrib = per_sigma**2
         total = contrib.sum() or 1.0
         order = np.argsort(-contrib)
         out[name] = [{"parameter": names[j], "per_width": float(coef[j]),
+                      "per_sigma": float(per_sigma[j]),
                       "share": float(contrib[j] / total)} for j in order]
     return out
 
@@ -309,8 +312,8 @@ def format_summary(s: dict) -> str:
         lines.append(f"  {name:<24} {p['mean']:+.6g}  {p['std']:.4g}  {p['p5']:+.6g}  "
                      f"{p['p50']:+.6g}  {p['p95']:+.6g}  ({units[name]})")
     for name, rows in s["sensitivities"].items():
-        top = ", ".join(f"{r['parameter']} {100 * r['share']:.0f} % ({r['per_width']:+.3g} a "
-                        "sigma)" for r in rows[:3])
+        top = ", ".join(f"{r['parameter']} {100 * r['share']:.0f} % ({r['per_sigma']:+.3g} a "
+                        "standard deviation)" for r in rows[:3])
         lines.append(f"  {name} is dominated by: {top}")
     return "\n".join(lines)
 
@@ -336,9 +339,9 @@ def write_plots(result: StudyResult, sens: dict, directory: Path) -> list[Path]:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
     for ax, name in zip(axes, ("rate_s_per_day", "isochronism_s_per_day")):
         rows = sens.get(name, [])[::-1]
-        ax.barh([r["parameter"] for r in rows], [abs(r["per_width"]) for r in rows],
-                color=["tab:blue" if r["per_width"] > 0 else "tab:orange" for r in rows])
-        ax.set(xlabel=f"|change of {name}| for one sigma (s/day)",
+        ax.barh([r["parameter"] for r in rows], [abs(r["per_sigma"]) for r in rows],
+                color=["tab:blue" if r["per_sigma"] > 0 else "tab:orange" for r in rows])
+        ax.set(xlabel=f"|change of {name}| for one standard deviation (s/day)",
                title=f"Tornado: {name} (blue +, orange -)")
     fig.tight_layout()
     files.append(directory / "study_tornado.png")
