@@ -80,9 +80,12 @@ function timebase(j) {
   const el = document.getElementById('timebase');
   el.style.display = '';
   if (tb.source !== 'gps-pps') {
-    Plotly.react('timebase', [], L(`Time base: the DS3231 alone, no PPS<br><sub>rates ` +
-      `within +-${tb.systematic_ppm} ppm, a systematic</sub>`, 'counter time (h)', 'offset (ppm)',
-      {margin: {t: 60, l: 70, r: 20, b: 45}}), C);
+    Plotly.react('timebase', [], L('Time base: the DS3231 alone', '', '', {
+      xaxis: {visible: false}, yaxis: {visible: false},
+      annotations: [{text: 'No 1 PPS in this run: every rate is relative to the DS3231,<br>' +
+        `within its datasheet's +-${tb.systematic_ppm} ppm (a systematic, not in the ` +
+        'uncertainties).<br>Wire a GPS receiver to D2 for true seconds (docs/firmware.md).',
+        showarrow: false, xref: 'paper', yref: 'paper', x: 0.5, y: 0.5, font: {size: 13}}]}), C);
     mark('timebase', 0);
     return;
   }
