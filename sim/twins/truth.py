@@ -182,6 +182,11 @@ CATALOGUE = [
     Case("5 passages", BASE, n=5),
     Case("20 passages", BASE, n=20),
     Case("the tick alone", Noise()),
+    # the oscillator's noise under half a tick: the counter's rounding is not dithered, and
+    # dominates the short taus (with 20,000 passages and a 1e-8 s walk: std z 1.26 in 100
+    # runs, heavy-tailed like the strong random walk's; docs/analysis.md)
+    Case("random-walk FM under the tick, 100000 passages", Noise(white_pm_s=2e-6, rw_fm_s=3e-9),
+         n=100_000),
     Case("PPS reference", BASE, reference=True),
     Case("PPS reference, a 10-minute outage", BASE, reference=True, pps_outage_s=600.0),
 ]

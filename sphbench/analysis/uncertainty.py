@@ -12,6 +12,8 @@ identified is not allowed to inflate (or deflate) the figure.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from sphbench.analysis.chronometry import Chronometry, PieceFit, period_weight_coefficients
@@ -39,6 +41,14 @@ def noise_model(st: Stability) -> NoiseModel:
     seen = {int(a) for a in st.alpha[ok]}
     # white PM always: the counter's rounding is one, named or not
     allowed = {"wpm"} | {k for k, alphas in _COMPONENT_ALPHA.items() if seen & set(alphas)}
+    td = st.tick_dominated
+    if np.any(td) and np.count_nonzero(~td & np.isfinite(hd)) >= 3:
+        # where the tick dominates, the variances say how it falls on the period (an
+        # undithered sawtooth, not a power law): the many samples of those short taus would
+        # outweigh the few long ones and fit the frequency noises away (a random-walk FM
+        # under the tick was quoted 3 to 5 times too small: docs/analysis.md)
+        hd = np.where(td, np.nan, hd)
+        st = replace(st, hdev=replace(st.hdev, value=hd))
     model = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed, edf=st.hdev.edf)
     # a noise the identification missed (it names the dominant type only, and at the long
     # taus from a few points) is added when the variances carry it: when the model with it
