@@ -126,46 +126,33 @@ def parse_positions(o: AcquireOptions) -> list[str]:
 
 
 def build_plan(o: AcquireOptions, cfg: BenchConfig):
+    """The run's plan: a constant drive, a sweep, either in one position or repeated in each
+    of a position program's (--positions: its own length, dwell x steps x positions)."""
     positions = parse_positions(o)
-    if o.positions is not None:
-        if o.hours is not None:
-            raise ConfigError("--positions sets its own length (dwell x positions); drop --hours")
-        if o.dwell is None:
-            raise ConfigError("--positions needs --dwell, the time in each position, e.g. "
-                              "--dwell 24h")
-        dwell = parse_duration(o.dwell, "--dwell")
-        settle = parse_duration(o.settle, "--settle") if o.settle else 0.0
-        if dwell <= 0:
-            raise ConfigError("--dwell must be longer than zero")
-        if settle >= dwell:
-            raise ConfigError(f"--settle {o.settle} must be shorter than --dwell {o.dwell}")
-        if o.sweep is None:
-            steps = [Step(cfg.current_a, dwell, settle)]
-        else:
-            levels = parse_current_list(o.sweep)
-            for c in levels:
-                cfg.check_current(c, "--sweep current")
-            steps = sweep_plan(cfg.current_a, levels, dwell, settle)
-        return position_plan(steps, positions)
-    if o.sweep is None:
+    program = o.positions is not None
+    if o.sweep is None and not program:
         if o.dwell or o.settle:
             raise ConfigError("--dwell and --settle belong to --sweep or --positions")
         plan = constant_plan(cfg.current_a, None if o.hours is None else o.hours * 3600.0)
         return position_plan(plan, positions) if positions else plan
+    what = "--positions" if program else "--sweep"
     if o.hours is not None:
-        raise ConfigError("--sweep sets its own length (dwell x steps); drop --hours")
+        raise ConfigError(f"{what} sets its own length (dwell x steps); drop --hours")
     if o.dwell is None:
-        raise ConfigError("--sweep needs --dwell, e.g. --dwell 30m")
-    levels = parse_current_list(o.sweep)
+        raise ConfigError(f"{what} needs --dwell, the time of each step, e.g. --dwell 30m")
     dwell = parse_duration(o.dwell, "--dwell")
     settle = parse_duration(o.settle, "--settle") if o.settle else 0.0
     if dwell <= 0:
         raise ConfigError("--dwell must be longer than zero")
     if settle >= dwell:
         raise ConfigError(f"--settle {o.settle} must be shorter than --dwell {o.dwell}")
-    for c in levels:
-        cfg.check_current(c, "--sweep current")
-    plan = sweep_plan(cfg.current_a, levels, dwell, settle)
+    if o.sweep is None:
+        plan = [Step(cfg.current_a, dwell, settle)]
+    else:
+        levels = parse_current_list(o.sweep)
+        for c in levels:
+            cfg.check_current(c, "--sweep current")
+        plan = sweep_plan(cfg.current_a, levels, dwell, settle)
     return position_plan(plan, positions) if positions else plan
 
 

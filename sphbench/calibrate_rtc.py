@@ -70,7 +70,7 @@ def aging_for(offset_ppm: float, current: int, ppm_per_lsb: float = PPM_PER_LSB)
     return int(min(max(current + round(offset_ppm / ppm_per_lsb), lo), hi))
 
 
-def _edges_for(counter: ArduinoCounter, seconds: float, echo) -> np.ndarray:
+def _edges_for(counter: ArduinoCounter, seconds: float) -> np.ndarray:
     """PPS edge ticks over ``seconds`` of counter time after the first edge; NoReference
     when none comes within FIX_WAIT_S of counter time. A counter reset restarts it."""
     edges: list[int] = []
@@ -105,10 +105,10 @@ def counter_hz(counter: ArduinoCounter) -> float:
     return counter.banner.counter_hz if counter.banner else 32768.0
 
 
-def measure(counter: ArduinoCounter, seconds: float, echo=print) -> Measurement:
+def measure(counter: ArduinoCounter, seconds: float) -> Measurement:
     """The RTC's offset against the PPS over ``seconds`` of counter time."""
     aging = counter.aging()
-    ticks = _edges_for(counter, seconds, echo)
+    ticks = _edges_for(counter, seconds)
     tb = fit_timebase(Table("reference", {"ticks": ticks}), None, counter_hz(counter))
     if not tb.referenced:
         raise NoReference(f"counter on {counter.port}: too few PPS edges to measure")
@@ -124,7 +124,7 @@ def calibrate(counter: ArduinoCounter, seconds: float, echo=print,
                           f"speaks protocol v{counter.banner.protocol}; the PPS input and the "
                           "AGING command need v3 (flash firmware/)")
     echo(f"measuring the DS3231 against the PPS for {seconds / 60:g} min of counter time")
-    before = measure(counter, seconds, echo)
+    before = measure(counter, seconds)
     echo(f"before: offset {before.offset_ppm:+.4f} +- {before.offset_u_ppm:.4f} ppm "
          f"(aging register {before.aging}, {before.edges} edges)")
     value = aging_for(before.offset_ppm, before.aging, ppm_per_lsb)
@@ -138,8 +138,8 @@ def calibrate(counter: ArduinoCounter, seconds: float, echo=print,
         return cal
     echo(f"writing the aging register: {before.aging} -> {value} ({ppm_per_lsb:g} ppm per LSB)")
     cal.written = counter.set_aging(value)
-    _edges_for(counter, SETTLE_S, echo)  # the next conversion applies it
-    cal.after = measure(counter, seconds, echo)
+    _edges_for(counter, SETTLE_S)  # the next conversion applies it
+    cal.after = measure(counter, seconds)
     a = cal.after
     echo(f"after:  offset {a.offset_ppm:+.4f} +- {a.offset_u_ppm:.4f} ppm "
          f"(aging register {a.aging}, {a.edges} edges)")

@@ -145,7 +145,7 @@ def load_limits(path: Path | None) -> dict[str, tuple[float, float]]:
 def days_of(analysis, day_s: float, nominal: float | None) -> list[Day]:
     """The test days of one analysed run (sphbench.analyze.Analysis): every segment (or the
     whole run when it has none) cut into ``day_s`` windows from its settle on."""
-    from sphbench.analysis.chronometry import fit_shared_period
+    from sphbench.analysis.chronometry import period_and_white_stderr
     from sphbench.analysis.temperature import mean_temperature, readings_of
     from sphbench.analysis.uncertainty import period_uncertainty
     from sphbench.sim.model.positions import position_class
@@ -180,10 +180,7 @@ def days_of(analysis, day_s: float, nominal: float | None) -> list[Day]:
             fitted = sum(float(q.t[-1] - q.t[0]) for q in sub)
             if fitted < MIN_DAY_FRACTION * day_s:
                 continue
-            period, _, _, sxx, dof = fit_shared_period(sub)
-            ssr = sum(float(((q.t - period * q.i) - (q.t - period * q.i).mean()) @
-                            ((q.t - period * q.i) - (q.t - period * q.i).mean())) for q in sub)
-            white = math.sqrt(ssr / dof / sxx) if dof > 0 else float("nan")
+            period, white = period_and_white_stderr(sub)
             se = white
             if analysis.noise is not None:
                 se = max(period_uncertainty(sub, white, analysis.noise).stderr, white)

@@ -383,7 +383,7 @@ def tune(p: FlexureParams, free: list[str], targets: dict[str, float],
         step = -np.linalg.pinv(j) @ r
         lam = 1.0
         while lam > 1e-4:
-            trial = x * 0 + x + lam * step * x0
+            trial = x + lam * step * x0
             if np.all(trial > 0):
                 rt = values(trial) - goal
                 if np.linalg.norm(rt / scale) < np.linalg.norm(r / scale):

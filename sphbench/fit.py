@@ -116,8 +116,8 @@ def fit_run(path: Path, free: list[str] | None = None) -> FitResult:
         except ValueError:
             flat = {}
     law, body, motor, _ = model_from_flat(flat)
-    b0 = float(DesignLaw(law.params).odd_series()[1] / DesignLaw(law.params).odd_series()[0]) \
-        if hasattr(law, "params") else float("nan")
+    series = DesignLaw(law.params).odd_series() if hasattr(law, "params") else None
+    b0 = float(series[1] / series[0]) if series is not None else float("nan")
     period = _model(law, body, motor)
     segs = a.iso.segments
     cur = np.array([s.current_a for s in segs])

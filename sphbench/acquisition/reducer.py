@@ -130,8 +130,8 @@ class RunReducer:
         self._sensor_bad = False
         self._last_pps_elapsed: float | None = None  # counter s of the latest PPS edge
         self._pps_lost = False
-        # (session, first good tick, 0, last good tick, seconds between them)
-        self._pps_good: tuple[int, int, int, int, int] | None = None
+        # (session, first good tick, last good tick, seconds between them)
+        self._pps_good: tuple[int, int, int, int] | None = None
         self._pps_odd = 0  # glitched edges in a row since it
         self.segment = -1
         self._fault_counts: dict[str, int] = {}
@@ -264,19 +264,19 @@ class RunReducer:
         receiver, taken as good from then on."""
         g = self._pps_good
         if g is None or g[0] != self.session:
-            self._pps_good, self._pps_odd = (self.session, tick, 0, tick, 0), 0
+            self._pps_good, self._pps_odd = (self.session, tick, tick, 0), 0
             return []
-        _, first, _, last, seconds = g
+        _, first, last, seconds = g
         rate = (last - first) / seconds if seconds >= 16 else self.f
         d = tick - last
         steps = round(d / rate)
         off = abs(d - steps * rate)
         if steps >= 1 and off <= PPS_GLITCH_TICKS:
-            self._pps_good, self._pps_odd = (self.session, first, 0, tick, seconds + steps), 0
+            self._pps_good, self._pps_odd = (self.session, first, tick, seconds + steps), 0
             return []
         self._pps_odd += 1
         if self._pps_odd >= 3:  # the receiver's new phase: counting starts again from it
-            self._pps_good, self._pps_odd = (self.session, tick, 0, tick, 0), 0
+            self._pps_good, self._pps_odd = (self.session, tick, tick, 0), 0
         return self._limited("pps-glitch", f"edge {off:.0f} ticks off the whole seconds", now,
                              "GPS reference glitch: a PPS edge off its second (left out of "
                              "the time base)")

@@ -116,6 +116,18 @@ def fit_shared_period(pieces: list[PieceFit], sums: list[tuple] | None = None
     return period, c, means, sxx, n - 1 - len(pieces)
 
 
+def period_and_white_stderr(pieces: list[PieceFit]) -> tuple[float, float]:
+    """The shared period of ``pieces`` (s) and its standard error were the residuals white
+    (each piece about its own intercept): a segment's or a test day's T*."""
+    period, _, _, sxx, dof = fit_shared_period(pieces)
+    ssr = 0.0
+    for q in pieces:
+        r = q.t - period * q.i
+        r = r - r.mean()
+        ssr += float(r @ r)
+    return float(period), float(np.sqrt(ssr / dof / sxx)) if dof > 0 else float("nan")
+
+
 def rate_trend(pieces: list[PieceFit], period: float, sums: list[tuple]
                ) -> tuple[float, float, np.ndarray | None]:
     """Quadratic term of t = C_p + T u + a u^2 (u centred cycle index), as s/day per day,

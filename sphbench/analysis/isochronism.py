@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphbench.analysis.chronometry import fit_shared_period, piece_coordinates
+from sphbench.analysis.chronometry import period_and_white_stderr, piece_coordinates
 from sphbench.analysis.indexing import Indexed
 from sphbench.errors import AnalysisError
 from sphbench.runfile import Table
@@ -99,13 +99,7 @@ def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: 
         if n < 3:
             raise AnalysisError(f"segment {k + 1} ({seg_current[k] * 1e3:g} mA) has {n} passages "
                                 "after settling; shorten --settle or check the run")
-        period, _, _, sxx, dof = fit_shared_period(sub)
-        ssr = 0.0
-        for s in sub:
-            r = s.t - period * s.i
-            r = r - r.mean()
-            ssr += float(r @ r)
-        se = float(np.sqrt(ssr / dof / sxx)) if dof > 0 else float("nan")
+        period, se = period_and_white_stderr(sub)
         cur, tripped = float(seg_current[k]), False
         if drive_ticks is not None and drive_current is not None and drive_ticks.size:
             sel = (drive_ticks >= start) & (drive_ticks < end)
