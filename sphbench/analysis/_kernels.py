@@ -142,7 +142,41 @@ def consecutive_periods(t, i):
     return out[:q]
 
 
-@njit(cache=True, parallel=True, fastmath=True)
+@njit(cache=True, fastmath=True)
+def _sum_sq2(x0, x1, x2, n):
+    """sum over j < n of (x2[j] - 2 x1[j] + x0[j])^2: the arrays are x offset by 0, m, 2m
+    (views, so every index is a plain j >= 0 and the loop vectorises)."""
+    a = 0.0
+    for j in range(n):
+        d = x2[j] - 2.0 * x1[j] + x0[j]
+        a += d * d
+    return a
+
+
+@njit(cache=True, fastmath=True)
+def _sum_sq3(x0, x1, x2, x3, n):
+    """sum over j < n of (x3[j] - 3 x2[j] + 3 x1[j] - x0[j])^2 (views at 0, m, 2m, 3m)."""
+    h = 0.0
+    for j in range(n):
+        e = x3[j] - 3.0 * x2[j] + 3.0 * x1[j] - x0[j]
+        h += e * e
+    return h
+
+
+@njit(cache=True, fastmath=True)
+def _sum_sq23(x0, x1, x2, x3, n):
+    """(_sum_sq2, _sum_sq3) over j < n in one pass."""
+    a = 0.0
+    h = 0.0
+    for j in range(n):
+        d = x2[j] - 2.0 * x1[j] + x0[j]
+        a += d * d
+        e = x3[j] - 3.0 * x2[j] + 3.0 * x1[j] - x0[j]
+        h += e * e
+    return a, h
+
+
+@njit(cache=True, parallel=True)
 def _deviation_sums(x, p, ms, which):
     """One pass per m over x (and its prefix sums p, p[k] = sum of x[:k]): the sums of
     squared second differences (Allan, ``which`` bit 1), of squared m-sums of them
@@ -158,26 +192,20 @@ def _deviation_sums(x, p, ms, which):
     do_h = (which & 4) != 0
     for q in prange(k):
         m = ms[q]
-        a = 0.0
-        mo = 0.0
-        h = 0.0
         end3 = max(n - 3 * m, 0)
-        if do_a:
-            for j in range(max(n - 2 * m, 0)):
-                d = x[j + 2 * m] - 2.0 * x[j + m] + x[j]
-                a += d * d
-        if do_h:
-            for j in range(end3):
-                e = x[j + 3 * m] - 3.0 * x[j + 2 * m] + 3.0 * x[j + m] - x[j]
-                h += e * e
+        if do_a and do_h and end3 > 0:
+            # one pass for both over j < n - 3m (x read once), Allan's last m terms after
+            a, h = _sum_sq23(x, x[m:], x[2 * m:], x[3 * m:], end3)
+            acc_a[q] = a + _sum_sq2(x[end3:], x[end3 + m:], x[end3 + 2 * m:], n - 2 * m - end3)
+            acc_h[q] = h
+        else:
+            if do_a and n - 2 * m > 0:
+                acc_a[q] = _sum_sq2(x, x[m:], x[2 * m:], n - 2 * m)
+            if do_h and end3 > 0:
+                acc_h[q] = _sum_sq3(x, x[m:], x[2 * m:], x[3 * m:], end3)
         if do_m and n - 3 * m >= 0:
             # the last m-sum, at j = n - 3m, reaches p[n]
-            for j in range(end3 + 1):
-                v = p[j + 3 * m] - 3.0 * p[j + 2 * m] + 3.0 * p[j + m] - p[j]
-                mo += v * v
-        acc_a[q] = a
-        acc_m[q] = mo
-        acc_h[q] = h
+            acc_m[q] = _sum_sq3(p, p[m:], p[2 * m:], p[3 * m:], end3 + 1)
     return acc_a, acc_m, acc_h
 
 
@@ -232,58 +260,86 @@ def decimated_lag1(x, m, dmax):
     """Lag-1 autocorrelations r1[d], d = 0..2, of the d-th differences of z = x[::m]
     after a quadratic in the index is removed from z (Riley & Greenhall's noise
     identification), in two passes and without copying z. ``dmax`` is at most 2."""
-    n = (x.shape[0] + m - 1) // m
+    z = x[::m]  # a view: plain indices k >= 0, which the compiler need not wrap
+    n = z.shape[0]
     c = (n - 1) / 2.0
     inv_h = 1.0 / max(c, 1.0)
-    s = np.zeros(5)
-    b = np.zeros(3)
+    s1 = s2 = s3 = s4 = 0.0
+    b0 = b1 = b2 = 0.0
     for k in range(n):
         u = (k - c) * inv_h
-        z = x[k * m]
+        zk = z[k]
         u2 = u * u
-        s[1] += u
-        s[2] += u2
-        s[3] += u2 * u
-        s[4] += u2 * u2
-        b[0] += z
-        b[1] += u * z
-        b[2] += u2 * z
-    s[0] = n
+        s1 += u
+        s2 += u2
+        s3 += u2 * u
+        s4 += u2 * u2
+        b0 += zk
+        b1 += u * zk
+        b2 += u2 * zk
+    s = np.array([float(n), s1, s2, s3, s4])
+    b = np.array([b0, b1, b2])
     a = np.empty((3, 3))
     for r in range(3):
         for q in range(3):
             a[r, q] = s[r + q]
     coef = np.linalg.solve(a, b)
     # sums of v, v^2 and v[k] v[k+1] for the 0th, 1st and 2nd differences v of the residual
+    # (scalar accumulators, no branch in the loop: the d-th difference starts at k = d)
+    c0, c1, c2 = coef[0], coef[1], coef[2]
+
+    def resid(k):
+        u = (k - c) * inv_h
+        return z[k] - c0 - c1 * u - c2 * u * u
+
     sv = np.zeros(3)
     svv = np.zeros(3)
     slag = np.zeros(3)
     first = np.zeros(3)
     last = np.zeros(3)
-    prev = np.zeros(3)
-    r0 = 0.0
-    r1 = 0.0
-    for k in range(n):
-        u = (k - c) * inv_h
-        r = x[k * m] - coef[0] - coef[1] * u - coef[2] * u * u
-        v0 = r
-        v1 = r - r1
-        v2 = r - 2.0 * r1 + r0
-        for d in range(3):
-            v = v0 if d == 0 else (v1 if d == 1 else v2)
-            j = k - d  # index of this value in the d-th difference series
-            if j < 0:
-                continue
-            if j == 0:
-                first[d] = v
-            else:
-                slag[d] += prev[d] * v
-            sv[d] += v
-            svv[d] += v * v
-            prev[d] = v
-            last[d] = v
-        r0 = r1
-        r1 = r
+    r0 = resid(0)
+    sv[0] = r0
+    svv[0] = r0 * r0
+    first[0] = r0
+    last[0] = r0
+    if n > 1:
+        r1 = resid(1)
+        v1 = r1 - r0
+        sv[0] += r1
+        svv[0] += r1 * r1
+        slag[0] += r0 * r1
+        sv[1] = v1
+        svv[1] = v1 * v1
+        first[1] = v1
+        last[0] = r1
+        last[1] = v1
+        s0, q0, l0 = sv[0], svv[0], slag[0]
+        s1, q1, l1 = sv[1], svv[1], 0.0
+        s2, q2, l2 = 0.0, 0.0, 0.0
+        pr, pv1, pv2 = r1, v1, 0.0
+        for k in range(2, n):
+            r = resid(k)
+            w1 = r - pr
+            w2 = w1 - pv1
+            s0 += r
+            q0 += r * r
+            l0 += pr * r
+            s1 += w1
+            q1 += w1 * w1
+            l1 += pv1 * w1
+            s2 += w2
+            q2 += w2 * w2
+            l2 += pv2 * w2
+            pr, pv1, pv2 = r, w1, w2
+        # the second difference's first value has no predecessor: l2 took 0 * v2[0]
+        if n > 2:
+            first[2] = (resid(2) - r1) - v1
+            last[2] = pv2
+        last[0] = pr
+        last[1] = pv1
+        sv[0], svv[0], slag[0] = s0, q0, l0
+        sv[1], svv[1], slag[1] = s1, q1, l1
+        sv[2], svv[2], slag[2] = s2, q2, l2
     out = np.zeros(3)
     for d in range(min(dmax, 2) + 1):
         cnt = n - d
@@ -311,7 +367,7 @@ def linear_residuals(t, i, period, c, to_rate):
     return r, e, s
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def weight_forms(i, w, bins):
     """For weights ``w`` over cycle indices ``i`` (sorted): sum w^2, -1/2 sum sum w_a w_b
     |i_a - i_b| (the variance of sum w x for a random walk x of unit step when sum w = 0, by
@@ -325,6 +381,7 @@ def weight_forms(i, w, bins):
         return 0.0, 0.0, wb, ib
     lo = i[0]
     width = (i[n - 1] - lo) / bins + 1e-12
+    inv_width = 1.0 / width
     centre = i[n // 2]
     s2 = 0.0
     p0 = 0.0
@@ -336,7 +393,7 @@ def weight_forms(i, w, bins):
         s += w[k] * (x * p0 - p1)
         p0 += w[k]
         p1 += w[k] * x
-        q = min(int((i[k] - lo) / width), bins - 1)
+        q = min(int((i[k] - lo) * inv_width), bins - 1)
         wb[q] += w[k]
         ib[q] += i[k]
         cnt[q] += 1.0
@@ -345,7 +402,7 @@ def weight_forms(i, w, bins):
     return s2, -s, wb, ib
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def polynomial_weight_forms(i, mi, scale, c0, c1, c2, bins):
     """weight_forms for the polynomial weights w = c0 u + c1 u^2 + c2, u = (i - mi) / scale."""
     n = i.shape[0]
@@ -368,3 +425,25 @@ def piece_times(ticks, index, frequency_hz):
         t[k] = (ticks[k] - t0) * inv
         i[k] = index[k]
     return t, i
+
+
+@njit(cache=True)
+def displacements(t, i):
+    """d_k = t_k - (the passage interpolated from its two neighbours) of one piece (ticks,
+    float64), for int64 ticks ``t`` and cycle indices ``i``; the ends extrapolated from
+    the next two (outliers.displacements)."""
+    n = t.shape[0]
+    d = np.zeros(n)
+    if n < 3:
+        return d
+    for k in range(1, n - 1):
+        g1 = float(i[k] - i[k - 1])
+        g2 = float(i[k + 1] - i[k])
+        d[k] = (float(t[k] - t[k - 1]) * g2 - float(t[k + 1] - t[k]) * g1) / (g1 + g2)
+    g1 = float(i[1] - i[0])
+    g2 = float(i[2] - i[1])
+    d[0] = -(float(t[1] - t[0]) - float(t[2] - t[1]) * g1 / g2)
+    h1 = float(i[n - 2] - i[n - 3])
+    h2 = float(i[n - 1] - i[n - 2])
+    d[n - 1] = float(t[n - 1] - t[n - 2]) - float(t[n - 2] - t[n - 3]) * h2 / h1
+    return d

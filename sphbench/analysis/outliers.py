@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sphbench.analysis import _kernels
 from sphbench.analysis.indexing import Indexed, Piece
 
 # default threshold in robust standard deviations (--outlier-sigma): far out in a Gaussian
@@ -51,19 +52,8 @@ class Outlier:
 
 def displacements(ticks: np.ndarray, index: np.ndarray) -> np.ndarray:
     """d_k of every passage of one piece (ticks, float), the ends from the next two."""
-    t = np.asarray(ticks, dtype=np.int64)
-    i = np.asarray(index, dtype=np.int64)
-    n = t.size
-    d = np.zeros(n)
-    if n < 3:
-        return d
-    dt, di = np.diff(t), np.diff(i)
-    g1, g2 = di[:-1].astype(np.float64), di[1:].astype(np.float64)
-    d[1:-1] = (dt[:-1] * g2 - dt[1:] * g1) / (g1 + g2)
-    # ends: t_0 against t_1 - (t_2 - t_1) (i_1 - i_0) / (i_2 - i_1), and the mirror image
-    d[0] = -(dt[0] - dt[1] * g1[0] / g2[0])
-    d[-1] = dt[-1] - dt[-2] * g2[-1] / g1[-1]
-    return d
+    return _kernels.displacements(np.ascontiguousarray(ticks, dtype=np.int64),
+                                  np.ascontiguousarray(index, dtype=np.int64))
 
 
 def robust_scale(d: np.ndarray) -> float:
@@ -87,9 +77,11 @@ def displaced(d: np.ndarray, sigma: float = OUTLIER_SIGMA) -> np.ndarray:
     s = robust_scale(d[1:-1])
     if not s > 0:
         s = 1.0  # a run with no scatter at all: the tick (one count) is the scale
-    limit = np.full(n, sigma * s)
-    limit[[0, -1]] *= 2.0
-    cand = np.flatnonzero(np.abs(d) > limit)
+    # the ends, extrapolated from two neighbours, carry twice the scatter's limit
+    cand = np.flatnonzero(np.abs(d[1:-1]) > sigma * s) + 1
+    ends = [k for k in (0, n - 1) if abs(d[k]) > 2.0 * sigma * s]
+    if ends:
+        cand = np.sort(np.concatenate([cand, np.asarray(ends, dtype=np.int64)]))
     out: list[int] = []
     # the largest first: a displaced passage moves its neighbours' d by half its own, so
     # a neighbour of one already found is not judged on its own d
