@@ -8,12 +8,13 @@ analyze`` does (sphbench.analyze.analyze_data), and prints for T* and for the ra
 standard deviation of z = (estimate - truth) / quoted uncertainty and the share of runs with
 |z| > 3. An honest uncertainty gives std(z) near 1 and about 0.3 % beyond 3.
 
-With ``--thermal`` it also runs the simulated bench (6 h from the mean of a daily swing of
-``--swing`` K, coldest to warmest) over ``--seeds`` seeds and prints the same figures for
-the thermal coefficient against the model's.
+With ``--thermal`` it also runs the simulated bench (6 h and 24 h from the mean of a daily
+swing of ``--swing`` K, coldest to warmest: a rise to the swing's top, and a whole swing)
+over ``--seeds`` seeds and prints the same figures for the thermal coefficient against the
+model's.
 
 Usage: python benchmarks/calibration.py [--runs 200] [--case NAME] [--markdown]
-       [--thermal --seeds 24 --swing 2 --swing-period 86400]
+       [--thermal --seeds 24 --swing 2 --swing-period 86400 --hours 6 --hours 24]
 """
 
 from __future__ import annotations
@@ -84,8 +85,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--swing", type=float, default=2.0,
                     help="coldest to warmest (K); 2 K is thermal.amplitude_k=1.0")
     ap.add_argument("--swing-period", type=float, default=86400.0, help="s")
+    ap.add_argument("--hours", type=float, action="append",
+                    help="run length from the swing's mean (repeatable; default 6 and 24: a "
+                         "rise to the top, and a whole daily swing)")
     ap.add_argument("--markdown", action="store_true", help="a table for docs/analysis.md")
     args = ap.parse_args(argv)
+    args.hours = args.hours or [6.0, 24.0]
     cases = [case_named(c) for c in args.case] if args.case else CATALOGUE
     if args.runs == 0:  # --runs 0 --thermal: the thermal coefficient alone
         cases = []
@@ -99,11 +104,14 @@ def main(argv: list[str] | None = None) -> int:
               f"trend: std z {t[0]:5.2f}, |z|>3 {t[1]:4.1f} % ({t[2]} runs)", flush=True)
     print(f"{len(cases)} cases x {args.runs} runs in {time.perf_counter() - t0:.0f} s")
     if args.thermal:
-        z, rel, model = thermal_z(args.seeds, 6.0, args.swing, args.swing_period)
-        print(f"thermal coefficient, 6 h of a {args.swing:g} K swing over {args.swing_period:g} s, "
-              f"over {z.size} seeds: std z {np.std(z):.2f}, |z|>3 "
-              f"{100 * np.mean(np.abs(z) > 3):.1f} %, mean {100 * np.mean(rel):+.2f} % "
-              f"of the model's {model:+.4f} s/day/K (spread {100 * np.std(rel):.2f} %)")
+        for hours in args.hours:
+            t1 = time.perf_counter()
+            z, rel, model = thermal_z(args.seeds, hours, args.swing, args.swing_period)
+            print(f"thermal coefficient, {hours:g} h of a {args.swing:g} K swing over "
+                  f"{args.swing_period:g} s, over {z.size} seeds: std z {np.std(z):.2f}, |z|>3 "
+                  f"{100 * np.mean(np.abs(z) > 3):.1f} %, mean {100 * np.mean(rel):+.2f} % "
+                  f"of the model's {model:+.4f} s/day/K (spread {100 * np.std(rel):.2f} %) "
+                  f"in {time.perf_counter() - t1:.0f} s", flush=True)
     if args.markdown:
         print("\n| case | passages | T*: std z | T*: \\|z\\| > 3 | trend: std z | "
               "trend: \\|z\\| > 3 |\n| --- | --- | --- | --- | --- | --- |")

@@ -12,7 +12,7 @@ import pytest
 
 from sphbench.acquisition.reducer import Record, RunReducer
 from sphbench.analysis.chronometry import PieceFit
-from sphbench.analysis.temperature import Readings, dequantize, fit_thermal
+from sphbench.analysis.temperature import Readings, fit_thermal
 from sphbench.analyze import analyze_run
 from sphbench.convert import export_csv, import_log
 from sphbench.instruments.arduino_counter import ArduinoCounter
@@ -197,16 +197,6 @@ def test_the_fit_recovers_the_coefficient_from_quantized_readings():
     assert fit.reference_c == pytest.approx(22.64, abs=0.05)
 
 
-def test_dequantized_readings_follow_a_ramp_where_the_staircase_does_not():
-    t = np.arange(0, 20000, 64.0)
-    true = 22.0 + t / 20000.0
-    stairs = 0.25 * np.rint(true / 0.25)
-    pt, pv = dequantize(t, stairs)
-    mid = (t > 1000) & (t < 19000)
-    assert np.max(np.abs(np.interp(t, pt, pv) - true)[mid]) < 0.02
-    assert np.max(np.abs(stairs - true)[mid]) > 0.12
-
-
 def test_no_coefficient_from_a_temperature_that_never_moved():
     q, rd = synthetic(amplitude=0.0)
     assert fit_thermal([q], rd, q.t[-1]) is None
@@ -266,7 +256,12 @@ def test_six_hours_of_a_1_k_swing_give_the_model_coefficient(tmp_path):
     j = json.loads(text)
     tp = j["temperature"]
     assert tp["model_coefficient_s_per_day_per_k"] == pytest.approx(10.8)
-    assert tp["coefficient_s_per_day_per_k"] == pytest.approx(10.8, rel=0.02)
+    # 6 h from the swing's mean to its top: the register sits in one band for the last
+    # 1.5 h, where the curve is the prior's and the sensor's 120 s lag is not fitted (the
+    # calibration over 24 seeds: -1.4 % on average, std z 0.81; docs/analysis.md)
+    assert abs(tp["coefficient_s_per_day_per_k"] - 10.8) < 3 * tp["coefficient_stderr"]
+    assert tp["coefficient_s_per_day_per_k"] == pytest.approx(10.8, rel=0.05)
+    assert tp["coefficient_stderr"] < 0.04 * 10.8
     span = j["error_s_per_day"]["max"] - j["error_s_per_day"]["min"]
     corrected = tp["corrected_error_s_per_day"]["max"] - tp["corrected_error_s_per_day"]["min"]
     assert corrected <= span / 3

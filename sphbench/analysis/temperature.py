@@ -7,9 +7,11 @@ puts the passage of cycle i at
 
 so the coefficient is one more regressor beside the period in the fit of the passages (the
 pieces keep their own intercepts). The rate coefficient is 86400 kappa in s/day per K
-(rho = 86400 (T - T0) / T, positive when a warmer lab lengthens the period). theta(t) is the
-DS3231's readings (0.25 C steps every 64 s) interpolated linearly to each passage; a
-reading the sensor did not give (NaN) is bridged by its neighbours. The fit assumes the
+(rho = 86400 (T - T0) / T, positive when a warmer lab lengthens the period). theta(t) is,
+for the DS3231's register (0.25 C steps every 64 s), the smooth curve behind its readings
+(thermometer.py), each reading taken as the chip's conversion half an interval earlier;
+for other readings (an external thermometer) their linear interpolation. A reading the
+sensor did not give (NaN) is bridged by its neighbours. The fit assumes the
 rate has no drift besides the temperature's over the pieces fitted: over a few hours a
 linear drift and a rising temperature cannot be told apart, and a trend term would take the
 temperature's share. The uncertainty of kappa holds under the noise of the corrected
@@ -24,10 +26,15 @@ import numpy as np
 
 from sphbench.analysis.chronometry import PieceFit
 from sphbench.analysis.noise import NoiseModel, Uncertainty, describe, weights_variance
+from sphbench.analysis.thermometer import TemperatureCurve, fit_register
 from sphbench.sim.model.quantities import SECONDS_PER_DAY
 
 MIN_READINGS = 3
 SENSOR_STEP_C = 0.25  # the DS3231's resolution
+# the register holds the chip's last conversion, made every 64 s on its own schedule: a
+# reading is 0-64 s old, 32 s on average (the firmware's reading and the chip's conversions
+# keep one phase in a session, both from the same crystal, but an unknown one)
+CONVERSION_AGE_S = 32.0
 
 
 @dataclass
@@ -108,54 +115,35 @@ def readings_of(run, pieces: list[PieceFit], piece_session: list[int | None]) ->
                                env.get("session"), run.frequency_hz)
 
 
-def dequantize(times: np.ndarray, celsius: np.ndarray, step: float = SENSOR_STEP_C,
-               rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Points (s, C) through which a slowly varying temperature passed, from readings
-    quantized to ``step``: where the reading changes between two conversions, the
-    temperature crossed the boundary between the two levels (their mean) between them; where
-    a level is a turning point (left on the side it was entered from) or begins or ends the
-    series, its value at the middle of its dwell. Linear interpolation through these points
-    follows a ramp that a staircase would bend: over a quarter of a daily swing of 1 K the
-    staircase biases the thermal coefficient by -4 %, these points by about +2 % (the
-    simulated bench, 6 h from the swing's mean to its top)."""
-    order = np.argsort(times, kind="stable")
-    t, v = np.asarray(times, float)[order], np.asarray(celsius, float)[order]
-    if t.size < 2:
-        return t, v
-    change = np.flatnonzero(np.diff(v) != 0)  # a transition between k and k + 1
-    # with ``rng``: one temperature path the readings allow, for the uncertainty the steps
-    # leave (the crossing anywhere between the two readings, a turning point or an end
-    # anywhere in its level's band)
-    u = (lambda: rng.uniform()) if rng is not None else (lambda: 0.5)
-    pt = [t[k] + u() * (t[k + 1] - t[k]) for k in change]
-    pv = [0.5 * (v[k] + v[k + 1]) for k in change]
-    # dwells between transitions: (first, last) index of each run of one level
-    starts = np.concatenate([[0], change + 1])
-    ends = np.concatenate([change, [t.size - 1]])
-    for a, b in zip(starts, ends):
-        before = np.sign(v[a] - v[a - 1]) if a > 0 else 0.0
-        after = np.sign(v[b + 1] - v[b]) if b + 1 < t.size else 0.0
-        if a == 0 or b == t.size - 1 or before != after:
-            # a turning point at its middle; the first and last level where the series is
-            pt.append(t[a] if a == 0 else t[b] if b == t.size - 1 else 0.5 * (t[a] + t[b]))
-            pv.append(v[a] + (u() - 0.5) * step)
-    o = np.argsort(pt, kind="stable")
-    return np.asarray(pt)[o], np.asarray(pv)[o]
-
-
 def is_quantized(celsius: np.ndarray, step: float = SENSOR_STEP_C) -> bool:
     """True when every reading is a whole number of sensor steps (a DS3231's register)."""
     c = np.asarray(celsius, float)
     return bool(c.size and np.allclose(c / step, np.rint(c / step), atol=1e-6))
 
 
+def register_curve(times: np.ndarray, celsius: np.ndarray) -> TemperatureCurve | None:
+    """The smooth temperature behind a DS3231's quantized readings (thermometer.py); None
+    for readings that are not the register's, or too few of them."""
+    if not is_quantized(celsius):
+        return None
+    return fit_register(np.asarray(times, float) - CONVERSION_AGE_S, celsius, SENSOR_STEP_C)
+
+
+EVAL_STEP_S = 8.0  # the curve is evaluated this often and interpolated between
+
+
 def passage_temperatures(q: PieceFit, times: np.ndarray, celsius: np.ndarray,
-                         rng: np.random.Generator | None = None) -> np.ndarray:
-    """The temperature (C) at each passage of ``q``: quantized readings dequantized (one of
-    the paths they allow, with ``rng``), then interpolated linearly, held constant before
-    the first and after the last."""
-    if is_quantized(celsius) and celsius.size >= 2:
-        times, celsius = dequantize(times, celsius, rng=rng)
+                         curve: TemperatureCurve | None = None) -> np.ndarray:
+    """The temperature (C) at each passage of ``q``: the register's ``curve`` where there
+    is one (register_curve: given, or fitted here), else the readings interpolated
+    linearly; held constant before the first reading and after the last."""
+    if curve is None:
+        curve = register_curve(times, celsius)
+    if curve is not None:
+        if q.t.size < 2:
+            return curve(q.t)
+        grid = np.linspace(q.t[0], q.t[-1], max(2, int((q.t[-1] - q.t[0]) / EVAL_STEP_S) + 1))
+        return np.interp(q.t, grid, curve(grid))
     order = np.argsort(times, kind="stable")
     return np.interp(q.t, times[order], celsius[order])
 
@@ -180,7 +168,8 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
            if cc.size and q.t.size >= 3]
     if sum(cc.size for _, _, cc in use) < MIN_READINGS:
         return None
-    theta = [passage_temperatures(q, tt, cc) for q, tt, cc in use]
+    curves = [register_curve(tt, cc) for _, tt, cc in use]
+    theta = [passage_temperatures(q, tt, cc, cv) for (q, tt, cc), cv in zip(use, curves)]
     reference = _time_mean([q.t for q, _, _ in use], theta)
     if not np.isfinite(reference):  # no time between passages: the readings' own value
         reference = float(theta[0][0])
@@ -197,9 +186,9 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
             [th - th.mean() for th in theta]]
     if (is_quantized(readings.all) or np.ptp(np.concatenate(theta)) <= 0.5 + 1e-9
             or sum(q.t.size for q, _, _ in use) < 64):
-        # the DS3231's 0.25 K steps: a dequantized staircase cannot carry a lag (fitted,
-        # the lag takes the staircase's errors and biases kappa by a few per cent); an
-        # external thermometer's readings can
+        # the DS3231's 0.25 K steps: the curve behind the register cannot carry a lag
+        # (fitted, the lag takes the curve's errors and moves kappa by 4-9 % over a
+        # quarter of a daily swing); an external thermometer's readings can
         cols = cols[:2]
     tc = [q.t - q.t.mean() for q, _, _ in use]
     k = len(cols)
@@ -224,25 +213,30 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
     def weights(row: int) -> list[np.ndarray]:
         return [sum(inv[row, r] * cols[r][j] for r in range(k)) for j in range(len(use))]
 
-    k_u = _uncertainty(noise, weights(1), [q.i for q, _, _ in use], "trend", se_kappa,
-                       SECONDS_PER_DAY, "thermal-coefficient uncertainty")
+    # kappa's own noise model: the corrected residual's, less what the register curve's
+    # error leaves in it (that is the "temperature steps" part below). The run's model,
+    # fitted to the uncorrected residual, takes the temperature's own pull on the rate
+    # for a random walk: with the sensor's exact temperature it quoted kappa 8 times its
+    # scatter (0.80 % against 0.10 %, 6 h runs of the simulated bench)
+    k_noise = (_residual_noise(use, curves, residuals, phis, kappa, period)
+               if noise is not None else None) or noise
+    k_u = _uncertainty(k_noise, weights(1), [q.i for q, _, _ in use], "trend", se_kappa,
+                       SECONDS_PER_DAY, "thermal-coefficient uncertainty",
+                       "the corrected residual's noise model" if k_noise is not noise
+                       else "the run's one noise model")
     p_u = _uncertainty(noise, weights(0), [q.i for q, _, _ in use], "slope", se_period, 1.0,
                        "corrected-T* uncertainty")
-    if is_quantized(readings.all):
-        # the sensor's 0.25 K steps leave the temperature between them unknown: kappa
-        # refitted over temperature paths the readings allow, its spread carried as one
-        # more part of the uncertainty
-        spread = _steps_spread(use, cols[0], tc, reference)
-        k_u = _with_part(k_u, "temperature steps", (spread * SECONDS_PER_DAY) ** 2)
+    if any(cv is not None for cv in curves):
+        # the sensor's 0.25 K steps leave the temperature between them known only as well
+        # as the register's curve: its posterior carried into kappa, one more part
+        var = _curve_variance([q for q, _, _ in use], curves, weights(1), kappa)
+        k_u = _with_part(k_u, "temperature steps", var * SECONDS_PER_DAY**2)
     return ThermalFit(float(kappa * SECONDS_PER_DAY), k_u, reference, float(period), p_u,
                       errors, residuals, theta, lag_s=lag, heat=phis,
                       used=[j for j, (q, tt, cc) in enumerate(zip(pieces, readings.times,
                                                                   readings.celsius))
                             if cc.size and q.t.size >= 3],
                       lag_term=float(beta[2]) if k == 3 else 0.0)
-
-
-STEP_PATHS = 24  # temperature paths the steps' part of kappa's uncertainty is taken over
 
 
 def normal_equations(cols: list[list[np.ndarray]], tc: list[np.ndarray]
@@ -256,20 +250,70 @@ def normal_equations(cols: list[list[np.ndarray]], tc: list[np.ndarray]
     return a, b
 
 
-def _steps_spread(use, icols, tc, reference: float) -> float:
-    """Standard deviation of kappa (1/K) refitted (period and kappa, as fit_thermal) over
-    STEP_PATHS temperature paths that the quantized readings allow."""
-    rng = np.random.default_rng(0x7E3)
-    out = []
-    for _ in range(STEP_PATHS):
-        th = [passage_temperatures(q, tt, cc, rng) for q, tt, cc in use]
-        ph = [heat_integral(q.t, x, reference) for (q, _, _), x in zip(use, th)]
-        a, b = normal_equations([icols, [p - p.mean() for p in ph]], tc)
-        try:
-            out.append(float(np.linalg.solve(a, b)[1]))
-        except np.linalg.LinAlgError:
+def _curve_variance(pieces: list[PieceFit], curves: list[TemperatureCurve | None],
+                    weights: list[np.ndarray], kappa: float) -> float:
+    """Variance of kappa (1/K^2) from the register curves' posterior. kappa = sum w_a t_a
+    with the heat integral a regressor, so a change d theta of the curve moves it by
+    -kappa sum_a w_a dPhi_a = -kappa integral d theta(t) W(t) dt, W(t) the weights of the
+    passages after t: the functional G = integral B(t) W(t) dt of the spline's
+    coefficients, whose posterior variance G' Sigma G is the part (each piece its own
+    curve). The shift of theta_ref it implies moves Phi by a term linear in t, which the
+    period's column takes."""
+    var = 0.0
+    for q, cv, w in zip(pieces, curves, weights):
+        if cv is None or q.t.size < 2:
             continue
-    return float(np.std(out, ddof=1)) if len(out) > 2 else 0.0
+        tail = np.cumsum(w[::-1])[::-1]  # W at each passage: the weights from it on
+        grid = np.linspace(q.t[0], q.t[-1], max(2, int((q.t[-1] - q.t[0]) / EVAL_STEP_S) + 1))
+        wg = np.interp(grid, q.t, tail)
+        dt = np.gradient(grid)
+        dt[[0, -1]] *= 0.5
+        g = cv.basis(grid).T @ (wg * dt)
+        var += kappa * kappa * cv.variance_of(np.asarray(g).ravel())
+    return float(var)
+
+
+LEAK_DRAWS = 12  # draws of the curve's error for what it leaves in the residual
+
+
+def _residual_noise(use, curves: list[TemperatureCurve | None], residuals: list[np.ndarray],
+                    phis: list[np.ndarray], kappa: float, period: float) -> NoiseModel | None:
+    """The noise model of the corrected residual of the longest piece, its Hadamard
+    variances less the expected variances of what the register curve's own error leaves
+    in the residual (-kappa dPhi with the fit's columns taken out, over LEAK_DRAWS draws of
+    the curve's posterior); a variance the curve's error explains is kept at a tenth of
+    its deviation. None for a piece too short for a stability analysis."""
+    from dataclasses import replace
+
+    from sphbench.analysis.stability import ohdev, regular_phase, stability
+    from sphbench.analysis.uncertainty import noise_model
+
+    j = max(range(len(use)), key=lambda k: use[k][0].t.size)
+    q = use[j][0]
+    if q.t.size < 16:
+        return None
+    x, _ = regular_phase(residuals[j], q.i)
+    st = stability(x, period)
+    cv = curves[j]
+    if cv is None:
+        return noise_model(st)
+    from scipy.linalg import solve_banded
+
+    grid = np.linspace(q.t[0], q.t[-1], max(2, int((q.t[-1] - q.t[0]) / EVAL_STEP_S) + 1))
+    basis = cv.basis(grid)
+    cols = np.column_stack([np.ones_like(q.t), q.i - q.i.mean(), phis[j] - phis[j].mean()])
+    rng = np.random.default_rng(0x7E3)
+    leak = np.zeros(st.m.size)
+    for _ in range(LEAK_DRAWS):
+        dc = solve_banded((0, cv.factor.shape[0] - 1), cv.factor,
+                          rng.standard_normal(cv.coef.size))
+        dphi = heat_integral(q.t, np.interp(q.t, grid, basis @ dc), 0.0)
+        r = -kappa * (dphi - cols @ np.linalg.lstsq(cols, dphi, rcond=None)[0])
+        xr, _ = regular_phase(r, q.i)
+        leak += np.nan_to_num(ohdev(xr, period, st.m)) ** 2 / LEAK_DRAWS
+    hd = st.hdev.value
+    less = np.sqrt(np.maximum(hd * hd - leak, (0.1 * hd) ** 2))
+    return noise_model(replace(st, hdev=replace(st.hdev, value=less)))
 
 
 def _with_part(u: Uncertainty, name: str, var: float) -> Uncertainty:
@@ -278,11 +322,12 @@ def _with_part(u: Uncertainty, name: str, var: float) -> Uncertainty:
     share = 100 * var / total**2 if total > 0 else 0.0
     return Uncertainty(total, u.white_stderr, parts,
                        f"{u.basis}; and the sensor's 0.25 C steps ({share:.0f} %: the "
-                       "coefficient refitted over the temperature paths the readings allow)")
+                       "curve behind the register, its posterior carried through)")
 
 
 def _uncertainty(noise: NoiseModel | None, weights: list[np.ndarray], cycles: list[np.ndarray],
-                 kind: str, white: float, factor: float, what: str) -> Uncertainty:
+                 kind: str, white: float, factor: float, what: str,
+                 model_name: str = "the run's one noise model") -> Uncertainty:
     if noise is None:
         return Uncertainty(white * factor, white * factor, {},
                            f"{what}: white residuals assumed (too few passages for a noise "
@@ -290,7 +335,7 @@ def _uncertainty(noise: NoiseModel | None, weights: list[np.ndarray], cycles: li
     parts = {k: v * factor * factor for k, v in weights_variance(noise, weights, cycles,
                                                                    kind).items()}
     u = Uncertainty(float(np.sqrt(sum(parts.values()))), white * factor, parts, "")
-    u.basis = describe(u, what) + " (the run's one noise model)"
+    u.basis = describe(u, what) + f" ({model_name})"
     return u
 
 
