@@ -107,8 +107,11 @@ def test_three_collinear_passages_never_quote_zero():
     ticks = np.array([1000, 1000 + 7792, 1000 + 2 * 7792], dtype=np.int64)
     a = analyze_data(RunData.from_passages(ticks, None, 32768.0), predict=False)
     assert a.period_u.stderr > 0
-    assert a.period_u.stderr == pytest.approx(1 / 32768 / np.sqrt(12) / np.sqrt(2))  # Sxx = 2
-    assert "tick's floor" in a.period_u.basis
+    # the tick's floor (Sxx = 2) times Student's 84.13 % point for one degree of freedom:
+    # the scatter behind a residual the rounding made vanish is known from one residual
+    floor = 1 / 32768 / np.sqrt(12) / np.sqrt(2)
+    assert a.period_u.stderr == pytest.approx(floor * 1.8373, rel=1e-4)
+    assert "tick's floor times Student's factor 1.84" in a.period_u.basis
 
 
 def test_the_tick_alone_is_a_sawtooth_not_white_noise():

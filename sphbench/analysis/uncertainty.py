@@ -195,24 +195,42 @@ def floored(u: Uncertainty, floor: float, what: str) -> Uncertainty:
                        f"{what}: {which}, larger than the noise model gives ({u.basis})")
 
 
+SMALL_SAMPLE_BEYOND_3 = 0.02  # with 1 or 2 dof: the share of errors beyond 3 uncertainties
+
+
 def small_sample(white_stderr: float, dof: int, floor: float, what: str) -> Uncertainty:
     """The uncertainty of an estimate from too few passages for a noise model: the
     white-residual figure times Student's factor for ``dof`` degrees of freedom (the
-    scatter itself is estimated from a handful of residuals), never below the tick's
-    ``floor``."""
+    scatter itself is estimated from a handful of residuals); the tick's ``floor`` times
+    the same factor where the residuals are smaller than the rounding's own."""
     from scipy.special import stdtrit
 
     if dof < 1:
         return Uncertainty(float("nan"), white_stderr, {}, f"{what}: no degree of freedom")
     # sqrt(dof / (dof - 2)) makes a Student-t error of unit standard deviation; with one
-    # or two degrees of freedom (whose t has no finite variance) the 84.13 % point
+    # or two degrees of freedom its t has no variance, and the factor is a third of the
+    # 98 % point (10.6 and 2.32): three uncertainties cover 98 % of the errors, as they
+    # cover 98.6 % with three degrees of freedom (the 84.13 % point, 1.84 and 1.32,
+    # left 11 % and 6 % of the errors beyond three)
     k = (float(np.sqrt(dof / (dof - 2))) if dof > 2
-         else float(stdtrit(dof, 0.5 + ONE_SIGMA / 2)))
-    s = white_stderr * k if np.isfinite(white_stderr) else float("nan")
-    if not s >= floor:
-        return Uncertainty(floor, white_stderr, {"white PM": floor * floor},
-                           f"{what}: the counter tick's floor ({dof} degree(s) of freedom, "
-                           "too few passages for a noise model)")
+         else float(stdtrit(dof, 1.0 - SMALL_SAMPLE_BEYOND_3 / 2)) / 3.0)
+    if not np.isfinite(white_stderr):
+        return Uncertainty(float("nan"), white_stderr, {}, f"{what}: no white figure")
+    if white_stderr < floor:
+        # the rounding makes a small residual vanish (three collinear passages have none,
+        # a quarter of the time under 20 us of noise): the scatter is then about the
+        # rounding's or less, known from as few residuals: the tick's floor times the
+        # 84.13 % point of Student's t (1.84 for one degree of freedom). Unscaled, 5 % of
+        # 3-passage errors fell beyond three; with the 98 % factor, the floor over-quotes
+        # every run under a tick of noise five- to tenfold
+        if dof <= 2:
+            k = float(stdtrit(dof, 0.5 + ONE_SIGMA / 2))
+        s = floor * k
+        return Uncertainty(s, white_stderr, {"white PM": s * s},
+                           f"{what}: the counter tick's floor times Student's factor {k:.2f} "
+                           f"({dof} degree(s) of freedom, too few passages for a noise "
+                           "model)")
+    s = white_stderr * k
     return Uncertainty(s, white_stderr, {"white PM": s * s},
                        f"{what}: white residuals with {dof} degree(s) of freedom, times "
                        f"Student's factor {k:.2f} (too few passages for a noise model)")
