@@ -41,6 +41,13 @@ def noise_model(st: Stability) -> NoiseModel:
     seen = {int(a) for a in st.alpha[ok]}
     # white PM always: the counter's rounding is one, named or not
     allowed = {"wpm"} | {k for k, alphas in _COMPONENT_ALPHA.items() if seen & set(alphas)}
+    if allowed & {"ffm", "rwfm"}:
+        # a flicker and a random-walk FM both bend the variances away from white FM, and
+        # where the two cross the identification reads the slope between them: where either
+        # is named both are admitted and the fit says how much of each (a random walk
+        # taken for flicker alone extrapolates flat to the run's span and under-quotes T*:
+        # strong random-walk FM, std z 1.38 -> 1.20; weak flicker FM 1.22 -> 1.04)
+        allowed |= {"ffm", "rwfm"}
     td = st.tick_dominated
     if np.any(td) and np.count_nonzero(~td & np.isfinite(hd)) >= 3:
         # where the tick dominates, the variances say how it falls on the period (an
