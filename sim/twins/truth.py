@@ -185,6 +185,9 @@ CATALOGUE = [
     # the oscillator's noise under half a tick: the counter's rounding is not dithered, and
     # dominates the short taus (with 20,000 passages and a 1e-8 s walk: std z 1.26 in 100
     # runs, heavy-tailed like the strong random walk's; docs/analysis.md)
+    # white FM under the tick: 0.2 us a cycle wanders the phase by about a tick over the
+    # run while the passages scatter by 2 us: the rounding's pattern moves with the wander
+    Case("white FM under the tick", Noise(white_pm_s=2e-6, white_fm_s=2e-7)),
     Case("random-walk FM under the tick, 100000 passages", Noise(white_pm_s=2e-6, rw_fm_s=3e-9),
          n=100_000),
     Case("PPS reference", BASE, reference=True),

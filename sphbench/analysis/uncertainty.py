@@ -61,7 +61,7 @@ def noise_model(st: Stability) -> NoiseModel:
     # taus from a few points) is added when the variances carry it: when the model with it
     # fits the measured Hadamard variances significantly better, each tau weighted by its
     # degrees of freedom
-    for k in ("ffm", "rwfm"):
+    for k in (("wfm", "ffm", "rwfm") if __import__("os").environ.get("ADDWFM") else ("ffm", "rwfm")):
         if k in allowed:
             continue
         trial = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed | {k},
@@ -248,27 +248,87 @@ QUANT_DRAWS = 64
 QUANT_MAX_PASSAGES = 2_000_000  # beyond, the rounding is taken as white (and it is tiny)
 
 
-def sawtooth(residual: np.ndarray, i: np.ndarray, period: float, frequency_hz: float,
-             grid: int = 256, sample: int = 200_000) -> tuple[np.ndarray, float]:
-    """The counter's rounding in a fit's residual (s) at cycle indices ``i``: the sawtooth
-    floor(f_k + phi) - (f_k + phi), f_k = frac(i_k T F), of the phase phi (searched on a
-    grid over a strided sample) that leaves the least scatter, and that scatter's rms in
-    ticks (the timing noise beside the rounding). Returns (sawtooth in s, rms in ticks)."""
-    step = max(1, i.size // sample)
-    frac = np.mod(i * (period * frequency_hz), 1.0)
-    r = residual * frequency_hz
-    fs, rs = frac[::step], r[::step]
+SAW_BLOCKS = 64  # the rounding's phase is found anew in each of this many blocks of a piece
+SAW_MIN_BLOCK = 256  # passages: fewer, and a block's phase is found from too few of them
+FLIP_WINDOW = 15  # passages around each one whose median is its level, for the flips
+WANDER_TICKS = 0.05  # rms of the blocks' phases about the whole series' beyond which it wanders
+
+
+def _best_phase(frac: np.ndarray, r: np.ndarray, grid: int) -> tuple[float, float]:
+    """The phase phi (ticks) whose sawtooth floor(frac + phi) - (frac + phi) leaves the
+    least scatter in ``r`` (ticks), on a coarse grid and a fine one around its best; with
+    that scatter's rms."""
     best, best_rms = 0.0, np.inf
-    for phis in (np.arange(grid) / grid, None):  # a coarse grid, then a fine one around its best
+    for phis in (np.arange(grid) / grid, None):
         if phis is None:
             phis = best + (np.arange(grid) - grid / 2) / grid**2
-        for phi in phis:
-            v = fs + phi
-            rms = float(np.std(rs - (np.floor(v) - v)))
-            if rms < best_rms:
-                best, best_rms = phi, rms
-    v = frac + best
-    return (np.floor(v) - v) / frequency_hz, best_rms
+        v = frac[None, :] + phis[:, None]
+        rms = np.std(r[None, :] - (np.floor(v) - v), axis=1)
+        k = int(np.argmin(rms))
+        if rms[k] < best_rms:
+            best, best_rms = float(phis[k]), float(rms[k])
+    return best, best_rms
+
+
+def sawtooth(residual: np.ndarray, i: np.ndarray, period: float, frequency_hz: float,
+             grid: int = 256, sample: int = 4096) -> tuple[np.ndarray, float]:
+    """The counter's rounding in a fit's residual (s) at cycle indices ``i``: the sawtooth
+    floor(f_k + phi) - (f_k + phi), f_k = frac(i_k T F), whose phase phi (the passages'
+    offset within a tick) is found in each of SAW_BLOCKS blocks of the series (from a
+    strided sample of each) as the one that leaves the least scatter. A phase found once
+    for the whole series fails where the timing noise is below a tick from passage to
+    passage but wanders by a tick over the run (white FM under the tick): the rounding's
+    pattern then moves with the wander, and one sawtooth left a tick's worth of misfit
+    that hid the wander from the noise model (T* quoted 100 times too small). The blocks'
+    phases are used where they wander from the whole series' one. Returns (the rounding in
+    s, sawtooth and whole-tick flips: _with_flips; the rms in ticks of what the sawtooth
+    leaves, each block's mean taken out with the blocks' phases: the timing noise beside
+    the rounding from passage to passage, flips included)."""
+    frac = np.mod(i * (period * frequency_hz), 1.0)
+    r = residual * frequency_hz
+    n = i.size
+    step = max(1, n // (SAW_BLOCKS * sample))
+    phi0, whole_rms = _best_phase(frac[::step], r[::step], grid)
+    v = frac + phi0
+    whole = np.floor(v) - v
+    whole_rms = float(np.std(r - whole))
+    blocks = max(1, min(SAW_BLOCKS, n // SAW_MIN_BLOCK))
+    edges = np.linspace(0, n, blocks + 1).astype(int)
+    if blocks < 2:
+        return _with_flips(whole, r) / frequency_hz, whole_rms
+    saw = np.empty(n)
+    spread = 0.0
+    moved = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        step = max(1, (hi - lo) // sample)
+        phi, _ = _best_phase(frac[lo:hi:step], r[lo:hi:step], grid)
+        moved.append((phi - phi0 + 0.5) % 1.0 - 0.5)
+        v = frac[lo:hi] + phi
+        saw[lo:hi] = np.floor(v) - v
+        left = r[lo:hi] - saw[lo:hi]
+        spread += float(np.sum((left - left.mean()) ** 2))
+    # the blocks' own phases only where they wander from the whole series' one: without a
+    # wander each block's phase differs from it by its own small error (1e-5 tick with no
+    # noise, 0.01 with 2 us), and those steps between blocks would pass for a white FM
+    if float(np.sqrt(np.mean(np.square(moved)))) > WANDER_TICKS:
+        return _with_flips(saw, r) / frequency_hz, float(np.sqrt(spread / n))
+    return _with_flips(whole, r) / frequency_hz, whole_rms
+
+
+def _with_flips(saw: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``saw`` (ticks) with the whole-tick flips of the residual ``r`` (ticks) added: where
+    the timing noise carries a passage across a tick's edge the sawtooth predicts, the count
+    differs from it by one, and r - saw jumps by a whole tick from the level of the
+    passages around it.
+    Those flips are the rounding's too: left in the series they pass for a white PM of a
+    quarter tick that hides a white FM wandering under it (their effect on the fit is in
+    the scatter quantisation_variance carries)."""
+    from scipy.ndimage import median_filter
+
+    left = r - saw
+    # the level from the passages around each one (a flip is one passage off by a tick;
+    # a block's median would take a wander of more than half a tick for flips)
+    return saw + np.rint(left - median_filter(left, size=FLIP_WINDOW, mode="nearest"))
 
 
 def quantisation_variance(weights: list[tuple], cycles: list[np.ndarray], period: float,
