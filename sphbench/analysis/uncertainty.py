@@ -262,8 +262,10 @@ def _best_phase(frac: np.ndarray, r: np.ndarray, grid: int) -> tuple[float, floa
     for phis in (np.arange(grid) / grid, None):
         if phis is None:
             phis = best + (np.arange(grid) - grid / 2) / grid**2
-        v = frac[None, :] + phis[:, None]
-        rms = np.std(r[None, :] - (np.floor(v) - v), axis=1)
+        rms = np.empty(phis.size)
+        for a in range(0, phis.size, 32):  # 32 phases at a time: a bounded matrix
+            v = frac[None, :] + phis[a:a + 32, None]
+            rms[a:a + 32] = np.std(r[None, :] - (np.floor(v) - v), axis=1)
         k = int(np.argmin(rms))
         if rms[k] < best_rms:
             best, best_rms = float(phis[k]), float(rms[k])
@@ -271,11 +273,12 @@ def _best_phase(frac: np.ndarray, r: np.ndarray, grid: int) -> tuple[float, floa
 
 
 def sawtooth(residual: np.ndarray, i: np.ndarray, period: float, frequency_hz: float,
-             grid: int = 256, sample: int = 4096) -> tuple[np.ndarray, float]:
+             grid: int = 256, sample: int = 1024) -> tuple[np.ndarray, float]:
     """The counter's rounding in a fit's residual (s) at cycle indices ``i``: the sawtooth
     floor(f_k + phi) - (f_k + phi), f_k = frac(i_k T F), whose phase phi (the passages'
-    offset within a tick) is found in each of SAW_BLOCKS blocks of the series (from a
-    strided sample of each) as the one that leaves the least scatter. A phase found once
+    offset within a tick) is found for the whole series and in each of SAW_BLOCKS blocks
+    (from strided samples: 16 ``sample`` and ``sample`` passages) as the one that leaves
+    the least scatter. A phase found once
     for the whole series fails where the timing noise is below a tick from passage to
     passage but wanders by a tick over the run (white FM under the tick): the rounding's
     pattern then moves with the wander, and one sawtooth left a tick's worth of misfit
@@ -287,7 +290,7 @@ def sawtooth(residual: np.ndarray, i: np.ndarray, period: float, frequency_hz: f
     frac = np.mod(i * (period * frequency_hz), 1.0)
     r = residual * frequency_hz
     n = i.size
-    step = max(1, n // (SAW_BLOCKS * sample))
+    step = max(1, n // (16 * sample))
     phi0, whole_rms = _best_phase(frac[::step], r[::step], grid)
     v = frac + phi0
     whole = np.floor(v) - v
@@ -323,12 +326,15 @@ def _with_flips(saw: np.ndarray, r: np.ndarray) -> np.ndarray:
     Those flips are the rounding's too: left in the series they pass for a white PM of a
     quarter tick that hides a white FM wandering under it (their effect on the fit is in
     the scatter quantisation_variance carries)."""
-    from scipy.ndimage import median_filter
-
     left = r - saw
+    if left.size < FLIP_WINDOW:
+        return saw + np.rint(left - np.median(left))
     # the level from the passages around each one (a flip is one passage off by a tick;
     # a block's median would take a wander of more than half a tick for flips)
-    return saw + np.rint(left - median_filter(left, size=FLIP_WINDOW, mode="nearest"))
+    half = FLIP_WINDOW // 2
+    padded = np.pad(left, half, mode="edge")
+    level = np.median(np.lib.stride_tricks.sliding_window_view(padded, FLIP_WINDOW), axis=1)
+    return saw + np.rint(left - level)
 
 
 def quantisation_variance(weights: list[tuple], cycles: list[np.ndarray], period: float,
