@@ -21,13 +21,16 @@ residual (its stability, noise.weights_variance), not only under white residuals
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sphbench.analysis.chronometry import PieceFit
 from sphbench.analysis.noise import NoiseModel, Uncertainty, describe, weights_variance
-from sphbench.analysis.thermometer import TemperatureCurve, fit_register
 from sphbench.sim.model.quantities import SECONDS_PER_DAY
+
+if TYPE_CHECKING:  # scipy.interpolate costs half a second to import: only for a register
+    from sphbench.analysis.thermometer import TemperatureCurve
 
 MIN_READINGS = 3
 SENSOR_STEP_C = 0.25  # the DS3231's resolution
@@ -126,6 +129,8 @@ def register_curve(times: np.ndarray, celsius: np.ndarray) -> TemperatureCurve |
     for readings that are not the register's, or too few of them."""
     if not is_quantized(celsius):
         return None
+    from sphbench.analysis.thermometer import fit_register
+
     return fit_register(np.asarray(times, float) - CONVERSION_AGE_S, celsius, SENSOR_STEP_C)
 
 
