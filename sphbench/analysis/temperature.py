@@ -137,6 +137,11 @@ def register_curve(times: np.ndarray, celsius: np.ndarray) -> TemperatureCurve |
 EVAL_STEP_S = 8.0  # the curve is evaluated this often and interpolated between
 
 
+def _evaluation_grid(t: np.ndarray) -> np.ndarray:
+    """Times (s) every EVAL_STEP_S or so across the passages ``t``, both ends included."""
+    return np.linspace(t[0], t[-1], max(2, int((t[-1] - t[0]) / EVAL_STEP_S) + 1))
+
+
 def passage_temperatures(q: PieceFit, times: np.ndarray, celsius: np.ndarray,
                          curve: TemperatureCurve | None = None) -> np.ndarray:
     """The temperature (C) at each passage of ``q``: the register's ``curve`` where there
@@ -147,7 +152,7 @@ def passage_temperatures(q: PieceFit, times: np.ndarray, celsius: np.ndarray,
     if curve is not None:
         if q.t.size < 2:
             return curve(q.t)
-        grid = np.linspace(q.t[0], q.t[-1], max(2, int((q.t[-1] - q.t[0]) / EVAL_STEP_S) + 1))
+        grid = _evaluation_grid(q.t)
         return np.interp(q.t, grid, curve(grid))
     order = np.argsort(times, kind="stable")
     return np.interp(q.t, times[order], celsius[order])
@@ -269,7 +274,7 @@ def _curve_variance(pieces: list[PieceFit], curves: list[TemperatureCurve | None
         if cv is None or q.t.size < 2:
             continue
         tail = np.cumsum(w[::-1])[::-1]  # W at each passage: the weights from it on
-        grid = np.linspace(q.t[0], q.t[-1], max(2, int((q.t[-1] - q.t[0]) / EVAL_STEP_S) + 1))
+        grid = _evaluation_grid(q.t)
         wg = np.interp(grid, q.t, tail)
         dt = np.gradient(grid)
         dt[[0, -1]] *= 0.5
@@ -304,7 +309,7 @@ def _residual_noise(use, curves: list[TemperatureCurve | None], residuals: list[
         return noise_model(st)
     from scipy.linalg import solve_banded
 
-    grid = np.linspace(q.t[0], q.t[-1], max(2, int((q.t[-1] - q.t[0]) / EVAL_STEP_S) + 1))
+    grid = _evaluation_grid(q.t)
     basis = cv.basis(grid)
     cols = np.column_stack([np.ones_like(q.t), q.i - q.i.mean(), phis[j] - phis[j].mean()])
     rng = np.random.default_rng(0x7E3)

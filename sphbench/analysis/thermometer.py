@@ -109,7 +109,6 @@ class _Design:
         self.size = m.shape[1]
         self.cols = m.indices.reshape(-1, 4)
         self.vals = m.data.reshape(-1, 4)
-        self._m = m
 
     def __matmul__(self, c: np.ndarray) -> np.ndarray:
         return np.einsum("kj,kj->k", self.vals, c[self.cols])
@@ -128,9 +127,6 @@ class _Design:
                 ab[BAND - d] += np.bincount(self.cols[:, j] + d, hv[:, j] * self.vals[:, j + d],
                                             minlength=self.size)
         return ab
-
-    def dense(self) -> np.ndarray:
-        return self._m.toarray()
 
 
 def _difference_gram(n: int, order: int) -> np.ndarray:
@@ -173,7 +169,11 @@ def fit_register(times: np.ndarray, celsius: np.ndarray, step: float = 0.25
     n = design.size
     pen = _to_banded(csr_matrix(_difference_gram(n, PENALTY_ORDER)), BAND)
     lo, hi = r - step / 2, r + step / 2
-    state = {"c": np.linalg.lstsq(design.dense(), r, rcond=None)[0]}
+    # the start: least squares through the readings, held together by a light penalty
+    # (banded, as everything here: no dense matrix of a week's readings)
+    first = design.gram(np.ones(r.size)) + 1e-6 * pen
+    first[BAND] += _RIDGE * max(1.0, float(first[BAND].max()))
+    state = {"c": cho_solve_banded((cholesky_banded(first), False), design.rmatvec(r))}
 
     def objective(c: np.ndarray, s: float, lam: float) -> float:
         th = design @ c

@@ -61,7 +61,7 @@ def noise_model(st: Stability) -> NoiseModel:
     # taus from a few points) is added when the variances carry it: when the model with it
     # fits the measured Hadamard variances significantly better, each tau weighted by its
     # degrees of freedom
-    for k in (("wfm", "ffm", "rwfm") if __import__("os").environ.get("ADDWFM") else ("ffm", "rwfm")):
+    for k in ("ffm", "rwfm"):
         if k in allowed:
             continue
         trial = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed | {k},
@@ -278,9 +278,9 @@ def sawtooth(residual: np.ndarray, i: np.ndarray, period: float, frequency_hz: f
     floor(f_k + phi) - (f_k + phi), f_k = frac(i_k T F), whose phase phi (the passages'
     offset within a tick) is found for the whole series and in each of SAW_BLOCKS blocks
     (from strided samples: 16 ``sample`` and ``sample`` passages) as the one that leaves
-    the least scatter. A phase found once
-    for the whole series fails where the timing noise is below a tick from passage to
-    passage but wanders by a tick over the run (white FM under the tick): the rounding's
+    the least scatter. A phase found once for the whole series fails where the timing
+    noise is below a tick from passage to passage but wanders by a tick over the run
+    (white FM under the tick): the rounding's
     pattern then moves with the wander, and one sawtooth left a tick's worth of misfit
     that hid the wander from the noise model (T* quoted 100 times too small). The blocks'
     phases are used where they wander from the whole series' one. Returns (the rounding in
@@ -291,7 +291,7 @@ def sawtooth(residual: np.ndarray, i: np.ndarray, period: float, frequency_hz: f
     r = residual * frequency_hz
     n = i.size
     step = max(1, n // (16 * sample))
-    phi0, whole_rms = _best_phase(frac[::step], r[::step], grid)
+    phi0, _ = _best_phase(frac[::step], r[::step], grid)
     v = frac + phi0
     whole = np.floor(v) - v
     whole_rms = float(np.std(r - whole))
