@@ -1,5 +1,5 @@
 """``python -m sphbench``: the command line."""
 
-from sphbench.cli import main
+from sphbench.cli import entry
 
-main()
+entry()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -186,6 +187,7 @@ def acquire(
 
 @app.command()
 def analyze(
+    ctx: typer.Context,
     run: Annotated[Path, typer.Argument(help="Run file (HDF5).")],
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
     plots: Annotated[Path | None, typer.Option(help="Directory for PNG plots.")] = None,
@@ -234,6 +236,8 @@ def analyze(
         typer.echo(json.dumps(data, indent=2))
     else:
         typer.echo(format_summary(data))
+    if isinstance(ctx.obj, dict):
+        ctx.obj[QUICK_EXIT] = True  # nothing left to close: main() may skip the teardown
 
 
 @app.command()
@@ -547,11 +551,15 @@ def sim_serve(
         session.stop()
 
 
-def main() -> None:
+QUICK_EXIT = "quick_exit"  # ctx.obj key: the command asks main() to exit without teardown
+
+
+def main(state: dict | None = None) -> None:
     """Entry point: run the app, turning user errors into one-line messages and distinct
     exit statuses (``sphbench.errors``: 2 usage, 3 data, 4 instrument, 130 interrupted)."""
+    state = {} if state is None else state  # what the command tells its caller (QUICK_EXIT)
     try:
-        app(standalone_mode=False)
+        app(standalone_mode=False, obj=state)
     except SphbenchError as exc:
         typer.echo(f"sphbench: error: {exc}", err=True)
         sys.exit(exc.exit_code)
@@ -579,5 +587,17 @@ def main() -> None:
         raise
 
 
+def entry() -> None:
+    """The console script (and ``python -m sphbench.cli``): :func:`main`, and after a
+    read-only command whose output is written, an exit without the interpreter's teardown
+    (numba's and LLVM's modules take 0.3-0.5 s to tear down, with nothing left to close)."""
+    state: dict = {}
+    main(state)
+    if state.get(QUICK_EXIT):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(EXIT_OK)
+
+
 if __name__ == "__main__":
-    main()
+    entry()

@@ -3,24 +3,24 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, prange
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def centred_sums(t, i, scale):
     """Two-pass sums of one piece: means, then with u = (i - mean_i) / scale,
     (S_uu, S_ut, S_u3, S_u4, S_u2t, S_u2, S_t) and the raw S_ii, S_it (centred)."""
     n = t.shape[0]
     mi = 0.0
     mt = 0.0
-    for k in range(n):
+    for k in prange(n):
         mi += i[k]
         mt += t[k]
     mi /= n
     mt /= n
     sii = sit = 0.0
     su2 = su3 = su4 = sut = su2t = st = 0.0
-    for k in range(n):
+    for k in prange(n):
         di = i[k] - mi
         dt = t[k] - mt
         sii += di * di
@@ -54,11 +54,11 @@ def moments(x):
     return m, np.sqrt(v / (n - 1)) if n > 1 else 0.0, lo, hi
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def quadratic_ssr(t, i, mi, mt, scale, b0, b1, c):
     """Sum of squared residuals of t - mt = b0 u + b1 u^2 + c, u = (i - mi) / scale."""
     s = 0.0
-    for k in range(t.shape[0]):
+    for k in prange(t.shape[0]):
         u = (i[k] - mi) / scale
         r = t[k] - mt - b0 * u - b1 * u * u - c
         s += r * r
@@ -129,17 +129,80 @@ def index_piece(ticks, period, limit):
     return keep, index, missed
 
 
-@njit(cache=True)
+SCAN_CHUNKS = 16  # the compacting scans below count, then fill, this many chunks in parallel
+
+
+@njit(cache=True, parallel=True)
 def consecutive_periods(t, i):
     """t[k] - t[k-1] wherever the cycle index advanced by exactly one (s)."""
     n = t.shape[0]
-    out = np.empty(max(n - 1, 0))
-    q = 0
-    for k in range(1, n):
-        if i[k] - i[k - 1] == 1.0:
-            out[q] = t[k] - t[k - 1]
-            q += 1
-    return out[:q]
+    if n < 2:
+        return np.empty(0)
+    chunks = min(SCAN_CHUNKS, n - 1)
+    count = np.zeros(chunks + 1, dtype=np.int64)
+    for c in prange(chunks):
+        a = 1 + (n - 1) * c // chunks
+        b = 1 + (n - 1) * (c + 1) // chunks
+        q = 0
+        for k in range(a, b):
+            if i[k] - i[k - 1] == 1.0:
+                q += 1
+        count[c + 1] = q
+    start = np.cumsum(count)
+    out = np.empty(start[chunks])
+    for c in prange(chunks):
+        a = 1 + (n - 1) * c // chunks
+        b = 1 + (n - 1) * (c + 1) // chunks
+        q = start[c]
+        for k in range(a, b):
+            if i[k] - i[k - 1] == 1.0:
+                out[q] = t[k] - t[k - 1]
+                q += 1
+    return out
+
+
+@njit(cache=True, parallel=True)
+def exceeding(d, lo, hi, limit):
+    """Positions k in lo..hi-1 where |d[k]| > limit (int64, ascending)."""
+    n = max(hi - lo, 0)
+    chunks = max(1, min(SCAN_CHUNKS, n))
+    count = np.zeros(chunks + 1, dtype=np.int64)
+    for c in prange(chunks):
+        q = 0
+        for k in range(lo + n * c // chunks, lo + n * (c + 1) // chunks):
+            if abs(d[k]) > limit:
+                q += 1
+        count[c + 1] = q
+    start = np.cumsum(count)
+    out = np.empty(start[chunks], dtype=np.int64)
+    for c in prange(chunks):
+        q = start[c]
+        for k in range(lo + n * c // chunks, lo + n * (c + 1) // chunks):
+            if abs(d[k]) > limit:
+                out[q] = k
+                q += 1
+    return out
+
+
+@njit(cache=True, parallel=True)
+def piece_breaks(ticks, session, has_session, long_ticks):
+    """(breaks, long): per passage, True where a new piece starts (the first passage, a
+    tick that does not move forward, a new counter ``session`` where ``has_session``) and
+    where it starts after a jump of more than ``long_ticks`` that is not such a break."""
+    n = ticks.shape[0]
+    breaks = np.zeros(n, dtype=np.bool_)
+    long = np.zeros(n, dtype=np.bool_)
+    if n == 0:
+        return breaks, long
+    breaks[0] = True
+    for k in prange(1, n):
+        d = ticks[k] - ticks[k - 1]
+        b = d <= 0
+        if has_session and session[k] != session[k - 1]:
+            b = True
+        breaks[k] = b
+        long[k] = (not b) and d > long_ticks
+    return breaks, long
 
 
 @njit(cache=True, fastmath=True)
@@ -220,13 +283,13 @@ def _reflected_term(x, i, m):
     return d * d
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _reflected_ends(x, ms):
     """The part of the total-deviation sum (NIST SP 1065 eq. 25) that reaches beyond the
     record, where x is extended by reflection: centres i in 1..m-1 and n-m..n-2."""
     n = x.shape[0]
     out = np.zeros(ms.shape[0])
-    for q in range(ms.shape[0]):
+    for q in prange(ms.shape[0]):
         m = ms[q]
         a = 0.0
         first_end = min(m, n - 1)
@@ -238,15 +301,36 @@ def _reflected_ends(x, ms):
     return out
 
 
+@njit(cache=True, parallel=True)
+def prefix_sums(x):
+    """p[k] = sum of x[:k], k = 0..n (n + 1 values), the chunks summed in parallel and then
+    offset by the chunks before them."""
+    n = x.shape[0]
+    p = np.empty(n + 1)
+    p[0] = 0.0
+    chunks = max(1, min(SCAN_CHUNKS, n))
+    total = np.zeros(chunks + 1)
+    for c in prange(chunks):
+        a = 0.0
+        for k in range(n * c // chunks, n * (c + 1) // chunks):
+            a += x[k]
+            p[k + 1] = a
+        total[c + 1] = a
+    offset = np.cumsum(total)
+    for c in prange(1, chunks):
+        o = offset[c]
+        for k in range(n * c // chunks, n * (c + 1) // chunks):
+            p[k + 1] += o
+    return p
+
+
 def deviation_sums(x, ms, which=7):
     """For each averaging factor m: (Allan sum, count), (modified Allan sum, count),
     (Hadamard sum, count), (total sum, count); the interior of the total sum is the Allan
     sum itself. ``which``: bit 1 Allan and total, 2 modified, 4 Hadamard (zeros if unset)."""
     n = x.shape[0]
     if which & 2:
-        p = np.empty(n + 1)
-        p[0] = 0.0
-        np.cumsum(x, out=p[1:])
+        p = prefix_sums(x)
     else:
         p = x[:1]
     a, mo, h = _deviation_sums(x, p, ms, which)
@@ -352,14 +436,38 @@ def decimated_lag1(x, m, dmax):
     return out
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, parallel=True)
+def _lag1_lanes(x, ms, lane, lanes, dmax):
+    out = np.zeros((ms.shape[0], 3))
+    for g in prange(lanes):
+        for q in range(ms.shape[0]):
+            if lane[q] == g:
+                out[q] = decimated_lag1(x, ms[q], dmax)
+    return out
+
+
+def decimated_lag1_many(x, ms, dmax):
+    """decimated_lag1 at every averaging factor of ``ms``, one row each, the factors
+    dealt to the cores by their work (n / m points each: m = 1 is half of an octave set)."""
+    ms = np.asarray(ms, dtype=np.int64)
+    lanes = max(1, min(get_num_threads(), ms.size))
+    lane = np.zeros(ms.size, dtype=np.int64)
+    load = np.zeros(lanes)
+    for q in np.argsort(ms, kind="stable"):  # the largest jobs first, each to the idlest lane
+        g = int(np.argmin(load))
+        lane[q] = g
+        load[g] += x.shape[0] / max(int(ms[q]), 1)
+    return _lag1_lanes(x, ms, lane, lanes, dmax)
+
+
+@njit(cache=True, fastmath=True, parallel=True)
 def linear_residuals(t, i, period, c, to_rate):
     """r = t - period i - c (s), e = to_rate r (s/day) and the sum of r^2, in one pass."""
     n = t.shape[0]
     r = np.empty(n)
     e = np.empty(n)
     s = 0.0
-    for k in range(n):
+    for k in prange(n):
         v = t[k] - period * i[k] - c
         r[k] = v
         e[k] = to_rate * v
@@ -367,12 +475,40 @@ def linear_residuals(t, i, period, c, to_rate):
     return r, e, s
 
 
+FORM_CHUNKS = 8  # weight_forms' prefix sums run in this many chunks, shared between the cores
+
+
 @njit(cache=True, fastmath=True)
-def weight_forms(i, w, bins):
-    """For weights ``w`` over cycle indices ``i`` (sorted): sum w^2, -1/2 sum sum w_a w_b
-    |i_a - i_b| (the variance of sum w x for a random walk x of unit step when sum w = 0, by
-    prefix sums in one pass), and ``w`` summed into ``bins`` equal bins along i with the
-    mean i of each bin (for binned_form)."""
+def _forms_chunk(i, w, poly, use_poly, lo_k, hi_k, centre, lo, inv_width, bins, wb, ib,
+                 cnt):
+    """weight_forms over passages lo_k..hi_k-1 with prefix sums started at zero: (sum w^2,
+    sum w (x p0 - p1), sum w, sum w x), the bins accumulated into wb, ib, cnt. The weights
+    are ``w``, or with ``use_poly`` the polynomial ``poly`` = (mi, scale, c0, c1, c2)."""
+    mi, scale, c0, c1, c2 = poly[0], poly[1], poly[2], poly[3], poly[4]
+    s2 = 0.0
+    p0 = 0.0
+    p1 = 0.0
+    s = 0.0
+    for k in range(lo_k, hi_k):
+        if use_poly:
+            u = (i[k] - mi) / scale
+            wk = c0 * u + c1 * u * u + c2
+        else:
+            wk = w[k]
+        x = i[k] - centre
+        s2 += wk * wk
+        s += wk * (x * p0 - p1)
+        p0 += wk
+        p1 += wk * x
+        q = min(int((i[k] - lo) * inv_width), bins - 1)
+        wb[q] += wk
+        ib[q] += i[k]
+        cnt[q] += 1.0
+    return s2, s, p0, p1
+
+
+@njit(cache=True, parallel=True)
+def _weight_forms(i, w, poly, use_poly, bins):
     n = i.shape[0]
     wb = np.zeros(bins)
     ib = np.zeros(bins)
@@ -383,37 +519,54 @@ def weight_forms(i, w, bins):
     width = (i[n - 1] - lo) / bins + 1e-12
     inv_width = 1.0 / width
     centre = i[n // 2]
+    chunks = FORM_CHUNKS if n >= 65536 else 1
+    part = np.zeros((chunks, 4))
+    cwb = np.zeros((chunks, bins))
+    cib = np.zeros((chunks, bins))
+    ccnt = np.zeros((chunks, bins))
+    for c in prange(chunks):
+        a = n * c // chunks
+        b = n * (c + 1) // chunks
+        r = _forms_chunk(i, w, poly, use_poly, a, b, centre, lo, inv_width, bins, cwb[c], cib[c],
+                         ccnt[c])
+        part[c, 0], part[c, 1], part[c, 2], part[c, 3] = r
+    # each chunk's prefix sums start where the chunks before it end:
+    # sum w (x (P0 + p0) - (P1 + p1)) = s_chunk + P0 sum w x - P1 sum w
     s2 = 0.0
+    s = 0.0
     p0 = 0.0
     p1 = 0.0
-    s = 0.0
-    for k in range(n):
-        x = i[k] - centre
-        s2 += w[k] * w[k]
-        s += w[k] * (x * p0 - p1)
-        p0 += w[k]
-        p1 += w[k] * x
-        q = min(int((i[k] - lo) * inv_width), bins - 1)
-        wb[q] += w[k]
-        ib[q] += i[k]
-        cnt[q] += 1.0
+    for c in range(chunks):
+        s2 += part[c, 0]
+        s += part[c, 1] + p0 * part[c, 3] - p1 * part[c, 2]
+        p0 += part[c, 2]
+        p1 += part[c, 3]
+    for c in range(chunks):
+        for q in range(bins):
+            wb[q] += cwb[c, q]
+            ib[q] += cib[c, q]
+            cnt[q] += ccnt[c, q]
     for q in range(bins):
         ib[q] = ib[q] / cnt[q] if cnt[q] > 0 else lo + (q + 0.5) * width
     return s2, -s, wb, ib
 
 
-@njit(cache=True, fastmath=True)
+def weight_forms(i, w, bins):
+    """For weights ``w`` over cycle indices ``i`` (sorted): sum w^2, -1/2 sum sum w_a w_b
+    |i_a - i_b| (the variance of sum w x for a random walk x of unit step when sum w = 0, by
+    prefix sums in one pass), and ``w`` summed into ``bins`` equal bins along i with the
+    mean i of each bin (for binned_form)."""
+    return _weight_forms(i, w, np.zeros(5), False, bins)
+
+
 def polynomial_weight_forms(i, mi, scale, c0, c1, c2, bins):
-    """weight_forms for the polynomial weights w = c0 u + c1 u^2 + c2, u = (i - mi) / scale."""
-    n = i.shape[0]
-    w = np.empty(n)
-    for k in range(n):
-        u = (i[k] - mi) / scale
-        w[k] = c0 * u + c1 * u * u + c2
-    return weight_forms(i, w, bins)
+    """weight_forms for the polynomial weights w = c0 u + c1 u^2 + c2, u = (i - mi) / scale
+    (computed in the pass, never stored)."""
+    poly = np.array([mi, scale, c0, c1, c2], dtype=np.float64)
+    return _weight_forms(i, np.zeros(0), poly, True, bins)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def piece_times(ticks, index, frequency_hz):
     """(t, i) of a piece as float64: seconds from its first tick, and the cycle index."""
     n = ticks.shape[0]
@@ -421,13 +574,13 @@ def piece_times(ticks, index, frequency_hz):
     i = np.empty(n)
     t0 = ticks[0]
     inv = 1.0 / frequency_hz
-    for k in range(n):
+    for k in prange(n):
         t[k] = (ticks[k] - t0) * inv
         i[k] = index[k]
     return t, i
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def displacements(t, i):
     """d_k = t_k - (the passage interpolated from its two neighbours) of one piece (ticks,
     float64), for int64 ticks ``t`` and cycle indices ``i``; the ends extrapolated from
@@ -436,7 +589,7 @@ def displacements(t, i):
     d = np.zeros(n)
     if n < 3:
         return d
-    for k in range(1, n - 1):
+    for k in prange(1, n - 1):
         g1 = float(i[k] - i[k - 1])
         g2 = float(i[k + 1] - i[k])
         d[k] = (float(t[k] - t[k - 1]) * g2 - float(t[k + 1] - t[k]) * g1) / (g1 + g2)

@@ -202,7 +202,7 @@ def chronometry(ix: Indexed, frequency_hz: float, timebase=None) -> Chronometry:
     se_c = np.array([np.sqrt(s2 * (1.0 / p.t.size + mi * mi / sxx)) if dof > 0 else np.nan
                      for p, (mi, _) in zip(pieces, means)])
     per = [consecutive_periods(p.t, p.i) for p in pieces]
-    periods = np.concatenate(per) if per else np.zeros(0)
+    periods = (per[0] if len(per) == 1 else np.concatenate(per)) if per else np.zeros(0)
     trend, trend_se, row = rate_trend(pieces, period, sums)
     return Chronometry(period, se_t, c, se_c, residuals, errors, duration, periods, trend,
                        trend_se, n, pieces, row, _trend_scale(pieces), float(sxx))

@@ -41,8 +41,10 @@ class Indexed:
     long_gaps: int = 0
 
 
-def estimate_period(ticks: np.ndarray, breaks: np.ndarray) -> float:
-    """Robust period (ticks): median of the gaps near the median gap, within pieces."""
+def estimate_period(ticks: np.ndarray, breaks: np.ndarray | None = None) -> float:
+    """Robust period (ticks): median of the gaps near the median gap (``breaks``, where
+    pieces start, is not needed: a gap across a reset is negative or odd, outside the
+    window)."""
     # a strided sample of at most a million gaps is as robust and keeps month-long runs fast;
     # gaps across a reset are negative or odd and fall outside the median window below
     stride = max(1, ticks.size // 1_000_000)
@@ -55,36 +57,28 @@ def estimate_period(ticks: np.ndarray, breaks: np.ndarray) -> float:
     return float(np.median(near)) if near.size else float(m)
 
 
-def _piece_breaks(ticks: np.ndarray, session: np.ndarray | None) -> np.ndarray:
-    """Boolean per passage: True where a new piece starts (first passage included)."""
-    b = np.zeros(ticks.size, dtype=bool)
-    if ticks.size:
-        b[0] = True
-    b[1:] |= ticks[1:] <= ticks[:-1]
-    if session is not None:
-        b[1:] |= session[1:] != session[:-1]
-    return b
-
-
 def index_cycles(ticks: np.ndarray, session: np.ndarray | None = None,
                  min_events: int = 3) -> Indexed:
     """Cycle numbers for every passage; raises AnalysisError for too few events."""
     ticks = np.asarray(ticks, dtype=np.int64)
     if ticks.size < min_events:
         raise AnalysisError(f"only {ticks.size} passages; at least {min_events} are needed")
-    breaks = _piece_breaks(ticks, session)
-    period = estimate_period(ticks, breaks)
-    resets = int(np.count_nonzero(breaks)) - 1
+    from sphbench.analysis._kernels import index_piece, piece_breaks
+
+    # the period from a strided sample first: it only needs the gaps, and the breaks'
+    # negative gaps fall outside its median window
+    period = estimate_period(ticks, None)
+    sess = (np.ascontiguousarray(session, dtype=np.int64) if session is not None
+            else np.zeros(1, dtype=np.int64))
     # across a stall the oscillator's phase is lost, so its cycle count is unknowable
-    long_gap = np.zeros_like(breaks)
-    long_gap[1:] = (np.diff(ticks) > LONG_GAP * period) & ~breaks[1:]
+    breaks, long_gap = piece_breaks(ticks, sess, session is not None, LONG_GAP * period)
+    resets = int(np.count_nonzero(breaks)) - 1
     breaks |= long_gap
     starts = np.flatnonzero(breaks)
     ends = np.append(starts[1:], ticks.size)
     pieces: list[Piece] = []
     missed = rejected = 0
     rejected_pos: list[np.ndarray] = []
-    from sphbench.analysis._kernels import index_piece
 
     for a, b in zip(starts, ends):
         t = ticks[a:b]

@@ -33,6 +33,11 @@ def lag1_alpha(x: np.ndarray, m: int, dmax: int = 2) -> tuple[int, float]:
     from sphbench.analysis._kernels import decimated_lag1
 
     r1 = decimated_lag1(np.ascontiguousarray(x, dtype=np.float64), int(m), dmax)
+    return _lag1_decision(r1, dmax)
+
+
+def _lag1_decision(r1: np.ndarray, dmax: int) -> tuple[int, float]:
+    """lag1_alpha's rule from the lag-1 autocorrelations r1[d] of the d-th differences."""
     for d in range(dmax + 1):
         delta = r1[d] / (1.0 + r1[d])
         if delta < 0.25 or d >= dmax:
@@ -83,10 +88,18 @@ def identify_alpha(x: np.ndarray, ms: np.ndarray, adev: np.ndarray, mdev: np.nda
     """alpha at each averaging factor (float array, NaN where the series is too short):
     lag-1 autocorrelation where x[::m] has 30 points or more, B1 and R(n) below."""
     out = np.full(ms.size, np.nan)
+    ms = np.asarray(ms, dtype=np.int64)
+    lag1 = ms[x.size // np.maximum(ms, 1) >= 30]
+    r1 = {}
+    if lag1.size:
+        from sphbench.analysis._kernels import decimated_lag1_many
+
+        r1 = dict(zip(lag1.tolist(), decimated_lag1_many(
+            np.ascontiguousarray(x, dtype=np.float64), lag1, 2)))
     for k, m in enumerate(ms):
         m = int(m)
-        if x.size // m >= 30:
-            out[k] = lag1_alpha(x, m)[0]
+        if m in r1:
+            out[k] = _lag1_decision(r1[m], 2)[0]
         elif x.size // m >= 3:
             a, mv = adev[k], mdev[k]
             out[k] = b1_alpha(x, m, a, mv, tau0)

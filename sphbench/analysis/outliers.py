@@ -78,7 +78,7 @@ def displaced(d: np.ndarray, sigma: float = OUTLIER_SIGMA) -> np.ndarray:
     if not s > 0:
         s = 1.0  # a run with no scatter at all: the tick (one count) is the scale
     # the ends, extrapolated from two neighbours, carry twice the scatter's limit
-    cand = np.flatnonzero(np.abs(d[1:-1]) > sigma * s) + 1
+    cand = _kernels.exceeding(d, 1, n - 1, sigma * s)
     ends = [k for k in (0, n - 1) if abs(d[k]) > 2.0 * sigma * s]
     if ends:
         cand = np.sort(np.concatenate([cand, np.asarray(ends, dtype=np.int64)]))
