@@ -237,7 +237,11 @@ def thermal_run(seed: int, hours: float = 6.0, swing_k: float = 1.0,
         t = min(t + 60.0, span)
         bench.advance(t)
     ticks = bench.ground_truth()[:, 2].astype(np.int64)
-    counts = np.arange(64 * 32768, int(ticks[-1]), 64 * 32768, dtype=np.int64)
+    # the firmware reads every 64 s of counts, at a phase of the chip's own 64 s conversions
+    # that is set when both start and unknown: drawn for each run (fixed, every reading would
+    # be as old as the last conversion could be, a 64 s lag of the temperature in every seed)
+    phase = int(np.random.default_rng([seed, 0x64]).integers(0, 64 * 32768))
+    counts = np.arange(64 * 32768 + phase, int(ticks[-1]), 64 * 32768, dtype=np.int64)
     when = bench.rtc.time_of_phase(counts.astype(float))
     celsius = bench.thermometer.register(when) * 0.25
     return ThermalRun(ticks, counts, celsius, params.flat(), thermal.rate_coefficient())
