@@ -178,6 +178,9 @@ CATALOGUE = [
     Case("one passage 5 ms late, middle", BASE, late_s=5e-3),
     Case("one passage 5 ms late, near the end", BASE, late_s=5e-3, late_at=0.999),
     Case("one passage 60 ms late", BASE, late_s=60e-3),
+    # a sweep segment's length: the white FM crosses the white PM near 300 cycles and is
+    # most of no tau, yet 30 times the white PM in T*'s error
+    Case("white FM below the white PM, 1160 passages", BASE, n=1160),
     Case("3 passages", BASE, n=3),
     Case("5 passages", BASE, n=5),
     Case("20 passages", BASE, n=20),

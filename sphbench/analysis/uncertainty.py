@@ -27,7 +27,12 @@ from sphbench.analysis.noise import (
 )
 from sphbench.analysis.stability import ONE_SIGMA, Stability
 
-_COMPONENT_ALPHA = {"wpm": (2, 1), "wfm": (0,), "ffm": (-1,), "rwfm": (-2,)}
+# the noise types that an identified alpha admits. The model has no flicker PM: an alpha
+# of 1 is read where white PM gives way to white FM (the slope between them), and admits
+# both, so that the fit says how much of each (admitted as white PM alone, white FM under
+# 20 us of white PM was left out of runs of 300-5000 passages: T* std z 5-14, a quarter
+# of them beyond 3, the white FM's part of T* 30 times the white PM's)
+_COMPONENT_ALPHA = {"wpm": (2, 1), "wfm": (1, 0), "ffm": (-1,), "rwfm": (-2,)}
 
 
 def noise_model(st: Stability) -> NoiseModel:
