@@ -7,7 +7,7 @@ in ``sphbench.summary``."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +38,7 @@ from sphbench.analysis.uncertainty import (
     QUANT_MAX_PASSAGES,
     UNDITHERED,
     floored,
+    model_view,
     noise_model,
     period_uncertainty,
     pieces_uncertainty,
@@ -45,12 +46,17 @@ from sphbench.analysis.uncertainty import (
     sawtooth,
     small_sample,
     trend_uncertainty,
+    unseen_white_fm,
     with_reference,
     with_rounding,
 )
 from sphbench.errors import RunFileError
 from sphbench.runfile import RunData, read_run
 from sphbench.sim.model.quantities import SECONDS_PER_DAY
+
+# a note when T*'s uncertainty with the white FM a run cannot exclude is this many times the
+# one quoted
+UNSEEN_NOTE = 2.0
 
 
 @dataclass
@@ -91,6 +97,9 @@ class Analysis:
     period_counter: float = float("nan")  # T* in counter seconds (s), before the time base
     positions: PositionAnalysis | None = None  # a position program's rates by position
     segments: list | None = None  # a sweep's or a program's segments (isochronism.SegmentResult)
+    # T*'s uncertainty (s) with the largest white FM the variances allow (one sigma) beside
+    # the model: what a short run cannot see (NaN for a sweep, a program or no model)
+    period_unseen_fm: float = float("nan")
 
     def residuals_frame(self):
         """One row per fitted passage: ``piece``, ``cycle`` (index within the piece),
@@ -221,6 +230,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         notes.append(f"drive in compliance in {int(np.count_nonzero(tripped))} of "
                      f"{tripped.size} readings: the voltage limit held the current down")
     stab, filled, model, pu, tu, x = None, 0, None, None, None, None
+    period_unseen = float("nan")  # T*'s uncertainty with the white FM a short run cannot see
     sweep = segments is not None and len(segments) > 1 and is_sweep(segments["current_a"])
     stepped = segs is not None  # a sweep or a position program: fitted segment by segment
     tick = 1.0 / run.frequency_hz
@@ -239,9 +249,10 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
             undithered = dither < UNDITHERED
         # an undithered rounding beats against the period and passes for noise in the
         # variances: the model is fitted to the series without it, its effect added below
-        model = noise_model(stability(x - saw, trend_ch.period) if undithered else stab)
-        pu = floored(period_uncertainty(ch.pieces, ch.period_stderr, model, ch.sxx),
-                     _floor(ch, tick), "T* uncertainty")
+        model_st = stability(x - saw, trend_ch.period) if undithered else stab
+        model = noise_model(model_st)
+        pu_model = period_uncertainty(ch.pieces, ch.period_stderr, model, ch.sxx)
+        pu = floored(pu_model, _floor(ch, tick), "T* uncertainty")
         tu = trend_uncertainty(trend_ch, model)
         tu = floored(tu, _floor(trend_ch, tick, "trend"),
                      "rate-trend uncertainty")
@@ -259,6 +270,27 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
             notes.append(f"the timing noise ({dither:.2f} tick rms) is below half a tick: "
                          "the counter's rounding is a sawtooth, not white noise, and the "
                          "uncertainties carry its computed effect")
+        if not stepped:
+            unseen = unseen_white_fm(model, model_view(model_st))
+            if unseen > 0:
+                # the white FM's part is linear in its level: added to T*'s as quoted
+                wfm_part = pu_model.parts.get("white FM", 0.0)
+                if not (model.wfm > 0 and wfm_part > 0):
+                    unit = replace(model, wpm=0.0, wfm=1.0, ffm=0.0, rwfm=0.0)
+                    wfm_part = period_uncertainty(ch.pieces, ch.period_stderr, unit,
+                                                  ch.sxx).parts["white FM"]
+                    per_level = wfm_part
+                else:
+                    per_level = wfm_part / model.wfm
+                period_unseen = float(np.sqrt(pu.stderr ** 2 + unseen * per_level))
+                if period_unseen > UNSEEN_NOTE * pu.stderr:
+                    notes.append(
+                        f"T*'s uncertainty assumes no more white FM than the variances show; "
+                        f"the run is too short to exclude one as large as {unseen:.2g} "
+                        f"(Allan level, one sigma), under the white PM at every tau, which "
+                        f"would make it {period_unseen:.3g} s "
+                        f"({period_unseen / pu.stderr:.1f} times; "
+                        "period_stderr_unseen_fm_s)")
         if stepped:
             what = "position program" if moved else "sweep"
             notes.append(f"{what}: the whole run's T* and its uncertainty span its "
@@ -345,7 +377,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         stab = None
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu,
                     readings, thermal, trend_ch.pieces, x, outliers, outlier_sigma, tb,
-                    float(period_counter), positions, segs)
+                    float(period_counter), positions, segs, period_unseen)
 
 
 def _by_position(run: RunData, segs, seg_positions: list[str], predict: bool,

@@ -87,6 +87,8 @@ def to_json(a: Analysis) -> dict:
         "period_s": ch.period,
         "period_stderr_s": a.period_u.stderr if a.period_u else ch.period_stderr,
         "period_stderr_white_s": ch.period_stderr,
+        "period_stderr_unseen_fm_s": (a.period_unseen_fm if math.isfinite(a.period_unseen_fm)
+                                      else None),
         "frequency_hz": 1.0 / ch.period,
         "period_counter_s": a.period_counter if math.isfinite(a.period_counter) else ch.period,
         "timebase": _timebase_json(a),

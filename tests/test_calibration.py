@@ -17,7 +17,7 @@ from sphbench.analysis.stability import stability
 from sphbench.analyze import analyze_data
 from sphbench.results import clean_json, to_json
 from sphbench.runfile.reader import RunData
-from sphbench.sim.twins.truth import CATALOGUE, Case, Noise, case_named, known_run
+from sphbench.sim.twins.truth import BASE, CATALOGUE, Case, Noise, case_named, known_run
 from sphbench.summary import format_summary
 
 RUNS = 12
@@ -151,3 +151,22 @@ def test_truth_generator_levels_are_what_they_say():
     assert np.std(np.diff(x)) == pytest.approx(2e-6, rel=0.02)
     x = phase_noise(Noise(rw_fm_s=1e-9), 100_000, rng)
     assert np.std(np.diff(x, 2)) == pytest.approx(1e-9, rel=0.02)
+
+
+def test_a_white_fm_too_weak_for_a_short_run_to_see_is_bounded_and_said():
+    """300 passages of 20 us white PM and a 2 us a cycle walk: the white FM is under the
+    white PM at every tau and most of T*'s error; the quoted uncertainty cannot know it,
+    the bound with the largest white FM the variances allow covers it, and the summary says
+    so where it matters."""
+    case = Case("white FM under the white PM, 300 passages", BASE, n=300)
+    zb, fired = [], 0
+    for seed in range(12):
+        truth = known_run(case, 2000 + seed)
+        a = analyse(truth)
+        assert np.isfinite(a.period_unseen_fm) and a.period_unseen_fm >= a.period_u.stderr
+        zb.append((a.chrono.period - truth.period_s) / a.period_unseen_fm)
+        fired += any("too short to exclude" in n for n in a.notes)
+    assert np.std(zb) < 1.45 and np.max(np.abs(zb)) < 4
+    assert fired >= 2
+    j = clean_json(to_json(a))
+    assert j["period_stderr_unseen_fm_s"] == pytest.approx(a.period_unseen_fm)

@@ -53,14 +53,8 @@ def noise_model(st: Stability) -> NoiseModel:
         # taken for flicker alone extrapolates flat to the run's span and under-quotes T*:
         # strong random-walk FM, std z 1.38 -> 1.20; weak flicker FM 1.22 -> 1.04)
         allowed |= {"ffm", "rwfm"}
-    td = st.tick_dominated
-    if np.any(td) and np.count_nonzero(~td & np.isfinite(hd)) >= 3:
-        # where the tick dominates, the variances say how it falls on the period (an
-        # undithered sawtooth, not a power law): the many samples of those short taus would
-        # outweigh the few long ones and fit the frequency noises away (a random-walk FM
-        # under the tick was quoted 3 to 5 times too small: docs/analysis.md)
-        hd = np.where(td, np.nan, hd)
-        st = replace(st, hdev=replace(st.hdev, value=hd))
+    st = model_view(st)
+    hd = st.hdev.value
     model = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed, edf=st.hdev.edf)
     # a noise the identification missed (it names the dominant type only, and at the long
     # taus from a few points) is added when the variances carry it: when the model with it
@@ -76,6 +70,19 @@ def noise_model(st: Stability) -> NoiseModel:
     model = capped(model, st)
     model.edf = level_edf(model, st)
     return model
+
+
+def model_view(st: Stability) -> Stability:
+    """The stability the noise model is fitted to: ``st`` without the taus where the tick
+    dominates, when three others remain. There the variances say how the rounding falls
+    on the period (an undithered sawtooth, not a power law), and the many samples of those
+    short taus would outweigh the few long ones and fit the frequency noises away (a
+    random-walk FM under the tick was quoted 3 to 5 times too small: docs/analysis.md)."""
+    hd = st.hdev.value
+    td = st.tick_dominated
+    if np.any(td) and np.count_nonzero(~td & np.isfinite(hd)) >= 3:
+        return replace(st, hdev=replace(st.hdev, value=np.where(td, np.nan, hd)))
+    return st
 
 
 def level_edf(model: NoiseModel, st: Stability) -> dict[str, float]:
@@ -155,6 +162,50 @@ def misfit(model: NoiseModel, st: Stability) -> float:
     # the log of the ratio: a model far above a measured point costs as much as one as
     # far below (a relative residual would cost at most 1 for the first)
     return float(np.sum(edf / 2 * np.log(hd[ok] ** 2 * log_bias(edf) / pred) ** 2))
+
+
+UNSEEN_CHI2 = 1.0  # misfit rise that bounds a white FM the variances cannot exclude (1 sigma)
+
+
+def unseen_white_fm(model: NoiseModel, st: Stability) -> float:
+    """The largest white FM level (Allan form, as NoiseModel.wfm) that the Hadamard
+    variances allow beside ``model`` at one standard deviation: the misfit (see
+    :func:`misfit`) with the level added rises by UNSEEN_CHI2, the others as fitted. In a
+    short run a white FM under the white PM at every tau passes unseen, yet it can be most
+    of T*'s error (its part falls as 1/n, the white PM's as 1/n^3). NaN where the misfit
+    cannot be formed."""
+    hd = st.hdev.value
+    ok = np.isfinite(hd) & (hd > 0)
+    if np.count_nonzero(ok) < 2:
+        return float("nan")
+    base = misfit(model, st)
+    if not np.isfinite(base):
+        return float("nan")
+
+    def rise(level: float) -> float:
+        trial = NoiseModel(model.tau0, model.wpm, model.wfm + level, model.ffm, model.rwfm,
+                           dict(model.edf))
+        return misfit(trial, st) - base
+
+    # the level that alone gives the largest Hadamard variance at any tau, then doubled
+    # until excluded or bisected on a log scale down to where it is
+    top = float(np.max(st.m[ok] * hd[ok] ** 2))
+    for _ in range(8):
+        if rise(top) > UNSEEN_CHI2:
+            break
+        top *= 4.0
+    else:
+        return float(top)
+    lo, hi = top * 1e-6, top
+    if rise(lo) > UNSEEN_CHI2:
+        return 0.0
+    for _ in range(30):
+        mid = float(np.sqrt(lo * hi))
+        if rise(mid) > UNSEEN_CHI2:
+            hi = mid
+        else:
+            lo = mid
+    return float(lo)
 
 
 def period_uncertainty(pieces: list[PieceFit], white_stderr: float, model: NoiseModel,
