@@ -230,7 +230,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         notes.append(f"drive in compliance in {int(np.count_nonzero(tripped))} of "
                      f"{tripped.size} readings: the voltage limit held the current down")
     stab, filled, model, pu, tu, x = None, 0, None, None, None, None
-    period_unseen = float("nan")  # T*'s uncertainty with the white FM a short run cannot see
+    unseen_var = float("nan")  # T*'s variance (s^2) from the white FM a short run cannot see
     sweep = segments is not None and len(segments) > 1 and is_sweep(segments["current_a"])
     stepped = segs is not None  # a sweep or a position program: fitted segment by segment
     tick = 1.0 / run.frequency_hz
@@ -271,8 +271,21 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                          "the counter's rounding is a sawtooth, not white noise, and the "
                          "uncertainties carry its computed effect")
         if not stepped:
-            unseen = unseen_white_fm(model, model_view(model_st))
-            if unseen > 0:
+            view = model_view(model_st)
+            floored_view = undithered and stab.tick_floor is not None
+            if floored_view:
+                # under the tick the rounded passages say nothing of a wander smaller than
+                # the rounding's own (the sawtooth takes it, with slope -1, where no count
+                # flips): there the variances are bounded by the tick, not measured small
+                # (Hadamard / Allan = 10/9 for a white rounding)
+                floor = stab.tick_floor * np.sqrt(10.0 / 9.0)
+                hd = view.hdev.value
+                view = replace(view, hdev=replace(view.hdev, value=np.where(
+                    np.isfinite(hd), np.maximum(hd, floor), hd)))
+            unseen = unseen_white_fm(model, view, joint=not floored_view)
+            if unseen == 0.0:
+                unseen_var = 0.0  # the variances leave no room for more white FM
+            elif np.isfinite(unseen):
                 # the white FM's part is linear in its level: added to T*'s as quoted
                 wfm_part = pu_model.parts.get("white FM", 0.0)
                 if not (model.wfm > 0 and wfm_part > 0):
@@ -282,15 +295,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                     per_level = wfm_part
                 else:
                     per_level = wfm_part / model.wfm
-                period_unseen = float(np.sqrt(pu.stderr ** 2 + unseen * per_level))
-                if period_unseen > UNSEEN_NOTE * pu.stderr:
-                    notes.append(
-                        f"T*'s uncertainty assumes no more white FM than the variances show; "
-                        f"the run is too short to exclude one as large as {unseen:.2g} "
-                        f"(Allan level, one sigma), under the white PM at every tau, which "
-                        f"would make it {period_unseen:.3g} s "
-                        f"({period_unseen / pu.stderr:.1f} times; "
-                        "period_stderr_unseen_fm_s)")
+                unseen_var = unseen * per_level
         if stepped:
             what = "position program" if moved else "sweep"
             notes.append(f"{what}: the whole run's T* and its uncertainty span its "
@@ -324,6 +329,15 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
             tu = with_reference(tu, tb.reference_stderr(trend_ch.pieces,
                                                         trend_ch.trend_weight_coefficients())
                                 * trend_ch.trend_factor())
+    period_unseen = float("nan")  # T*'s uncertainty with that white FM beside the quoted
+    if np.isfinite(unseen_var) and pu is not None:
+        period_unseen = float(np.sqrt(pu.stderr ** 2 + unseen_var))
+        if period_unseen > UNSEEN_NOTE * pu.stderr:
+            notes.append(f"T*'s uncertainty assumes no more white FM than the variances show; "
+                         f"the run is too short to exclude one that would make it "
+                         f"{period_unseen:.3g} s ({period_unseen / pu.stderr:.1f} times), "
+                         "under the white PM or the tick at every tau "
+                         "(period_stderr_unseen_fm_s)")
     readings, thermal = None, None
     if run.environment is not None:
         readings = readings_of(run, trend_ch.pieces, trend_sessions)

@@ -170,3 +170,20 @@ def test_a_white_fm_too_weak_for_a_short_run_to_see_is_bounded_and_said():
     assert fired >= 2
     j = clean_json(to_json(a))
     assert j["period_stderr_unseen_fm_s"] == pytest.approx(a.period_unseen_fm)
+
+
+def test_a_white_fm_hidden_under_the_tick_is_bounded_and_said():
+    """1160 passages of 2 us white PM and a 0.36 us a cycle walk (the simulated bench's
+    sizes; a sweep segment's length): the passages are under half a tick and the walk a
+    third of one over the run, so the rounded counts carry nothing of it but a few flips;
+    the bound takes the variances as the tick's floor, not as measured small."""
+    case = Case("white FM under the tick, 1160 passages", Noise(white_pm_s=2e-6,
+                                                                 white_fm_s=3.6e-7), n=1160)
+    zb, fired = [], 0
+    for seed in range(12):
+        truth = known_run(case, 3000 + seed)
+        a = analyse(truth)
+        zb.append((a.chrono.period - truth.period_s) / a.period_unseen_fm)
+        fired += any("too short to exclude" in n for n in a.notes)
+    assert np.max(np.abs(zb)) < 3
+    assert fired >= 8

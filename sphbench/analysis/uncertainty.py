@@ -164,38 +164,61 @@ def misfit(model: NoiseModel, st: Stability) -> float:
     return float(np.sum(edf / 2 * np.log(hd[ok] ** 2 * log_bias(edf) / pred) ** 2))
 
 
-UNSEEN_CHI2 = 1.0  # misfit rise that bounds a white FM the variances cannot exclude (1 sigma)
+UNSEEN_SIGMA = 0.8413  # a white FM level is excluded where it would exceed this bound
 
 
-def unseen_white_fm(model: NoiseModel, st: Stability) -> float:
+def unseen_white_fm(model: NoiseModel, st: Stability, joint: bool = True) -> float:
     """The largest white FM level (Allan form, as NoiseModel.wfm) that the Hadamard
-    variances allow beside ``model`` at one standard deviation: the misfit (see
-    :func:`misfit`) with the level added rises by UNSEEN_CHI2, the others as fitted. In a
-    short run a white FM under the white PM at every tau passes unseen, yet it can be most
-    of T*'s error (its part falls as 1/n, the white PM's as 1/n^3). NaN where the misfit
-    cannot be formed."""
+    variances allow beside ``model``: at no tau may the model with it exceed the measured
+    variance's upper one-sigma bound (chi-square with the tau's edf, Greenhall's or the
+    count of independent samples), and with ``joint`` the larger of that and the level at
+    which their misfit rises by UNSEEN_CHI2 (:func:`misfit`: all taus together, which
+    allows more where the longest taus have few degrees of freedom; not for variances
+    raised to a floor, which no model fits). In a short run a white FM under the white PM
+    at every tau passes unseen, yet it can be most of T*'s error (its part falls as 1/n,
+    the white PM's as 1/n^3). NaN where no tau has a variance."""
+    from scipy.special import chdtri
+
+    from sphbench.analysis.noise import model_variance
+
     hd = st.hdev.value
     ok = np.isfinite(hd) & (hd > 0)
-    if np.count_nonzero(ok) < 2:
+    if not np.any(ok):
         return float("nan")
+    m = st.m[ok].astype(float)
+    edf = np.where(np.isfinite(st.hdev.edf[ok]), st.hdev.edf[ok], np.maximum(st.n / m - 3, 1))
+    top = hd[ok] ** 2 * edf / chdtri(edf, UNSEEN_SIGMA)
+    room = (top - model_variance(model, m, "hadamard")) / (_HADAMARD["wfm"] / m)
+    level = float(max(np.min(room), 0.0))
+    if joint:
+        level = max(level, _misfit_white_fm(model, st))
+    return level
+
+
+UNSEEN_CHI2 = 1.0  # misfit rise that bounds a white FM the variances cannot exclude
+
+
+def _misfit_white_fm(model: NoiseModel, st: Stability) -> float:
+    """The white FM level beside ``model`` at which the misfit rises by UNSEEN_CHI2 (0 where
+    it cannot be formed), by bisection on a log scale."""
     base = misfit(model, st)
     if not np.isfinite(base):
-        return float("nan")
+        return 0.0
 
     def rise(level: float) -> float:
         trial = NoiseModel(model.tau0, model.wpm, model.wfm + level, model.ffm, model.rwfm,
                            dict(model.edf))
         return misfit(trial, st) - base
 
-    # the level that alone gives the largest Hadamard variance at any tau, then doubled
-    # until excluded or bisected on a log scale down to where it is
+    hd = st.hdev.value
+    ok = np.isfinite(hd) & (hd > 0)
     top = float(np.max(st.m[ok] * hd[ok] ** 2))
-    for _ in range(8):
+    for _ in range(8):  # the level that alone gives the largest variance, raised until excluded
         if rise(top) > UNSEEN_CHI2:
             break
         top *= 4.0
     else:
-        return float(top)
+        return top
     lo, hi = top * 1e-6, top
     if rise(lo) > UNSEEN_CHI2:
         return 0.0
@@ -205,7 +228,7 @@ def unseen_white_fm(model: NoiseModel, st: Stability) -> float:
             hi = mid
         else:
             lo = mid
-    return float(lo)
+    return lo
 
 
 def period_uncertainty(pieces: list[PieceFit], white_stderr: float, model: NoiseModel,
