@@ -7,7 +7,7 @@ in ``sphbench.summary``."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +38,6 @@ from sphbench.analysis.uncertainty import (
     QUANT_MAX_PASSAGES,
     UNDITHERED,
     floored,
-    model_view,
     noise_model,
     period_uncertainty,
     pieces_uncertainty,
@@ -46,7 +45,7 @@ from sphbench.analysis.uncertainty import (
     sawtooth,
     small_sample,
     trend_uncertainty,
-    unseen_white_fm,
+    unseen_period_variance,
     with_reference,
     with_rounding,
 )
@@ -251,8 +250,8 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         # variances: the model is fitted to the series without it, its effect added below
         model_st = stability(x - saw, trend_ch.period) if undithered else stab
         model = noise_model(model_st)
-        pu_model = period_uncertainty(ch.pieces, ch.period_stderr, model, ch.sxx)
-        pu = floored(pu_model, _floor(ch, tick), "T* uncertainty")
+        pu = floored(period_uncertainty(ch.pieces, ch.period_stderr, model, ch.sxx),
+                     _floor(ch, tick), "T* uncertainty")
         tu = trend_uncertainty(trend_ch, model)
         tu = floored(tu, _floor(trend_ch, tick, "trend"),
                      "rate-trend uncertainty")
@@ -271,31 +270,9 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                          "the counter's rounding is a sawtooth, not white noise, and the "
                          "uncertainties carry its computed effect")
         if not stepped:
-            view = model_view(model_st)
-            floored_view = undithered and stab.tick_floor is not None
-            if floored_view:
-                # under the tick the rounded passages say nothing of a wander smaller than
-                # the rounding's own (the sawtooth takes it, with slope -1, where no count
-                # flips): there the variances are bounded by the tick, not measured small
-                # (Hadamard / Allan = 10/9 for a white rounding)
-                floor = stab.tick_floor * np.sqrt(10.0 / 9.0)
-                hd = view.hdev.value
-                view = replace(view, hdev=replace(view.hdev, value=np.where(
-                    np.isfinite(hd), np.maximum(hd, floor), hd)))
-            unseen = unseen_white_fm(model, view, joint=not floored_view)
-            if unseen == 0.0:
-                unseen_var = 0.0  # the variances leave no room for more white FM
-            elif np.isfinite(unseen):
-                # the white FM's part is linear in its level: added to T*'s as quoted
-                wfm_part = pu_model.parts.get("white FM", 0.0)
-                if not (model.wfm > 0 and wfm_part > 0):
-                    unit = replace(model, wpm=0.0, wfm=1.0, ffm=0.0, rwfm=0.0)
-                    wfm_part = period_uncertainty(ch.pieces, ch.period_stderr, unit,
-                                                  ch.sxx).parts["white FM"]
-                    per_level = wfm_part
-                else:
-                    per_level = wfm_part / model.wfm
-                unseen_var = unseen * per_level
+            unseen_var = unseen_period_variance(
+                ch.pieces, ch.period_stderr, model, model_st, ch.sxx,
+                stab.tick_floor if undithered else None, pu.parts.get("white FM", 0.0))
         if stepped:
             what = "position program" if moved else "sweep"
             notes.append(f"{what}: the whole run's T* and its uncertainty span its "

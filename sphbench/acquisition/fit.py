@@ -51,7 +51,7 @@ class RunningFit:
                 return
             head = np.asarray(self._head, dtype=np.int64)
             self._head = []
-            self._indexer = PieceIndexer(estimate_period(head, np.zeros(head.size, bool)))
+            self._indexer = PieceIndexer(estimate_period(head))
             new = head
         t, i = self._indexer.feed(new)
         if t.size:

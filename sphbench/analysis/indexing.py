@@ -41,10 +41,9 @@ class Indexed:
     long_gaps: int = 0
 
 
-def estimate_period(ticks: np.ndarray, breaks: np.ndarray | None = None) -> float:
-    """Robust period (ticks): median of the gaps near the median gap (``breaks``, where
-    pieces start, is not needed: a gap across a reset is negative or odd, outside the
-    window)."""
+def estimate_period(ticks: np.ndarray) -> float:
+    """Robust period (ticks): median of the gaps near the median gap (a gap across a reset
+    or a stall is negative or odd and falls outside the window)."""
     # a strided sample of at most a million gaps is as robust and keeps month-long runs fast;
     # gaps across a reset are negative or odd and fall outside the median window below
     stride = max(1, ticks.size // 1_000_000)
@@ -67,7 +66,7 @@ def index_cycles(ticks: np.ndarray, session: np.ndarray | None = None,
 
     # the period from a strided sample first: it only needs the gaps, and the breaks'
     # negative gaps fall outside its median window
-    period = estimate_period(ticks, None)
+    period = estimate_period(ticks)
     sess = (np.ascontiguousarray(session, dtype=np.int64) if session is not None
             else np.zeros(1, dtype=np.int64))
     # across a stall the oscillator's phase is lost, so its cycle count is unknowable

@@ -206,9 +206,7 @@ def _misfit_white_fm(model: NoiseModel, st: Stability) -> float:
         return 0.0
 
     def rise(level: float) -> float:
-        trial = NoiseModel(model.tau0, model.wpm, model.wfm + level, model.ffm, model.rwfm,
-                           dict(model.edf))
-        return misfit(trial, st) - base
+        return misfit(replace(model, wfm=model.wfm + level), st) - base
 
     hd = st.hdev.value
     ok = np.isfinite(hd) & (hd > 0)
@@ -229,6 +227,35 @@ def _misfit_white_fm(model: NoiseModel, st: Stability) -> float:
         else:
             lo = mid
     return lo
+
+
+def unseen_period_variance(pieces: list[PieceFit], white_stderr: float, model: NoiseModel,
+                           st: Stability, sxx: float | None = None,
+                           tick_floor: np.ndarray | None = None,
+                           white_fm_part: float = 0.0) -> float:
+    """T*'s variance (s^2) from the white FM that ``st`` (the stability the model was
+    fitted to) cannot exclude beside ``model`` (:func:`unseen_white_fm`). With
+    ``tick_floor`` (the ADEV of a white rounding at st's taus, for an undithered run) each
+    Hadamard deviation is taken as at least the floor's (times sqrt(10/9), Hadamard / Allan
+    for a white rounding): under the tick the sawtooth takes every wander smaller than the
+    rounding's own (slope -1 between its steps) and only the flips remain, so the
+    variances are bounded by the tick there, not measured small. ``white_fm_part``: the
+    white FM's part of T*'s variance under ``model`` where already computed (s^2), which
+    spares a pass over the passages."""
+    view = model_view(st)
+    if tick_floor is not None:
+        hd = view.hdev.value
+        low = tick_floor * np.sqrt(10.0 / 9.0)
+        view = replace(view, hdev=replace(view.hdev, value=np.where(
+            np.isfinite(hd), np.maximum(hd, low), hd)))
+    level = unseen_white_fm(model, view, joint=tick_floor is None)
+    if not level > 0:
+        return level  # 0: no room for more; NaN: no variance to bound it
+    # the white FM's part of T* is linear in its level
+    if model.wfm > 0 and white_fm_part > 0:
+        return level * white_fm_part / model.wfm
+    unit = replace(model, wpm=0.0, wfm=1.0, ffm=0.0, rwfm=0.0)
+    return level * period_uncertainty(pieces, white_stderr, unit, sxx).parts["white FM"]
 
 
 def period_uncertainty(pieces: list[PieceFit], white_stderr: float, model: NoiseModel,

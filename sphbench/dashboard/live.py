@@ -127,7 +127,7 @@ class LiveRun:
         if head.size < 16:
             return
         self._pending = []
-        period = estimate_period(head, np.zeros(head.size, dtype=bool))  # the analysis' estimate
+        period = estimate_period(head)  # the analysis' estimate
         new = _Piece(self._pending_session, int(head[0]), PieceIndexer(period), int(head[0]))
         self.pieces.append(new)
         self._extend(new, head)
