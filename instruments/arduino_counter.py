@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -76,6 +77,9 @@ class ArduinoCounter:
         self._buf = b""
         self._expect: int | None = None
         self._unwrap = Unwrapper()
+        # the counter value of the line last seen with each sequence number: a line behind
+        # the sequence is a repeat only if it says what that line said
+        self._recent = array("q", [-1]) * SEQ_MODULUS
         self._pending: list[Event] = []
         self.lines = 0
         self.corrupt = 0
@@ -100,9 +104,20 @@ class ArduinoCounter:
         self._buf = b""
 
     def _await_banner(self) -> Banner:
+        """Read until the banner, or until a VERSION reply where none comes. Lines before a
+        banner are the board's life before this opening's reset (another count's zero) and
+        are dropped; where no banner comes (a board whose auto-reset is disabled, or a banner
+        lost to pyserial's flush of its input on opening, or garbled) every line read before
+        the VERSION reply belongs to the run: no reset came between, so they are counted
+        from the same zero as the lines after it."""
         start = time.monotonic()
         deadline = start + self.banner_timeout
         asked = False
+        early: list[Event] = []  # read since the opening, before any banner or reply
+        # nothing read before this opening belongs to it: the sequence and the unwrapping
+        # start again from the first line read
+        self._expect = None
+        self._unwrap.reset()
         while time.monotonic() < deadline:
             if self.serial is None:
                 # the port went away while the board booted (a USB glitch, a pty the other
@@ -113,6 +128,9 @@ class ArduinoCounter:
                     time.sleep(0.05)
                     continue
                 asked = False
+                early = []  # a new opening: what the last one read is not its
+                self._expect = None
+                self._unwrap.reset()
             if not asked and time.monotonic() - start > min(BANNER_PROBE_S, self.banner_timeout / 2):
                 # no banner: a board whose auto-reset is disabled sends none, and one sent
                 # in the instant between the port's opening and pyserial's flush of its input
@@ -128,22 +146,29 @@ class ArduinoCounter:
                                     ev.host_time)
                     except ValueError:
                         continue
-                    self._expect = None  # the sequence goes on from wherever it is
-                    self._unwrap.reset()
+                    # the sequence and the unwrapping go on from the lines read before it
                     self.banner = ev
-                    log.warning("counter on %s sent no banner; identified by VERSION", self.port)
-                if isinstance(ev, Banner):
-                    if ev.protocol not in SUPPORTED_PROTOCOLS:
-                        names = [f"v{v}" for v in SUPPORTED_PROTOCOLS]
-                        speaks = ", ".join(names[:-1]) + " and " + names[-1]
-                        raise ProtocolError(
-                            f"counter on {self.port}: protocol v{ev.protocol}, this sphbench "
-                            f"reads {speaks}; flash the firmware in firmware/")
-                    log.debug("counter on %s: protocol v%d, firmware %s, %g Hz", self.port,
-                              ev.protocol, ev.firmware, ev.counter_hz)
-                    # whatever followed the banner in the same read belongs to the caller
-                    self._pending.extend(events[j + 1:])
-                    return ev
+                    log.warning("counter on %s sent no banner; identified by VERSION (%d "
+                                "events read before its reply kept)", self.port, len(early))
+                elif not isinstance(ev, Banner):
+                    early.append(ev)
+                    continue
+                elif early:
+                    log.debug("counter on %s: %d events before its banner dropped (before "
+                              "its reset)", self.port, len(early))
+                    early = []
+                if ev.protocol not in SUPPORTED_PROTOCOLS:
+                    names = [f"v{v}" for v in SUPPORTED_PROTOCOLS]
+                    speaks = ", ".join(names[:-1]) + " and " + names[-1]
+                    raise ProtocolError(
+                        f"counter on {self.port}: protocol v{ev.protocol}, this sphbench "
+                        f"reads {speaks}; flash the firmware in firmware/")
+                log.debug("counter on %s: protocol v%d, firmware %s, %g Hz", self.port,
+                          ev.protocol, ev.firmware, ev.counter_hz)
+                # whatever followed the banner in the same read belongs to the caller
+                self._pending.extend(early)
+                self._pending.extend(events[j + 1:])
+                return ev
         self.close()
         raise InstrumentTimeout(
             f"counter on {self.port}: no banner within {self.banner_timeout:g} s; is the "
@@ -312,6 +337,16 @@ class ArduinoCounter:
                     seq = _ranged(words[1], 0, SEQ_MODULUS)
                     exp = self._expect
                     lost = 0
+                    if seq <= REPEAT_WINDOW and unwrap.last is not None and \
+                            self._restarted(seq, words[2]):
+                        # the counter started again from zero, and its banner did not come
+                        # through (a reset's banner hit on the line): a new count, said so
+                        unwrap.reset()
+                        exp = None
+                        b = self.banner
+                        if b is not None:  # (always, once the port is open)
+                            append(Banner(b.protocol, b.firmware, b.counter_hz, b.div,
+                                          b.every, now, inferred=True))
                     if exp is not None and seq != exp:
                         if (exp - seq) % SEQ_MODULUS <= REPEAT_WINDOW:
                             # a line already counted, again (a cable or buffer that repeats):
@@ -335,6 +370,7 @@ class ArduinoCounter:
                                                  "counts from the line before)", now))
                             continue
                     tick = unwrap(raw)
+                    self._recent[seq] = raw
                     if kind == b"R":
                         append(Passage(seq, raw, tick, now))
                     elif kind == b"S":
@@ -372,6 +408,21 @@ class ArduinoCounter:
                 why = "field out of range" if isinstance(exc, _OutOfRange) else "malformed fields"
                 append(Corrupt(line, why, now))
         return out
+
+
+    def _restarted(self, seq: int, word: bytes) -> bool:
+        """Whether a line numbered ``seq`` (a low number) with counter field ``word`` is the
+        start of a new count: its value is far behind the last line's, as low as a count
+        from zero can be after seq + 1 lines, and not what the line of that number said (a
+        cable repeating a line from the count's first seconds)."""
+        try:
+            raw = _ranged(word, 0, COUNTER_MODULUS)
+        except ValueError:
+            return False
+        step = (raw - self._unwrap.last + COUNTER_MODULUS // 2) % COUNTER_MODULUS \
+            - COUNTER_MODULUS // 2
+        return (step < -MAX_BACKWARDS and raw <= MAX_ADVANCE * (seq + 1)
+                and self._recent[seq] != raw)
 
 
 class _OutOfRange(ValueError):

@@ -26,7 +26,8 @@ COUNTER_MODULUS = 1 << 32
 @dataclass(frozen=True, slots=True)
 class Banner:
     """Sent after every reset: protocol and firmware versions, counter frequency (Hz),
-    position-sample division and turn interval."""
+    position-sample division and turn interval. ``inferred``: no banner line came through;
+    the driver saw the count start again from zero (the fields are the last banner's)."""
 
     protocol: int
     firmware: str
@@ -34,6 +35,7 @@ class Banner:
     div: int
     every: int
     host_time: float
+    inferred: bool = False
 
 
 @dataclass(frozen=True, slots=True)

@@ -194,6 +194,25 @@ def test_no_banner_is_a_timeout_naming_the_port():
         os.close(master)
 
 
+def test_a_garbled_banner_is_asked_for_and_nothing_read_before_the_reply_is_lost():
+    """No banner (garbled here; lost to pyserial's flush of its input when a loaded host is
+    slow to open, in CI): the board is identified by VERSION a second later, and every line
+    read meanwhile is kept, counted from the same zero. Until 2026-12 they were dropped: a
+    run at --speed max then began some 1200 counter seconds after its counter did."""
+    tw = twin(faults=CounterFaults(bad_banners=[1]))
+    try:
+        with ArduinoCounter(tw.path) as c:
+            assert c.banner.protocol == 3 and c.banner.counter_hz == 32768  # from VERSION
+            evs = collect(c, passages=3000)
+        assert tw.injected["bad-banner"] == 1
+        assert isinstance(evs[0], Corrupt)  # the banner, marked, not dropped
+        got = [e.tick for e in evs if isinstance(e, Passage)]
+        assert got == [t for _, t, _ in tw.sent_passages[: len(got)]]
+        assert not any(isinstance(e, Missing) for e in evs)
+    finally:
+        tw.stop()
+
+
 def test_reset_mid_run_gives_a_new_banner():
     tw = twin(faults=CounterFaults(reset_at=[5.0]))
     try:
@@ -206,6 +225,43 @@ def test_reset_mid_run_gives_a_new_banner():
         assert after[0] < before[-1]  # the counter started again from zero
     finally:
         tw.stop()
+
+
+def test_a_reset_whose_banner_is_garbled_is_still_a_new_count():
+    """A reset mid-run whose banner a noisy cable garbles: the count from zero is seen for
+    what it is (a Banner marked inferred), not read as 26 repeated lines and then merged
+    into the old count as if no time had passed (as until 2026-12: 5 s of passages gone and
+    every later tick on another zero, unmarked)."""
+    tw = twin(faults=CounterFaults(reset_at=[5.0], bad_banners=[2]))
+    try:
+        with ArduinoCounter(tw.path) as c:
+            evs = collect(c, passages=60)
+        assert tw.injected["bad-banner"] == 1
+        banners = [j for j, e in enumerate(evs) if isinstance(e, Banner)]
+        assert len(banners) == 1 and evs[banners[0]].inferred
+        assert [e.reason for e in evs if isinstance(e, Corrupt)] == ["checksum mismatch"]
+        assert not any(isinstance(e, Missing) for e in evs)
+        session = 1
+        got = []
+        for e in evs:
+            session += isinstance(e, Banner)
+            if isinstance(e, Passage):
+                got.append((session, e.tick))
+        assert got == [(r, t) for r, t, _ in tw.sent_passages[: len(got)]]
+    finally:
+        tw.stop()
+
+
+def test_a_repeated_line_from_the_counts_first_seconds_is_a_repeat_not_a_reset():
+    """The line a cable repeats may be one of the first of a count (low sequence number,
+    low value): it says what that line said, so it is a repeat."""
+    c = ArduinoCounter("unused")
+    lines = [frame(f"R {k} {7546 * (k + 1)}").rstrip(b"\n") for k in range(30)]
+    evs = c._parse(lines + [lines[3]] + [frame("R 30 233926").rstrip(b"\n")])
+    assert not any(isinstance(e, Banner) for e in evs)
+    assert [e.reason for e in evs if isinstance(e, Corrupt)] == ["repeated line (seq 3 already "
+                                                                 "seen)"]
+    assert [e.tick for e in evs if isinstance(e, Passage)][-1] == 233926
 
 
 def test_a_position_past_2_to_the_31_is_a_good_line_read_as_the_firmwares_int32():

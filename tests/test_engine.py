@@ -162,8 +162,10 @@ def test_stall_and_restart_are_logged_once_each():
     assert any("stalled" in w for w in e.stats.warnings)
 
 
-def test_a_reset_starts_a_new_session_and_bridges_elapsed_with_host_time():
-    banner = Banner(1, "1.0.0", 32768.0, 1, 64, 0.0)
+@pytest.mark.parametrize("inferred", [False, True])
+def test_a_reset_starts_a_new_session_and_bridges_elapsed_with_host_time(inferred):
+    # inferred: no banner came through; the driver saw the count start again
+    banner = Banner(1, "1.0.0", 32768.0, 1, 64, 0.0, inferred=inferred)
     script = [passages(100_000, 20), [banner], passages(40_000, 20)]
     e, sink, clock = engine(script, give_up_s=1.0)
     with pytest.raises(CounterLost):  # the script ends; the fake counter falls silent
@@ -171,6 +173,8 @@ def test_a_reset_starts_a_new_session_and_bridges_elapsed_with_host_time():
     rows = sink.rows("counter")
     assert {r["session"] for r in rows[:20]} == {0} and {r["session"] for r in rows[20:]} == {1}
     assert "reset" in sink.kinds() and e.stats.resets == 1
+    said = [o.message for o in sink.out if isinstance(o, Record) and o.kind == "reset"]
+    assert ("banner lost" in said[0]) == inferred
     # the second session continues from the first one's end plus the host gap (0.05 s a read)
     first_span = 19 * PERIOD / HZ
     assert e.elapsed == pytest.approx(first_span + 0.05 + 19 * PERIOD / HZ, abs=1e-6)

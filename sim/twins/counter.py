@@ -73,6 +73,9 @@ class CounterFaults:
     pps_lost_at: list[float] = field(default_factory=list)
     pps_lost_s: float = 600.0
     pps_jump_at: list[float] = field(default_factory=list)
+    # resets (1 = the first, at the port's opening) whose banner arrives with a bad CRC:
+    # the host gets no banner (at opening it asks VERSION; mid-run it must see the restart)
+    bad_banners: list[int] = field(default_factory=list)
 
 
 class CounterTwin:
@@ -252,8 +255,13 @@ class CounterTwin:
         self.running = True
         self.resets += 1
         # an LF first, as the firmware does: a half line left from before cannot eat the banner
-        return b"\n" + self._line(f"B {PROTOCOL_VERSION} {FIRMWARE_VERSION} 32768 {self.div} "
-                                   f"{self.every}")
+        banner = self._line(f"B {PROTOCOL_VERSION} {FIRMWARE_VERSION} 32768 {self.div} "
+                            f"{self.every}")
+        if self.resets in self.faults.bad_banners:
+            self.injected["bad-banner"] = self.injected.get("bad-banner", 0) + 1
+            crc = banner[-5:-1]
+            banner = banner[:-5] + (b"0000" if crc != b"0000" else b"FFFF") + b"\n"
+        return b"\n" + banner
 
     def _commands(self) -> bytes:
         try:

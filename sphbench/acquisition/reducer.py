@@ -236,6 +236,10 @@ class RunReducer:
             self._session_first = None
             self.fit.restart()
             self.last_tick = 0
+            if ev.inferred:
+                return [self.record("reset", "counter restarted from zero; its banner did not "
+                                    "come through (seen by the count starting again)", now, W,
+                                    "counter reset (its banner lost on the line); new piece")]
             return [self.record("reset", f"counter restarted from zero, firmware {ev.firmware}",
                                 now, W, "counter reset (banner); new piece")]
         if isinstance(ev, Corrupt):
