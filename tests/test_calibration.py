@@ -187,3 +187,20 @@ def test_a_white_fm_hidden_under_the_tick_is_bounded_and_said():
         fired += any("too short to exclude" in n for n in a.notes)
     assert np.max(np.abs(zb)) < 3
     assert fired >= 8
+
+
+def test_a_white_fm_under_the_tick_is_not_read_as_white_pm_from_the_long_taus():
+    """5000 passages of 2 us white PM and 2 us a cycle of white FM, undithered: the taus the
+    tick dominates are left out of the fit, and the three long ones left fell as white PM
+    does in one run (seed 48): the model read 20 us of white PM and no white FM, and T* was
+    quoted 119 times too small. The shortest tau bounds the white PM (every noise of the
+    series is in its variance), and the rest is frequency noise."""
+    case = case_named("white FM under the tick, 5000 passages")
+    z = []
+    for seed in range(40, 52):
+        truth = known_run(case, seed)
+        a = analyse(truth)
+        z.append((a.chrono.period - truth.period_s) / a.period_u.stderr)
+        if seed == 48:
+            assert "white FM dominates" in a.period_u.basis
+    assert np.max(np.abs(z)) < 3 and 0.45 < np.std(z) < 1.45

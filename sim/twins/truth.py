@@ -191,6 +191,11 @@ CATALOGUE = [
     # white FM under the tick: 0.2 us a cycle wanders the phase by about a tick over the
     # run while the passages scatter by 2 us: the rounding's pattern moves with the wander
     Case("white FM under the tick", Noise(white_pm_s=2e-6, white_fm_s=2e-7)),
+    # 2 us a cycle of white FM under the tick, 5000 passages: the taus the tick dominates
+    # are left out of the model's fit, and the three long ones left can fall as white PM
+    # does (std z 11.9, one run z = 119, until the shortest tau bounded the white PM)
+    Case("white FM under the tick, 5000 passages", Noise(white_pm_s=2e-6, white_fm_s=2e-6),
+         n=5000),
     Case("random-walk FM under the tick, 100000 passages", Noise(white_pm_s=2e-6, rw_fm_s=3e-9),
          n=100_000),
     Case("PPS reference", BASE, reference=True),

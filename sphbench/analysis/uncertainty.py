@@ -53,7 +53,7 @@ def noise_model(st: Stability) -> NoiseModel:
         # taken for flicker alone extrapolates flat to the run's span and under-quotes T*:
         # strong random-walk FM, std z 1.38 -> 1.20; weak flicker FM 1.22 -> 1.04)
         allowed |= {"ffm", "rwfm"}
-    st = model_view(st)
+    full, st = st, model_view(st)
     hd = st.hdev.value
     model = fit_noise_model(st.m, hd, st.n, st.tau0, allowed=allowed, edf=st.hdev.edf)
     # a noise the identification missed (it names the dominant type only, and at the long
@@ -67,6 +67,7 @@ def noise_model(st: Stability) -> NoiseModel:
                                 edf=st.hdev.edf)
         if misfit(model, st) - misfit(trial, st) > ADD_NOISE_CHI2:
             model, allowed = trial, allowed | {k}
+    model = pm_bounded(model, full, st, allowed)
     model = capped(model, st)
     model.edf = level_edf(model, st)
     return model
@@ -112,6 +113,31 @@ def level_edf(model: NoiseModel, st: Stability) -> dict[str, float]:
 def _fm_shapes(m: np.ndarray) -> dict[str, np.ndarray]:
     """The Hadamard variance per unit level of flicker and random-walk FM at factors m."""
     return {"ffm": _HADAMARD["ffm"] * np.ones_like(m), "rwfm": _HADAMARD["rwfm"] * m}
+
+
+def pm_bounded(model: NoiseModel, st: Stability, view: Stability,
+               allowed: set[str]) -> NoiseModel:
+    """``model`` with its white PM no higher than the shortest tau's Hadamard variance
+    allows (its upper 68.3 % bound): there every noise of the series is in the variance,
+    the white PM most of all. Where the fit to the model's ``view`` put more (the taus the
+    tick dominates masked, the few long ones left that fell as white PM does by chance), the
+    white PM is set to the bound and the frequency noises, white FM at least, fitted to the
+    rest. Undithered, 5000 passages of 2 us white PM and 2 us a cycle of white FM had T*
+    std z 11.9, one run z = 119: the long taus' slope read as 20 us of white PM."""
+    hd, hi, m = st.hdev.value, st.hdev.hi, st.m
+    ok = np.flatnonzero(np.isfinite(hd) & (hd > 0))
+    if not ok.size or not model.wpm > 0:
+        return model
+    k = ok[0]
+    top = float(hi[k] ** 2 if np.isfinite(hi[k]) else 4.0 * hd[k] ** 2) * float(m[k]) ** 2
+    top /= _HADAMARD["wpm"]  # the white PM level whose variance at m[k] is the bound
+    if model.wpm <= top:
+        return model
+    rest = view.hdev.value ** 2 - _HADAMARD["wpm"] * top / view.m.astype(float) ** 2
+    dev = np.sqrt(np.where(rest > 0, rest, np.nan))
+    others = fit_noise_model(view.m, dev, view.n, view.tau0,
+                             allowed=(allowed - {"wpm"}) | {"wfm"}, edf=view.hdev.edf)
+    return NoiseModel(model.tau0, top, others.wfm, others.ffm, others.rwfm, dict(model.edf))
 
 
 def capped(model: NoiseModel, st: Stability) -> NoiseModel:
