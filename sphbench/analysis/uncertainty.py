@@ -376,7 +376,6 @@ def small_sample(white_stderr: float, dof: int, floor: float, what: str) -> Unce
 
 
 UNDITHERED = 0.5  # noise rms (in ticks) below which the tick's rounding is not white
-QUANT_DRAWS = 64
 QUANT_MAX_PASSAGES = 2_000_000  # beyond, the rounding is taken as white (and it is tiny)
 
 
@@ -470,27 +469,45 @@ def _with_flips(saw: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 def quantisation_variance(weights: list[tuple], cycles: list[np.ndarray], period: float,
-                          frequency_hz: float, scatter: float, seed: int = 0) -> float:
+                          frequency_hz: float, scatter: float) -> float:
     """Variance (s^2) of sum_p sum_k w_k e_k, e_k the timing error of passage k when the
     counter rounds the passage times down and the timing noise is below half a tick: the
-    rounding is then not white noise but a sawtooth set by the period and an unknown phase,
-    whose effect on the fit is computed as what it is, over QUANT_DRAWS phases (one per
-    piece and draw: a reset or a stall gives a new phase), plus the ``scatter`` that the
+    rounding is then not white noise but a sawtooth set by the period and an unknown phase
+    phi (one per piece: a reset or a stall gives a new one), plus the ``scatter`` that the
     sawtooth leaves (rms, ticks; the noise and the whole-tick flips it causes near a tick's
-    edge) as white noise. ``weights`` as in noise.linear_estimate_variance."""
-    rng = np.random.default_rng(seed)
+    edge) as white noise. ``weights`` as in noise.linear_estimate_variance.
+
+    With f_k the fractional part of k ticks-a-cycle, passage k's error is
+    floor(f_k + phi) - f_k - phi ticks, so a piece's sum_k w_k e_k is, as a function of phi,
+    E(phi) = -sum_k w_k f_k - phi sum_k w_k + sum_{k: f_k >= 1 - phi} w_k: linear between
+    the breakpoints 1 - f_k. Its variance over phi uniform in [0, 1) is computed exactly
+    from those pieces (64 random phases, the estimate before this one, left std z 1.2-1.4
+    and 3 % beyond 3 on the tick alone: a variance from 64 draws of a long-tailed sawtooth
+    sum is mostly low)."""
     ratio = period * frequency_hz  # ticks a cycle
-    total = np.zeros(QUANT_DRAWS)
+    var = 0.0
     white = 0.0
     for (mean, scale, c0, c1, c2), i in zip(weights, cycles):
         u = (i - mean) / scale
         w = c0 * u + c1 * u * u + c2
-        frac = np.mod(i * ratio, 1.0)
         white += float(w @ w)
-        for d in range(QUANT_DRAWS):
-            true = frac + rng.uniform()  # the passage times in ticks, modulo whole ticks
-            total[d] += float(w @ (np.floor(true) - true))
-    return (float(np.var(total)) + scatter * scatter * white) / frequency_hz**2
+        var += _sawtooth_variance(np.mod(i * ratio, 1.0), w)
+    return (var + scatter * scatter * white) / frequency_hz**2
+
+
+def _sawtooth_variance(frac: np.ndarray, w: np.ndarray) -> float:
+    """Variance over phi ~ U(0, 1) of E(phi) = -w.frac - phi sum(w) + sum of w_k over
+    1 - frac_k <= phi (ticks^2): exact, E being linear between its breakpoints."""
+    order = np.argsort(-frac, kind="stable")  # breakpoints 1 - frac ascending
+    a = 1.0 - frac[order]
+    big_w = float(w.sum())
+    c = -float(w @ frac) + np.concatenate(([0.0], np.cumsum(w[order])))  # E + phi W on each
+    lo = np.concatenate(([0.0], a))
+    hi = np.concatenate((a, [1.0]))
+    d1, d2, d3 = hi - lo, (hi**2 - lo**2) / 2.0, (hi**3 - lo**3) / 3.0
+    m1 = float(np.sum(c * d1 - big_w * d2))
+    m2 = float(np.sum(c * c * d1 - 2.0 * c * big_w * d2 + big_w * big_w * d3))
+    return max(m2 - m1 * m1, 0.0)
 
 
 def with_reference(u: Uncertainty, reference_se: float) -> Uncertainty:
