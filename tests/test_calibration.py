@@ -204,3 +204,17 @@ def test_a_white_fm_under_the_tick_is_not_read_as_white_pm_from_the_long_taus():
         if seed == 48:
             assert "white FM dominates" in a.period_u.basis
     assert np.max(np.abs(z)) < 3 and 0.45 < np.std(z) < 1.45
+
+
+def test_the_roundings_variance_over_the_phase_is_exact():
+    """The variance over a uniform phase of a weighted sum of roundings, from its linear
+    pieces, equals a Monte Carlo over 100,000 phases (with weights that sum to zero, as a
+    fit's do, and with weights that do not)."""
+    from sphbench.analysis.uncertainty import _sawtooth_variance
+
+    rng = np.random.default_rng(7)
+    frac = rng.uniform(size=40)
+    for w in (rng.normal(size=40), np.linspace(-1, 1, 40)):
+        phi = rng.uniform(size=100_000)[:, None]
+        e = (np.floor(frac + phi) - frac - phi) @ w
+        assert _sawtooth_variance(frac, w) == pytest.approx(np.var(e), rel=0.02)
