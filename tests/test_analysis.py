@@ -192,6 +192,12 @@ def test_energy_against_e0_shows_which_fit_is_linear():
     for pt in iso["points"]:
         e, e0 = pt["energy_percent"] / 100, pt["energy_percent_e0"] / 100
         assert e == pytest.approx(e0 / (1 + e0), abs=1e-12)  # dE/E = (dE/E0) / (1 + dE/E0)
+    # the points lie on the E0 line to 0.0025 s/day against errors of 0.012: improbably
+    # well (chi2/dof 0.063, four degrees of freedom), and the summary says their errors are
+    # likely upper bounds; the paper's line, scattered beyond its errors, is not said to be
+    assert iso["chi2_dof_e0"] < 0.074 < 1 < iso["chi2_dof"]
+    said = [n for n in j["notes"] if "scatter far less than their errors" in n]
+    assert len(said) == 1 and "100 dE/E0" in said[0]
 
 
 def test_a_sweep_never_reports_a_trend_or_stability_across_its_drive_steps():
