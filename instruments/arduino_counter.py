@@ -101,7 +101,11 @@ class ArduinoCounter:
             raise InstrumentUnreachable(f"counter port {port}: cannot open ({exc})") from None
         self.port_in_use = port
         self.serial_number = self.serial_number or _serial_number(port)
+        # nothing read before this opening belongs to it: the line buffer, the sequence and
+        # the unwrapping start again from the first line read
         self._buf = b""
+        self._expect = None
+        self._unwrap.reset()
 
     def _await_banner(self) -> Banner:
         """Read until the banner, or until a VERSION reply where none comes. Lines before a
@@ -114,10 +118,6 @@ class ArduinoCounter:
         deadline = start + self.banner_timeout
         asked = False
         early: list[Event] = []  # read since the opening, before any banner or reply
-        # nothing read before this opening belongs to it: the sequence and the unwrapping
-        # start again from the first line read
-        self._expect = None
-        self._unwrap.reset()
         while time.monotonic() < deadline:
             if self.serial is None:
                 # the port went away while the board booted (a USB glitch, a pty the other
@@ -129,8 +129,6 @@ class ArduinoCounter:
                     continue
                 asked = False
                 early = []  # a new opening: what the last one read is not its
-                self._expect = None
-                self._unwrap.reset()
             if not asked and time.monotonic() - start > min(BANNER_PROBE_S, self.banner_timeout / 2):
                 # no banner: a board whose auto-reset is disabled sends none, and one sent
                 # in the instant between the port's opening and pyserial's flush of its input
@@ -408,7 +406,6 @@ class ArduinoCounter:
                 why = "field out of range" if isinstance(exc, _OutOfRange) else "malformed fields"
                 append(Corrupt(line, why, now))
         return out
-
 
     def _restarted(self, seq: int, word: bytes) -> bool:
         """Whether a line numbered ``seq`` (a low number) with counter field ``word`` is the

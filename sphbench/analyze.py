@@ -20,7 +20,7 @@ from sphbench.analysis.chronometry import (
     piece_coordinates,
 )
 from sphbench.analysis.indexing import LONG_GAP, Indexed, index_cycles
-from sphbench.analysis.isochronism import Isochronism, isochronism, segment_fits
+from sphbench.analysis.isochronism import LOW_CHI2_P, Isochronism, isochronism, segment_fits
 from sphbench.analysis.noise import NoiseModel, Uncertainty
 from sphbench.analysis.outliers import OUTLIER_SIGMA, Outlier, reject_outliers
 from sphbench.analysis.positions import PositionAnalysis, by_position, model_periods
@@ -364,7 +364,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                 notes.append(f"isochronism against {name}: the points scatter beyond their "
                              f"errors (chi2/dof {fit.chi2_dof:.3g}); the slope's error is "
                              f"scaled by sqrt(chi2/dof) = {np.sqrt(fit.chi2_dof):.3g}")
-            elif _implausibly_small(fit.chi2_dof, fit.dof):
+            elif fit.errors_too_large:
                 notes.append(f"isochronism against {name}: the points scatter far less than "
                              f"their errors (chi2/dof {fit.chi2_dof:.3g}, less than one fit in "
                              f"{round(1 / LOW_CHI2_P):d} would give by chance): their errors, "
@@ -396,18 +396,6 @@ def _by_position(run: RunData, segs, seg_positions: list[str], predict: bool,
                  f"{out.reference}; each position's segments from the settle after the "
                  "operator's confirmation of the turn")
     return out
-
-
-LOW_CHI2_P = 0.01  # a chi2/dof this improbably small says the points' errors are too big
-
-
-def _implausibly_small(chi2_dof: float, dof: int) -> bool:
-    """Whether chi2/dof with ``dof`` degrees of freedom lies below its LOW_CHI2_P quantile."""
-    from scipy.special import chdtri
-
-    if not (dof > 0 and np.isfinite(chi2_dof)):
-        return False
-    return bool(chi2_dof < chdtri(dof, 1.0 - LOW_CHI2_P) / dof)
 
 
 def _floor(ch: Chronometry, tick: float, kind: str = "period") -> float:

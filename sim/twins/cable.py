@@ -13,6 +13,12 @@ from __future__ import annotations
 import numpy as np
 
 
+def with_bad_crc(line: bytes) -> bytes:
+    """``line`` (a framed protocol line) with a checksum that does not match it."""
+    crc = line[-5:-1]
+    return line[:-5] + (b"0000" if crc != b"0000" else b"FFFF") + b"\n"
+
+
 class NoisyCable:
     """The line faults of ``faults`` (a CounterFaults), drawn from ``rng``."""
 
@@ -48,8 +54,7 @@ class NoisyCable:
         elif (u := u - f.garble_rate) < f.truncate_rate:
             kind, out = "truncate", line[: int(self.rng.integers(1, len(line) - 1))] + b"\n"
         elif u - f.truncate_rate < f.bad_crc_rate:
-            crc = line[-5:-1]
-            kind, out = "badcrc", line[:-5] + (b"0000" if crc != b"0000" else b"FFFF") + b"\n"
+            kind, out = "badcrc", with_bad_crc(line)
         if kind is None:
             return line, True
         self._count(kind)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sphbench.sim.twins.bench import COUNTS_PER_TURN, SimClock, SimulatedBench
-from sphbench.sim.twins.cable import NoisyCable
+from sphbench.sim.twins.cable import NoisyCable, with_bad_crc
 from sphbench.sim.twins.ttywatch import PortWatch
 
 log = logging.getLogger(__name__)
@@ -259,8 +259,7 @@ class CounterTwin:
                             f"{self.every}")
         if self.resets in self.faults.bad_banners:
             self.injected["bad-banner"] = self.injected.get("bad-banner", 0) + 1
-            crc = banner[-5:-1]
-            banner = banner[:-5] + (b"0000" if crc != b"0000" else b"FFFF") + b"\n"
+            banner = with_bad_crc(banner)
         return b"\n" + banner
 
     def _commands(self) -> bytes:

@@ -18,6 +18,8 @@ from sphbench.errors import AnalysisError
 from sphbench.runfile import Table
 from sphbench.sim.model.quantities import daily_rate
 
+LOW_CHI2_P = 0.01  # a chi2/dof this improbably small says the points' errors are too big
+
 
 @dataclass
 class SegmentResult:
@@ -54,6 +56,17 @@ class LineFit:
     residual_rms: float
     scaled: bool
     dof: int
+
+    @property
+    def errors_too_large(self) -> bool:
+        """Whether chi2/dof lies below its LOW_CHI2_P quantile for ``dof`` degrees of
+        freedom: the points scatter so much less than their errors that those errors (and
+        the slope's) are likely upper bounds."""
+        from scipy.special import chdtri
+
+        if not (self.dof > 0 and np.isfinite(self.chi2_dof)):
+            return False
+        return bool(self.chi2_dof < chdtri(self.dof, 1.0 - LOW_CHI2_P) / self.dof)
 
 
 @dataclass
