@@ -43,6 +43,7 @@ from sphbench.analysis.uncertainty import (
     pieces_uncertainty,
     quantisation_variance,
     sawtooth,
+    segment_rounding_uncertainty,
     small_sample,
     trend_uncertainty,
     unseen_period_variance,
@@ -230,6 +231,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                      f"{tripped.size} readings: the voltage limit held the current down")
     stab, filled, model, pu, tu, x = None, 0, None, None, None, None
     unseen_var = float("nan")  # T*'s variance (s^2) from the white FM a short run cannot see
+    undithered, dither = False, float("nan")  # the rounding a sawtooth; the rms it leaves (ticks)
     sweep = segments is not None and len(segments) > 1 and is_sweep(segments["current_a"])
     stepped = segs is not None  # a sweep or a position program: fitted segment by segment
     tick = 1.0 / run.frequency_hz
@@ -241,7 +243,6 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         if filled:
             notes.append(f"stability: {filled} missed cycles filled by linear interpolation "
                          "in the longest piece")
-        undithered = False
         if ch.n <= QUANT_MAX_PASSAGES:  # beyond, the rounding is taken as white (and tiny)
             saw, dither = sawtooth(x, np.arange(x.size, dtype=float), trend_ch.period,
                                    run.frequency_hz)
@@ -275,10 +276,15 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                 stab.tick_floor if undithered else None, pu.parts.get("white FM", 0.0))
         if stepped:
             what = "position program" if moved else "sweep"
+            if undithered and not moved:
+                points = ("each segment's T* (in the isochronism points) carries the "
+                          "counter's rounding over its own unknown phase, computed: under "
+                          "the tick a few minutes show no noise model")
+            else:
+                points = ("the noise model is the steady segment's, and serves every "
+                          f"segment's T* (in the {'positions' if moved else 'isochronism points'})")
             notes.append(f"{what}: the whole run's T* and its uncertainty span its "
-                         f"{'positions' if moved else 'drive steps'}; the noise model is the "
-                         "steady segment's, and serves every segment's T* (in the "
-                         f"{'positions' if moved else 'isochronism points'})")
+                         f"{'positions' if moved else 'drive steps'}; {points}")
             if pu.stderr < pu.white_stderr:
                 # the steps themselves are in the residual: never quote less than their scatter
                 pu.stderr = pu.white_stderr
@@ -338,9 +344,15 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         for sg in segs:
             # one noise model for every point: the steady segment's (a segment's own, from
             # a few thousand passages, names its noises by chance and its errors spread)
-            u = (period_uncertainty(sg.pieces, sg.period_stderr_white_s, model)
-                 if model is not None else
-                 pieces_uncertainty(sg.pieces, sg.period_s, sg.period_stderr_white_s))
+            if undithered and not moved:
+                # the isochronism's line carries the wander between segments (its random
+                # effects); a position program has no line to see it by, and keeps the model
+                u = segment_rounding_uncertainty(sg.pieces, sg.period_stderr_white_s,
+                                                 sg.period_s, run.frequency_hz, dither)
+            elif model is not None:
+                u = period_uncertainty(sg.pieces, sg.period_stderr_white_s, model)
+            else:
+                u = pieces_uncertainty(sg.pieces, sg.period_s, sg.period_stderr_white_s)
             se = max(u.stderr, sg.period_stderr_white_s)  # never below its white figure
             if thermal is not None and np.isfinite(sg.temperature_c):
                 # the correction's own error: the coefficient's, times the distance from
@@ -362,15 +374,18 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                           (("100 dE/E0", iso.e0), ("the paper's 100 dE/E", iso.paper))):
             if fit.scaled:
                 notes.append(f"isochronism against {name}: the points scatter beyond their "
-                             f"errors (chi2/dof {fit.chi2_dof:.3g}); the slope's error is "
-                             f"scaled by sqrt(chi2/dof) = {np.sqrt(fit.chi2_dof):.3g}")
+                             f"errors (chi2/dof {fit.chi2_dof:.3g}): a between-point scatter "
+                             f"of {fit.between:.3g} s/day (the oscillator's wander between "
+                             "segments, a bend of the curve) is added to each point's error, "
+                             "which widens the slope's; estimated from "
+                             f"{fit.dof} degree(s) of freedom, a 95 % interval is "
+                             f"{fit.coverage_95:.2f} times the error")
             elif fit.errors_too_large:
                 notes.append(f"isochronism against {name}: the points scatter far less than "
                              f"their errors (chi2/dof {fit.chi2_dof:.3g}, less than one fit in "
                              f"{round(1 / LOW_CHI2_P):d} would give by chance): their errors, "
-                             "and the slope's, are likely upper bounds (every point takes the "
-                             "steady segment's noise model, and at a short segment's taus the "
-                             "counter's tick hides the oscillator's noise)")
+                             "and the slope's, are likely upper bounds (a noise model read "
+                             "from one segment serves every point)")
     if not with_stability:
         stab = None
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu,

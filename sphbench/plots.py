@@ -261,8 +261,14 @@ def isochronism_figure(plt, iso, prediction=None):
         # open markers, larger and drawn first: visible around the measured points
         ax.plot(x, [p["rate_s_per_day"] for p in prediction], "s", mfc="none", ms=10,
                 color="tab:orange", label="model", zorder=2)
-    ax.errorbar(x, y, yerr=err, fmt="o", ms=4, capsize=3, color="tab:blue",
-                label="measured (1 sigma)", zorder=3)
+    nom = np.array([bool(s.nominal) for s in iso.segments])
+    fitted = ~nom if iso.off_nominal else np.ones_like(nom)
+    ax.errorbar(x[fitted], y[fitted], yerr=err[fitted], fmt="o", ms=4, capsize=3,
+                color="tab:blue", label="measured (1 sigma)", zorder=3)
+    if not np.all(fitted):
+        # a nominal segment's rate is zero by construction: the reference, not a point
+        ax.errorbar(x[~fitted], y[~fitted], yerr=err[~fitted], fmt="D", ms=4, capsize=3,
+                    color="tab:gray", label="nominal (the reference, not fitted)", zorder=3)
     labelled = set()
     for s, xi, yi in zip(iso.segments, x, y):
         key = round(s.set_current_a * 1e3, 3)
@@ -277,7 +283,8 @@ def isochronism_figure(plt, iso, prediction=None):
         ax.plot(xx, fit.slope * xx + fit.intercept, "-", color="tab:green", zorder=1,
                 label=f"fit {fit.slope:+.4f} +- {fit.slope_stderr:.2g} s/day per %{chi}")
         r = y - (fit.slope * x + fit.intercept)
-        ar.errorbar(x, r, yerr=err, fmt="o", ms=4, capsize=3, color="tab:blue")
+        ar.errorbar(x[fitted], r[fitted], yerr=err[fitted], fmt="o", ms=4, capsize=3,
+                    color="tab:blue")
         ar.axhline(0, color="tab:green", lw=1)
     ax.legend(fontsize=8)
     ax.set(ylabel="rate rho (s/day)",

@@ -163,20 +163,26 @@ def write_report(analysis, data: dict, path: Path) -> None:
                  str(p["events"]), "yes" if p["nominal"] else "",
                  "yes" if p["compliance"] else ""] for p in iso["points"]]
 
-        def scaled(flag):
-            return " (error scaled by √(χ²/dof): the points scatter beyond their errors)" \
-                if flag else ""
+        def scaled(fit):
+            flag, between = (iso.get(f"slope{fit}_stderr_scaled"),
+                             iso.get(f"between_point{fit}_s_per_day"))
+            return (" (the points scatter beyond their errors: a between-point scatter of "
+                    f"{_num(between, '.4f')} s/day added to each widens the slope's error)"
+                    if flag else "")
 
         parts.append(
             "<h2>Isochronism</h2><p>slope "
             f"{_num(iso.get('slope_e0_s_per_day_per_percent'), '+.4f')} ± "
             f"{_num(iso.get('slope_e0_stderr'), '.2g')} s/day per % of 100 ΔE/E0, the "
             "maintaining torque relative to the nominal segment's (χ²/dof "
-            f"{_num(iso.get('chi2_dof_e0'), '.3g')}){scaled(iso.get('slope_e0_stderr_scaled'))}; "
+            f"{_num(iso.get('chi2_dof_e0'), '.3g')}){scaled('_e0')}; "
             f"against the paper's 100 ΔE/E: {_num(iso['slope_s_per_day_per_percent'], '+.4f')} ± "
             f"{_num(iso['slope_stderr'], '.2g')} (χ²/dof {_num(iso.get('chi2_dof'), '.3g')})"
-            f"{scaled(iso.get('slope_stderr_scaled'))}. Each point's error is its T*'s under "
-            "the run's noise model, never below its white figure.</p>"
+            f"{scaled('')}. Each "
+            "point's error holds its T*'s (never below its white figure), the nominal "
+            "reference's and, off nominal, the headline's between-point scatter; the lines "
+            "are fitted to the segments off nominal, whose rates share the reference's "
+            "errors.</p>"
             + _table(["current (mA)", "ΔE/E0 (%)", "ΔE/E (%)", "rate (s/day)", "T* (ms ± ns)",
                       "white figure (ns)", "passages", "nominal", "compliance"], body))
     pos = data.get("positions")

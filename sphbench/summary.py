@@ -105,20 +105,23 @@ def format_summary(j: dict) -> str:
         lines.append(f"temperature    no usable reading ({tp['bad_readings']} unreadable)")
     iso = j["isochronism"]
     if iso:
-        def scaled(flag):
-            return ", error scaled by sqrt(chi2/dof)" if flag else ""
+        def scaled(fit):
+            flag, between = (iso.get(f"slope{fit}_stderr_scaled"),
+                             iso.get(f"between_point{fit}_s_per_day"))
+            return (f", error widened by a between-point scatter of {_num(between, '.4f')} "
+                    "s/day" if flag else "")
 
         lines.append(f"isochronism    slope {_num(iso.get('slope_e0_s_per_day_per_percent'), '+.4f')}"
-                     f" +- {_num(iso.get('slope_e0_stderr'), '.4f')} s/day per % of 100 dE/E0 "
+                     f" +- {_num(iso.get('slope_e0_stderr'), '.2g')} s/day per % of 100 dE/E0 "
                      f"(maintaining torque against the nominal; chi2/dof "
                      f"{_num(iso.get('chi2_dof_e0'), '.3g')}, rms residual "
                      f"{_num(iso.get('residual_e0_rms_s_per_day'), '.4f')} s/day"
-                     f"{scaled(iso.get('slope_e0_stderr_scaled'))})")
+                     f"{scaled('_e0')})")
         lines.append(f"               slope {_num(iso['slope_s_per_day_per_percent'], '+.4f')} +- "
-                     f"{_num(iso['slope_stderr'], '.4f')} against the paper's 100 dE/E (chi2/dof "
+                     f"{_num(iso['slope_stderr'], '.2g')} against the paper's 100 dE/E (chi2/dof "
                      f"{_num(iso.get('chi2_dof'), '.3g')}, rms residual "
                      f"{_num(iso.get('residual_rms_s_per_day'), '.4f')} s/day"
-                     f"{scaled(iso.get('slope_stderr_scaled'))})")
+                     f"{scaled('')})")
         model = iso.get("model") or [None] * len(iso["points"])
         for pt, m in zip(iso["points"], model):
             extra = f"   model {_num(m['rate_s_per_day'], '+8.3f')} s/day" if m else ""

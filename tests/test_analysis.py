@@ -90,12 +90,29 @@ def test_isochronism_slope_matches_plain_numpy(tmp_path):
     rho = 86400 * (periods - nominal) / periods
     tau = 1.07e-3 * np.array(currents)
     epct = 100 * (tau - tau[[0, 5]].mean()) / tau
-    # weighted by each point's rate error (numpy's w is 1/sigma)
-    slope = np.polyfit(epct, rho, 1, w=1 / iso.rate_stderr)[0]
-    assert iso.paper.slope == pytest.approx(slope, rel=1e-9)
-    e0 = 100 * (tau - tau[[0, 5]].mean()) / tau[[0, 5]].mean()
-    assert iso.e0.slope == pytest.approx(np.polyfit(e0, rho, 1, w=1 / iso.rate_stderr)[0],
-                                         rel=1e-9)
+    # the lines: generalised least squares over the segments off nominal, their rates
+    # sharing the errors of the interpolated reference (d rho_k = 86400/T_k (dT_k - (1 - u)
+    # dT_first - u dT_last), u = k / 5), with the between-point variance the fit reports
+    se = np.array([s.period_stderr_s for s in iso.segments])
+    u = np.arange(6) / 5.0
+    jac = np.eye(6)
+    jac[:, 0] -= 1 - u
+    jac[:, 5] -= u
+    jac *= (86400 / periods)[:, None]
+    cov = (jac * se**2) @ jac.T
+    off = slice(1, 5)
+    for x, fit in ((epct, iso.paper),
+                   (100 * (tau - tau[[0, 5]].mean()) / tau[[0, 5]].mean(), iso.e0)):
+        c = cov[off, off] + fit.between**2 * np.eye(4)
+        a = np.column_stack([x[off], np.ones(4)])
+        ci = np.linalg.inv(c)
+        coef = np.linalg.solve(a.T @ ci @ a, a.T @ ci @ rho[off])
+        assert fit.slope == pytest.approx(coef[0], rel=1e-9)
+        r = rho[off] - a @ coef
+        if fit.scaled:  # the between-point variance brings chi2/dof to 1
+            assert r @ ci @ r / 2 == pytest.approx(1.0, rel=1e-6)
+        assert fit.slope_stderr == pytest.approx(np.sqrt(np.linalg.inv(a.T @ ci @ a)[0, 0]),
+                                                 rel=1e-9)
     assert iso.paper.slope == pytest.approx(slope_true, rel=0.02)
     assert [s.period_s for s in iso.segments] == pytest.approx(list(periods), rel=1e-12)
 
@@ -192,12 +209,19 @@ def test_energy_against_e0_shows_which_fit_is_linear():
     for pt in iso["points"]:
         e, e0 = pt["energy_percent"] / 100, pt["energy_percent_e0"] / 100
         assert e == pytest.approx(e0 / (1 + e0), abs=1e-12)  # dE/E = (dE/E0) / (1 + dE/E0)
-    # the points lie on the E0 line to 0.0025 s/day against errors of 0.012: improbably
-    # well (chi2/dof 0.063, four degrees of freedom), and the summary says their errors are
-    # likely upper bounds; the paper's line, scattered beyond its errors, is not said to be
-    assert iso["chi2_dof_e0"] < 0.074 < 1 < iso["chi2_dof"]
-    said = [n for n in j["notes"] if "scatter far less than their errors" in n]
-    assert len(said) == 1 and "100 dE/E0" in said[0]
+    # the points' own errors are the counter's rounding over each segment's phase (0.0003-
+    # 0.003 s/day: under the tick a segment shows no noise model; the steady segment's
+    # quoted them at 0.012, four times their scatter); the line misses them by 0.0025
+    # s/day (the wander between segments, the model's bend), and the fit adds that scatter
+    # to every point's error, which the summary says
+    assert iso["chi2_dof_e0"] > 1 and iso["slope_e0_stderr_scaled"]
+    assert 0.001 < iso["between_point_e0_s_per_day"] < 0.01
+    for pt in iso["points"]:
+        assert pt["period_stderr_s"] >= pt["period_stderr_white_s"]
+        if not pt["nominal"]:
+            assert pt["rate_stderr_s_per_day"] >= iso["between_point_e0_s_per_day"]
+    said = [n for n in j["notes"] if "between-point scatter" in n]
+    assert len(said) == 2 and "100 dE/E0" in said[0]
 
 
 def test_a_sweep_never_reports_a_trend_or_stability_across_its_drive_steps():

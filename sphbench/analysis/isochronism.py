@@ -46,8 +46,9 @@ class SegmentResult:
 @dataclass
 class LineFit:
     """A weighted straight line rate = slope x + intercept (s/day against %): the slope's
-    standard error, scaled by sqrt(chi2/dof) when the points scatter beyond their own
-    errors (``scaled``), chi2/dof itself, and the rms residual (s/day)."""
+    standard error, chi2/dof of the points against their own errors, and the rms residual
+    (s/day). When chi2/dof exceeds 1 (``scaled``) a between-point scatter ``between``
+    (s/day) was added to every point's error before the fit, which widens the slope's."""
 
     slope: float
     slope_stderr: float
@@ -56,6 +57,18 @@ class LineFit:
     residual_rms: float
     scaled: bool
     dof: int
+    between: float = 0.0
+
+    @property
+    def coverage_95(self) -> float:
+        """The factor on ``slope_stderr`` for a 95 % interval: Student's for ``dof`` where
+        the between-point scatter was estimated from the points (4.30 for two degrees of
+        freedom, the sweep's four energies off nominal), 1.96 where their errors are known."""
+        from scipy.special import stdtrit
+
+        if not self.scaled:
+            return 1.959964
+        return float(stdtrit(self.dof, 0.975)) if self.dof > 0 else float("nan")
 
     @property
     def errors_too_large(self) -> bool:
@@ -73,12 +86,14 @@ class LineFit:
 class Isochronism:
     """The fits of rate (s/day) against energy: the headline ``e0`` against 100 dE/E0 (the
     maintaining torque relative to the nominal segment's), and ``paper`` against the
-    paper's 100 dE/E (each segment's own E); ``rate_stderr`` of each point (s/day)."""
+    paper's 100 dE/E (each segment's own E); ``rate_stderr`` of each point (s/day: its own
+    T*'s, its reference's and, off nominal, the headline's between-point scatter)."""
 
     segments: list[SegmentResult]
     e0: LineFit
     paper: LineFit
     rate_stderr: np.ndarray
+    off_nominal: bool = True  # the lines fitted to the segments off nominal (else to all)
 
 
 def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: float,
@@ -128,50 +143,98 @@ def segment_fits(ix: Indexed, session_of_piece: list[int | None], frequency_hz: 
     return out
 
 
-def line_fit(x: np.ndarray, y: np.ndarray, sigma: np.ndarray | None = None) -> LineFit:
-    """Weighted least squares y = slope x + b with point errors ``sigma`` (unweighted when
-    None or not all finite and positive). chi2/dof = sum (r / sigma)^2 / (n - 2); when it
-    exceeds 1 the points scatter beyond their errors (a curvature, a systematic the errors
-    do not hold) and the slope's error from the errors alone is scaled by sqrt(chi2/dof),
-    the Birge ratio, rather than quoted too small."""
+def line_fit(x: np.ndarray, y: np.ndarray, sigma: np.ndarray | None = None,
+             cov: np.ndarray | None = None) -> LineFit:
+    """Weighted least squares y = slope x + b with point errors ``sigma``, or generalised
+    least squares with their covariance ``cov`` (points that share an error, as rates
+    against one interpolated reference do); unweighted when neither is usable.
+
+    chi2/dof = r' C^-1 r / (n - 2). When it exceeds 1 the points scatter beyond their
+    errors (the oscillator's wander between segments, which no segment's error holds, a
+    bend of the curve), and rather than quote the slope too small the fit adds a
+    between-point variance tau^2 to every point's (C + tau^2 I, tau^2 the one that brings
+    chi2/dof to 1: the random-effects fit of Paule and Mandel, 1982), which widens the
+    slope's error; with equal point errors this is the Birge ratio's scaling."""
     nan = float("nan")
     if x.size < 2 or np.ptp(x) <= 0:
         return LineFit(nan, nan, nan, nan, nan, False, 0)
-    weighted = sigma is not None and np.all(np.isfinite(sigma)) and np.all(sigma > 0)
-    w = 1.0 / sigma**2 if weighted else np.ones_like(x)
-    xm, ym = np.average(x, weights=w), np.average(y, weights=w)
-    sxx = float((w * (x - xm) ** 2).sum())
-    slope = float((w * (x - xm) * (y - ym)).sum() / sxx)
-    b = float(ym - slope * xm)
+    if cov is None and sigma is not None and np.all(np.isfinite(sigma)) and np.all(sigma > 0):
+        cov = np.diag(sigma**2)
+    weighted = cov is not None and np.all(np.isfinite(cov)) and np.all(np.diag(cov) > 0)
+    dof = x.size - 2
+    if not weighted:
+        slope, b, slope_var, chi2 = _gls(x, y, np.eye(x.size))
+        rms = float(np.sqrt(np.mean((y - slope * x - b) ** 2)))
+        se = float(np.sqrt(slope_var * chi2)) if dof > 0 else nan  # the scatter is the error
+        return LineFit(slope, se, b, nan, rms, False, dof)
+    slope, b, slope_var, chi2 = _gls(x, y, cov)
+    rms = float(np.sqrt(np.mean((y - slope * x - b) ** 2)))
+    if dof <= 0:
+        return LineFit(slope, float(np.sqrt(slope_var)), b, nan, rms, False, dof)
+    if not chi2 > 1.0:
+        return LineFit(slope, float(np.sqrt(slope_var)), b, chi2, rms, False, dof)
+    tau2 = _between_variance(x, y, cov)
+    wslope, wb, wvar, _ = _gls(x, y, cov + tau2 * np.eye(x.size))
+    return LineFit(wslope, float(np.sqrt(wvar)), wb, chi2, rms, True, dof,
+                   float(np.sqrt(tau2)))
+
+
+def _gls(x: np.ndarray, y: np.ndarray, cov: np.ndarray) -> tuple[float, float, float, float]:
+    """(slope, intercept, the slope's variance from ``cov``, chi2/dof) of y = slope x + b by
+    generalised least squares (chi2/dof NaN without a degree of freedom)."""
+    a = np.column_stack([x, np.ones_like(x)])
+    winv = np.linalg.inv(cov)
+    normal = a.T @ winv @ a
+    slope, b = (float(v) for v in np.linalg.solve(normal, a.T @ winv @ y))
     r = y - slope * x - b
     dof = x.size - 2
-    rms = float(np.sqrt(np.mean(r * r)))
-    if dof <= 0:
-        se = float(np.sqrt(1.0 / sxx)) if weighted else nan
-        return LineFit(slope, se, b, nan, rms, False, dof)
-    if not weighted:
-        return LineFit(slope, float(np.sqrt((r @ r) / dof / sxx)), b, nan, rms, False, dof)
-    chi2 = float((w * r * r).sum()) / dof
-    se = float(np.sqrt(1.0 / sxx))
-    scaled = chi2 > 1.0
-    return LineFit(slope, se * np.sqrt(chi2) if scaled else se, b, chi2, rms, scaled, dof)
+    chi2 = float(r @ winv @ r) / dof if dof > 0 else float("nan")
+    return slope, b, float(np.linalg.inv(normal)[0, 0]), chi2
+
+
+def _between_variance(x: np.ndarray, y: np.ndarray, cov: np.ndarray) -> float:
+    """tau^2 (s/day squared) with which chi2/dof of the line under cov + tau^2 I is 1 (it
+    falls as tau^2 grows; Brent's method between 0 and the scatter about the unweighted
+    line times the points, where chi2/dof is below 1)."""
+    from scipy.optimize import brentq
+
+    eye = np.eye(x.size)
+    hi = float(np.mean((y - np.polyval(np.polyfit(x, y, 1), x)) ** 2)) * x.size
+    return float(brentq(lambda t2: _gls(x, y, cov + t2 * eye)[3] - 1.0, 0.0, hi,
+                        xtol=1e-12 * hi, rtol=1e-10))
+
+
+def reference_weights(pos: np.ndarray, nom_pos: np.ndarray) -> np.ndarray:
+    """W[k, j]: the weight of nominal segment j in the reference T0* of segment k, linear
+    interpolation over the segment number (the nearest nominal beyond the last or before
+    the first; the one nominal where there is one)."""
+    w = np.empty((pos.size, nom_pos.size))
+    for j in range(nom_pos.size):
+        w[:, j] = (np.interp(pos, nom_pos, np.eye(nom_pos.size)[j]) if nom_pos.size > 1
+                   else 1.0)
+    return w
 
 
 def isochronism(results: list[SegmentResult]) -> Isochronism:
-    """Rates against the nominal segments and the weighted linear fits rho = slope E% + b.
+    """Rates against the nominal segments and the fits rho = slope E% + b.
 
     The headline is against 100 dE/E0, the maintaining torque relative to the nominal
     segment's, against which a rate linear in energy stays a straight line; beside it the
-    paper's 100 dE/E, divided by each segment's own E. Each point's rate error is its own
-    T*'s (``period_stderr_s``, honest and never below its white figure); the nominal
-    reference is common to all points and moves the intercept, not the slope. Segments
-    are in time order and of equal dwell, so the drift interpolation between nominal
-    segments runs over the segment number.
+    paper's 100 dE/E, divided by each segment's own E. A point's rate carries its own T*'s
+    error (``period_stderr_s``, never below its white figure) and its reference's: T0* is
+    interpolated between the nominal segments, so the rates share their errors (a nominal
+    segment's error moves the points near it more than those far from it: in a sweep that
+    climbs in time, a slope). The lines are fitted by generalised least squares with that
+    covariance to the segments off nominal: a nominal segment's rate is zero by
+    construction (its error is in the others'), so it is drawn, not fitted. With fewer
+    than two energies off nominal, every point is fitted with its own error. Segments are
+    in time order and of equal dwell, so the interpolation runs over the segment number.
     """
     nominal_current = results[0].set_current_a
     nominal = [r for r in results if np.isclose(r.set_current_a, nominal_current)]
     pos = np.arange(len(results), dtype=float)
-    nom_pos = np.array([pos[r.index] for r in nominal])
+    nom_idx = np.array([r.index for r in nominal])
+    nom_pos = pos[nom_idx]
     nom_t = np.array([r.period_s for r in nominal])
     tau0 = float(np.mean([r.torque_nm for r in nominal]))
     for r in results:
@@ -181,7 +244,28 @@ def isochronism(results: list[SegmentResult]) -> Isochronism:
         r.energy_percent = 100.0 * (r.torque_nm - tau0) / r.torque_nm
         r.energy_percent_e0 = 100.0 * (r.torque_nm - tau0) / tau0
     y = np.array([r.rate_s_per_day for r in results])
-    sigma = np.array([86400.0 * r.period_stderr_s / r.period_s for r in results])
-    paper = line_fit(np.array([r.energy_percent for r in results]), y, sigma)
-    e0 = line_fit(np.array([r.energy_percent_e0 for r in results]), y, sigma)
+    period = np.array([r.period_s for r in results])
+    own = 86400.0 * np.array([r.period_stderr_s for r in results]) / period
+    # d rho_k = (86400 / T_k) (dT_k - sum_j W_kj dT_j), to first order in the periods
+    jac = np.eye(pos.size)
+    jac[:, nom_idx] -= reference_weights(pos, nom_pos)
+    jac *= (86400.0 / period)[:, None]
+    cov = jac @ np.diag(np.array([r.period_stderr_s for r in results]) ** 2) @ jac.T
+    off = ~np.array([r.nominal for r in results])
+    # the nominal segments' points carry their own error (the reference's), the others
+    # their rate's with the reference's part
+    sigma = np.where(off, np.sqrt(np.clip(np.diag(cov), 0.0, None)), own)
+    e_paper = np.array([r.energy_percent for r in results])
+    e_e0 = np.array([r.energy_percent_e0 for r in results])
+    if np.unique(e_e0[off]).size >= 2:
+        sub = np.ix_(off, off)
+        paper = line_fit(e_paper[off], y[off], cov=cov[sub])
+        e0 = line_fit(e_e0[off], y[off], cov=cov[sub])
+        # the headline's between-point scatter is in every point's error off nominal
+        sigma = np.where(off, np.hypot(sigma, e0.between), sigma)
+    else:
+        paper = line_fit(e_paper, y, sigma)
+        e0 = line_fit(e_e0, y, sigma)
+        sigma = np.hypot(sigma, e0.between)
+        return Isochronism(results, e0, paper, sigma, off_nominal=False)
     return Isochronism(results, e0, paper, sigma)

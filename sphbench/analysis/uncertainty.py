@@ -535,3 +535,22 @@ def with_rounding(u: Uncertainty, rounding_var: float, what: str) -> Uncertainty
                  "timing noise (rms below half a tick), so its effect is computed from the "
                  "period over the unknown phase, not taken as white noise")
     return out
+
+
+def segment_rounding_uncertainty(pieces: list[PieceFit], white_stderr: float, period: float,
+                                 frequency_hz: float, scatter: float) -> Uncertainty:
+    """The period's uncertainty (s) of a short segment (a sweep's point) whose rounding is
+    not dithered: the counter's rounding over the segment's unknown phase with the
+    ``scatter`` (rms, ticks) the sawtooth leaves as white noise (quantisation_variance),
+    never below the white figure. No noise model: in a few minutes every tau is the tick's,
+    and a model fitted to what the sawtooth subtraction leaves reads its misfit as white
+    FM (twin sweeps: points quoted 11-50 times their scatter). The oscillator's own noise,
+    within and between segments, shows in the scatter of the points about their line, which
+    the line fit's Birge ratio carries."""
+    var = quantisation_variance(period_weight_coefficients(pieces), [p.i for p in pieces],
+                                period, frequency_hz, scatter)
+    s = max(float(np.sqrt(var)), white_stderr)
+    return Uncertainty(s, white_stderr, {"white PM": s * s},
+                       "the counter's rounding over the segment's unknown phase, computed "
+                       "(the timing noise is below half a tick); the oscillator's noise "
+                       "is in the points' scatter about their line")
