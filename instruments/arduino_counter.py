@@ -15,6 +15,7 @@ import math
 import os
 import time
 from array import array
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -81,6 +82,9 @@ class ArduinoCounter:
         # the sequence is a repeat only if it says what that line said
         self._recent = array("q", [-1]) * SEQ_MODULUS
         self._pending: list[Event] = []
+        # a line that looks like the first of a new count (a reset whose banner was lost),
+        # held until the next line says whether it continues it: (line, seq, raw)
+        self._held: tuple[bytes, int, int] | None = None
         self.lines = 0
         self.corrupt = 0
         self.missing = 0
@@ -105,6 +109,7 @@ class ArduinoCounter:
         # the unwrapping start again from the first line read
         self._buf = b""
         self._expect = None
+        self._held = None
         self._unwrap.reset()
 
     def _await_banner(self) -> Banner:
@@ -318,8 +323,9 @@ class ArduinoCounter:
         out: list[Event] = []
         append = out.append
         unwrap = self._unwrap
-        for line in lines:
-            line = line.rstrip(b"\r")
+        todo = deque(lines)
+        while todo:
+            line = todo.popleft().rstrip(b"\r")
             if not line:
                 continue
             self.lines += 1
@@ -333,18 +339,34 @@ class ArduinoCounter:
             try:
                 if kind in (b"R", b"H", b"P", b"T", b"S"):
                     seq = _ranged(words[1], 0, SEQ_MODULUS)
+                    if self._held is not None:
+                        held, self._held = self._held, None
+                        if self._continues(held, seq, words[2]):
+                            # the count from zero goes on: the counter did start again, and
+                            # its banner did not come through (a reset's banner hit on the
+                            # line). A new count, said so; the held line and this one then
+                            # read in it (counted once: they were counted when they came)
+                            unwrap.reset()
+                            self._expect = None
+                            b = self.banner
+                            if b is not None:  # (always, once the port is open)
+                                append(Banner(b.protocol, b.firmware, b.counter_hz, b.div,
+                                              b.every, now, inferred=True))
+                            todo.extendleft((line, held[0]))
+                            self.lines -= 2
+                            continue
+                        # one line that no counter sent, the CRC passed by chance or a
+                        # writer's: the count goes on where it was
+                        self.corrupt += 1
+                        append(Corrupt(held[0], "a line like the first of a new count that "
+                                                "the next line did not continue", now))
                     exp = self._expect
                     lost = 0
                     if seq <= REPEAT_WINDOW and unwrap.last is not None and \
                             self._restarted(seq, words[2]):
-                        # the counter started again from zero, and its banner did not come
-                        # through (a reset's banner hit on the line): a new count, said so
-                        unwrap.reset()
-                        exp = None
-                        b = self.banner
-                        if b is not None:  # (always, once the port is open)
-                            append(Banner(b.protocol, b.firmware, b.counter_hz, b.div,
-                                          b.every, now, inferred=True))
+                        # the start of a new count, or one bogus line: the next line tells
+                        self._held = (line, seq, _ranged(words[2], 0, COUNTER_MODULUS))
+                        continue
                     if exp is not None and seq != exp:
                         if (exp - seq) % SEQ_MODULUS <= REPEAT_WINDOW:
                             # a line already counted, again (a cable or buffer that repeats):
@@ -387,6 +409,11 @@ class ArduinoCounter:
                     else:
                         append(PositionSample(seq, raw, tick, _position(words[3]), now))
                 elif kind == b"B":
+                    if self._held is not None:  # a real banner: the held line was neither
+                        self.corrupt += 1
+                        append(Corrupt(self._held[0], "a line like the first of a new count "
+                                                      "before a banner", now))
+                        self._held = None
                     unwrap.reset()
                     self._expect = 0
                     b = Banner(_ranged(words[1], 0, 100), words[2].decode("ascii"),
@@ -406,6 +433,19 @@ class ArduinoCounter:
                 why = "field out of range" if isinstance(exc, _OutOfRange) else "malformed fields"
                 append(Corrupt(line, why, now))
         return out
+
+    @staticmethod
+    def _continues(held: tuple[bytes, int, int], seq: int, word: bytes) -> bool:
+        """Whether the line numbered ``seq`` with counter field ``word`` continues the count
+        the ``held`` line started: a few numbers after it, its value ahead by no more than
+        the lines between allow."""
+        _, hseq, hraw = held
+        try:
+            raw = _ranged(word, 0, COUNTER_MODULUS)
+        except ValueError:
+            return False
+        ahead = seq - hseq
+        return 0 < ahead <= REPEAT_WINDOW and 0 <= raw - hraw <= MAX_ADVANCE * ahead
 
     def _restarted(self, seq: int, word: bytes) -> bool:
         """Whether a line numbered ``seq`` (a low number) with counter field ``word`` is the

@@ -264,6 +264,34 @@ def test_a_repeated_line_from_the_counts_first_seconds_is_a_repeat_not_a_reset()
     assert [e.tick for e in evs if isinstance(e, Passage)][-1] == 233926
 
 
+def test_one_bogus_line_like_a_new_count_is_corrupt_and_the_count_goes_on():
+    """A single CRC-valid line that no counter sent, which looks like the first of a new
+    count (a low sequence number, a low value) mid-run: the next line continues the old
+    count, so it is one corrupt line, not a reset (until 2026-12 the run split into a new
+    session there). A real reset's lines continue each other, and it stays a new count."""
+    c = ArduinoCounter("unused")
+    old = [frame(f"R {k} {10_000_000 + 7546 * k}").rstrip(b"\n") for k in range(100, 110)]
+    bogus = frame("R 5 40000").rstrip(b"\n")
+    more = [frame(f"R {k} {10_000_000 + 7546 * k}").rstrip(b"\n") for k in range(110, 112)]
+    evs = c._parse(old[:5]) + c._parse(old[5:] + [bogus]) + c._parse(more)
+    assert not any(isinstance(e, Banner) for e in evs)
+    assert [e.line for e in evs if isinstance(e, Corrupt)] == [bogus]
+    assert not any(isinstance(e, Missing) for e in evs)
+    assert [e.seq for e in evs if isinstance(e, Passage)] == list(range(100, 112))
+    assert c.lines == 13 and c.corrupt == 1
+    # the same low line followed by its count's next ones (the second lost): a new count
+    d = ArduinoCounter("unused")
+    d.banner = Banner(1, "1.0.0", 32768.0, 8, 1, 0.0)  # as an opening leaves it
+    new = [frame(f"R {k} {40000 + 7546 * (k - 5)}").rstrip(b"\n") for k in (5, 7, 8)]
+    evs = d._parse(old) + d._parse(new[:1]) + d._parse(new[1:])
+    kinds = [type(e).__name__ for e in evs]
+    assert kinds[10:] == ["Banner", "Passage", "Missing", "Passage", "Passage"]
+    assert evs[10].inferred
+    assert [e.tick for e in evs if isinstance(e, Passage)][10:] == [40000, 40000 + 2 * 7546,
+                                                                    40000 + 3 * 7546]
+    assert d.lines == 13 and d.corrupt == 0 and d.missing == 1
+
+
 def test_a_position_past_2_to_the_31_is_a_good_line_read_as_the_firmwares_int32():
     """A run passes 2^31 encoder counts after 33.5 h: its heartbeats stay good lines (until
     2026-12 they were refused as out of range: every heartbeat of a long run was corrupt)."""
