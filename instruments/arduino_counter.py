@@ -438,14 +438,15 @@ class ArduinoCounter:
     def _continues(held: tuple[bytes, int, int], seq: int, word: bytes) -> bool:
         """Whether the line numbered ``seq`` with counter field ``word`` continues the count
         the ``held`` line started: a few numbers after it, its value ahead by no more than
-        the lines between allow."""
+        the lines between allow (or behind by as much as a line may be: a passage latched
+        just before the heartbeat sent first)."""
         _, hseq, hraw = held
         try:
             raw = _ranged(word, 0, COUNTER_MODULUS)
         except ValueError:
             return False
         ahead = seq - hseq
-        return 0 < ahead <= REPEAT_WINDOW and 0 <= raw - hraw <= MAX_ADVANCE * ahead
+        return 0 < ahead <= REPEAT_WINDOW and -MAX_BACKWARDS <= raw - hraw <= MAX_ADVANCE * ahead
 
     def _restarted(self, seq: int, word: bytes) -> bool:
         """Whether a line numbered ``seq`` (a low number) with counter field ``word`` is the
