@@ -37,7 +37,6 @@ from sphbench.analysis.timebase import Timebase, fit_timebase
 from sphbench.analysis.uncertainty import (
     QUANT_MAX_PASSAGES,
     UNDITHERED,
-    capped,
     floored,
     noise_model,
     period_uncertainty,
@@ -252,12 +251,6 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         # variances: the model is fitted to the series without it, its effect added below
         model_st = stability(x - saw, trend_ch.period) if undithered else stab
         model = noise_model(model_st)
-        if undithered:
-            # nor may that model exceed the variances of the series with the rounding in:
-            # where it does, the sawtooth's subtraction added what it was to take away (the
-            # steps between its blocks' phases, in a few minutes of a sweep's segment: the
-            # segment's trend quoted 60 times its white figure, 16 with the ceiling)
-            model = capped(model, stab, ("rwfm", "ffm", "wfm"))
         pu = floored(period_uncertainty(ch.pieces, ch.period_stderr, model, ch.sxx),
                      _floor(ch, tick), "T* uncertainty")
         tu = trend_uncertainty(trend_ch, model)

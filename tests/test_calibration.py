@@ -3,8 +3,6 @@ fixed seeds; the full Monte Carlo with more runs is benchmarks/calibration.py, w
 is in docs/analysis.md. Also: outliers, the tick's sawtooth, the noise identification's
 independence of the unit of time, and estimates from a handful of passages."""
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
@@ -220,23 +218,3 @@ def test_the_roundings_variance_over_the_phase_is_exact():
         phi = rng.uniform(size=100_000)[:, None]
         e = (np.floor(frac + phi) - frac - phi) @ w
         assert _sawtooth_variance(frac, w) == pytest.approx(np.var(e), rel=0.02)
-
-
-def test_a_white_fm_above_every_measured_variance_is_cut_to_them():
-    """The model fitted to a series with its rounding taken out may not exceed the
-    variances of the series with the rounding in (uncertainty.capped with white FM): where
-    it did, the subtraction added steps of its own, and a sweep segment's trend was quoted
-    60 times its white figure."""
-    from sphbench.analysis.noise import NoiseModel, model_variance
-    from sphbench.analysis.uncertainty import capped
-
-    rng = np.random.default_rng(5)
-    st = stability(20e-6 * rng.standard_normal(4000), 0.2304)
-    bloated = NoiseModel(0.2304, 1e-10, 1e-9, 0.0, 0.0)
-    cut = capped(bloated, st, ("rwfm", "ffm", "wfm"))
-    assert capped(bloated, st) is not bloated and capped(bloated, st).wfm == 1e-9  # default
-    assert 0 < cut.wfm < 1e-9 and cut.wpm == bloated.wpm
-    ok = np.isfinite(st.hdev.hi)
-    top = st.hdev.hi[ok] ** 2
-    assert np.all(model_variance(cut, st.m[ok], "hadamard") <= top * (1 + 1e-9)
-                  + model_variance(replace(cut, wfm=0.0), st.m[ok], "hadamard"))

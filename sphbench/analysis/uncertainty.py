@@ -140,22 +140,20 @@ def pm_bounded(model: NoiseModel, st: Stability, view: Stability,
     return NoiseModel(model.tau0, top, others.wfm, others.ffm, others.rwfm, dict(model.edf))
 
 
-def capped(model: NoiseModel, st: Stability,
-           components: tuple[str, ...] = ("rwfm", "ffm")) -> NoiseModel:
-    """``model`` with its ``components`` (flicker and random-walk FM; white FM too where
-    asked) lowered where it rises above the upper 68.3 % bound of a measured Hadamard
-    deviation of ``st`` (twice the deviation where no bound exists), each where it is most
-    of the model: power laws fitted to a bump at short taus (a resonance of the orbit, say)
-    must not run away at the long taus, where the variance was measured and is smaller."""
+def capped(model: NoiseModel, st: Stability) -> NoiseModel:
+    """``model`` with its flicker and random-walk FM lowered where it rises above the upper
+    68.3 % bound of a measured Hadamard deviation (twice the deviation where no bound
+    exists): power laws fitted to a bump at short taus (a resonance of the orbit, say) must
+    not run away at the long taus, where the variance was measured and is smaller."""
     from sphbench.analysis.noise import model_variance
 
     hd = st.hdev.value
     hi = np.where(np.isfinite(st.hdev.hi), st.hdev.hi, 2.0 * hd)
     ok = np.isfinite(hd) & np.isfinite(hi) & (hd > 0)
     m, top = st.m[ok].astype(float), hi[ok] ** 2
-    shape = _fm_shapes(m) | {"wfm": _HADAMARD["wfm"] / m}
+    shape = _fm_shapes(m)
     out = NoiseModel(model.tau0, model.wpm, model.wfm, model.ffm, model.rwfm, dict(model.edf))
-    for k in components:  # the one that grows fastest with tau first
+    for k in ("rwfm", "ffm"):  # the one that grows fastest with tau first
         level = getattr(out, k)
         if not level > 0:
             continue
