@@ -342,8 +342,9 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                          f"{thermal.coefficient:+.3f} s/day/K before the "
                          f"{'positions are compared' if moved else 'isochronism fit'}")
         for sg in segs:
-            # one noise model for every point: the steady segment's (a segment's own, from
-            # a few thousand passages, names its noises by chance and its errors spread)
+            # under the tick, each segment's own rounding; else one noise model for every
+            # point, the steady segment's (a segment's own, from a few thousand passages,
+            # names its noises by chance and its errors spread)
             if undithered and not moved:
                 # the isochronism's line carries the wander between segments (its random
                 # effects); a position program has no line to see it by, and keeps the model
@@ -384,8 +385,9 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                 notes.append(f"isochronism against {name}: the points scatter far less than "
                              f"their errors (chi2/dof {fit.chi2_dof:.3g}, less than one fit in "
                              f"{round(1 / LOW_CHI2_P):d} would give by chance): their errors, "
-                             "and the slope's, are likely upper bounds (a noise model read "
-                             "from one segment serves every point)")
+                             "and the slope's, are likely upper bounds"
+                             + ("" if undithered and not moved else
+                                " (a noise model read from one segment serves every point)"))
     if not with_stability:
         stab = None
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu,

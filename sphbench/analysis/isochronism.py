@@ -245,12 +245,13 @@ def isochronism(results: list[SegmentResult]) -> Isochronism:
         r.energy_percent_e0 = 100.0 * (r.torque_nm - tau0) / tau0
     y = np.array([r.rate_s_per_day for r in results])
     period = np.array([r.period_s for r in results])
-    own = 86400.0 * np.array([r.period_stderr_s for r in results]) / period
+    period_se = np.array([r.period_stderr_s for r in results])
+    own = 86400.0 * period_se / period
     # d rho_k = (86400 / T_k) (dT_k - sum_j W_kj dT_j), to first order in the periods
     jac = np.eye(pos.size)
     jac[:, nom_idx] -= reference_weights(pos, nom_pos)
     jac *= (86400.0 / period)[:, None]
-    cov = jac @ np.diag(np.array([r.period_stderr_s for r in results]) ** 2) @ jac.T
+    cov = (jac * period_se**2) @ jac.T
     off = ~np.array([r.nominal for r in results])
     # the nominal segments' points carry their own error (the reference's), the others
     # their rate's with the reference's part

@@ -546,7 +546,7 @@ def segment_rounding_uncertainty(pieces: list[PieceFit], white_stderr: float, pe
     and a model fitted to what the sawtooth subtraction leaves reads its misfit as white
     FM (twin sweeps: points quoted 11-50 times their scatter). The oscillator's own noise,
     within and between segments, shows in the scatter of the points about their line, which
-    the line fit's Birge ratio carries."""
+    the line fit's between-point variance carries (isochronism.line_fit)."""
     var = quantisation_variance(period_weight_coefficients(pieces), [p.i for p in pieces],
                                 period, frequency_hz, scatter)
     s = max(float(np.sqrt(var)), white_stderr)
