@@ -307,7 +307,8 @@ class ArduinoCounter:
             self.close()
             self._expect = None
             log.debug("counter on %s lost: %s", self.port, exc)
-            return [LinkEvent("lost", str(exc), self.clock())]
+            now = self.clock()
+            return [*self._unconfirmed(now), LinkEvent("lost", str(exc), now)]
         if not data:
             return []
         buf = self._buf + data
@@ -433,6 +434,16 @@ class ArduinoCounter:
                 why = "field out of range" if isinstance(exc, _OutOfRange) else "malformed fields"
                 append(Corrupt(line, why, now))
         return out
+
+    def _unconfirmed(self, now: float) -> list[Event]:
+        """The held line, if any, as a corrupt line: the link went before the line after it
+        could say whether it began a new count (kept, as every line received is)."""
+        if self._held is None:
+            return []
+        held, self._held = self._held, None
+        self.corrupt += 1
+        return [Corrupt(held[0], "a line like the first of a new count, unconfirmed: the "
+                                 "link was lost before the next line", now)]
 
     @staticmethod
     def _continues(held: tuple[bytes, int, int], seq: int, word: bytes) -> bool:

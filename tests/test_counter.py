@@ -292,6 +292,30 @@ def test_one_bogus_line_like_a_new_count_is_corrupt_and_the_count_goes_on():
     assert d.lines == 13 and d.corrupt == 0 and d.missing == 1
 
 
+def test_a_held_line_is_kept_as_corrupt_when_the_link_goes_before_the_next_line():
+    """A line like the first of a new count waits for the next line; when the cable goes
+    first, it is kept as a corrupt line ahead of the loss, not dropped unseen."""
+
+    class Vanished:
+        @property
+        def in_waiting(self):
+            raise OSError("device disconnected")
+
+        def close(self):
+            pass
+
+    c = ArduinoCounter("unused")
+    old = [frame(f"R {k} {10_000_000 + 7546 * k}").rstrip(b"\n") for k in range(100, 110)]
+    bogus = frame("R 5 40000").rstrip(b"\n")
+    evs = c._parse(old + [bogus])
+    assert not any(isinstance(e, Corrupt) for e in evs)  # held: the next line decides
+    c.serial = Vanished()
+    evs = c.read_events()
+    assert [type(e).__name__ for e in evs] == ["Corrupt", "LinkEvent"]
+    assert evs[0].line == bogus and "unconfirmed" in evs[0].reason
+    assert evs[1].what == "lost" and c.corrupt == 1 and c.lines == 11
+
+
 def test_a_position_past_2_to_the_31_is_a_good_line_read_as_the_firmwares_int32():
     """A run passes 2^31 encoder counts after 33.5 h: its heartbeats stay good lines (until
     2026-12 they were refused as out of range: every heartbeat of a long run was corrupt)."""
