@@ -55,6 +55,32 @@ def test_the_map_gives_true_seconds_of_a_known_rtc_within_a_microsecond():
     assert np.std(err) < m.knot_sd(m.knots.size // 2)
 
 
+def test_a_short_runs_map_measures_the_wander_and_carries_it_exactly():
+    """Twenty minutes of PPS: the RTC's wander is measured over shorter intervals (too few
+    of KNOT_S for it; before, it was taken as none), the map stays one straight piece, and
+    what the wander leaves in a weighted sum of passage times is the random walk's
+    variance of sum_e h_e W(c_e) - sum_k w_k W(c_k), the same as the covariance
+    min(c_i, c_j) gives."""
+    from scipy.linalg import solveh_banded
+
+    rtc = Rtc(RtcParams(offset_ppm=1.2, step_ppm=0.02), seed=6)
+    tb = fit_timebase(reference(pps_ticks(rtc, np.arange(2, 1200))), None, F)
+    m = next(iter(tb.maps.values()))
+    # the steps' own diffusion, (0.02 ppm 64 s)^2 / 64 s, within its few degrees of freedom
+    assert 0.2 < m.diffusion / ((0.02e-6 * 64) ** 2 / 64) < 5 and m.knots.size == 2
+    rng = np.random.default_rng(1)
+    c = np.sort(rng.uniform(m.c[0] - 5.0, m.c[-1] + 5.0, 60))  # a few beyond the edges
+    w = rng.standard_normal(c.size)
+    j, a = m.basis(c)
+    g = np.bincount(j, w * (1 - a), m.knots.size) + np.bincount(j + 1, w * a, m.knots.size)
+    z = solveh_banded(m.bands, g)
+    je, ae = m.basis(m.c)
+    coef = np.concatenate([z[je] * (1 - ae) + z[je + 1] * ae, -w])
+    at = np.concatenate([m.c, c])
+    brute = m.diffusion * coef @ (np.minimum.outer(at, at) - at.min()) @ coef
+    assert m.wander_variance(g, c, w) == pytest.approx(brute, rel=1e-8)
+
+
 def test_an_outage_is_bridged_with_an_uncertainty_that_grows_across_it():
     rtc = Rtc(RtcParams(offset_ppm=-0.8), seed=4)
     sec = np.arange(5, 3 * 3600)

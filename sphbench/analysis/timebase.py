@@ -10,7 +10,9 @@ every 64 s, with temperature and with age), while each c_k carries the counter's
 (uniform over one tick, 30.5 us, 8.8 us rms) and the receiver's jitter (tens of ns). So D is
 fitted by least squares as a continuous piecewise-linear function of c with knots every
 ``KNOT_S`` (1024 s: the rounding averaged over a thousand edges, to about 0.4 us at a knot,
-where the DS3231's own 64 s steps, 0.02 ppm, wander the phase by a few ns).
+where the DS3231's own 64 s steps, 0.02 ppm, wander the phase by 1.3 us each: a random
+walk, 5 us over a knot interval, that the knots' spacing balances against the rounding and
+the uncertainty carries).
 
 A passage at counter time c then happens at reference time ``c + D(c)``. Edges displaced
 from the fit by more than GLITCH_TICKS (a receiver glitch) are flagged and left out. An
@@ -32,6 +34,7 @@ from sphbench.errors import AnalysisError
 from sphbench.sim.model.quantities import SECONDS_PER_DAY
 
 KNOT_S = 1024.0  # spacing of the first map's knots (counter s); the final one is chosen
+WANDER_INTERVALS = 8  # a run too short for KNOT_S measures the RTC's wander over this many
 MIN_KNOT_S, MAX_KNOT_S = 64.0, 4096.0  # the range of the final spacing (counter s)
 GLITCH_TICKS = 4.0  # an edge further than this from the fit (ticks, 122 us) is a glitch
 GLITCH_SIGMA = 8.0  # ... or further than this many robust standard deviations
@@ -72,6 +75,32 @@ class SessionMap:
         from scipy.linalg import solveh_banded
 
         return float(self.s2 * (g @ solveh_banded(self.bands, g)) + self.extra * (g @ g))
+
+    def wander_variance(self, g: np.ndarray, c: np.ndarray, w: np.ndarray) -> float:
+        """Variance (s^2) of what the RTC's wander leaves in sum_k w_k (passage k's time) for
+        passages at counter times ``c`` with weights ``w``, ``g`` the same weights carried to
+        the knots (sum_k w_k B(c_k), B the interpolation): the map's knot values are least
+        squares through the edges, sum_j g_j D_j = sum_e h_e d_e with h = B_e M^-1 g, and
+        the error is sum_e h_e W(c_e) - sum_k w_k W(c_k) for the wander W of the counter's
+        phase. For W a random walk of diffusion D (the DS3231's independent 64 s steps) that
+        is D times the integral over u of (sum_e h_e [c_e > u] - sum_k w_k [c_k > u])^2:
+        exact between knots, across a gap and beyond the last edge alike (the knots carried
+        D K / 6 each before this, the bridge's mean, which counts an error that a smooth
+        weight averages over a knot interval twenty times over for T*)."""
+        from scipy.linalg import solveh_banded
+
+        if not self.diffusion > 0 or not c.size:
+            return 0.0
+        z = solveh_banded(self.bands, g)
+        j, a = self.basis(self.c)
+        h = z[j] * (1.0 - a) + z[j + 1] * a
+        at = np.concatenate([self.c, np.asarray(c, dtype=float)])
+        coef = np.concatenate([h, -np.asarray(w, dtype=float)])
+        order = np.argsort(at, kind="stable")  # two sorted runs: a merge
+        at, coef = at[order], coef[order]
+        # the sum over the points beyond u, constant between consecutive points
+        beyond = np.cumsum(coef[::-1])[::-1][1:]
+        return float(self.diffusion * np.sum(beyond * beyond * np.diff(at)))
 
     def knot_sd(self, j: int) -> float:
         """Standard uncertainty (s) of the correction at knot ``j``."""
@@ -223,7 +252,7 @@ class Timebase:
             return 0.0
         total = 0.0
         per_map: dict[int, np.ndarray] = {}
-        bridge = 0.0
+        points: dict[int, list] = {}
         for p, (mi, scale, c0, c1, c2) in zip(pieces, coefficients):
             m = self._map_of(p.session)
             if m is None:
@@ -235,16 +264,15 @@ class Timebase:
             g = per_map.setdefault(id(m), np.zeros(m.knots.size))
             g += np.bincount(j, w * (1.0 - a), m.knots.size)
             g += np.bincount(j + 1, w * a, m.knots.size)
-            # a gap's bridge error is one slow excursion: the weights inside it act together
-            for lo, hi in m.gaps + [(-np.inf, m.c[0]), (m.c[-1], np.inf)]:
-                sel = (c > lo) & (c < hi)
-                if np.any(sel):
-                    bridge += float(w[sel].sum()) ** 2 * float(np.mean(m.bridge_variance(c[sel])))
+            points.setdefault(id(m), []).append((c, w))
         for m in self.maps.values():
             g = per_map.get(id(m))
             if g is not None:
-                total += m.variance_of(g)
-        return float(np.sqrt(total + bridge))
+                # the rounding averaged at the knots, and the wander the map does not follow
+                # (between its knots, across a gap, beyond its edges)
+                c, w = (np.concatenate(v) for v in zip(*points[id(m)]))
+                total += m.variance_of(g) + m.wander_variance(g, c, w)
+        return float(np.sqrt(total))
 
 
 def no_reference(frequency_hz: float) -> Timebase:
@@ -389,18 +417,29 @@ def session_map(ticks: np.ndarray, session: int | None, frequency_hz: float,
     knots, values, bands, resid, glitch, c, nn = _fit_pass(c_all, n, KNOT_S, tick)
     s2 = max(float(resid @ resid) / max(c.size - knots.size, 1), tick * tick / 12.0)
     diffusion = _wander(knots, values)
+    span = float(c_all[-1] - c_all[0])
+    if knots.size < 4 and span >= WANDER_INTERVALS * MIN_KNOT_S:
+        # too short for three of KNOT_S: the wander from WANDER_INTERVALS shorter ones (an
+        # upper bound still, their rounding in it). Unmeasured, it was taken as none, and a
+        # 20-minute run's map one straight line: the DS3231's 0.02 ppm steps, which wander
+        # its phase by 1.3 us every 64 s, were left in the passage times uncounted (a rate
+        # trend quoted at a seventh of its error)
+        k, v = _fit_pass(c_all, n, span / WANDER_INTERVALS, tick)[:2]
+        wander = _wander(k, v)
+    else:
+        wander = diffusion
     if knot_s is None:
         knot_s = (float(np.clip(np.sqrt(12.0 * s2 / diffusion), MIN_KNOT_S, MAX_KNOT_S))
                   if diffusion > 0 else KNOT_S)
+    diffusion = wander
     spacing, period = aligned_spacing(c_all, n, frequency_hz, knot_s)
     if spacing != KNOT_S:
         knots, values, bands, resid, glitch, c, nn = _fit_pass(c_all, n, spacing, tick)
         s2 = max(float(resid @ resid) / max(c.size - knots.size, 1), tick * tick / 12.0)
     # beyond the fit's own error, a knot carries what the rounding's sawtooth leaves of a
-    # period beyond the whole ones (rms about tick P / (sqrt 12 K)), and the RTC's wander
-    # between the knots (D K / 6)
+    # period beyond the whole ones (rms about tick P / (sqrt 12 K))
     part = tick * min(period, spacing) / (np.sqrt(12.0) * spacing)
-    extra = part * part + diffusion * spacing / 6.0
+    extra = part * part  # the wander is SessionMap.wander_variance's
     gaps = [(float(c[k]), float(c[k + 1])) for k in np.flatnonzero(np.diff(nn) > 1.5)]
     # rejected edges of the first pass were never whole-second ones: count them as glitches
     dropped = np.setdiff1d(np.arange(ticks.size), kept)
