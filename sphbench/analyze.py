@@ -21,7 +21,7 @@ from sphbench.analysis.chronometry import (
 )
 from sphbench.analysis.indexing import LONG_GAP, Indexed, index_cycles
 from sphbench.analysis.isochronism import LOW_CHI2_P, Isochronism, isochronism, segment_fits
-from sphbench.analysis.noise import NoiseModel, Uncertainty
+from sphbench.analysis.noise import NoiseModel, Uncertainty, few_dof_factor
 from sphbench.analysis.outliers import OUTLIER_SIGMA, Outlier, reject_outliers
 from sphbench.analysis.positions import PositionAnalysis, by_position, model_periods
 from sphbench.analysis.stability import Stability, regular_phase, stability
@@ -44,6 +44,7 @@ from sphbench.analysis.uncertainty import (
     quantisation_variance,
     sawtooth,
     segment_rounding_uncertainty,
+    segment_unseen_variance,
     small_sample,
     trend_uncertainty,
     unseen_period_variance,
@@ -212,7 +213,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         if settle_s is not None:
             settle = segments["start_tick"] + int(round(settle_s * run.frequency_hz))
         segs = segment_fits(ix, piece_session, run.frequency_hz, segments, drive, kt, settle, tb)
-        trend_ch, trend_note, trend_sessions = steady_part(ix, run, segs, settle, tb)
+        trend_ch, trend_note, trend_sessions = steady_part(ix, run, segs, settle, tb, moved)
         notes.append(trend_note)
         for s in segs:
             if s.compliance:
@@ -235,6 +236,12 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
     sweep = segments is not None and len(segments) > 1 and is_sweep(segments["current_a"])
     stepped = segs is not None  # a sweep or a position program: fitted segment by segment
     tick = 1.0 / run.frequency_hz
+    # the counter's ticks a second of the fit's time: with a PPS time base the DS3231's
+    # own rate, whose ticks the passages were rounded to (the rounding's pattern over the
+    # cycles is set by the ticks a cycle, T* in reference seconds times this)
+    count_hz = run.frequency_hz
+    if tb.referenced and np.isfinite(tb.offset_ppm):
+        count_hz = run.frequency_hz * (1.0 + tb.offset_ppm * 1e-6)
     longest = max(range(len(trend_ch.pieces)), key=lambda j: trend_ch.pieces[j].t.size)
     q = trend_ch.pieces[longest]
     if q.t.size >= 16:
@@ -244,8 +251,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
             notes.append(f"stability: {filled} missed cycles filled by linear interpolation "
                          "in the longest piece")
         if ch.n <= QUANT_MAX_PASSAGES:  # beyond, the rounding is taken as white (and tiny)
-            saw, dither = sawtooth(x, np.arange(x.size, dtype=float), trend_ch.period,
-                                   run.frequency_hz)
+            saw, dither = sawtooth(x, count_hz)
             undithered = dither < UNDITHERED
         # an undithered rounding beats against the period and passes for noise in the
         # variances: the model is fitted to the series without it, its effect added below
@@ -259,12 +265,12 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         if undithered:
             cyc = [p.i for p in ch.pieces]
             pu = with_rounding(pu, quantisation_variance(
-                ch.period_weight_coefficients(), cyc, ch.period, run.frequency_hz, dither),
+                ch.period_weight_coefficients(), cyc, ch.period, count_hz, dither),
                 "T* uncertainty")
             if trend_ch.trend_row is not None:
                 var = quantisation_variance(trend_ch.trend_weight_coefficients(),
                                             [p.i for p in trend_ch.pieces], trend_ch.period,
-                                            run.frequency_hz, dither)
+                                            count_hz, dither)
                 tu = with_rounding(tu, var * trend_ch.trend_factor() ** 2,
                                    "rate-trend uncertainty")
             notes.append(f"the timing noise ({dither:.2f} tick rms) is below half a tick: "
@@ -276,10 +282,10 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                 stab.tick_floor if undithered else None, pu.parts.get("white FM", 0.0))
         if stepped:
             what = "position program" if moved else "sweep"
-            if undithered and not moved:
-                points = ("each segment's T* (in the isochronism points) carries the "
-                          "counter's rounding over its own unknown phase, computed: under "
-                          "the tick a few minutes show no noise model")
+            if undithered:
+                points = (f"each segment's T* (in the {'positions' if moved else 'isochronism points'}) "
+                          "carries the counter's rounding over its own unknown phase, "
+                          "computed, and the steady segment's frequency noises")
             else:
                 points = ("the noise model is the steady segment's, and serves every "
                           f"segment's T* (in the {'positions' if moved else 'isochronism points'})")
@@ -341,15 +347,26 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                          f"corrected to {thermal.reference_c:.2f} C with the fitted coefficient "
                          f"{thermal.coefficient:+.3f} s/day/K before the "
                          f"{'positions are compared' if moved else 'isochronism fit'}")
+        unseen = []  # each segment's T* variance from the white FM it cannot exclude (s^2)
         for sg in segs:
             # under the tick, each segment's own rounding; else one noise model for every
             # point, the steady segment's (a segment's own, from a few thousand passages,
-            # names its noises by chance and its errors spread)
-            if undithered and not moved:
-                # the isochronism's line carries the wander between segments (its random
-                # effects); a position program has no line to see it by, and keeps the model
+            # names its noises by chance and its errors spread). The wander between
+            # segments is in neither: the isochronism's line carries it (its random
+            # effects), a position program its repeated visits (below)
+            if moved:
+                unseen.append(segment_unseen_variance(sg.pieces, sg.period_stderr_white_s,
+                                                      sg.period_s, count_hz, undithered))
+            if undithered:
                 u = segment_rounding_uncertainty(sg.pieces, sg.period_stderr_white_s,
-                                                 sg.period_s, run.frequency_hz, dither)
+                                                 sg.period_s, count_hz, dither)
+                if model is not None:
+                    # the frequency noises the steady segment shows, beside the rounding:
+                    # near half a tick of timing noise (the lab profile) the oscillator's
+                    # own white FM is most of a point's error, and the rounding alone
+                    # left the slope of 16 such sweeps at std z 1.8
+                    u = with_rounding(period_uncertainty(sg.pieces, sg.period_stderr_white_s,
+                                                         model), u.stderr**2, "T* uncertainty")
             elif model is not None:
                 u = period_uncertainty(sg.pieces, sg.period_stderr_white_s, model)
             else:
@@ -366,6 +383,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                     sg.pieces, period_weight_coefficients(sg.pieces))))
             sg.period_stderr_s = se
         if moved:
+            _wander_between_segments(segs, seg_positions, unseen, notes)
             positions = _by_position(run, segs, seg_positions, predict, notes)
         iso = isochronism(segs) if sweep and not moved else None
         if sweep and moved:
@@ -393,6 +411,44 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
     return Analysis(run, ix, ch, iso, stab, filled, pred, notes, trend_ch, model, pu, tu,
                     readings, thermal, trend_ch.pieces, x, outliers, outlier_sigma, tb,
                     float(period_counter), positions, segs, period_unseen)
+
+
+def _wander_between_segments(segs, positions: list[str], unseen: list[float],
+                             notes: list[str]) -> None:
+    """Each segment's period_stderr_s with the wander between the segments of a position
+    program, which no segment's own error holds (the oscillator's rate walks while the
+    bench is turned): measured from the positions visited more than once where there are
+    any, else bounded by the white FM each segment's variances cannot exclude."""
+    from sphbench.analysis.positions import between_segment_variance
+
+    errors = np.array([s.period_stderr_s for s in segs])
+    # a visit again is the same position at the same drive (a sweep in several positions
+    # visits each at several energies, which differ by the isochronism, not by a wander)
+    visits = [f"{p} {s.set_current_a:.6g}" for p, s in zip(positions, segs)]
+    tau2, dof = between_segment_variance(np.array([s.period_s for s in segs]), errors, visits)
+    if dof:
+        # read from a few visits, tau^2 is as often low as high, and a low one under-quotes:
+        # scaled as a noise level read from few taus is, by nu / (nu - 2) (the mean of
+        # nu / chi2; at most MAX_LEVEL_FACTOR, which also serves one or two dof)
+        factor = few_dof_factor(dof)
+        for s in segs:
+            s.period_stderr_s = float(np.sqrt(s.period_stderr_s**2 + factor * tau2))
+        t = float(np.sqrt(tau2))
+        notes.append(f"position program: the wander between segments, from the positions "
+                     f"visited more than once ({dof} degree(s) of freedom), is "
+                     f"{t * SECONDS_PER_DAY / segs[0].period_s:.3g} s/day ({t:.3g} s in T*), "
+                     f"added to every segment's T* times {factor:.2g} (random effects, its "
+                     "few degrees of freedom allowed for)")
+        return
+    bound = np.array(unseen, dtype=float)
+    for s, v in zip(segs, bound):
+        if np.isfinite(v) and v > 0:
+            s.period_stderr_s = float(np.sqrt(s.period_stderr_s**2 + v))
+    notes.append("position program: no position is visited twice, so the wander between "
+                 "segments is not measured; each segment's T* carries the largest white FM "
+                 "its own variances allow (a rate walk slower than a segment shows in none "
+                 "of them). Visit a position again (the first at the end: i-up,i-down,k-up,"
+                 "i-up) to measure it")
 
 
 def _by_position(run: RunData, segs, seg_positions: list[str], predict: bool,

@@ -209,19 +209,19 @@ def test_energy_against_e0_shows_which_fit_is_linear():
     for pt in iso["points"]:
         e, e0 = pt["energy_percent"] / 100, pt["energy_percent_e0"] / 100
         assert e == pytest.approx(e0 / (1 + e0), abs=1e-12)  # dE/E = (dE/E0) / (1 + dE/E0)
-    # the points' own errors are the counter's rounding over each segment's phase (0.0003-
-    # 0.003 s/day: under the tick a segment shows no noise model; the steady segment's
-    # quoted them at 0.012, four times their scatter); the line misses them by 0.0025
-    # s/day (the wander between segments, the model's bend), and the fit adds that scatter
-    # to every point's error, which the summary says
-    assert iso["chi2_dof_e0"] > 1 and iso["slope_e0_stderr_scaled"]
-    assert 0.001 < iso["between_point_e0_s_per_day"] < 0.01
+    # the points' errors are the counter's rounding over each segment's phase and the
+    # steady segment's frequency noises (0.012-0.015 s/day); the line misses them by
+    # 0.0024 s/day, so chi2/dof against dE/E0 is below 1 and no scatter is added: the
+    # default profile over-quoted about threefold, so that the lab profile's walk is not
+    # under-quoted (docs/analysis.md, isochronism). Against the paper's dE/E the points lie
+    # on a curve, and that fit's error is widened, which the summary says
+    assert iso["chi2_dof_e0"] < 1 and not iso["slope_e0_stderr_scaled"]
+    assert iso["between_point_e0_s_per_day"] == 0
     for pt in iso["points"]:
         assert pt["period_stderr_s"] >= pt["period_stderr_white_s"]
-        if not pt["nominal"]:
-            assert pt["rate_stderr_s_per_day"] >= iso["between_point_e0_s_per_day"]
+        assert 0.005 < pt["rate_stderr_s_per_day"] < 0.05
     said = [n for n in j["notes"] if "between-point scatter" in n]
-    assert len(said) == 2 and "100 dE/E0" in said[0]
+    assert len(said) == 1 and "the paper's 100 dE/E" in said[0]
 
 
 def test_a_sweep_never_reports_a_trend_or_stability_across_its_drive_steps():

@@ -164,11 +164,12 @@ def run_cli(*args, timeout=900):
 
 @pytest.fixture(scope="module")
 def program(tmp_path_factory):
-    """Three positions of 12 minutes, 3 of settle, the simulated operator taking 2 minutes
+    """Three positions of 12 minutes, 3 of settle, the first visited again at the end (the
+    wander between segments measured by the two), the simulated operator taking 2 minutes
     of simulated time for each turn; a lab at constant temperature (no thermal drift to
     mix into the differences)."""
     out = tmp_path_factory.mktemp("program") / "program.h5"
-    r = run_cli("acquire", "--sim", "--speed", "max", "--positions", "i-up,i-down,k-up",
+    r = run_cli("acquire", "--sim", "--speed", "max", "--positions", "i-up,i-down,k-up,i-up",
                 "--dwell", "12m", "--settle", "3m", "--seed", "4", "--set",
                 "thermal.amplitude_k=0", "-o", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
@@ -181,10 +182,39 @@ def test_the_measured_rates_by_position_agree_with_the_model(program):
     assert pos["reference"] == "i-up"
     assert [q["position"] for q in pos["points"]] == ["i-up", "i-down", "k-up"]
     for q in pos["points"][1:]:
-        # the model's steady orbit of the turned design at the same drive
-        assert abs(q["rate_s_per_day"] - q["model_rate_s_per_day"]) < 2 * q["rate_stderr_s_per_day"] + 1e-3
+        # the model's steady orbit of the turned design at the same drive, within three of
+        # the rate's uncertainties (which carry the wander between the segments)
+        assert abs(q["rate_s_per_day"] - q["model_rate_s_per_day"]) < 3 * q["rate_stderr_s_per_day"]
+    assert pos["points"][0]["segments"] == [0, 3]
     assert pos["largest"]["b"] == "i-down" and pos["largest"]["difference_s_per_day"] < -500
-    assert any("position program" in n for n in j["notes"])
+    assert any("wander between segments, from the positions visited more than once" in n
+               for n in j["notes"])
+
+
+def test_the_wander_between_segments_is_measured_by_the_visits_again():
+    """Paule and Mandel's between-segment variance over positions visited more than once:
+    none without a second visit, zero where the visits agree within their errors, and with
+    a wander, errors that hold (the position rates' z of unit scatter)."""
+    from sphbench.analysis.noise import few_dof_factor
+    from sphbench.analysis.positions import between_segment_variance
+
+    names = ["i-up", "i-down", "k-up"]
+    tau2, dof = between_segment_variance(np.array([1.0, 2.0, 3.0]), np.ones(3), names)
+    assert np.isnan(tau2) and dof == 0
+    program = names * 2
+    assert between_segment_variance(np.array([0.0, 5.0, 9.0, 0.1, 5.1, 8.9]), np.ones(6),
+                                    program) == (0.0, 3)
+    rng = np.random.default_rng(7)
+    sigma, tau, z = 0.3, 2.0, []
+    for _ in range(2000):
+        t = sigma * rng.standard_normal(6) + tau * rng.standard_normal(6)
+        tau2, dof = between_segment_variance(t, np.full(6, sigma), program)
+        se = np.sqrt(sigma**2 + few_dof_factor(dof) * tau2)
+        # i-down against i-up, each the mean of its two visits (truth 0): the difference's
+        # variance is se^2 / 2 twice
+        z.append((t[[1, 4]].mean() - t[[0, 3]].mean()) / se)
+    z = np.array(z)
+    assert 0.85 < np.std(z) < 1.2 and np.mean(np.abs(z) > 3) < 0.03
 
 
 def test_the_turn_and_its_settle_are_left_out_of_each_position(program):
@@ -197,11 +227,11 @@ def test_the_turn_and_its_settle_are_left_out_of_each_position(program):
         ticks = f["events/ticks"][...]
         assert json.loads(f.attrs["plan"])[1]["position"] == "i-down"
         assert f.attrs["position"] == "i-up"
-    assert positions == ["i-up", "i-down", "k-up"]
+    assert positions == ["i-up", "i-down", "k-up", "i-up"]
     turns = ticks[[k == "position-turn" for k in kinds]]
     done = ticks[[k == "position" for k in kinds]]
-    assert len(turns) == len(done) == 2
-    for k in (1, 2):
+    assert len(turns) == len(done) == 3
+    for k in (1, 2, 3):
         # the previous segment ends at the request; this one starts at the confirmation,
         # which comes once the simulated operator's 2 minutes are over (how much later
         # depends on the machine, not on the protocol), and is fitted from 3 minutes after it

@@ -200,6 +200,12 @@ CATALOGUE = [
          n=100_000),
     Case("PPS reference", BASE, reference=True),
     Case("PPS reference, a 10-minute outage", BASE, reference=True, pps_outage_s=600.0),
+    # under the tick with a PPS: the rounding's pattern is set by the DS3231's ticks a
+    # cycle, not the nominal rate's (T* quoted at 8 times its error while it was), and the
+    # DS3231's 64 s steps wander the counter's phase by microseconds that a 20-minute map
+    # must measure (a rate trend quoted at a seventh of its error while it did not)
+    Case("PPS reference under the tick, 5000 passages",
+         Noise(white_pm_s=2e-6, white_fm_s=2e-7), n=5000, reference=True),
 ]
 
 

@@ -128,12 +128,18 @@ class NoiseModel:
     edf: dict = field(default_factory=dict)
 
     def level_factor(self, name: str) -> float:
-        """nu / (nu - 2) for the level ``name`` ("ffm", "rwfm"), at most MAX_LEVEL_FACTOR;
-        1 where its degrees of freedom are unknown."""
-        nu = self.edf.get(name)
-        if nu is None or not np.isfinite(nu):
-            return 1.0
-        return float(min(nu / (nu - 2.0), MAX_LEVEL_FACTOR)) if nu > 2.5 else MAX_LEVEL_FACTOR
+        """:func:`few_dof_factor` of the level ``name`` ("ffm", "rwfm")."""
+        return few_dof_factor(self.edf.get(name))
+
+
+def few_dof_factor(nu: float | None) -> float:
+    """nu / (nu - 2), the mean of nu / chi2 with nu degrees of freedom, by which a variance
+    read from few of them is raised so that the errors it scales have unit variance; at
+    most MAX_LEVEL_FACTOR (which also serves nu <= 2.5, where the mean is infinite or
+    nearly); 1 where nu is unknown."""
+    if nu is None or not np.isfinite(nu):
+        return 1.0
+    return float(min(nu / (nu - 2.0), MAX_LEVEL_FACTOR)) if nu > 2.5 else MAX_LEVEL_FACTOR
 
 
 # sigma^2(m) of each component for the Allan and the Hadamard variance, in the levels of

@@ -107,6 +107,37 @@ def by_position(segs, positions: list[str], model_periods: dict[str, float] | No
     return out
 
 
+def between_segment_variance(periods: np.ndarray, errors: np.ndarray, positions: list[str]
+                             ) -> tuple[float, int]:
+    """(tau^2 in s^2, degrees of freedom): the variance between segments that the visits
+    of a position more than once show beyond their errors, the one that brings
+    chi^2 = sum over positions of sum_s (T_s - T_P)^2 / (sigma_s^2 + tau^2), T_P the
+    position's weighted mean, to its degrees of freedom sum (n_P - 1) (Paule and Mandel's
+    random effects; 0 where the visits agree within their errors). (NaN, 0) when no
+    position is visited twice: the wander between segments is then not measured."""
+    from scipy.optimize import brentq
+
+    periods, errors = np.asarray(periods, float), np.asarray(errors, float)
+    groups = [np.flatnonzero([p == name for p in positions]) for name in dict.fromkeys(positions)]
+    groups = [g for g in groups if g.size > 1]
+    dof = int(sum(g.size - 1 for g in groups))
+    if not dof:
+        return float("nan"), 0
+
+    def excess(t2: float) -> float:
+        chi2 = 0.0
+        for g in groups:
+            w = 1.0 / (errors[g] ** 2 + t2)
+            mean = np.sum(w * periods[g]) / w.sum()
+            chi2 += float(np.sum(w * (periods[g] - mean) ** 2))
+        return chi2 / dof - 1.0
+
+    if not excess(0.0) > 0:
+        return 0.0, dof
+    hi = float(max(np.ptp(periods[g]) for g in groups)) ** 2 + float(np.max(errors)) ** 2
+    return float(brentq(excess, 0.0, hi, xtol=1e-12 * hi, rtol=1e-10)), dof
+
+
 def model_periods(flat: dict, names: list[str], current_a: float) -> dict[str, float]:
     """The model's period (s) of each position for a simulated run's parameters (its
     ``sim_params``) at the drive ``current_a`` (A): the steady orbit of the design with its

@@ -28,10 +28,11 @@ def correct_segments(segs, run: RunData, thermal: ThermalFit) -> None:
             sg.period_s = sg.period_s / (1.0 + kappa * (theta - thermal.reference_c))
 
 
-def steady_part(ix: Indexed, run: RunData, segs, settle, timebase=None
+def steady_part(ix: Indexed, run: RunData, segs, settle, timebase=None, moved: bool = False
                  ) -> tuple[Chronometry, str, list[int | None]]:
     """The chronometry of the longest constant-drive segment after settling: a trend or a
-    stability across drive steps would measure the steps, not the oscillator."""
+    stability across drive steps (or, ``moved``, the positions of a position program)
+    would measure the steps, not the oscillator."""
     best = max(segs, key=lambda s: s.events)
     k = best.index
     table = run.segments
@@ -48,9 +49,11 @@ def steady_part(ix: Indexed, run: RunData, segs, settle, timebase=None
             pieces.append(Piece(p.ticks[sel], p.index[sel], p.first_event))
             sessions.append(ps)
     sub = Indexed(pieces, ix.period_ticks, 0, 0, np.zeros(0, dtype=np.int64), 0, 0)
-    note = (f"sweep: the rate trend and the stability are those of segment {k + 1} "
-            f"({best.set_current_a * 1e3:g} mA) after settling, the longest at one drive; "
-            "across the drive steps they would measure the steps")
+    steps = "positions" if moved else "drive steps"
+    note = (f"{'position program' if moved else 'sweep'}: the rate trend and the stability "
+            f"are those of segment {k + 1} ({best.set_current_a * 1e3:g} mA) after settling, "
+            f"the longest {'in one position' if moved else 'at one drive'}; across the "
+            f"{steps} they would measure the steps")
     return chronometry(sub, run.frequency_hz, timebase), note, sessions
 
 

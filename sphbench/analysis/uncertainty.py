@@ -403,11 +403,13 @@ def _best_phase(frac: np.ndarray, r: np.ndarray, grid: int) -> tuple[float, floa
     return best, best_rms
 
 
-def sawtooth(residual: np.ndarray, i: np.ndarray, period: float, frequency_hz: float,
-             grid: int = 256, sample: int = 1024) -> tuple[np.ndarray, float]:
-    """The counter's rounding in a fit's residual (s) at cycle indices ``i``: the sawtooth
-    floor(f_k + phi) - (f_k + phi), f_k = frac(i_k T F), whose phase phi (the passages'
-    offset within a tick) is found for the whole series and in each of SAW_BLOCKS blocks
+def sawtooth(residual: np.ndarray, frequency_hz: float, grid: int = 256, sample: int = 1024
+             ) -> tuple[np.ndarray, float]:
+    """The counter's rounding in a fit's residual (s, one per cycle) on a counter of
+    ``frequency_hz`` ticks a second: the sawtooth floor(f_k + phi) - (f_k + phi), f_k the
+    fractional part of the counter's phase at the fitted passage time (in ticks: the
+    count c_k less the residual, so f_k = frac(-r_k), c_k being whole), whose phase phi (the
+    passages' offset within a tick) is found for the whole series and in each of SAW_BLOCKS blocks
     (from strided samples: 16 ``sample`` and ``sample`` passages) as the one that leaves
     the least scatter. A phase found once for the whole series fails where the timing
     noise is below a tick from passage to passage but wanders by a tick over the run
@@ -417,10 +419,17 @@ def sawtooth(residual: np.ndarray, i: np.ndarray, period: float, frequency_hz: f
     phases are used where they wander from the whole series' one. Returns (the rounding in
     s, sawtooth and whole-tick flips: _with_flips; the rms in ticks of what the sawtooth
     leaves, each block's mean taken out with the blocks' phases: the timing noise beside
-    the rounding from passage to passage, flips included)."""
-    frac = np.mod(i * (period * frequency_hz), 1.0)
+    the rounding from passage to passage, flips included).
+
+    The phase is the fitted passage times' through the counter's own time: f_k follows the
+    fit's curvature (a rate trend) and, with a PPS time base, the counter's rate against
+    the reference and its wander. frac(k T F), the pattern before this one, took the
+    period in reference seconds for ticks of the nominal rate: on a DS3231 1.5 ppm fast
+    that slips the pattern by 0.011 tick a cycle, and the misfit passed for a white FM of
+    3.4 us a cycle (a simulated 5-minute run's T* quoted at 35 times its error)."""
     r = residual * frequency_hz
-    n = i.size
+    frac = np.mod(-r, 1.0)
+    n = r.size
     step = max(1, n // (16 * sample))
     phi0, _ = _best_phase(frac[::step], r[::step], grid)
     v = frac + phi0
@@ -554,3 +563,26 @@ def segment_rounding_uncertainty(pieces: list[PieceFit], white_stderr: float, pe
                        "the counter's rounding over the segment's unknown phase, computed "
                        "(the timing noise is below half a tick); the oscillator's noise "
                        "is in the points' scatter about their line")
+
+
+def segment_unseen_variance(pieces: list[PieceFit], white_stderr: float, period: float,
+                            frequency_hz: float, undithered: bool) -> float:
+    """The variance (s^2) of a segment's T* from the largest white FM that its own
+    variances allow (:func:`unseen_period_variance` beside a model of no frequency noise,
+    from its longest piece; under the tick, with the rounding's floor): what a segment of
+    a position program cannot exclude when no position is visited twice and the wander
+    between segments is not measured. NaN for fewer than 16 passages."""
+    from sphbench.analysis.stability import regular_phase, stability
+
+    q = max(pieces, key=lambda p: p.t.size)
+    if q.t.size < 16:
+        return float("nan")
+    r = q.t - period * q.i
+    x, _ = regular_phase(r - r.mean(), q.i)
+    st = stability(x, period, tick_s=1.0 / frequency_hz)
+    view, floor = st, None
+    if undithered:
+        saw, _ = sawtooth(x, frequency_hz)
+        view, floor = stability(x - saw, period), st.tick_floor
+    none = NoiseModel(period, 0.0, 0.0, 0.0, 0.0)
+    return unseen_period_variance(pieces, white_stderr, none, view, None, floor)
