@@ -349,9 +349,9 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                          f"{'positions are compared' if moved else 'isochronism fit'}")
         unseen = []  # each segment's T* variance from the white FM it cannot exclude (s^2)
         for sg in segs:
-            # under the tick, each segment's own rounding; else one noise model for every
-            # point, the steady segment's (a segment's own, from a few thousand passages,
-            # names its noises by chance and its errors spread). The wander between
+            # one noise model for every point, the steady segment's (a segment's own, from
+            # a few thousand passages, names its noises by chance and its errors spread),
+            # under the tick with each segment's own rounding for its white PM. The wander between
             # segments is in neither: the isochronism's line carries it (its random
             # effects), a position program its repeated visits (below)
             if moved:

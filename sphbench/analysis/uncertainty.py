@@ -551,11 +551,10 @@ def segment_rounding_uncertainty(pieces: list[PieceFit], white_stderr: float, pe
     """The period's uncertainty (s) of a short segment (a sweep's point) whose rounding is
     not dithered: the counter's rounding over the segment's unknown phase with the
     ``scatter`` (rms, ticks) the sawtooth leaves as white noise (quantisation_variance),
-    never below the white figure. No noise model: in a few minutes every tau is the tick's,
-    and a model fitted to what the sawtooth subtraction leaves reads its misfit as white
-    FM (twin sweeps: points quoted 11-50 times their scatter). The oscillator's own noise,
-    within and between segments, shows in the scatter of the points about their line, which
-    the line fit's between-point variance carries (isochronism.line_fit)."""
+    never below the white figure: the white PM of the segment's T*, beside which analyze
+    keeps the steady segment's frequency noises. The oscillator's wander between segments
+    shows in the scatter of the points about their line, which the line fit's
+    between-point variance carries (isochronism.line_fit)."""
     var = quantisation_variance(period_weight_coefficients(pieces), [p.i for p in pieces],
                                 period, frequency_hz, scatter)
     s = max(float(np.sqrt(var)), white_stderr)
