@@ -347,16 +347,12 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                          f"corrected to {thermal.reference_c:.2f} C with the fitted coefficient "
                          f"{thermal.coefficient:+.3f} s/day/K before the "
                          f"{'positions are compared' if moved else 'isochronism fit'}")
-        unseen = []  # each segment's T* variance from the white FM it cannot exclude (s^2)
         for sg in segs:
             # one noise model for every point, the steady segment's (a segment's own, from
             # a few thousand passages, names its noises by chance and its errors spread),
             # under the tick with each segment's own rounding for its white PM. The wander between
             # segments is in neither: the isochronism's line carries it (its random
             # effects), a position program its repeated visits (below)
-            if moved:
-                unseen.append(segment_unseen_variance(sg.pieces, sg.period_stderr_white_s,
-                                                      sg.period_s, count_hz, undithered))
             if undithered:
                 u = segment_rounding_uncertainty(sg.pieces, sg.period_stderr_white_s,
                                                  sg.period_s, count_hz, dither)
@@ -383,7 +379,9 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                     sg.pieces, period_weight_coefficients(sg.pieces))))
             sg.period_stderr_s = se
         if moved:
-            _wander_between_segments(segs, seg_positions, unseen, notes)
+            _wander_between_segments(segs, seg_positions, notes, lambda sg: (
+                segment_unseen_variance(sg.pieces, sg.period_stderr_white_s, sg.period_s,
+                                        count_hz, undithered)))
             positions = _by_position(run, segs, seg_positions, predict, notes)
         iso = isochronism(segs) if sweep and not moved else None
         if sweep and moved:
@@ -413,12 +411,13 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                     float(period_counter), positions, segs, period_unseen)
 
 
-def _wander_between_segments(segs, positions: list[str], unseen: list[float],
-                             notes: list[str]) -> None:
+def _wander_between_segments(segs, positions: list[str], notes: list[str],
+                             unseen) -> None:
     """Each segment's period_stderr_s with the wander between the segments of a position
     program, which no segment's own error holds (the oscillator's rate walks while the
     bench is turned): measured from the positions visited more than once where there are
-    any, else bounded by the white FM each segment's variances cannot exclude."""
+    any, else bounded by ``unseen(segment)``, the T* variance (s^2) of the white FM the
+    segment's own variances cannot exclude."""
     from sphbench.analysis.positions import between_segment_variance
 
     errors = np.array([s.period_stderr_s for s in segs])
@@ -440,8 +439,8 @@ def _wander_between_segments(segs, positions: list[str], unseen: list[float],
                      f"added to every segment's T* times {factor:.2g} (random effects, its "
                      "few degrees of freedom allowed for)")
         return
-    bound = np.array(unseen, dtype=float)
-    for s, v in zip(segs, bound):
+    for s in segs:
+        v = unseen(s)
         if np.isfinite(v) and v > 0:
             s.period_stderr_s = float(np.sqrt(s.period_stderr_s**2 + v))
     notes.append("position program: no position is visited twice, so the wander between "

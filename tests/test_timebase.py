@@ -90,16 +90,29 @@ def test_an_outage_is_bridged_with_an_uncertainty_that_grows_across_it():
     assert tb.missing_edges == 600 and 600 <= tb.largest_gap_s <= 602
     assert len(m.gaps) == 1 and any("bridged" in n for n in tb.notes)
     c0 = m.gaps[0][0]
-    inside = m.bridge_variance(np.array([c0 + 300.0]))[0]
-    edge = m.bridge_variance(np.array([c0 + 1.0]))[0]
-    outside = m.bridge_variance(np.array([c0 - 100.0]))[0]
-    assert inside > edge > 0 and outside == 0
+
+    def interval_variance(c, c_ref):
+        """The map's variance of the reference time from c_ref to c (counter s): the RTC's
+        wander it does not follow, and the rounding at its knots."""
+        cs, w = np.array([c, c_ref], float), np.array([1.0, -1.0])
+        j, a = m.basis(cs)
+        g = np.bincount(j, w * (1 - a), m.knots.size) + np.bincount(j + 1, w * a, m.knots.size)
+        return m.wander_variance(g, cs, w), m.variance_of(g)
+
+    c_ref = c0 - 4000.0
+    inside = interval_variance(c0 + 300.0, c_ref)[0]
+    edge = interval_variance(c0 + 1.0, c_ref)[0]
+    outside = interval_variance(c0 - 100.0, c_ref)[0]
+    # the gap's straight piece leaves the wander largest in its middle; where edges hold
+    # the map, only the walk between its knots remains
+    assert inside > edge > outside > 0
     # the bridge holds the true time within its own uncertainty (a few of them)
     t = np.array([5300.0])
     c = np.floor(rtc.phase(t)).astype(np.int64)
     t_ref = np.floor(rtc.phase(np.array([1000.0]))).astype(np.int64)
     got = (m.counter_s(c) + tb.correction(c, None)) - (m.counter_s(t_ref) + tb.correction(t_ref, None))
-    assert abs(got[0] - 4300.0) < 4 * np.sqrt(inside) + 2e-6
+    var = sum(interval_variance(m.counter_s(c)[0], m.counter_s(t_ref)[0]))
+    assert abs(got[0] - 4300.0) < 4 * np.sqrt(var) + 2e-6
 
 
 def test_a_glitched_edge_is_flagged_and_left_out():

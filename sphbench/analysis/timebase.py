@@ -124,18 +124,6 @@ class SessionMap:
         j, w = self.basis(c)
         return self.values[j] * (1.0 - w) + self.values[j + 1] * w
 
-    def bridge_variance(self, c: np.ndarray) -> np.ndarray:
-        """The extra variance (s^2) of D where no edge constrains it: inside a gap, a
-        Brownian bridge of the RTC's wander; beyond the first or last edge, its walk."""
-        c = np.asarray(c, dtype=float)
-        var = np.zeros(c.shape)
-        for a, b in self.gaps:
-            s = np.clip(c - a, 0.0, b - a)
-            var += self.diffusion * s * (b - a - s) / (b - a)
-        lo, hi = self.c[0], self.c[-1]
-        var += self.diffusion * (np.maximum(lo - c, 0.0) + np.maximum(c - hi, 0.0))
-        return var
-
     @property
     def y(self) -> np.ndarray:
         """The counter's fractional frequency over each knot interval (counter fast > 0)."""
@@ -416,7 +404,9 @@ def session_map(ticks: np.ndarray, session: int | None, frequency_hz: float,
     c_all = (ticks[kept] - origin) / frequency_hz
     knots, values, bands, resid, glitch, c, nn = _fit_pass(c_all, n, KNOT_S, tick)
     s2 = max(float(resid @ resid) / max(c.size - knots.size, 1), tick * tick / 12.0)
-    diffusion = _wander(knots, values)
+    # the wander that sets the knots' spacing (none measured: KNOT_S), and the one the map
+    # carries in its uncertainty
+    spacing_diffusion = diffusion = _wander(knots, values)
     span = float(c_all[-1] - c_all[0])
     if knots.size < 4 and span >= WANDER_INTERVALS * MIN_KNOT_S:
         # too short for three of KNOT_S: the wander from WANDER_INTERVALS shorter ones (an
@@ -425,13 +415,10 @@ def session_map(ticks: np.ndarray, session: int | None, frequency_hz: float,
         # its phase by 1.3 us every 64 s, were left in the passage times uncounted (a rate
         # trend quoted at a seventh of its error)
         k, v = _fit_pass(c_all, n, span / WANDER_INTERVALS, tick)[:2]
-        wander = _wander(k, v)
-    else:
-        wander = diffusion
+        diffusion = _wander(k, v)
     if knot_s is None:
-        knot_s = (float(np.clip(np.sqrt(12.0 * s2 / diffusion), MIN_KNOT_S, MAX_KNOT_S))
-                  if diffusion > 0 else KNOT_S)
-    diffusion = wander
+        knot_s = (float(np.clip(np.sqrt(12.0 * s2 / spacing_diffusion), MIN_KNOT_S,
+                                MAX_KNOT_S)) if spacing_diffusion > 0 else KNOT_S)
     spacing, period = aligned_spacing(c_all, n, frequency_hz, knot_s)
     if spacing != KNOT_S:
         knots, values, bands, resid, glitch, c, nn = _fit_pass(c_all, n, spacing, tick)
