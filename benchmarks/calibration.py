@@ -11,10 +11,11 @@ standard deviation of z = (estimate - truth) / quoted uncertainty and the share 
 With ``--thermal`` it also runs the simulated bench (6 h and 24 h from the mean of a daily
 swing of ``--swing`` K, coldest to warmest: a rise to the swing's top, and a whole swing)
 over ``--seeds`` seeds and prints the same figures for the thermal coefficient against the
-model's.
+model's; ``--lag-known`` gives the fit the sensor's lag behind the springs (the bench's own).
 
 Usage: python benchmarks/calibration.py [--runs 200] [--case NAME] [--markdown]
-       [--thermal --seeds 24 --swing 2 --swing-period 86400 --hours 6 --hours 24]
+       [--thermal --seeds 24 --swing 2 --swing-period 86400 --hours 6 --hours 24
+        --lag-known]
 """
 
 from __future__ import annotations
@@ -56,11 +57,13 @@ def summarise(z: np.ndarray) -> tuple[float, float, int]:
     return float(np.std(z)), float(100 * np.mean(np.abs(z) > 3)), int(z.size)
 
 
-def thermal_z(seeds: int, hours: float = 6.0, swing_k: float = 2.0, period_s: float = 86400.0
-              ) -> tuple[np.ndarray, np.ndarray, float]:
+def thermal_z(seeds: int, hours: float = 6.0, swing_k: float = 2.0, period_s: float = 86400.0,
+              lag_known: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
     """(z, coefficient / model - 1, model coefficient) of the thermal coefficient over
     simulated runs with their own seeds (sphbench.sim.twins.truth.thermal_run), against the
-    model's coefficient, -86400 c / 2 (the bench scales its restoring torque by 1 + c dT)."""
+    model's coefficient, -86400 c / 2 (the bench scales its restoring torque by 1 + c dT).
+    ``lag_known``: the analysis is given the sensor's lag behind the springs (the bench's
+    own, as a lab that measured it would give it: ``analyze --sensor-lag``)."""
     from sphbench.sim.twins.truth import thermal_run
 
     zs, rel, model = [], [], float("nan")
@@ -69,7 +72,8 @@ def thermal_z(seeds: int, hours: float = 6.0, swing_k: float = 2.0, period_s: fl
         model = tr.linear_coefficient
         run = RunData.from_passages(tr.ticks, None, tr.frequency_hz, f"thermal-{seed}",
                                     (tr.reading_ticks, tr.reading_c))
-        a = analyze_data(run, with_stability=False, predict=False)
+        lag = float(tr.params["thermal.sensor_lag_s"]) if lag_known else None
+        a = analyze_data(run, with_stability=False, predict=False, sensor_lag_s=lag)
         th = a.thermal
         zs.append((th.coefficient - model) / th.coefficient_u.stderr)
         rel.append(th.coefficient / model - 1)
@@ -88,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hours", type=float, action="append",
                     help="run length from the swing's mean (repeatable; default 6 and 24: a "
                          "rise to the top, and a whole daily swing)")
+    ap.add_argument("--lag-known", action="store_true",
+                    help="give the thermal fit the bench's sensor lag (analyze --sensor-lag)")
     ap.add_argument("--markdown", action="store_true", help="a table for docs/analysis.md")
     args = ap.parse_args(argv)
     args.hours = args.hours or [6.0, 24.0]
@@ -106,8 +112,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.thermal:
         for hours in args.hours:
             t1 = time.perf_counter()
-            z, rel, model = thermal_z(args.seeds, hours, args.swing, args.swing_period)
-            print(f"thermal coefficient, {hours:g} h of a {args.swing:g} K swing over "
+            z, rel, model = thermal_z(args.seeds, hours, args.swing, args.swing_period,
+                                      args.lag_known)
+            print(f"thermal coefficient{', the sensor lag given' if args.lag_known else ''}, "
+                  f"{hours:g} h of a {args.swing:g} K swing over "
                   f"{args.swing_period:g} s, over {z.size} seeds: std z {np.std(z):.2f}, |z|>3 "
                   f"{100 * np.mean(np.abs(z) > 3):.1f} %, mean {100 * np.mean(rel):+.2f} % "
                   f"of the model's {model:+.4f} s/day/K (spread {100 * np.std(rel):.2f} %) "

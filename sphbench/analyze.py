@@ -141,13 +141,16 @@ class Analysis:
 
 
 def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool = True,
-                predict: bool = True, outlier_sigma: float = OUTLIER_SIGMA) -> Analysis:
+                predict: bool = True, outlier_sigma: float = OUTLIER_SIGMA,
+                sensor_lag_s: float | None = None) -> Analysis:
     """The analysis of the run file at ``path`` (read and checked by sphbench.runfile)."""
-    return analyze_data(read_run(path), settle_s, with_stability, predict, outlier_sigma)
+    return analyze_data(read_run(path), settle_s, with_stability, predict, outlier_sigma,
+                        sensor_lag_s)
 
 
 def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bool = True,
-                 predict: bool = True, outlier_sigma: float = OUTLIER_SIGMA) -> Analysis:
+                 predict: bool = True, outlier_sigma: float = OUTLIER_SIGMA,
+                sensor_lag_s: float | None = None) -> Analysis:
     """The analysis of a run already in memory (a file read, or a run of known truth built
     by sphbench.sim.twins.truth for the calibration)."""
     path = run.path
@@ -332,10 +335,23 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         readings = readings_of(run, trend_ch.pieces, trend_sessions)
         # one noise model for the coefficient and the corrected T* too: the run's
         thermal = fit_thermal(trend_ch.pieces, readings, trend_ch.duration,
-                              (lambda *_: model) if model is not None else _noise_of_residual)
+                              (lambda *_: model) if model is not None else _noise_of_residual,
+                              sensor_lag_s)
         if thermal is None:
             notes.append("temperature: the readings do not determine a thermal coefficient "
                          "(fewer than 3, or the temperature stayed within one 0.25 C step)")
+        if thermal is not None and np.isfinite(thermal.lag_bias_per_s):
+            # said where 100 s of lag would move kappa by a fifth of its uncertainty or more
+            per = SENSOR_LAG_NOTE_S * thermal.lag_bias_per_s
+            rel_u = thermal.coefficient_u.stderr / abs(thermal.coefficient or np.nan)
+            if abs(per) >= 0.2 * rel_u:
+                given = ("" if sensor_lag_s is None else
+                         f" beyond the {sensor_lag_s:g} s given (--sensor-lag)")
+                notes.append(f"temperature: the coefficient assumes no lag of the sensor behind "
+                             f"the springs{given}; each {SENSOR_LAG_NOTE_S:g} s of lag would "
+                             f"move it by {100 * per:+.2f} % ({per / rel_u:.1f} of its "
+                             "uncertainty; over a whole daily swing a lag cancels, over a part "
+                             "of one it does not): --sensor-lag takes a lag measured apart")
         if thermal is not None and tu is not None:
             thermal.trend = corrected_trend(trend_ch.pieces, trend_ch.period, thermal,
                                             trend_ch.rate_trend, tu.stderr)
@@ -468,6 +484,9 @@ def _by_position(run: RunData, segs, seg_positions: list[str], predict: bool,
                  f"{out.reference}; each position's segments from the settle after the "
                  "operator's confirmation of the turn")
     return out
+
+
+SENSOR_LAG_NOTE_S = 100.0  # the lag (s) for which the note says what it does to kappa
 
 
 def _floor(ch: Chronometry, tick: float, kind: str = "period") -> float:

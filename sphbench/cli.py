@@ -25,6 +25,8 @@ from sphbench.errors import (
 )
 from sphbench.instruments.errors import InstrumentError
 
+SENSOR_LAG_MAX_S = 6 * 3600.0  # --sensor-lag beyond this is a mistyped unit, not a lag
+
 app = typer.Typer(
     help="Acquisition and analysis for a spherical oscillator time base.",
     no_args_is_help=True,
@@ -200,6 +202,10 @@ def analyze(
         help="A passage displaced from its neighbours by more than this many robust "
              "standard deviations is an outlier, left out of the fits (docs/analysis.md).")
     ] = 8.0,
+    sensor_lag: Annotated[str | None, typer.Option(
+        help="How long the temperature sensor lags the springs, measured apart, with a "
+             "unit (2m; negative where the springs lag the sensor): the thermal fit "
+             "then takes the springs' temperature (docs/analysis.md).")] = None,
 ) -> None:
     """Chronometry, isochronism and stability of a run (paper section 4)."""
     from sphbench.analyze import analyze_run
@@ -212,12 +218,30 @@ def analyze(
     if not (math.isfinite(outlier_sigma) and outlier_sigma > 0):
         raise ConfigError(f"--outlier-sigma {outlier_sigma:g}: give a positive number of "
                          "standard deviations (8 is the default; 1e9 keeps every passage)")
+    lag_s = None
+    if sensor_lag is not None:
+        text = sensor_lag.strip()
+        sign = -1.0 if text.startswith("-") else 1.0
+        lag_s = sign * parse_duration(text.lstrip("-+"), "--sensor-lag")
+        if abs(lag_s) > SENSOR_LAG_MAX_S:
+            raise ConfigError(f"--sensor-lag {sensor_lag}: a lag of more than "
+                              f"{SENSOR_LAG_MAX_S / 3600:g} h is no sensor's lag; give it in "
+                              "s or min (2m)")
+    lag_s = None
+    if sensor_lag is not None:
+        text = sensor_lag.strip()
+        sign = -1.0 if text.startswith("-") else 1.0
+        lag_s = sign * parse_duration(text.lstrip("-+"), "--sensor-lag")
+        if abs(lag_s) > SENSOR_LAG_MAX_S:
+            raise ConfigError(f"--sensor-lag {sensor_lag}: a lag of more than "
+                              f"{SENSOR_LAG_MAX_S / 3600:g} h is no sensor's lag; give it in "
+                              "s or min (2m)")
     if plots is not None:
         output_dir(plots, "--plots")
     if report is not None:
         output_file(report, "--report")
     result = analyze_run(run, settle_s=settle_s, predict=not no_model,
-                         outlier_sigma=outlier_sigma)
+                         outlier_sigma=outlier_sigma, sensor_lag_s=lag_s)
     data = clean_json(to_json(result))
     if plots is not None or report is not None:
         from sphbench.plots import write_plots

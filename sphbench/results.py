@@ -204,6 +204,8 @@ def _temperature_json(a: Analysis) -> dict | None:
             "coefficient_basis": t.coefficient_u.basis,
             "reference_c": t.reference_c,
             "sensor_lag_s": t.lag_s,
+            "lag_bias_percent_per_100_s": (100.0 * 100.0 * t.lag_bias_per_s
+                                           if np.isfinite(t.lag_bias_per_s) else None),
             "corrected_rate_trend_s_per_day_per_day": t.trend[0] if t.trend else None,
             "corrected_rate_trend_stderr": t.trend[1] if t.trend else None,
             "corrected_period_s": t.period_s,

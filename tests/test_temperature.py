@@ -169,10 +169,10 @@ def test_the_group_is_written_only_when_there_are_readings(tmp_path):
 
 # the analysis ----------------------------------------------------------------------------------
 def synthetic(hours=6.0, kappa=1.25e-4, amplitude=1.0, wfm=0.0, seed=0, quantize=True,
-              period=0.2303):
+              period=0.2303, lag=0.0):
     """Passages of an oscillator whose period follows theta(t) = 22 + A sin(2 pi t / day),
     with white FM (a random walk of the phase, wfm s per cycle), and the readings every
-    64 s (quantized to 0.25 C or not)."""
+    64 s (quantized to 0.25 C or not) of a sensor that trails the springs by ``lag`` s."""
     rng = np.random.default_rng(seed)
     n = int(hours * 3600 / period)
     th = ThermalParams(amplitude_k=amplitude, sensor_lag_s=0.0)
@@ -182,7 +182,7 @@ def synthetic(hours=6.0, kappa=1.25e-4, amplitude=1.0, wfm=0.0, seed=0, quantize
     tick = np.floor((1.0 + t) * F).astype(np.int64)
     ts = (tick - tick[0]) / F
     rt = np.arange(64.0, ts[-1], 64.0)
-    rc = th.mean_c + th.temperature_offset(rt + 1.0 - tick[0] / F)
+    rc = th.mean_c + th.temperature_offset(rt + 1.0 - tick[0] / F - lag)
     if quantize:
         rc = 0.25 * np.rint(rc / 0.25)
     return PieceFit(ts, np.arange(n, dtype=float), int(tick[0])), Readings([rt], [rc])
@@ -195,6 +195,44 @@ def test_the_fit_recovers_the_coefficient_from_quantized_readings():
     raw = q.t - np.polyval(np.polyfit(q.i, q.t, 1), q.i)
     assert np.ptp(fit.residuals[0]) < np.ptp(raw) / 10
     assert fit.reference_c == pytest.approx(22.64, abs=0.05)
+
+
+def test_an_unfitted_sensor_lag_biases_the_rise_as_the_fit_says_and_a_given_one_does_not():
+    """Over the rise of a daily swing a lag of the register behind the springs biases
+    kappa (it is not fitted beside the register's steps); the fit says by how much per
+    second, and ``sensor_lag_s`` takes a lag measured apart."""
+    lag, true = 600.0, 1.25e-4 * 86400
+    q, rd = synthetic(lag=lag)
+    plain = fit_thermal([q], rd, q.t[-1])
+    assert np.isnan(plain.lag_s)
+    given = fit_thermal([q], rd, q.t[-1], sensor_lag_s=lag)
+    assert given.lag_s == lag
+    # what the lag does, against what the fit says it does (600 s over a 6 h rise: -3.5 %;
+    # the rest of either's error is the register curve's, the same in both)
+    shift = plain.coefficient / given.coefficient - 1
+    assert shift < -0.02
+    assert shift == pytest.approx(lag * plain.lag_bias_per_s, abs=0.003)
+    assert abs(given.coefficient - true) < 3 * given.coefficient_u.stderr
+    assert abs(given.coefficient - true) < abs(plain.coefficient - true)
+    # over a whole swing the lag term is orthogonal to the heat integral: nothing to say
+    whole, rdw = synthetic(hours=24.0, lag=lag)
+    assert abs(fit_thermal([whole], rdw, whole.t[-1]).lag_bias_per_s * lag) < 0.002
+
+
+def test_analyze_takes_a_sensor_lag_and_refuses_one_without_a_unit(tmp_path):
+    out = tmp_path / "warm.h5"
+    rc, _, err = run_cli("acquire", "--sim", "--speed", "max", "--hours", "1", "--quiet",
+                         "-o", out, "--set", "thermal.amplitude_k=1.0")
+    assert rc == 0, err
+    rc, text, err = run_cli("analyze", out, "--json", "--sensor-lag", "2m")
+    assert rc == 0, err
+    tp = json.loads(text)["temperature"]
+    assert tp["sensor_lag_s"] == 120.0
+    assert tp["lag_bias_percent_per_100_s"] < 0  # the first hour of a rise
+    for bad, says in (("2", "ambiguous without a unit"), ("2d", "no sensor's lag"),
+                      ("fast", "give a number and a unit")):
+        rc, _, err = run_cli("analyze", out, "--sensor-lag", bad)
+        assert rc != 0 and says in err and "Traceback" not in err
 
 
 def test_no_coefficient_from_a_temperature_that_never_moved():

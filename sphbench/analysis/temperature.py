@@ -73,7 +73,11 @@ class ThermalFit:
         residuals: the corrected residuals per piece (s).
         passage_c: the interpolated temperature at each passage, per piece (C).
         lag_s: how long the springs' temperature leads the sensor's reading (s), fitted
-            beside kappa (NaN where the readings span two sensor steps or fewer).
+            beside kappa, or given (``sensor_lag_s``); NaN where neither (a DS3231's
+            register, or readings spanning two sensor steps or fewer).
+        lag_bias_per_s: where the lag is not fitted, the relative change of kappa per
+            second of sensor lag the fit does not take (1/s): an unknown lag L biases kappa
+            by L lag_bias_per_s.
     """
 
     coefficient: float
@@ -89,6 +93,9 @@ class ThermalFit:
     heat: list[np.ndarray] | None = None  # Phi of each piece fitted (K s)
     used: list[int] | None = None  # which of the pieces given were fitted
     lag_term: float = 0.0  # coefficient of (theta - theta_ref) in the passage times (s/K)
+    # relative change of kappa per second of a lag of the sensor behind the springs that the
+    # fit does not take (1/s; NaN where the lag is fitted)
+    lag_bias_per_s: float = float("nan")
     trend: tuple[float, float] | None = None  # temperature-corrected rate trend and its error
 
 
@@ -169,11 +176,13 @@ def heat_integral(t: np.ndarray, theta: np.ndarray, reference: float) -> np.ndar
 
 
 def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
-                model_of=None) -> ThermalFit | None:
+                model_of=None, sensor_lag_s: float | None = None) -> ThermalFit | None:
     """The least-squares fit t = C_p + T* i + kappa Phi over ``pieces`` (see the module's
     docstring); None when the readings cannot determine kappa (fewer than MIN_READINGS, or
     a temperature that never left one sensor step). ``model_of(residuals, pieces, period)``
-    gives the noise model for the honest uncertainties (None: white residuals)."""
+    gives the noise model for the honest uncertainties (None: white residuals).
+    ``sensor_lag_s`` (s), a lag of the sensor behind the springs measured apart: the heat
+    integral is then the springs', Phi + L (theta - theta_ref), and no lag is fitted."""
     use = [(q, tt, cc) for q, tt, cc in zip(pieces, readings.times, readings.celsius)
            if cc.size and q.t.size >= 3]
     if sum(cc.size for _, _, cc in use) < MIN_READINGS:
@@ -194,7 +203,12 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
     # third column takes it, so a lag is not mistaken for noise (nor biases kappa)
     cols = [[q.i - q.i.mean() for q, _, _ in use], [p - p.mean() for p in phis],
             [th - th.mean() for th in theta]]
-    if (is_quantized(readings.all) or np.ptp(np.concatenate(theta)) <= 0.5 + 1e-9
+    if sensor_lag_s is not None:
+        # the springs' temperature leads the reading by the lag given: theta(t + L), whose
+        # integral is Phi + L theta (centred in the piece, as every column)
+        cols[1] = [p + sensor_lag_s * th for p, th in zip(cols[1], cols[2])]
+        cols = cols[:2]
+    elif (is_quantized(readings.all) or np.ptp(np.concatenate(theta)) <= 0.5 + 1e-9
             or sum(q.t.size for q, _, _ in use) < 64):
         # the DS3231's 0.25 K steps: the curve behind the register cannot carry a lag
         # (fitted, the lag takes the curve's errors and moves kappa by 4-9 % over a
@@ -209,6 +223,18 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
     beta = inv @ b
     period, kappa = beta[0], beta[1]
     lag = float(beta[2] / kappa) if k == 3 and kappa != 0 else float("nan")
+    # where no lag is fitted, what one would do to kappa: a lag L the fit does not take
+    # adds kappa L (theta - theta_ref) to the passage times, and so L g to kappa / kappa,
+    # g the fit's coefficient of the temperature column on the heat integral's (1/s).
+    # Over a whole daily swing the two are orthogonal (g near 0); over its rise they are not
+    lag_bias = float("nan")
+    if k == 2:
+        theta_c = [th - th.mean() for th in theta]
+        g = inv @ np.array([sum(float(x @ y) for x, y in zip(cols[r], theta_c))
+                            for r in range(k)])
+        lag_bias = float(g[1])
+    if sensor_lag_s is not None:
+        lag = float(sensor_lag_s)
     residuals = [t - sum(beta[r] * cols[r][j] for r in range(k)) for j, t in enumerate(tc)]
     n = sum(r.size for r in residuals)
     dof = n - k - len(use)
@@ -246,7 +272,9 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
                       used=[j for j, (q, tt, cc) in enumerate(zip(pieces, readings.times,
                                                                   readings.celsius))
                             if cc.size and q.t.size >= 3],
-                      lag_term=float(beta[2]) if k == 3 else 0.0)
+                      lag_term=(float(beta[2]) if k == 3 else float(kappa * sensor_lag_s)
+                                if sensor_lag_s is not None else 0.0),
+                      lag_bias_per_s=lag_bias)
 
 
 def normal_equations(cols: list[list[np.ndarray]], tc: list[np.ndarray]
