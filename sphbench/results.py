@@ -240,7 +240,12 @@ def _noise_json(a: Analysis) -> dict | None:
         "model": {"white_pm": n.wpm, "white_fm": n.wfm, "flicker_fm": n.ffm,
                   "random_walk_fm": n.rwfm, "tau0_s": n.tau0,
                   "form": "sigma_y^2(m tau0) = white_pm/m^2 + white_fm/m + flicker_fm "
-                          "+ random_walk_fm m"},
+                          "+ random_walk_fm m",
+                  # what the flicker and random-walk parts of each variance were raised by
+                  "level_factor": {kind: {"flicker_fm": n.level_factor("ffm", kind),
+                                          "random_walk_fm": n.level_factor("rwfm", kind)}
+                                   for kind in ("slope", "trend")},
+                  "level_factor_calibrated": bool(n.factors)},
         "dominant_at_longest_tau": _dominant(st),
         "period": {"dominant": a.period_u.dominant, "basis": a.period_u.basis,
                    "variance_parts_s2": a.period_u.parts},

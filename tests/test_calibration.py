@@ -153,6 +153,64 @@ def test_truth_generator_levels_are_what_they_say():
     assert np.std(np.diff(x, 2)) == pytest.approx(1e-9, rel=0.02)
 
 
+@pytest.mark.parametrize("level", [{"wpm": 1e-10}, {"wfm": 1e-12}, {"ffm": 1e-14},
+                                   {"rwfm": 1e-16}], ids=lambda d: next(iter(d)))
+def test_a_noise_models_simulated_phase_has_its_allan_levels(level):
+    """noise.simulate_phase, the series behind the calibrated factors, gives each level's
+    Allan variance (40 series: within 8 % at four taus)."""
+    from sphbench.analysis.noise import NoiseModel, model_variance, simulate_phase
+    from sphbench.analysis.stability import oadev
+
+    model = NoiseModel(0.2378, **{"wpm": 0.0, "wfm": 0.0, "ffm": 0.0, "rwfm": 0.0, **level})
+    ms = np.array([4, 16, 64, 256])
+    x = simulate_phase(model, 20_000, np.random.default_rng(1), 40)
+    avar = np.mean([oadev(row, model.tau0, ms) ** 2 for row in x], axis=0)
+    assert avar / model_variance(model, ms, "allan") == pytest.approx(np.ones(4), rel=0.08)
+
+
+def test_the_batched_nnls_is_the_exhaustive_one():
+    from itertools import combinations
+
+    from sphbench.analysis.noise import nnls_small
+
+    rng = np.random.default_rng(3)
+    m = 2.0 ** np.arange(14)
+    basis = np.column_stack([1 / m**2, 1 / m, np.ones_like(m), m])
+    for _ in range(200):
+        truth = np.array([1e-10, 1e-12, 1e-14, 1e-16]) * rng.uniform(0, 2, 4) * (
+            rng.uniform(size=4) > 0.3)
+        w = 1.0 / (basis @ np.array([1e-10, 1e-12, 1e-14, 1e-16]))
+        a = basis * w[:, None]
+        b = (basis @ truth) * np.exp(0.3 * rng.standard_normal(m.size)) * w
+        best = min((float(np.sum((b - a[:, list(c)] @ np.linalg.lstsq(a[:, list(c)], b,
+                                                                        rcond=None)[0]) ** 2)),
+                    c) for k in range(1, 5) for c in combinations(range(4), k)
+                   if np.all(np.linalg.lstsq(a[:, list(c)], b, rcond=None)[0] >= 0))[0]
+        got = nnls_small(a, b)
+        assert np.all(got >= 0)
+        assert float(np.sum((b - a @ got) ** 2)) == pytest.approx(best, rel=1e-9)
+
+
+def test_a_walk_read_from_few_long_taus_gets_its_calibrated_factor():
+    """The strong random walk's level rests on a few correlated long taus: the factor on
+    its part of T*'s variance comes from simulating the model through the same fit (more
+    than the summed edf's nu / (nu - 2), which left std z 1.21, 3 % beyond 3), is the
+    same every time, and a model of white noises only gets none."""
+    from sphbench.analysis.noise import NoiseModel, few_dof_factor
+    from sphbench.analysis.uncertainty import calibrated_factors
+
+    a = analyse(known_run(case_named("random-walk FM, strong"), 0))
+    model = a.noise
+    assert model.rwfm > 0 and set(model.factors) == {"slope", "trend"}
+    assert 1.0 <= model.factors["trend"] <= 5.0
+    assert few_dof_factor(model.edf["rwfm"]) < model.factors["slope"] <= 5.0
+    again = analyse(known_run(case_named("random-walk FM, strong"), 0))
+    assert again.period_u.stderr == a.period_u.stderr
+    assert model.level_factor("rwfm", "slope") == model.factors["slope"]
+    white = NoiseModel(model.tau0, 1e-10, 1e-12, 0.0, 0.0)
+    assert calibrated_factors(white, stability(a.phase, a.trend.period), {"wpm", "wfm"}) == {}
+
+
 def test_a_white_fm_too_weak_for_a_short_run_to_see_is_bounded_and_said():
     """300 passages of 20 us white PM and a 2 us a cycle walk: the white FM is under the
     white PM at every tau and most of T*'s error; the quoted uncertainty cannot know it,

@@ -334,7 +334,10 @@ def deviation_sums(x, ms, which=7):
     else:
         p = x[:1]
     a, mo, h = _deviation_sums(x, p, ms, which)
-    tot = _reflected_ends(x, ms) + np.where(n - 2 * ms > 0, a, 0.0)
+    # the reflected ends only where the total deviation is asked for (ohdev alone, in the
+    # noise model's calibration, is called dozens of times a run)
+    ends = _reflected_ends(x, ms) if which & 1 else np.zeros(ms.shape[0])
+    tot = ends + np.where(n - 2 * ms > 0, a, 0.0)
     return ((a, n - 2 * ms), (mo, np.maximum(n - 3 * ms + 1, 0)), (h, np.maximum(n - 3 * ms, 0)),
             (tot, np.full(ms.shape[0], max(n - 2, 0))))
 

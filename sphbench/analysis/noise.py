@@ -126,10 +126,69 @@ class NoiseModel:
     # most of the model): their variances are scaled by nu / (nu - 2), the mean of 1/chi2
     # (a level read from a few long taus is as often low as high, and a low one under-quotes)
     edf: dict = field(default_factory=dict)
+    # the factor on the flicker and random-walk parts of each estimate's variance ("slope"
+    # for T*, "trend" for the rate trend), calibrated by simulating the model through the
+    # same fit and estimate (uncertainty.calibrated_factors); absent, few_dof_factor
+    factors: dict = field(default_factory=dict)
 
-    def level_factor(self, name: str) -> float:
-        """:func:`few_dof_factor` of the level ``name`` ("ffm", "rwfm")."""
+    def level_factor(self, name: str, kind: str = "slope") -> float:
+        """The factor on the variance from level ``name`` ("ffm", "rwfm") in an estimate
+        of ``kind``: the calibrated one where computed, else :func:`few_dof_factor` of the
+        level's degrees of freedom."""
+        if kind in self.factors:
+            return self.factors[kind]
         return few_dof_factor(self.edf.get(name))
+
+
+def flicker_noise(n: int, rng: np.random.Generator, draws: int = 1) -> np.ndarray:
+    """``draws`` rows of n samples of flicker noise (spectrum 1/f) from unit white noise
+    by the Kasdin and Walter (1992) filter h_0 = 1, h_k = h_{k-1} (k - 1/2) / k (FFT,
+    length 2n). Its Allan variance is flat at 2 ln 2 / pi."""
+    k = np.arange(1, n)
+    h = np.concatenate([[1.0], np.cumprod((k - 0.5) / k)])
+    size = 2 * n
+    w = rng.standard_normal((draws, n))
+    return np.fft.irfft(np.fft.rfft(h, size) * np.fft.rfft(w, size, axis=-1), size,
+                        axis=-1)[:, :n]
+
+
+def simulate_phase(model: NoiseModel, n: int, rng: np.random.Generator, draws: int = 1
+                   ) -> np.ndarray:
+    """``draws`` phase series x (s, one a row) of n samples every model.tau0 with the
+    model's Allan levels: x = tau0 sum y plus white PM, y the fractional frequency of each
+    interval. White FM: y white of variance wfm (sigma_y^2 = wfm / m); flicker FM: y
+    flicker scaled by sqrt(ffm pi / (2 ln 2)); random-walk FM: y a random walk of step
+    variance 3 rwfm (sigma_y^2 = rwfm m for m >> 1); white PM: x white of variance
+    wpm tau0^2 / 3. The frequency starts at 0: the walk's and the flicker's excursion
+    from the first period is what T*'s uncertainty covers."""
+    y = np.zeros((draws, n))
+    if model.wfm > 0:
+        y += np.sqrt(model.wfm) * rng.standard_normal((draws, n))
+    if model.ffm > 0:
+        y += np.sqrt(model.ffm * np.pi / (2.0 * np.log(2.0))) * flicker_noise(n, rng, draws)
+    if model.rwfm > 0:
+        y += np.cumsum(np.sqrt(3.0 * model.rwfm) * rng.standard_normal((draws, n)), axis=1)
+    x = np.zeros((draws, n))
+    x[:, 1:] = model.tau0 * np.cumsum(y[:, :-1], axis=1)
+    if model.wpm > 0:
+        x += model.tau0 * np.sqrt(model.wpm / 3.0) * rng.standard_normal((draws, n))
+    return x
+
+
+def hadamard_deviations(x: np.ndarray, tau0: float, ms: np.ndarray) -> np.ndarray:
+    """The overlapping Hadamard deviation (NIST SP 1065 eq. 18) of every row of x at each
+    factor m (rows, factors): the plain numpy form of stability.ohdev, for many short
+    series at once."""
+    x = np.atleast_2d(x)
+    n = x.shape[1]
+    out = np.full((x.shape[0], len(ms)), np.nan)
+    for k, m in enumerate(np.asarray(ms, dtype=np.int64)):
+        c = n - 3 * m
+        if c <= 0:
+            continue
+        d = x[:, 3 * m:] - 3.0 * x[:, 2 * m:2 * m + c] + 3.0 * x[:, m:m + c] - x[:, :c]
+        out[:, k] = np.sqrt(np.einsum("ij,ij->i", d, d) / (6.0 * (m * tau0) ** 2 * c))
+    return out
 
 
 def few_dof_factor(nu: float | None) -> float:
@@ -223,23 +282,41 @@ def model_variance(model: NoiseModel, m: np.ndarray, statistic: str = "hadamard"
 def nnls_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Non-negative least squares for a handful of columns, exactly: the best of the
     unconstrained fits on every subset of columns whose coefficients are all >= 0 (the
-    solution of the constrained problem is one of them). Cheaper to load than scipy's."""
+    solution of the constrained problem is one of them). The subsets are solved at once,
+    from the normal equations of the columns scaled to unit norm (each subset's system
+    padded with the identity where its columns are absent). Cheaper to load than scipy's,
+    and as fast for the dozens of fits a run's noise calibration makes."""
+    k = a.shape[1]
+    norm = np.sqrt(np.sum(a * a, axis=0))
+    norm = np.where(norm > 0, norm, 1.0)
+    an = a / norm
+    gram, rhs, bb = an.T @ an, an.T @ b, float(b @ b)
+    masks = _subset_masks(k)
+    both = masks[:, :, None] & masks[:, None, :]
+    eye = np.eye(k, dtype=bool)[None, :, :] & ~masks[:, :, None]
+    g = np.where(both, gram[None], 0.0) + eye
+    r = np.where(masks, rhs[None], 0.0)
+    try:
+        c = np.linalg.solve(g, r[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:  # a singular subset: one at a time, least squares
+        c = np.zeros_like(r)
+        for j, mk in enumerate(masks):
+            c[j, mk], *_ = np.linalg.lstsq(an[:, mk], b, rcond=None)
+    ssr = bb - 2.0 * np.sum(c * r, axis=1) + np.einsum("si,ij,sj->s", c, gram, c)
+    ok = np.all(c >= 0, axis=1) & (ssr < bb)
+    if not np.any(ok):
+        return np.zeros(k)
+    j = int(np.flatnonzero(ok)[np.argmin(ssr[ok])])
+    return c[j] / norm
+
+
+def _subset_masks(k: int) -> np.ndarray:
+    """Every non-empty subset of k columns as a boolean row, smallest subsets first."""
     from itertools import combinations
 
-    k = a.shape[1]
-    best, best_ssr = np.zeros(k), float(b @ b)
-    for size in range(1, k + 1):
-        for cols in combinations(range(k), size):
-            sub = a[:, cols]
-            c, *_ = np.linalg.lstsq(sub, b, rcond=None)
-            if np.any(c < 0):
-                continue
-            r = b - sub @ c
-            if float(r @ r) < best_ssr:
-                best_ssr = float(r @ r)
-                best = np.zeros(k)
-                best[list(cols)] = c
-    return best
+    rows = [[c in cols for c in range(k)] for size in range(1, k + 1)
+            for cols in combinations(range(k), size)]
+    return np.array(rows, dtype=bool)
 
 
 @dataclass
@@ -302,8 +379,8 @@ def _variance_from_forms(model: NoiseModel, forms: list[tuple], cycles: list[np.
     q = model.wfm * tau0 * tau0
     c_f = model.ffm * tau0 * tau0 / (4.0 * np.log(2.0))
     c_r = model.rwfm * tau0 * tau0 / 4.0
-    c_f *= model.level_factor("ffm")
-    c_r *= model.level_factor("rwfm")
+    c_f *= model.level_factor("ffm", kind)
+    c_r *= model.level_factor("rwfm", kind)
     parts = {"white PM": 0.0, "white FM": 0.0, "flicker FM": 0.0, "random-walk FM": 0.0}
     for s2, absf, wb, centre in forms:
         parts["white PM"] += s2x * s2
@@ -317,8 +394,9 @@ def _variance_from_forms(model: NoiseModel, forms: list[tuple], cycles: list[np.
                 parts["random-walk FM"] += c_r * float(wb @ lag**3 @ wb)
     if kind == "slope":
         span = float(sum(i[-1] - i[0] for i in cycles)) + 1.0
-        parts["flicker FM"] = tau0 * tau0 * model.ffm * model.level_factor("ffm")
-        parts["random-walk FM"] = tau0 * tau0 * model.rwfm * span * model.level_factor("rwfm")
+        parts["flicker FM"] = tau0 * tau0 * model.ffm * model.level_factor("ffm", kind)
+        parts["random-walk FM"] = (tau0 * tau0 * model.rwfm * span
+                                   * model.level_factor("rwfm", kind))
     return {k: max(v, 0.0) for k, v in parts.items()}
 
 

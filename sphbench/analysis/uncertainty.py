@@ -70,7 +70,97 @@ def noise_model(st: Stability) -> NoiseModel:
     model = pm_bounded(model, full, st, allowed)
     model = capped(model, st)
     model.edf = level_edf(model, st)
+    model.factors = calibrated_factors(model, st, allowed)
     return model
+
+
+CALIBRATION_DRAWS = 64  # simulated series behind each calibrated factor
+CALIBRATION_POINTS = 1 << 15  # longer series are simulated at a coarser sampling
+CALIBRATION_SEED = 0x5EED  # fixed: the same run gives the same uncertainty every time
+
+
+def _unit_z_factor(e2: np.ndarray, white: np.ndarray, fm: np.ndarray, top: float) -> float:
+    """The F in [1, top] with mean(e2 / (white + F fm)) = 1 (bisection: the mean falls as
+    F grows); 1 where even F = 1 over-covers, ``top`` where even ``top`` under-covers."""
+    def excess(f: float) -> float:
+        q = white + f * fm
+        return float(np.mean(np.where(q > 0, e2 / np.where(q > 0, q, 1.0), 0.0))) - 1.0
+
+    if excess(1.0) <= 0:
+        return 1.0
+    if excess(top) >= 0:
+        return top
+    lo, hi = 1.0, top
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(mid) > 0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def calibrated_factors(model: NoiseModel, st: Stability, allowed: set[str],
+                       draws: int = CALIBRATION_DRAWS) -> dict[str, float]:
+    """The factor on the flicker and random-walk parts of T*'s variance ("slope") and of
+    the rate trend's ("trend"), calibrated by a parametric bootstrap: ``draws`` phase
+    series of st.n cycles simulated from ``model`` (noise.simulate_phase), each fitted as
+    the run was (its Hadamard variances at st's taus, fit_noise_model with ``allowed``),
+    each giving an error e_b of the estimate (the least-squares slope, or the quadratic
+    coefficient, against the first period) and a quoted variance W_b + F R_b under its own
+    fitted levels (W the white, R the flicker and random-walk parts). F is the one that
+    makes mean(e_b^2 / (W_b + F R_b)) = 1, within [1, MAX_LEVEL_FACTOR].
+
+    Why: those levels are read from the longest taus, whose octaves are few and correlated;
+    a level read low under-quotes, and the errors it scales are themselves largest where
+    the walk wandered most. On 20,000 passages of strong random-walk FM the Hadamard edf
+    summed over the taus the walk dominates claimed 26 degrees of freedom where the fitted
+    levels scattered as 9, and read 19 % low on average; nu / (nu - 2) then raised T*'s
+    variance by 1.08 where 1.4 was needed (std z 1.21, 3 % beyond 3). Series longer than
+    CALIBRATION_POINTS are simulated every d cycles (d a power of two, the levels scaled
+    to keep every variance at the same tau), with the taus of d or more. Empty where the
+    model has no flicker or random-walk FM."""
+    from sphbench.analysis.noise import (
+        MAX_LEVEL_FACTOR,
+        fit_noise_model,
+        hadamard_deviations,
+        simulate_phase,
+        weights_variance,
+    )
+
+    if not (model.ffm > 0 or model.rwfm > 0):
+        return {}
+    hd = st.hdev.value
+    d = 1
+    while st.n // d > CALIBRATION_POINTS:
+        d *= 2
+    ok = np.isfinite(hd) & (hd > 0) & (st.m >= d) & (st.m % d == 0)
+    if np.count_nonzero(ok) < 3:
+        return {}
+    ms, edf = st.m[ok] // d, st.hdev.edf[ok]
+    n = st.n // d
+    tau0 = model.tau0 * d
+    sim = NoiseModel(tau0, model.wpm / d**2, model.wfm / d, model.ffm, model.rwfm * d)
+    i = np.arange(n, dtype=float)
+    u = (i - i.mean()) / n
+    design = np.column_stack([np.ones(n), u, u * u])
+    rows = np.linalg.pinv(design)
+    weights = {"slope": rows[1] / n, "trend": rows[2]}
+    names = ("wpm", "wfm", "ffm", "rwfm")
+    unit = {k: NoiseModel(tau0, *[1.0 if c == k else 0.0 for c in names]) for k in names}
+    parts = {kind: {k: sum(weights_variance(unit[k], [w], [i], kind).values()) for k in names}
+             for kind, w in weights.items()}
+    rng = np.random.default_rng(CALIBRATION_SEED)
+    x = simulate_phase(sim, n, rng, draws)
+    dev = hadamard_deviations(x, tau0, ms)
+    fits = [fit_noise_model(ms, dev[b], n, tau0, allowed=allowed, edf=edf)
+            for b in range(draws)]
+    err = {kind: x @ w for kind, w in weights.items()}
+    white = {kind: np.array([f.wpm * c["wpm"] + f.wfm * c["wfm"] for f in fits])
+             for kind, c in parts.items()}
+    fm = {kind: np.array([f.ffm * c["ffm"] + f.rwfm * c["rwfm"] for f in fits])
+          for kind, c in parts.items()}
+    out = {}
+    for kind in weights:
+        out[kind] = _unit_z_factor(err[kind] ** 2, white[kind], fm[kind], MAX_LEVEL_FACTOR)
+    return out
 
 
 def model_view(st: Stability) -> Stability:
