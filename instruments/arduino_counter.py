@@ -435,15 +435,23 @@ class ArduinoCounter:
                 append(Corrupt(line, why, now))
         return out
 
-    def _unconfirmed(self, now: float) -> list[Event]:
-        """The held line, if any, as a corrupt line: the link went before the line after it
-        could say whether it began a new count (kept, as every line received is)."""
+    def _unconfirmed(self, now: float, why: str = "the link was lost before the next line"
+                     ) -> list[Event]:
+        """The held line, if any, as a corrupt line: the link went (or the run ended) before
+        the line after it could say whether it began a new count (kept, as every line
+        received is)."""
         if self._held is None:
             return []
         held, self._held = self._held, None
         self.corrupt += 1
-        return [Corrupt(held[0], "a line like the first of a new count, unconfirmed: the "
-                                 "link was lost before the next line", now)]
+        return [Corrupt(held[0], f"a line like the first of a new count, unconfirmed: {why}",
+                        now)]
+
+    def drain(self) -> list[Event]:
+        """What the driver still holds, as events, without reading: at a run's end, a line
+        held until the next one says whether it begins a new count, kept as corrupt ("the
+        run ended before the next line"). Empty when nothing is held."""
+        return self._unconfirmed(self.clock(), "the run ended before the next line")
 
     @staticmethod
     def _continues(held: tuple[bytes, int, int], seq: int, word: bytes) -> bool:

@@ -316,6 +316,17 @@ def test_a_held_line_is_kept_as_corrupt_when_the_link_goes_before_the_next_line(
     assert evs[1].what == "lost" and c.corrupt == 1 and c.lines == 11
 
 
+def test_a_held_line_is_drained_as_corrupt_at_the_runs_end():
+    c = ArduinoCounter("unused")
+    old = [frame(f"R {k} {10_000_000 + 7546 * k}").rstrip(b"\n") for k in range(100, 110)]
+    bogus = frame("R 5 40000").rstrip(b"\n")
+    assert not any(isinstance(e, Corrupt) for e in c._parse(old + [bogus]))
+    evs = c.drain()
+    assert [type(e).__name__ for e in evs] == ["Corrupt"]
+    assert evs[0].line == bogus and "the run ended" in evs[0].reason and c.corrupt == 1
+    assert c.drain() == []  # once
+
+
 def test_a_position_past_2_to_the_31_is_a_good_line_read_as_the_firmwares_int32():
     """A run passes 2^31 encoder counts after 33.5 h: its heartbeats stay good lines (until
     2026-12 they were refused as out of range: every heartbeat of a long run was corrupt)."""

@@ -56,6 +56,11 @@ class FakeCounter:
         self.clock.t += self.step_s
         return self.script.pop(0) if self.script else []
 
+    def drain(self):
+        """What a driver holds at the end: ``held`` (a list of events), once."""
+        out, self.held = getattr(self, "held", []), []
+        return out
+
 
 class FakeSource:
     resource = "fake-source"
@@ -194,6 +199,18 @@ def test_corrupt_missing_and_link_events_are_recorded_not_dropped():
     s = e.stats
     assert (s.corrupt, s.missing_lines, s.link_losses, s.reconnects, s.positions) == (1, 3, 1, 1, 1)
     assert len(sink.rows("counter/position")) == 1 and len(sink.rows("counter")) == 6
+
+
+def test_a_line_the_driver_still_holds_at_the_runs_end_is_recorded():
+    """A line held until the next one decides it (the first of a new count?) is read
+    before the end: the engine drains the driver at the end and keeps it, as corrupt."""
+    e, sink, _ = engine([passages(0, 4)])
+    e.duration = 3 * PERIOD / HZ - 1e-9
+    e.counter.held = [Corrupt(b"R 3 40000*0000", "unconfirmed: the run ended", 0.0)]
+    e.run()
+    kinds = sink.kinds()
+    assert e.stats.corrupt == 1 and "corrupt" in kinds
+    assert kinds.index("corrupt") < len(kinds) - 1  # before the end's own record
 
 
 def test_segments_follow_the_plan_in_counter_time_and_set_the_source():

@@ -227,9 +227,24 @@ class RunEngine:
             end = RunEnd("failed", str(exc))
             raise
         finally:
+            self._drain_counter()
             self._emit(self.reducer.end(end.reason or end.status, self.clock.wall()))
             self.end = end
         return end
+
+    def _drain_counter(self) -> None:
+        """Record what the counter's driver still holds when the run ends (a line it kept
+        until the next would decide it): received before the end, it is kept."""
+        try:
+            held = self.counter.drain()
+        except InstrumentError:  # the driver has nothing more to say
+            return
+        if held:
+            now = self.clock.wall()
+            out: list[Output] = []
+            for ev in held:
+                out.extend(self.reducer.on_counter(ev, now))
+            self._emit(out)
 
     def _loop(self) -> RunEnd:
         red = self.reducer

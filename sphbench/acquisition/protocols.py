@@ -21,6 +21,11 @@ class PassageCounter(Protocol):
         """Events available now; may wait briefly (the driver waits at most 50 ms)."""
         ...
 
+    def drain(self) -> list:
+        """At the run's end: the events the driver still holds (a line it keeps until the
+        next one decides it), without reading more."""
+        ...
+
 
 @runtime_checkable
 class CurrentSource(Protocol):
