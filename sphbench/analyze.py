@@ -150,7 +150,7 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
 
 def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bool = True,
                  predict: bool = True, outlier_sigma: float = OUTLIER_SIGMA,
-                sensor_lag_s: float | None = None) -> Analysis:
+                 sensor_lag_s: float | None = None) -> Analysis:
     """The analysis of a run already in memory (a file read, or a run of known truth built
     by sphbench.sim.twins.truth for the calibration)."""
     path = run.path

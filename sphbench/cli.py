@@ -227,15 +227,6 @@ def analyze(
             raise ConfigError(f"--sensor-lag {sensor_lag}: a lag of more than "
                               f"{SENSOR_LAG_MAX_S / 3600:g} h is no sensor's lag; give it in "
                               "s or min (2m)")
-    lag_s = None
-    if sensor_lag is not None:
-        text = sensor_lag.strip()
-        sign = -1.0 if text.startswith("-") else 1.0
-        lag_s = sign * parse_duration(text.lstrip("-+"), "--sensor-lag")
-        if abs(lag_s) > SENSOR_LAG_MAX_S:
-            raise ConfigError(f"--sensor-lag {sensor_lag}: a lag of more than "
-                              f"{SENSOR_LAG_MAX_S / 3600:g} h is no sensor's lag; give it in "
-                              "s or min (2m)")
     if plots is not None:
         output_dir(plots, "--plots")
     if report is not None:

@@ -211,8 +211,9 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
     elif (is_quantized(readings.all) or np.ptp(np.concatenate(theta)) <= 0.5 + 1e-9
             or sum(q.t.size for q, _, _ in use) < 64):
         # the DS3231's 0.25 K steps: the curve behind the register cannot carry a lag
-        # (fitted, the lag takes the curve's errors and moves kappa by 4-9 % over a
-        # quarter of a daily swing); an external thermometer's readings can
+        # (fitted over the 6 h rise of a daily swing, 24 seeds: kappa's mean -3.33 % and
+        # its uncertainty elevenfold); an external thermometer's readings can. What an
+        # unfitted lag would do is said instead (lag_bias_per_s, below)
         cols = cols[:2]
     tc = [q.t - q.t.mean() for q, _, _ in use]
     k = len(cols)

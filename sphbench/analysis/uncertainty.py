@@ -113,7 +113,7 @@ def calibrated_factors(model: NoiseModel, st: Stability, allowed: set[str],
     the walk wandered most. On 20,000 passages of strong random-walk FM the Hadamard edf
     summed over the taus the walk dominates claimed 26 degrees of freedom where the fitted
     levels scattered as 9, and read 19 % low on average; nu / (nu - 2) then raised T*'s
-    variance by 1.08 where 1.4 was needed (std z 1.21, 3 % beyond 3). Series longer than
+    variance by 1.08 where about 1.4 was needed (std z 1.21, 3 % beyond 3). Series longer than
     CALIBRATION_POINTS are simulated every d cycles (d a power of two, the levels scaled
     to keep every variance at the same tau), with the taus of d or more. Empty where the
     model has no flicker or random-walk FM."""
