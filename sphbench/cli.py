@@ -220,9 +220,7 @@ def analyze(
                          "standard deviations (8 is the default; 1e9 keeps every passage)")
     lag_s = None
     if sensor_lag is not None:
-        text = sensor_lag.strip()
-        sign = -1.0 if text.startswith("-") else 1.0
-        lag_s = sign * parse_duration(text.lstrip("-+"), "--sensor-lag")
+        lag_s = parse_duration(sensor_lag, "--sensor-lag", signed=True)
         if abs(lag_s) > SENSOR_LAG_MAX_S:
             raise ConfigError(f"--sensor-lag {sensor_lag}: a lag of more than "
                               f"{SENSOR_LAG_MAX_S / 3600:g} h is no sensor's lag; give it in "

@@ -33,9 +33,11 @@ def parse_current(text: str, what: str = "current") -> float:
     return value
 
 
-def parse_duration(text: str, what: str = "duration", bare_unit: str | None = None) -> float:
+def parse_duration(text: str, what: str = "duration", bare_unit: str | None = None,
+                   signed: bool = False) -> float:
     """Seconds from ``30m``, ``90s``, ``1.5h``, ``2d``: the one duration grammar. A bare
-    number is ambiguous, unless ``bare_unit`` says what it is (``"s"``)."""
+    number is ambiguous, unless ``bare_unit`` says what it is (``"s"``). Negative only
+    where ``signed`` (a lag, which may run either way)."""
     m = _NUMBER.match(text)
     if not m:
         raise ConfigError(f"{what} {text!r}: give a number and a unit (90s, 30m, 2h, 1d)")
@@ -45,7 +47,7 @@ def parse_duration(text: str, what: str = "duration", bare_unit: str | None = No
     if unit not in _DURATION:
         raise ConfigError(f"{what} {text!r}: unknown unit {m.group(2)!r}; use s, m (min), h or d")
     value = float(m.group(1)) * _DURATION[unit]
-    if not math.isfinite(value) or value < 0:
+    if not math.isfinite(value) or (value < 0 and not signed):
         raise ConfigError(f"{what} {text!r}: must be a finite, non-negative time")
     return value
 

@@ -203,10 +203,11 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
     # third column takes it, so a lag is not mistaken for noise (nor biases kappa)
     cols = [[q.i - q.i.mean() for q, _, _ in use], [p - p.mean() for p in phis],
             [th - th.mean() for th in theta]]
+    theta_c = cols[2]
     if sensor_lag_s is not None:
         # the springs' temperature leads the reading by the lag given: theta(t + L), whose
         # integral is Phi + L theta (centred in the piece, as every column)
-        cols[1] = [p + sensor_lag_s * th for p, th in zip(cols[1], cols[2])]
+        cols[1] = [p + sensor_lag_s * th for p, th in zip(cols[1], theta_c)]
         cols = cols[:2]
     elif (is_quantized(readings.all) or np.ptp(np.concatenate(theta)) <= 0.5 + 1e-9
             or sum(q.t.size for q, _, _ in use) < 64):
@@ -230,7 +231,6 @@ def fit_thermal(pieces: list[PieceFit], readings: Readings, duration_s: float,
     # Over a whole daily swing the two are orthogonal (g near 0); over its rise they are not
     lag_bias = float("nan")
     if k == 2:
-        theta_c = [th - th.mean() for th in theta]
         g = inv @ np.array([sum(float(x @ y) for x, y in zip(cols[r], theta_c))
                             for r in range(k)])
         lag_bias = float(g[1])

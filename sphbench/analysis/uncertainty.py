@@ -143,10 +143,14 @@ def calibrated_factors(model: NoiseModel, st: Stability, allowed: set[str],
     design = np.column_stack([np.ones(n), u, u * u])
     rows = np.linalg.pinv(design)
     weights = {"slope": rows[1] / n, "trend": rows[2]}
-    names = ("wpm", "wfm", "ffm", "rwfm")
-    unit = {k: NoiseModel(tau0, *[1.0 if c == k else 0.0 for c in names]) for k in names}
-    parts = {kind: {k: sum(weights_variance(unit[k], [w], [i], kind).values()) for k in names}
-             for kind, w in weights.items()}
+    # each component's variance per unit level: its part under a model of unit levels
+    unit = NoiseModel(tau0, 1.0, 1.0, 1.0, 1.0)
+    part_names = {"wpm": "white PM", "wfm": "white FM", "ffm": "flicker FM",
+                  "rwfm": "random-walk FM"}
+    parts = {}
+    for kind, w in weights.items():
+        v = weights_variance(unit, [w], [i], kind)
+        parts[kind] = {k: v[name] for k, name in part_names.items()}
     rng = np.random.default_rng(CALIBRATION_SEED)
     x = simulate_phase(sim, n, rng, draws)
     dev = hadamard_deviations(x, tau0, ms)
