@@ -7,10 +7,17 @@ drive off. The counter's serial port is the bench's identity, so the lock is an 
 ``/dev/ttyACM0`` it points to are one bench), taken before the source or the counter is
 opened and held until the run has made the drive safe. The kernel drops it when the
 process dies, even by ``kill -9``, so a killed run never leaves a stale lock.
+
+The file is removed on release (a simulated bench's port is a new pseudo-terminal each
+time, and every run used to leave its own file in the temporary directory). Removing a
+lock file races a process that opened it just before: it would lock the removed file
+while a third locks a new one at the same path. So an acquirer, once it holds the flock,
+checks that the path still names the file it locked, and starts again if not.
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import hashlib
 import os
@@ -33,6 +40,19 @@ def lock_path(counter_port: str) -> Path:
     return Path(tempfile.gettempdir()) / f"sphbench-bench-{digest}.lock"
 
 
+ACQUIRE_ATTEMPTS = 8  # lock files replaced under an acquirer before it gives up
+
+
+def names_file(path: Path, fd: int) -> bool:
+    """Whether ``path`` is (still) the file open on ``fd``: the same device and inode."""
+    try:
+        on_path = os.stat(path)
+    except FileNotFoundError:
+        return False
+    held = os.fstat(fd)
+    return (on_path.st_dev, on_path.st_ino) == (held.st_dev, held.st_ino)
+
+
 class BenchLock:
     """``with BenchLock(port):`` owns the bench or raises :class:`BenchBusy` at once."""
 
@@ -42,24 +62,35 @@ class BenchLock:
         self._fd: int | None = None
 
     def acquire(self) -> BenchLock:
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        for _ in range(ACQUIRE_ATTEMPTS):
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
             try:
-                holder = os.read(fd, 64).decode(errors="replace").strip() or "another process"
-            finally:
-                os.close(fd)
-            raise BenchBusy(f"the bench of counter {self.port} is in use by sphbench (pid "
-                            f"{holder}); nothing was sent to it. Stop that run first, or give "
-                            "this one another bench") from None
-        os.ftruncate(fd, 0)
-        os.write(fd, str(os.getpid()).encode())
-        self._fd = fd
-        return self
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                try:
+                    holder = os.read(fd, 64).decode(errors="replace").strip() or "another process"
+                finally:
+                    os.close(fd)
+                raise BenchBusy(f"the bench of counter {self.port} is in use by sphbench (pid "
+                                f"{holder}); nothing was sent to it. Stop that run first, or "
+                                "give this one another bench") from None
+            if not names_file(self.path, fd):
+                os.close(fd)  # its holder removed it as we locked it: lock the new one
+                continue
+            os.ftruncate(fd, 0)
+            os.write(fd, str(os.getpid()).encode())
+            self._fd = fd
+            return self
+        raise BenchBusy(f"the lock file of the bench of counter {self.port} ({self.path}) "
+                        f"was replaced {ACQUIRE_ATTEMPTS} times while it was being taken: "
+                        "other processes are starting on this bench; try again") from None
 
     def release(self) -> None:
         if self._fd is not None:
+            # removed while still held, so no other process can own the bench through it
+            with contextlib.suppress(FileNotFoundError):
+                if names_file(self.path, self._fd):
+                    os.unlink(self.path)
             os.close(self._fd)  # closing the descriptor drops the flock
             self._fd = None
 

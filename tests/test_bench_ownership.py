@@ -2,14 +2,18 @@
 in one line before it sends either instrument anything, and the running run's drive is
 untouched (docs/reliability.md, "Who may touch the bench")."""
 
+import fcntl
+import os
 import signal
 import subprocess
 import sys
 
 import h5py
 import numpy as np
+import pytest
 
-from sphbench.benchlock import BenchLock, lock_path
+from sphbench import benchlock
+from sphbench.benchlock import BenchBusy, BenchLock, lock_path
 from sphbench.errors import EXIT_USAGE
 from sphbench.sim.twins.bench import BenchParams
 from sphbench.sim.twins.session import SimSession
@@ -28,6 +32,46 @@ def test_the_lock_is_exclusive_and_dies_with_its_holder(tmp_path):
         assert r.returncode == 7 and "in use" in r.stdout, r.stderr
     BenchLock(port).acquire().release()  # free again
     assert lock_path("/dev/serial/by-id/x") == lock_path("/dev/serial/by-id/x")
+
+
+def test_the_lock_file_is_removed_on_release(tmp_path):
+    port = str(tmp_path / "port")
+    with BenchLock(port) as lock:
+        assert lock.path.exists() and lock.path.read_text() == str(os.getpid())
+    assert not lock.path.exists()
+    with BenchLock(port):  # and the bench can be taken again
+        pass
+    assert not lock.path.exists()
+
+
+def test_a_lock_file_removed_while_it_was_locked_is_not_taken_for_the_bench(tmp_path,
+                                                                          monkeypatch):
+    """The race of removing a lock file: this acquirer opened the file, its holder released
+    (and removed) it, a third process made a new one and owns the bench, and only then did
+    this acquirer's flock succeed, on the removed file. It must find that the path names
+    another file, start again, and be refused by the third's lock."""
+    port = str(tmp_path / "port")
+    path = lock_path(port)
+    real_flock = fcntl.flock
+    third = []
+    replaced = []
+
+    def flock_then_replaced(fd, op):
+        real_flock(fd, op)
+        if not replaced:  # the first flock: the file is replaced under it
+            replaced.append(True)
+            os.unlink(path)
+            third.append(BenchLock(port).acquire())
+
+    monkeypatch.setattr(benchlock.fcntl, "flock", flock_then_replaced)
+    try:
+        with pytest.raises(BenchBusy, match="in use"):
+            BenchLock(port).acquire()
+    finally:
+        monkeypatch.undo()
+        for lock in third:
+            lock.release()
+    assert not path.exists()
 
 
 def _live_bench(tmp_path, drive_poll_s):
