@@ -409,10 +409,13 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
                 notes.append(f"isochronism against {name}: the points scatter beyond their "
                              f"errors (chi2/dof {fit.chi2_dof:.3g}): a between-point scatter "
                              f"of {fit.between:.3g} s/day (the oscillator's wander between "
-                             "segments, a bend of the curve) is added to each point's error, "
-                             "which widens the slope's; estimated from "
-                             f"{fit.dof} degree(s) of freedom, a 95 % interval is "
-                             f"{fit.coverage_95:.2f} times the error")
+                             "segments, a bend of the curve) widens the slope's error; "
+                             f"estimated from {fit.dof} degree(s) of freedom, a 95 % interval "
+                             f"is {fit.coverage_95:.2f} times it"
+                             + ("" if fit is not iso.e0 else
+                                f"; each point's error holds it times "
+                                f"{np.sqrt(fit.point_factor):.3g} (its variance times "
+                                f"{fit.point_factor:.3g} for so few degrees of freedom)"))
             elif fit.errors_too_large:
                 notes.append(f"isochronism against {name}: the points scatter far less than "
                              f"their errors (chi2/dof {fit.chi2_dof:.3g}, less than one fit in "

@@ -128,6 +128,7 @@ def to_json(a: Analysis) -> dict:
             "intercept_s_per_day": a.iso.paper.intercept,
             "between_point_e0_s_per_day": a.iso.e0.between,
             "between_point_s_per_day": a.iso.paper.between,
+            "between_point_factor_e0": a.iso.e0.point_factor,
             "coverage_95_e0": a.iso.e0.coverage_95,
             "coverage_95": a.iso.paper.coverage_95,
             "dof_e0": a.iso.e0.dof,

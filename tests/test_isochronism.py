@@ -86,3 +86,24 @@ def test_points_far_inside_their_errors_are_said_to_be_over_quoted():
     assert fit.errors_too_large
     assert not line_fit(x, 0.3 * x + 0.01 * np.array([1, -1, 1, -1, 1, -1]),
                         np.full(6, 0.01)).errors_too_large
+
+
+@pytest.mark.parametrize("between", [0.003, 0.001])
+def test_the_points_carry_the_scatter_raised_for_its_few_degrees_of_freedom(between):
+    # the scatter is read from two residuals: with tau^2 itself in each point's error the
+    # points were heavy-tailed (on 80 twin sweeps of the lab profile 3 % beyond 3); raised
+    # by nu / (nu - 2) (5 for two), here z has unit spread and under 2 % beyond 3
+    rng = np.random.default_rng(11)
+    zp = []
+    for _ in range(1500):
+        iso = isochronism(sweep(rng, np.full(6, 1e-9), between))
+        off = ~np.array([s.nominal for s in iso.segments])
+        if iso.e0.scaled:
+            assert iso.e0.point_factor == 5.0
+            assert np.all(iso.rate_stderr[off] >= np.sqrt(5.0) * iso.e0.between)
+        y = np.array([s.rate_s_per_day for s in iso.segments])
+        truth = SLOPE * np.array([s.energy_percent_e0 for s in iso.segments])
+        zp += list(((y - truth) / iso.rate_stderr)[off])
+    zp = np.array(zp)
+    assert 0.8 < np.std(zp) < 1.15
+    assert np.mean(np.abs(zp) > 3) < 0.02

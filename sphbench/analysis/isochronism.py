@@ -71,6 +71,19 @@ class LineFit:
         return float(stdtrit(self.dof, 0.975)) if self.dof > 0 else float("nan")
 
     @property
+    def point_factor(self) -> float:
+        """The factor on tau^2 in each point's error (noise.few_dof_factor of ``dof``:
+        nu / (nu - 2), 5 for two or fewer): read from so few residuals, tau^2 is as often
+        low as high, and a point quoted with a low one is far off (on 80 twin sweeps of
+        the lab profile, points' std z 1.19 and 3 % beyond 3 with tau^2 itself; 0.83 and
+        1.7 % with the factor). The slope keeps tau^2 itself, with Student's factor for
+        its interval (``coverage_95``): its z over the same sweeps has std 1.05, 1 % beyond
+        3. 1 where the points do not scatter beyond their errors."""
+        from sphbench.analysis.noise import few_dof_factor
+
+        return few_dof_factor(self.dof) if self.scaled and self.between > 0 else 1.0
+
+    @property
     def errors_too_large(self) -> bool:
         """Whether chi2/dof lies below its LOW_CHI2_P quantile for ``dof`` degrees of
         freedom: the points scatter so much less than their errors that those errors (and
@@ -263,10 +276,10 @@ def isochronism(results: list[SegmentResult]) -> Isochronism:
         paper = line_fit(e_paper[off], y[off], cov=cov[sub])
         e0 = line_fit(e_e0[off], y[off], cov=cov[sub])
         # the headline's between-point scatter is in every point's error off nominal
-        sigma = np.where(off, np.hypot(sigma, e0.between), sigma)
+        sigma = np.where(off, np.hypot(sigma, e0.between * np.sqrt(e0.point_factor)), sigma)
     else:
         paper = line_fit(e_paper, y, sigma)
         e0 = line_fit(e_e0, y, sigma)
-        sigma = np.hypot(sigma, e0.between)
+        sigma = np.hypot(sigma, e0.between * np.sqrt(e0.point_factor))
         return Isochronism(results, e0, paper, sigma, off_nominal=False)
     return Isochronism(results, e0, paper, sigma)
