@@ -318,13 +318,19 @@ def stability_figure(plt, st):
         if np.any(dom):
             ax.plot(tau[dom], st.adev.value[dom], "o", ms=9, mfc="none", color="0.3",
                     label="tick dominates (no noise type)")
-    # the identified noise, written once where it changes, above the ADEV points
+    drift = st.drift_dominated
+    if np.any(drift):
+        ax.plot(tau[drift], st.adev.value[drift], "s", ms=10, mfc="none", color="C4",
+                label="a frequency drift is most of the ADEV (read HDEV)")
+    # the identified noise, written once where it changes, above the ADEV points; where
+    # the drift is most of the ADEV, "drift" (the name beneath would contradict its slope)
     last = None
-    for t, a, v in zip(tau, st.alpha, st.adev.value):
-        if np.isfinite(a) and np.isfinite(v) and a != last:
-            ax.annotate(NOISE_NAMES.get(int(a), ""), (t, v), textcoords="offset points",
+    for t, a, v, d in zip(tau, st.alpha, st.adev.value, drift):
+        name = "drift" if d else (NOISE_NAMES.get(int(a), "") if np.isfinite(a) else None)
+        if name is not None and np.isfinite(v) and name != last:
+            ax.annotate(name, (t, v), textcoords="offset points",
                         xytext=(2, 8), fontsize=7, ha="left", rotation=30)
-            last = a
+            last = name
     ax.set(xscale="log", yscale="log", ylabel="sigma_y(tau), fractional frequency",
            title="Stability of the time error (bars: 68.3 % intervals, Greenhall edf)")
     tops = [d.hi[np.isfinite(d.hi)] for d in (st.adev, st.mdev, st.hdev)]

@@ -203,8 +203,6 @@ def write_report(analysis, data: dict, path: Path) -> None:
                       "passages"], body))
     st = data.get("stability")
     if st:
-        from sphbench.analysis.noise import NOISE_NAMES
-
         def cell(key, k, fmt=".3e"):
             d = st[key]
             if d["value"][k] is None:
@@ -212,12 +210,15 @@ def write_report(analysis, data: dict, path: Path) -> None:
             return (f"{_num(d['value'][k], fmt)} ({_num(d['lo'][k], fmt)} – "
                     f"{_num(d['hi'][k], fmt)})")
 
-        body = [[_num(t, ".3f"), NOISE_NAMES.get(st["alpha"][k], "n/a"),
+        labels = st.get("noise_label") or ["n/a"] * len(st["tau_s"])
+        body = [[_num(t, ".3f"), labels[k],
                  *(cell(key, k) for key in ("adev", "mdev", "hdev", "totdev", "tdev"))]
                 for k, t in enumerate(st["tau_s"])]
         parts.append("<h2>Stability</h2><p>Each value with its 68.3 % interval (chi-square, "
                      "Greenhall's degrees of freedom for the noise identified at that tau). "
-                     "TDEV in seconds, the others fractional frequency.</p>"
+                     "TDEV in seconds, the others fractional frequency. "
+                     "Where the noise reads “drift (HDEV)” a frequency drift is most of the "
+                     "ADEV: read the HDEV, which is blind to it.</p>"
                      + _table(["tau (s)", "noise", "ADEV", "MDEV", "HDEV", "TOTDEV", "TDEV (s)"],
                               body))
     if data.get("events_log"):

@@ -162,6 +162,8 @@ def to_json(a: Analysis) -> dict:
             "alpha_reason": st.alpha_reason or [None] * len(st.alpha),
             "tick_floor": None if st.tick_floor is None else st.tick_floor.tolist(),
             "tick_dominated": st.tick_dominated.tolist(),
+            "drift_dominated": st.drift_dominated.tolist(),
+            "noise_label": noise_labels(st),
             "adev": ad.as_json(), "mdev": md.as_json(), "hdev": st.hdev.as_json(),
             "tdev": st.tdev.as_json(), "totdev": st.totdev.as_json(),
             "units": "adev, mdev, hdev, totdev fractional frequency; tdev seconds",
@@ -255,11 +257,37 @@ def _noise_json(a: Analysis) -> dict | None:
     }
 
 
+DRIFT_LABEL = "drift (HDEV)"  # a tau whose ADEV is most of it a frequency drift's
+
+
+def noise_labels(st: Stability) -> list[str]:
+    """The noise column of the stability table at each tau: the noise identified, or why
+    none is ("counter tick", "too few points"), or DRIFT_LABEL where a frequency drift is
+    most of the ADEV (the name beneath would contradict the ADEV's slope: read the HDEV)."""
+    reasons = st.alpha_reason or [None] * len(st.alpha)
+    drift = st.drift_dominated
+    out = []
+    for a, why, d in zip(st.alpha, reasons, drift):
+        if d:
+            out.append(DRIFT_LABEL)
+        elif np.isfinite(a):
+            out.append(NOISE_NAMES.get(int(a), "n/a"))
+        else:
+            out.append(why or "n/a")
+    return out
+
+
 def _dominant(st: Stability | None) -> str | None:
     if st is None:
         return None
     ok = np.isfinite(st.alpha) & np.isfinite(st.adev.value)
-    return NOISE_NAMES.get(int(st.alpha[ok][-1])) if np.any(ok) else None
+    if not np.any(ok):
+        return None
+    k = int(np.flatnonzero(ok)[-1])
+    name = NOISE_NAMES.get(int(st.alpha[k]))
+    if st.drift_dominated[k]:
+        return f"{name}, identified beneath a frequency drift that is most of the ADEV there"
+    return name
 
 
 def _stats(x: np.ndarray) -> dict | None:

@@ -154,14 +154,18 @@ def format_summary(j: dict) -> str:
         lines.append("stability      tau (s)     noise           ADEV       MDEV       HDEV       "
                      "TOTDEV     TDEV (s)")
         for k, t in enumerate(st["tau_s"]):
-            a = st["alpha"][k]
-            why = (st.get("alpha_reason") or [None] * len(st["tau_s"]))[k]
-            name = NOISE_NAMES.get(a, "n/a") if a is not None else (why or "n/a")
+            labels = st.get("noise_label")  # a JSON written before the labels: the alpha
+            name = (labels[k] if labels else
+                    NOISE_NAMES.get(st["alpha"][k], "n/a") if st["alpha"][k] is not None
+                    else "n/a")
             cells = "  ".join(f"{_num(st[key]['value'][k], '.3e'):>9}"
                               for key in ("adev", "mdev", "hdev", "totdev", "tdev"))
             lines.append(f"               {_num(t, '10.3f')}  {name:<14}  {cells}")
         lines.append("               (68.3 % intervals in --json, from Greenhall's edf for the "
                      "noise identified at each tau)")
+        if any(st.get("drift_dominated") or []):
+            lines.append("               drift (HDEV): a frequency drift is most of the ADEV "
+                         "there (HDEV, blind to it, under half of it): read the HDEV")
     if j["events_log"]:
         lines.append("event log      " + ", ".join(f"{k} {v}" for k, v in
                                                    sorted(j["events_log"].items())))

@@ -188,6 +188,38 @@ def test_json_stability_key_lists_are_aligned_and_text_names_the_noise():
     assert "dominates" in text and "white residuals would give" in text
 
 
+def test_a_drift_that_is_most_of_the_adev_is_labelled_a_drift_not_a_noise():
+    from sphbench.results import DRIFT_LABEL, noise_labels
+
+    tau0, n = 0.23, 20_000
+    rng = np.random.default_rng(3)
+    t = tau0 * np.arange(n)
+    white_fm = np.cumsum(2e-6 * rng.standard_normal(n))  # HDEV 1e-7 at 940 s
+    st = stability(white_fm + 0.5 * 6e-9 * t**2, tau0)  # a drift: ADEV 4e-6 there
+    drift = st.drift_dominated
+    assert not np.any(drift[:6]) and np.all(drift[np.isfinite(st.adev.value)][-3:])
+    labels = noise_labels(st)
+    assert all((lab == DRIFT_LABEL) == d for lab, d in zip(labels, drift))
+    # no power law is taken for a drift: random-walk FM has the lowest HDEV / ADEV (0.71)
+    for seed in range(6):
+        walk = np.cumsum(np.cumsum(1e-8 * np.random.default_rng(seed).standard_normal(n)))
+        assert not np.any(stability(walk, tau0).drift_dominated)
+    assert not np.any(stability(white_fm, tau0).drift_dominated)
+
+
+def test_the_summary_says_where_the_adev_is_a_drift():
+    from sphbench.analyze import analyze_run
+    from sphbench.results import DRIFT_LABEL, clean_json, to_json
+    from sphbench.summary import format_summary
+
+    j = clean_json(to_json(analyze_run(SAMPLES / "lab-3h.h5", predict=False)))
+    st = j["stability"]
+    assert any(st["drift_dominated"]) and len(st["noise_label"]) == len(st["tau_s"])
+    text = format_summary(j)
+    assert DRIFT_LABEL in text and "read the HDEV" in text
+    assert "beneath a frequency drift" in j["noise"]["dominant_at_longest_tau"]
+
+
 def test_sweep_points_carry_their_own_honest_period_uncertainty():
     from sphbench.analyze import analyze_run
     from sphbench.results import to_json

@@ -30,6 +30,10 @@ import numpy as np
 
 ONE_SIGMA = 0.6826894921370859
 TICK_DOMINATES = 2.0  # ADEV below this many times the tick's floor: the tick dominates
+# HDEV / ADEV below which a frequency drift carries more than half of the Allan variance,
+# whatever the noise beneath: every power law has HDEV / ADEV of 1/sqrt(2) (random-walk FM)
+# to sqrt(10/9) (white PM), the Hadamard variance being blind to a linear drift
+DRIFT_DOMINATES = 0.5
 
 
 @dataclass
@@ -82,6 +86,19 @@ class Stability:
             return np.zeros(self.m.size, dtype=bool)
         v = self.adev.value
         return np.isfinite(v) & (v < TICK_DOMINATES * floor)
+
+    @property
+    def drift_dominated(self) -> np.ndarray:
+        """True at the taus where a frequency drift carries more than half of the Allan
+        variance: HDEV's upper 68.3 % bound below DRIFT_DOMINATES times ADEV's lower one
+        (the tick's taus excepted). There the ADEV rises as tau^+1 with the drift (a
+        warming lab over a few hours, the daily swing over one) whatever noise the
+        identification names beneath it (it takes a quadratic out of the series first);
+        HDEV is the deviation to read. On data_samples/lab-3h.h5 the ADEV rises as tau
+        from 118 to 1887 s, where the identification reads flicker and random-walk FM."""
+        a, h = self.adev, self.hdev
+        ok = np.isfinite(a.lo) & np.isfinite(h.hi) & (a.lo > 0)
+        return ok & (h.hi < DRIFT_DOMINATES * np.where(ok, a.lo, 0.0)) & ~self.tick_dominated
 
     @property
     def tau(self) -> np.ndarray:
