@@ -77,6 +77,19 @@ def _start(path, hours=2.0, extra=()):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def _lock_died_with(path) -> None:
+    """A run killed by -9 leaves its bench's lock file (nothing runs to remove it) but not
+    its lock: the kernel dropped the flock, so the bench can be taken at once, and the
+    taker removes the file."""
+    from sphbench.benchlock import BenchLock, lock_path
+
+    with h5py.File(path, "r") as f:
+        port = str(f.attrs["counter_port"])
+    with BenchLock(port):
+        pass
+    assert not lock_path(port).exists()
+
+
 @pytest.mark.parametrize("trial", range(3))
 def test_kill_9_leaves_a_readable_file_with_every_flushed_event(tmp_path, trial):
     path = tmp_path / "killed.h5"
@@ -85,6 +98,7 @@ def test_kill_9_leaves_a_readable_file_with_every_flushed_event(tmp_path, trial)
     time.sleep(random.Random(trial).uniform(0.0, 0.6))  # a kill at any moment of a flush
     p.send_signal(signal.SIGKILL)
     p.wait()
+    _lock_died_with(path)
     with h5py.File(path, "r") as f:
         ticks = f["counter/ticks"][...]
         assert f.attrs["status"] == "running"
@@ -101,6 +115,7 @@ def test_resume_after_kill_marks_the_gap(tmp_path):
     wait_for_rows(path)
     p.send_signal(signal.SIGKILL)
     p.wait()
+    _lock_died_with(path)
     with h5py.File(path, "r") as f:
         before = f["counter/ticks"].shape[0]
     r = subprocess.run(CLI + ["acquire", "--resume", str(path), "--quiet", "--speed", "max"],
