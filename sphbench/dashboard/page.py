@@ -61,6 +61,12 @@ async function summary() {
   }
   if (st.tick_floor) tr.push({x: st.tau_s, y: st.tick_floor, mode: 'lines', name: 'counter tick',
     line: {dash: 'dash', color: '#666'}});
+  // where a frequency drift is most of the ADEV (as analyze's table says: read the HDEV)
+  const dr = st.tau_s.map((t, i) => [t, st.adev.value[i]])
+    .filter((r, i) => (st.drift_dominated || [])[i] && r[1] !== null);
+  if (dr.length) tr.push({x: dr.map(q => q[0]), y: dr.map(q => q[1]), mode: 'markers',
+    name: 'drift is most of the ADEV: read HDEV',
+    marker: {symbol: 'square-open', size: 12, color: '#9467bd'}});
   const as = j.in_progress ? ' (run in progress: as of the last analysis)' : '';
   Plotly.react('stability', tr,
     L('Stability, as sphbench analyze' + as, 'tau (s)', 'sigma_y(tau)',
