@@ -397,7 +397,7 @@ def analyze_data(run: RunData, settle_s: float | None = None, with_stability: bo
         if moved:
             _wander_between_segments(segs, seg_positions, notes, lambda sg: (
                 segment_unseen_variance(sg.pieces, sg.period_stderr_white_s, sg.period_s,
-                                        count_hz, undithered)))
+                                        count_hz, undithered, model)))
             positions = _by_position(run, segs, seg_positions, predict, notes)
         iso = isochronism(segs) if sweep and not moved else None
         if sweep and moved:

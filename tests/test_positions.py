@@ -301,3 +301,31 @@ def test_certificate_on_a_program_prints_json_and_a_page_a_browser_renders(progr
                           "--dump-dom", page.as_uri()], capture_output=True, text=True,
                          timeout=120).stdout
     assert "Chronometer test report" in dom and dom.count("<tr") >= 8 and "FAIL" in dom
+
+
+def test_a_segment_without_a_second_visit_is_bounded_beside_the_noise_it_carries():
+    """Without a second visit each segment carries the largest white FM its variances
+    allow: beside the noise model its error already holds, not beside none, which counted
+    the white FM the model sees a second time (dithered programs over-quoted tenfold)."""
+    from sphbench.analysis.chronometry import PieceFit, period_and_white_stderr
+    from sphbench.analysis.stability import regular_phase, stability
+    from sphbench.analysis.uncertainty import (
+        noise_model,
+        period_uncertainty,
+        segment_unseen_variance,
+    )
+
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        n, period = 2400, 0.2303  # a 9-minute segment: 20 us of white PM, 2 us a cycle of FM
+        i = np.arange(n, dtype=float)
+        t = period * i + 20e-6 * rng.standard_normal(n) + np.cumsum(2e-6 * rng.standard_normal(n))
+        pieces = [PieceFit(t - t[0], i, 0)]
+        per, white = period_and_white_stderr(pieces)
+        r = pieces[0].t - per * i
+        model = noise_model(stability(regular_phase(r - r.mean(), i)[0], per))
+        seen = period_uncertainty(pieces, white, model).parts["white FM"]
+        alone = segment_unseen_variance(pieces, white, per, 32768.0, False)
+        beside = segment_unseen_variance(pieces, white, per, 32768.0, False, model)
+        assert alone > seen  # the seen white FM, and more
+        assert 0.0 <= beside < seen and beside < 0.3 * alone  # only what they allow beyond

@@ -659,12 +659,17 @@ def segment_rounding_uncertainty(pieces: list[PieceFit], white_stderr: float, pe
 
 
 def segment_unseen_variance(pieces: list[PieceFit], white_stderr: float, period: float,
-                            frequency_hz: float, undithered: bool) -> float:
+                            frequency_hz: float, undithered: bool,
+                            model: NoiseModel | None = None) -> float:
     """The variance (s^2) of a segment's T* from the largest white FM that its own
-    variances allow (:func:`unseen_period_variance` beside a model of no frequency noise,
-    from its longest piece; under the tick, with the rounding's floor): what a segment of
-    a position program cannot exclude when no position is visited twice and the wander
-    between segments is not measured. NaN for fewer than 16 passages."""
+    variances allow beside ``model``, the noise its error already carries (the steady
+    segment's; None: no frequency noise), by :func:`unseen_period_variance` from its longest
+    piece (under the tick, with the rounding's floor): what a segment of a position program
+    cannot exclude when no position is visited twice and the wander between segments is
+    not measured. Beside no frequency noise the bound counted the model's own white FM a
+    second time: 16 dithered programs without a second visit quoted their rates at 0.030
+    s/day against errors of 0.003 (std z 0.09); beside the model, 0.010 (0.46, none beyond
+    3), the undithered ones unchanged (0.16). NaN for fewer than 16 passages."""
     from sphbench.analysis.stability import regular_phase, stability
 
     q = max(pieces, key=lambda p: p.t.size)
@@ -677,5 +682,5 @@ def segment_unseen_variance(pieces: list[PieceFit], white_stderr: float, period:
     if undithered:
         saw, _ = sawtooth(x, frequency_hz)
         view, floor = stability(x - saw, period), st.tick_floor
-    none = NoiseModel(period, 0.0, 0.0, 0.0, 0.0)
-    return unseen_period_variance(pieces, white_stderr, none, view, None, floor)
+    beside = model if model is not None else NoiseModel(period, 0.0, 0.0, 0.0, 0.0)
+    return unseen_period_variance(pieces, white_stderr, beside, view, None, floor)
