@@ -21,6 +21,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sphbench.sim.model.powerlaw import flicker_noise
+
 COUNTER_HZ = 32768.0
 SECONDS_PER_DAY = 86400.0
 
@@ -80,17 +82,6 @@ class KnownRun:
     reference_ticks: np.ndarray | None = None  # counter ticks of the PPS edges, if any
 
 
-def flicker(n: int, rng: np.random.Generator) -> np.ndarray:
-    """n samples of unit-input flicker noise (spectrum 1/f) by the Kasdin & Walter filter:
-    white noise convolved with h_0 = 1, h_k = h_{k-1} (k - 1/2) / k (FFT, length 2n)."""
-    k = np.arange(1, n)
-    h = np.concatenate([[1.0], np.cumprod((k - 0.5) / k)])
-    w = rng.standard_normal(n)
-    size = 2 * n
-    out = np.fft.irfft(np.fft.rfft(h, size) * np.fft.rfft(w, size), size)[:n]
-    return out
-
-
 def phase_noise(noise: Noise, n: int, rng: np.random.Generator) -> np.ndarray:
     """The phase noise x (s) of n passages, the four power laws summed."""
     x = np.zeros(n)
@@ -99,7 +90,7 @@ def phase_noise(noise: Noise, n: int, rng: np.random.Generator) -> np.ndarray:
     if noise.white_fm_s:
         x += np.cumsum(noise.white_fm_s * rng.standard_normal(n))
     if noise.flicker_fm_s:
-        x += np.cumsum(noise.flicker_fm_s * flicker(n, rng))
+        x += np.cumsum(noise.flicker_fm_s * flicker_noise(n, rng)[0])
     if noise.rw_fm_s:
         x += np.cumsum(np.cumsum(noise.rw_fm_s * rng.standard_normal(n)))
     return x

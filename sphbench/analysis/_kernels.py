@@ -334,8 +334,9 @@ def deviation_sums(x, ms, which=7):
     else:
         p = x[:1]
     a, mo, h = _deviation_sums(x, p, ms, which)
-    # the reflected ends only where the total deviation is asked for (ohdev alone, in the
-    # noise model's calibration, is called dozens of times a run)
+    # the reflected ends only where the total deviation is asked for (ohdev alone is
+    # called dozens of times a run: the noise model's calibrated factors, the thermal
+    # fit's leak draws)
     ends = _reflected_ends(x, ms) if which & 1 else np.zeros(ms.shape[0])
     tot = ends + np.where(n - 2 * ms > 0, a, 0.0)
     return ((a, n - 2 * ms), (mo, np.maximum(n - 3 * ms + 1, 0)), (h, np.maximum(n - 3 * ms, 0)),

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sphbench.sim.model.powerlaw import flicker_noise
+
 MAX_LEVEL_FACTOR = 5.0
 NOISE_NAMES = {2: "white PM", 1: "flicker PM", 0: "white FM", -1: "flicker FM",
                -2: "random-walk FM"}
@@ -140,18 +142,6 @@ class NoiseModel:
         return few_dof_factor(self.edf.get(name))
 
 
-def flicker_noise(n: int, rng: np.random.Generator, draws: int = 1) -> np.ndarray:
-    """``draws`` rows of n samples of flicker noise (spectrum 1/f) from unit white noise
-    by the Kasdin and Walter (1992) filter h_0 = 1, h_k = h_{k-1} (k - 1/2) / k (FFT,
-    length 2n). Its Allan variance is flat at 2 ln 2 / pi."""
-    k = np.arange(1, n)
-    h = np.concatenate([[1.0], np.cumprod((k - 0.5) / k)])
-    size = 2 * n
-    w = rng.standard_normal((draws, n))
-    return np.fft.irfft(np.fft.rfft(h, size) * np.fft.rfft(w, size, axis=-1), size,
-                        axis=-1)[:, :n]
-
-
 def simulate_phase(model: NoiseModel, n: int, rng: np.random.Generator, draws: int = 1
                    ) -> np.ndarray:
     """``draws`` phase series x (s, one a row) of n samples every model.tau0 with the
@@ -173,22 +163,6 @@ def simulate_phase(model: NoiseModel, n: int, rng: np.random.Generator, draws: i
     if model.wpm > 0:
         x += model.tau0 * np.sqrt(model.wpm / 3.0) * rng.standard_normal((draws, n))
     return x
-
-
-def hadamard_deviations(x: np.ndarray, tau0: float, ms: np.ndarray) -> np.ndarray:
-    """The overlapping Hadamard deviation (NIST SP 1065 eq. 18) of every row of x at each
-    factor m (rows, factors): the plain numpy form of stability.ohdev, for many short
-    series at once."""
-    x = np.atleast_2d(x)
-    n = x.shape[1]
-    out = np.full((x.shape[0], len(ms)), np.nan)
-    for k, m in enumerate(np.asarray(ms, dtype=np.int64)):
-        c = n - 3 * m
-        if c <= 0:
-            continue
-        d = x[:, 3 * m:] - 3.0 * x[:, 2 * m:2 * m + c] + 3.0 * x[:, m:m + c] - x[:, :c]
-        out[:, k] = np.sqrt(np.einsum("ij,ij->i", d, d) / (6.0 * (m * tau0) ** 2 * c))
-    return out
 
 
 def few_dof_factor(nu: float | None) -> float:

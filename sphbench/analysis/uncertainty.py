@@ -19,13 +19,16 @@ import numpy as np
 from sphbench.analysis.chronometry import Chronometry, PieceFit, period_weight_coefficients
 from sphbench.analysis.noise import (
     _SHAPES,
+    MAX_LEVEL_FACTOR,
     NoiseModel,
     Uncertainty,
     describe,
     fit_noise_model,
     linear_estimate_variance,
+    simulate_phase,
+    weights_variance,
 )
-from sphbench.analysis.stability import ONE_SIGMA, Stability
+from sphbench.analysis.stability import ONE_SIGMA, Stability, ohdev
 
 # the noise types that an identified alpha admits. The model has no flicker PM: an alpha
 # of 1 is read where white PM gives way to white FM (the slope between them), and admits
@@ -117,14 +120,6 @@ def calibrated_factors(model: NoiseModel, st: Stability, allowed: set[str],
     CALIBRATION_POINTS are simulated every d cycles (d a power of two, the levels scaled
     to keep every variance at the same tau), with the taus of d or more. Empty where the
     model has no flicker or random-walk FM."""
-    from sphbench.analysis.noise import (
-        MAX_LEVEL_FACTOR,
-        fit_noise_model,
-        hadamard_deviations,
-        simulate_phase,
-        weights_variance,
-    )
-
     if not (model.ffm > 0 or model.rwfm > 0):
         return {}
     hd = st.hdev.value
@@ -153,7 +148,7 @@ def calibrated_factors(model: NoiseModel, st: Stability, allowed: set[str],
         parts[kind] = {k: v[name] for k, name in part_names.items()}
     rng = np.random.default_rng(CALIBRATION_SEED)
     x = simulate_phase(sim, n, rng, draws)
-    dev = hadamard_deviations(x, tau0, ms)
+    dev = np.array([ohdev(row, tau0, ms) for row in x])  # the compiled sums, row by row
     fits = [fit_noise_model(ms, dev[b], n, tau0, allowed=allowed, edf=edf)
             for b in range(draws)]
     err = {kind: x @ w for kind, w in weights.items()}
