@@ -210,8 +210,7 @@ def write_report(analysis, data: dict, path: Path) -> None:
             return (f"{_num(d['value'][k], fmt)} ({_num(d['lo'][k], fmt)} – "
                     f"{_num(d['hi'][k], fmt)})")
 
-        labels = st.get("noise_label") or ["n/a"] * len(st["tau_s"])
-        body = [[_num(t, ".3f"), labels[k],
+        body = [[_num(t, ".3f"), st["noise_label"][k],
                  *(cell(key, k) for key in ("adev", "mdev", "hdev", "totdev", "tdev"))]
                 for k, t in enumerate(st["tau_s"])]
         parts.append("<h2>Stability</h2><p>Each value with its 68.3 % interval (chi-square, "

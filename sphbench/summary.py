@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import math
 
-from sphbench.analysis.noise import NOISE_NAMES
-
 
 def _num(value, fmt: str, scale: float = 1.0) -> str:
     """A number for the summary, or n/a where the analysis has none (null in the JSON)."""
@@ -154,16 +152,13 @@ def format_summary(j: dict) -> str:
         lines.append("stability      tau (s)     noise           ADEV       MDEV       HDEV       "
                      "TOTDEV     TDEV (s)")
         for k, t in enumerate(st["tau_s"]):
-            labels = st.get("noise_label")  # a JSON written before the labels: the alpha
-            name = (labels[k] if labels else
-                    NOISE_NAMES.get(st["alpha"][k], "n/a") if st["alpha"][k] is not None
-                    else "n/a")
+            name = st["noise_label"][k]
             cells = "  ".join(f"{_num(st[key]['value'][k], '.3e'):>9}"
                               for key in ("adev", "mdev", "hdev", "totdev", "tdev"))
             lines.append(f"               {_num(t, '10.3f')}  {name:<14}  {cells}")
         lines.append("               (68.3 % intervals in --json, from Greenhall's edf for the "
                      "noise identified at each tau)")
-        if any(st.get("drift_dominated") or []):
+        if any(st["drift_dominated"]):
             lines.append("               drift (HDEV): a frequency drift is most of the ADEV "
                          "there (HDEV, blind to it, under half of it): read the HDEV")
     if j["events_log"]:
