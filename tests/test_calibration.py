@@ -276,3 +276,43 @@ def test_the_roundings_variance_over_the_phase_is_exact():
         phi = rng.uniform(size=100_000)[:, None]
         e = (np.floor(frac + phi) - frac - phi) @ w
         assert _sawtooth_variance(frac, w) == pytest.approx(np.var(e), rel=0.02)
+
+
+def test_white_fm_named_at_one_b1_tau_alone_is_chance_not_admitted():
+    """B1 reads white FM by chance at one of the few-point long taus of white PM (a quarter
+    of 20,000-passage runs), and a level within the variances' scatter then multiplied T*'s
+    error 30-80 times: B1's 0 at one tau alone does not admit it; two B1 taus, one tau of
+    the lag-1 method (30 points or more), or R(n)'s 1 do."""
+    from types import SimpleNamespace
+
+    from sphbench.analysis.uncertainty import white_fm_named
+
+    m = 2.0 ** np.arange(14)
+    pm = np.full(m.size, 2.0)
+
+    def named(at):
+        alpha = pm.copy()
+        alpha[-1] = np.nan  # the longest tau: too few points
+        for k, a in at.items():
+            alpha[k] = a
+        return white_fm_named(SimpleNamespace(alpha=alpha, m=m, n=20_000))
+
+    assert not named({})
+    assert not named({10: 0})  # 19 points: B1
+    assert not named({12: 0})
+    assert named({10: 0, 12: 0})
+    assert named({12: 1})  # R(n)'s flicker PM: where white PM gives way to white FM
+    assert named({9: 0})  # 39 points: lag-1
+    # fewer than 30 passages: every tau is B1's, and one of them is all there is
+    short = SimpleNamespace(alpha=np.array([2.0, 2.0, 0.0, np.nan]), m=m[:4], n=20)
+    assert white_fm_named(short)
+    # seed 3 of the white PM case: B1 names white FM at m = 2048 alone
+    a = analyse(known_run(case_named("white PM"), 3))
+    assert a.noise.wfm == 0.0
+    assert a.period_u.stderr == pytest.approx(a.chrono.period_stderr, rel=0.05)
+    # seed 111 of the 1160 passages: the white FM that is most of T*'s error is named by
+    # R(n)'s 1 at m = 128 alone (left out, z was -12)
+    truth = known_run(case_named("white FM below the white PM, 1160 passages"), 111)
+    a = analyse(truth)
+    assert a.noise.wfm > 0
+    assert abs(a.chrono.period - truth.period_s) < 3 * a.period_u.stderr

@@ -21,6 +21,7 @@ import numpy as np
 from sphbench.sim.model.powerlaw import flicker_noise
 
 MAX_LEVEL_FACTOR = 5.0
+LAG1_MIN_POINTS = 30  # points of x[::m] from which alpha is read by the lag-1 method (Stable32)
 NOISE_NAMES = {2: "white PM", 1: "flicker PM", 0: "white FM", -1: "flicker FM",
                -2: "random-walk FM"}
 
@@ -91,7 +92,7 @@ def identify_alpha(x: np.ndarray, ms: np.ndarray, adev: np.ndarray, mdev: np.nda
     lag-1 autocorrelation where x[::m] has 30 points or more, B1 and R(n) below."""
     out = np.full(ms.size, np.nan)
     ms = np.asarray(ms, dtype=np.int64)
-    lag1 = ms[x.size // np.maximum(ms, 1) >= 30]
+    lag1 = ms[x.size // np.maximum(ms, 1) >= LAG1_MIN_POINTS]
     r1 = {}
     if lag1.size:
         from sphbench.analysis._kernels import decimated_lag1_many

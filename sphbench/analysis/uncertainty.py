@@ -19,6 +19,7 @@ import numpy as np
 from sphbench.analysis.chronometry import Chronometry, PieceFit, period_weight_coefficients
 from sphbench.analysis.noise import (
     _SHAPES,
+    LAG1_MIN_POINTS,
     MAX_LEVEL_FACTOR,
     NoiseModel,
     Uncertainty,
@@ -49,6 +50,8 @@ def noise_model(st: Stability) -> NoiseModel:
     seen = {int(a) for a in st.alpha[ok]}
     # white PM always: the counter's rounding is one, named or not
     allowed = {"wpm"} | {k for k, alphas in _COMPONENT_ALPHA.items() if seen & set(alphas)}
+    if "wfm" in allowed and not white_fm_named(st):
+        allowed.discard("wfm")
     if allowed & {"ffm", "rwfm"}:
         # a flicker and a random-walk FM both bend the variances away from white FM, and
         # where the two cross the identification reads the slope between them: where either
@@ -75,6 +78,31 @@ def noise_model(st: Stability) -> NoiseModel:
     model.edf = level_edf(model, st)
     model.factors = calibrated_factors(model, st, allowed)
     return model
+
+
+def white_fm_named(st: Stability) -> bool:
+    """Whether the identification names white FM: alpha 0 at a tau of the lag-1 method
+    (LAG1_MIN_POINTS or more points) or at two taus of the B1 ratio (fewer points), or the
+    alpha of 1 that R(n) reads where white PM gives way to it, at any tau. B1's 0 at one
+    tau alone is chance: on 20,000 passages of white PM alone B1 read it at one of the
+    three longest taus (5 to 20 points) alone in 14 runs of 40 (never a 1), and the level
+    the fit then gave it, within the variances' scatter, was 30 to 80 times the white PM
+    in T*'s error (T* std z 0.65 over 200 runs; 0.76 without it). A white FM that is most
+    of T*'s error in a short run (1160 passages, where it is most of no tau) was named by
+    the lag-1 method or at two B1 taus in 184 runs of 200, by a lone 1 in 8 (left out, two
+    gave z = -12 and 2.3: std z 0.95 -> 1.28), by a lone 0 in 8, where a flicker FM named
+    beside it carried the bend (z moved by less than 0.5). Flicker and random-walk FM keep their
+    one-tau admission: a missed walk under-quotes (weak random-walk FM, std z 2.56 -> 3.14
+    over 60 runs under the two-tau rule), a chance white FM over-quotes."""
+    hit = np.isfinite(st.alpha) & np.isin(st.alpha, _COMPONENT_ALPHA["wfm"])
+    few = st.n // np.maximum(st.m, 1) < LAG1_MIN_POINTS
+    if few.all():
+        # a run too short for the lag-1 method at any tau (fewer than 30 passages) has B1
+        # taus only, three or four: one of them is all it has
+        return bool(hit.any())
+    # an alpha of 1 rests on R(n), MVAR / AVAR, whose averages over m hold far more degrees
+    # of freedom than B1's few m-averages: one such tau admits
+    return bool(np.any(hit & (~few | (st.alpha == 1))) or np.count_nonzero(hit & few) >= 2)
 
 
 CALIBRATION_DRAWS = 64  # simulated series behind each calibrated factor
