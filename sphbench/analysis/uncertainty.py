@@ -6,8 +6,9 @@ are linear in the passage times, T* = sum w_a t_a and a = sum v_a t_a, so their 
 under any noise model is a quadratic form in the weights (noise.linear_estimate_variance).
 The model is fitted to the overlapping Hadamard variance of the run's residual (a linear
 frequency drift is the rate trend, not noise), with only the noise types that the
-identification finds at some averaging time: a component nobody
-identified is not allowed to inflate (or deflate) the figure.
+identification finds at some averaging time (a white FM that B1 alone names at one tau
+of few points is chance, not found: white_fm_named): a component nobody identified is
+not allowed to inflate (or deflate) the figure.
 """
 
 from __future__ import annotations
@@ -91,9 +92,9 @@ def white_fm_named(st: Stability) -> bool:
     of T*'s error in a short run (1160 passages, where it is most of no tau) was named by
     the lag-1 method or at two B1 taus in 184 runs of 200, by a lone 1 in 8 (left out, two
     gave z = -12 and 2.3: std z 0.95 -> 1.28), by a lone 0 in 8, where a flicker FM named
-    beside it carried the bend (z moved by less than 0.5). Flicker and random-walk FM keep their
-    one-tau admission: a missed walk under-quotes (weak random-walk FM, std z 2.56 -> 3.14
-    over 60 runs under the two-tau rule), a chance white FM over-quotes."""
+    beside it carried the bend (z moved by less than 0.5). Flicker and random-walk FM keep
+    their one-tau admission: a missed walk under-quotes (weak random-walk FM, std z 2.56 ->
+    3.14 over 60 runs under the two-tau rule), a chance white FM over-quotes."""
     hit = np.isfinite(st.alpha) & np.isin(st.alpha, _COMPONENT_ALPHA["wfm"])
     few = st.n // np.maximum(st.m, 1) < LAG1_MIN_POINTS
     if few.all():
