@@ -298,8 +298,6 @@ def isochronism_figure(plt, iso, prediction=None):
 def stability_figure(plt, st):
     """sigma_y(tau) for ADEV, MDEV, HDEV with their 68.3 % intervals and the noise type
     identified at each tau; TDEV (s) on its own panel below."""
-    from sphbench.analysis.noise import NOISE_NAMES
-
     fig, (ax, tx) = plt.subplots(2, 1, figsize=(7, 7), sharex=True,
                                  gridspec_kw={"height_ratios": [3, 2]})
     tau = st.tau
@@ -322,12 +320,11 @@ def stability_figure(plt, st):
     if np.any(drift):
         ax.plot(tau[drift], st.adev.value[drift], "s", ms=10, mfc="none", color="C4",
                 label="a frequency drift is most of the ADEV (read HDEV)")
-    # the identified noise, written once where it changes, above the ADEV points; where
-    # the drift is most of the ADEV, "drift" (the name beneath would contradict its slope)
+    # the table's noise column, written once where it changes, above the ADEV points: the
+    # noise identified, or the drift where it is most of the ADEV (not why none is named)
     last = None
-    for t, a, v, d in zip(tau, st.alpha, st.adev.value, drift):
-        name = "drift" if d else (NOISE_NAMES.get(int(a), "") if np.isfinite(a) else None)
-        if name is not None and np.isfinite(v) and name != last:
+    for t, a, v, d, name in zip(tau, st.alpha, st.adev.value, drift, st.noise_labels):
+        if (np.isfinite(a) or d) and np.isfinite(v) and name != last:
             ax.annotate(name, (t, v), textcoords="offset points",
                         xytext=(2, 8), fontsize=7, ha="left", rotation=30)
             last = name

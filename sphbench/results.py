@@ -163,7 +163,7 @@ def to_json(a: Analysis) -> dict:
             "tick_floor": None if st.tick_floor is None else st.tick_floor.tolist(),
             "tick_dominated": st.tick_dominated.tolist(),
             "drift_dominated": st.drift_dominated.tolist(),
-            "noise_label": noise_labels(st),
+            "noise_label": st.noise_labels,
             "adev": ad.as_json(), "mdev": md.as_json(), "hdev": st.hdev.as_json(),
             "tdev": st.tdev.as_json(), "totdev": st.totdev.as_json(),
             "units": "adev, mdev, hdev, totdev fractional frequency; tdev seconds",
@@ -255,26 +255,6 @@ def _noise_json(a: Analysis) -> dict | None:
         "rate_trend": {"dominant": a.trend_u.dominant, "basis": a.trend_u.basis,
                        "variance_parts": a.trend_u.parts},
     }
-
-
-DRIFT_LABEL = "drift (HDEV)"  # a tau whose ADEV is most of it a frequency drift's
-
-
-def noise_labels(st: Stability) -> list[str]:
-    """The noise column of the stability table at each tau: the noise identified, or why
-    none is ("counter tick", "too few points"), or DRIFT_LABEL where a frequency drift is
-    most of the ADEV (the name beneath would contradict the ADEV's slope: read the HDEV)."""
-    reasons = st.alpha_reason or [None] * len(st.alpha)
-    drift = st.drift_dominated
-    out = []
-    for a, why, d in zip(st.alpha, reasons, drift):
-        if d:
-            out.append(DRIFT_LABEL)
-        elif np.isfinite(a):
-            out.append(NOISE_NAMES.get(int(a), "n/a"))
-        else:
-            out.append(why or "n/a")
-    return out
 
 
 def _dominant(st: Stability | None) -> str | None:

@@ -189,7 +189,7 @@ def test_json_stability_key_lists_are_aligned_and_text_names_the_noise():
 
 
 def test_a_drift_that_is_most_of_the_adev_is_labelled_a_drift_not_a_noise():
-    from sphbench.results import DRIFT_LABEL, noise_labels
+    from sphbench.analysis.stability import DRIFT_LABEL
 
     tau0, n = 0.23, 20_000
     rng = np.random.default_rng(3)
@@ -198,7 +198,7 @@ def test_a_drift_that_is_most_of_the_adev_is_labelled_a_drift_not_a_noise():
     st = stability(white_fm + 0.5 * 6e-9 * t**2, tau0)  # a drift: ADEV 4e-6 there
     drift = st.drift_dominated
     assert not np.any(drift[:6]) and np.all(drift[np.isfinite(st.adev.value)][-3:])
-    labels = noise_labels(st)
+    labels = st.noise_labels
     assert all((lab == DRIFT_LABEL) == d for lab, d in zip(labels, drift))
     # no power law is taken for a drift: random-walk FM has the lowest HDEV / ADEV (0.71)
     for seed in range(6):
@@ -208,8 +208,9 @@ def test_a_drift_that_is_most_of_the_adev_is_labelled_a_drift_not_a_noise():
 
 
 def test_the_summary_says_where_the_adev_is_a_drift():
+    from sphbench.analysis.stability import DRIFT_LABEL
     from sphbench.analyze import analyze_run
-    from sphbench.results import DRIFT_LABEL, clean_json, to_json
+    from sphbench.results import clean_json, to_json
     from sphbench.summary import format_summary
 
     j = clean_json(to_json(analyze_run(SAMPLES / "lab-3h.h5", predict=False)))

@@ -34,6 +34,7 @@ TICK_DOMINATES = 2.0  # ADEV below this many times the tick's floor: the tick do
 # whatever the noise beneath: every power law has HDEV / ADEV of 1/sqrt(2) (random-walk FM)
 # to sqrt(10/9) (white PM), the Hadamard variance being blind to a linear drift
 DRIFT_DOMINATES = 0.5
+DRIFT_LABEL = "drift (HDEV)"  # the noise column where a frequency drift is most of the ADEV
 
 
 @dataclass
@@ -99,6 +100,25 @@ class Stability:
         a, h = self.adev, self.hdev
         ok = np.isfinite(a.lo) & np.isfinite(h.hi) & (a.lo > 0)
         return ok & (h.hi < DRIFT_DOMINATES * np.where(ok, a.lo, 0.0)) & ~self.tick_dominated
+
+    @property
+    def noise_labels(self) -> list[str]:
+        """The noise column of the stability table at each tau, as the summary, the report,
+        the JSON and the plot write it: the noise identified, or why none is ("counter
+        tick", "too few points"), or DRIFT_LABEL where a frequency drift is most of the ADEV
+        (the name beneath would contradict the ADEV's slope: read the HDEV)."""
+        from sphbench.analysis.noise import NOISE_NAMES
+
+        reasons = self.alpha_reason or [None] * len(self.alpha)
+        out = []
+        for a, why, d in zip(self.alpha, reasons, self.drift_dominated):
+            if d:
+                out.append(DRIFT_LABEL)
+            elif np.isfinite(a):
+                out.append(NOISE_NAMES.get(int(a), "n/a"))
+            else:
+                out.append(why or "n/a")
+        return out
 
     @property
     def tau(self) -> np.ndarray:
