@@ -118,23 +118,22 @@ def statistics(name: str, runs: int, step: int, seed0: int) -> tuple[np.ndarray,
     return lr, err
 
 
-def check_covariances(step: int, draws: int = 400) -> str:
-    """The model's lag-0 and lag-1 variances of z against simulated series, per noise."""
+def covariance_check(step: int, draws: int = 2000) -> dict[str, tuple[float, float]]:
+    """Simulated over modelled variance of z at lag 0 and lag 1, per noise (1 where the
+    covariances of difference_covariances are right)."""
     from sphbench.sim.twins.truth import Noise
 
     rng = np.random.default_rng(7)
     n = 40 * step
     cov = difference_covariances((n - 1) // step - 1, step)
-    parts = []
+    out = {}
     for k, noise in (("wpm", Noise(white_pm_s=1.0)), ("wfm", Noise(white_fm_s=1.0)),
                      ("rwfm", Noise(rw_fm_s=1.0))):
         z = np.array([second_differences(phase_noise(noise, n, rng), step)
                       for _ in range(draws)])
-        z = z[:, 2:]  # a walk's first difference is not yet stationary
-        s0 = float(np.mean(z * z)) / cov[k][0, 0]
-        s1 = float(np.mean(z[:, 1:] * z[:, :-1])) / cov[k][0, 1]
-        parts.append(f"{k} {s0:.3f}/{s1:.3f}")
-    return "simulated / model variance of z, lag 0 / lag 1: " + ", ".join(parts)
+        out[k] = (float(np.mean(z * z)) / cov[k][0, 0],
+                  float(np.mean(z[:, 1:] * z[:, :-1])) / cov[k][0, 1])
+    return out
 
 
 def main() -> None:
@@ -143,7 +142,9 @@ def main() -> None:
     ap.add_argument("--step", type=int, default=50, help="cycles between the x taken")
     args = ap.parse_args()
     t0 = time.perf_counter()
-    print(check_covariances(args.step))
+    check = covariance_check(args.step)
+    print("simulated / model variance of z, lag 0 / lag 1: "
+          + ", ".join(f"{k} {a:.3f}/{b:.3f}" for k, (a, b) in check.items()))
     walk = case_named(WALK).noise
     white, wander = slope_variances(case_named(WALK).n,
                                     walk.white_pm_s**2 + 1.0 / (12.0 * COUNTER_HZ**2),

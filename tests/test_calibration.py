@@ -316,3 +316,27 @@ def test_white_fm_named_at_one_b1_tau_alone_is_chance_not_admitted():
     a = analyse(truth)
     assert a.noise.wfm > 0
     assert abs(a.chrono.period - truth.period_s) < 3 * a.period_u.stderr
+
+
+def _identifiability():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "identifiability.py"
+    spec = importlib.util.spec_from_file_location("identifiability", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_no_rule_could_hold_the_weak_walk():
+    """Why the weak walk is still short (benchmarks/identifiability.py): the most powerful
+    test, told every level, at a threshold that fires on half the runs of white FM and
+    drift, still misses the walk in more than the 3 % of runs that std z 1.4 allows."""
+    ident = _identifiability()
+    for lag0, lag1 in ident.covariance_check(50).values():
+        assert lag0 == pytest.approx(1, abs=0.04) and lag1 == pytest.approx(1, abs=0.04)
+    lr1, _ = ident.statistics(ident.WALK, 100, 50, 5000)
+    lr0 = np.concatenate([ident.statistics(nm, 100, 50, 5000)[0] for nm in ident.NULLS])
+    missed = np.mean(lr1 <= np.median(lr0))
+    assert missed > 0.03  # 0.2 over 1000 runs (docs/analysis.md)
