@@ -22,12 +22,14 @@ alarms on the white FM and drift cases, and the std of z = (T* - truth) / u for 
 every level and chooses by the best statistic there is. T* is the least-squares slope of the
 passage times, truth the period at the run's start; its variance under each noise is exact.
 
-Why a rule of another form does no better: T*'s error in this case is the walk's excursion
-over the run (its lowest frequencies, independent of the residual the test reads), so a
-rule quoting u(data) gives E[z^2] = E[e^2] E[1/u^2] in each case: holding the weak case's std
-z under 1.4 with runs that missed the walk at E[z^2] = 1 + V_walk / V_white (about 33) lets
-it miss at most about 3 % of them. The table shows what that costs in the white FM and
-drift cases, whose runs look like the missed ones.
+Why a rule of another form does no better: a rule must not read the drift as noise (the
+drift case's drift is truth), so it sees the run through z less its mean. Of T*'s error in
+the weak case that view predicts a fifth (unseen_share: the best linear prediction, every
+noise present); the rest, about 25 times the white noises' variance, is independent of all
+the rule sees, so E[z^2] >= 25 E[V_white / u^2]. Std z 1.4 then asks quotes 3.6 times the
+white model's figure (in the mean of 1/u^2), and a run of white FM or drift quoted so has
+std z 0.28. The likelihood ratio is the best statistic to tell the runs that need it
+from those that do not: the table.
 
 Usage: python benchmarks/identifiability.py [--runs 200] [--step 50]
 """
@@ -96,6 +98,35 @@ def slope_variances(n: int, wpm_s2: float, wfm_s2: float, rwfm_s2: float) -> tup
     return white, rwfm_s2 * float(walk @ walk)
 
 
+def unseen_share(n: int, step: int, wpm_s2: float, wfm_s2: float, rwfm_s2: float) -> float:
+    """The variance of T*'s error (s^2) that the drift-free second differences cannot
+    predict: Var(e) less the best linear prediction of e from the contrasts of z (z less
+    its mean, which a drift moves), all three noises present (levels as
+    difference_covariances). Gaussian, so that part is independent of everything a rule
+    blind to the drift sees."""
+    i = np.arange(n, dtype=float)
+    u = i - i.mean()
+    w = u / (u @ u)
+    tail = np.cumsum(w[::-1])[::-1]
+    walk = np.cumsum((w * i)[::-1])[::-1] - (i - 1.0) * tail
+    at = np.arange(0, n, step)
+    pts = at.size - 2
+    steps = np.arange(n)[None, :]
+    # z_j as weights on the white PM samples, the white FM steps and the walk's steps
+    zpm, zfm, zrw = (np.zeros((pts, n)) for _ in range(3))
+    for k, c in ((2, 1.0), (1, -2.0), (0, 1.0)):
+        off = at[k:k + pts][:, None]
+        zpm[np.arange(pts), at[k:k + pts]] += c
+        zfm += c * (steps <= off)
+        zrw += c * np.where(steps <= off, off - steps + 1, 0)
+    contrast = np.diff(np.eye(pts), axis=0)
+    cov_ze = contrast @ (wpm_s2 * zpm @ w + wfm_s2 * zfm @ tail + rwfm_s2 * zrw @ walk)
+    cov_z = (wpm_s2 * zpm @ zpm.T + wfm_s2 * zfm @ zfm.T + rwfm_s2 * zrw @ zrw.T)
+    cov_z = contrast @ cov_z @ contrast.T
+    var_e = wpm_s2 * float(w @ w) + wfm_s2 * float(tail @ tail) + rwfm_s2 * float(walk @ walk)
+    return var_e - float(cov_ze @ np.linalg.solve(cov_z, cov_ze))
+
+
 def statistics(name: str, runs: int, step: int, seed0: int) -> tuple[np.ndarray, np.ndarray]:
     """For ``runs`` runs of the case ``name``: 2 ln LR (walk at the weak case's level against
     none, the white levels known) and T*'s error (s) against the truth."""
@@ -149,6 +180,12 @@ def main() -> None:
     white, wander = slope_variances(case_named(WALK).n,
                                     walk.white_pm_s**2 + 1.0 / (12.0 * COUNTER_HZ**2),
                                     walk.white_fm_s**2, walk.rw_fm_s**2)
+    wpm = walk.white_pm_s**2 + 1.0 / (12.0 * COUNTER_HZ**2)
+    unseen = [unseen_share(case_named(WALK).n, args.step, wpm, walk.white_fm_s**2, q)
+              for q in (walk.rw_fm_s**2, 0.0)]
+    print(f"T*'s error variance the drift-free shape cannot predict: {unseen[0] / white:.1f} "
+          f"times the white noises' with the walk ({100 * (1 - unseen[0] / (white + wander)):.0f} "
+          f"% predictable), {unseen[1] / white:.2f} without")
     lr1, e1 = statistics(WALK, args.runs, args.step, 5000)
     nulls = [statistics(nm, args.runs, args.step, 5000) for nm in NULLS]
     lr0 = np.concatenate([n[0] for n in nulls])
