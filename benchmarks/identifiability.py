@@ -84,18 +84,31 @@ def reml_loglik(z: np.ndarray, cov: np.ndarray) -> float:
     return -0.5 * (logdet + np.log(a) + float(res @ cho_solve(cf, res)))
 
 
-def slope_variances(n: int, wpm_s2: float, wfm_s2: float, rwfm_s2: float) -> tuple[float, float]:
-    """Exact variance (s^2) of the least-squares slope of n passage times under the white PM
-    and white FM together, and under the walk alone (levels as difference_covariances)."""
+def walk_levels() -> tuple[float, float, float]:
+    """The weak case's levels as difference_covariances takes them: white PM with the
+    tick's rounding (s^2), white FM (s^2 a cycle), the walk (s^2 a cycle^2)."""
+    noise = case_named(WALK).noise
+    return (noise.white_pm_s**2 + 1.0 / (12.0 * COUNTER_HZ**2), noise.white_fm_s**2,
+            noise.rw_fm_s**2)
+
+
+def slope_weights(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The least-squares slope of n passage times as weights on the white PM samples, on
+    the white FM's phase steps (a step at k moves every x_i, i >= k) and on the walk's
+    period steps (a step at k moves x_i by i - k + 1, i >= k)."""
     i = np.arange(n, dtype=float)
     u = i - i.mean()
     w = u / (u @ u)
-    tail = np.cumsum(w[::-1])[::-1]  # sum_{i >= k} w_i: the weight of a phase step at k
-    tail_i = np.cumsum((w * i)[::-1])[::-1]
-    # a period step at k moves x_i by (i - k + 1) for i >= k
-    walk = tail_i - (i - 1.0) * tail
-    white = wpm_s2 * float(w @ w) + wfm_s2 * float(tail[1:] @ tail[1:])
-    return white, rwfm_s2 * float(walk @ walk)
+    tail = np.cumsum(w[::-1])[::-1]
+    walk = np.cumsum((w * i)[::-1])[::-1] - (i - 1.0) * tail
+    return w, tail, walk
+
+
+def slope_variances(n: int, wpm_s2: float, wfm_s2: float, rwfm_s2: float) -> tuple[float, float]:
+    """Exact variance (s^2) of the least-squares slope of n passage times under the white PM
+    and white FM together, and under the walk alone (levels as difference_covariances)."""
+    w, tail, walk = slope_weights(n)
+    return wpm_s2 * float(w @ w) + wfm_s2 * float(tail @ tail), rwfm_s2 * float(walk @ walk)
 
 
 def unseen_share(n: int, step: int, wpm_s2: float, wfm_s2: float, rwfm_s2: float) -> float:
@@ -104,11 +117,7 @@ def unseen_share(n: int, step: int, wpm_s2: float, wfm_s2: float, rwfm_s2: float
     its mean, which a drift moves), all three noises present (levels as
     difference_covariances). Gaussian, so that part is independent of everything a rule
     blind to the drift sees."""
-    i = np.arange(n, dtype=float)
-    u = i - i.mean()
-    w = u / (u @ u)
-    tail = np.cumsum(w[::-1])[::-1]
-    walk = np.cumsum((w * i)[::-1])[::-1] - (i - 1.0) * tail
+    w, tail, walk = slope_weights(n)
     at = np.arange(0, n, step)
     pts = at.size - 2
     steps = np.arange(n)[None, :]
@@ -123,21 +132,19 @@ def unseen_share(n: int, step: int, wpm_s2: float, wfm_s2: float, rwfm_s2: float
     cov_ze = contrast @ (wpm_s2 * zpm @ w + wfm_s2 * zfm @ tail + rwfm_s2 * zrw @ walk)
     cov_z = (wpm_s2 * zpm @ zpm.T + wfm_s2 * zfm @ zfm.T + rwfm_s2 * zrw @ zrw.T)
     cov_z = contrast @ cov_z @ contrast.T
-    var_e = wpm_s2 * float(w @ w) + wfm_s2 * float(tail @ tail) + rwfm_s2 * float(walk @ walk)
+    var_e = sum(slope_variances(n, wpm_s2, wfm_s2, rwfm_s2))
     return var_e - float(cov_ze @ np.linalg.solve(cov_z, cov_ze))
 
 
 def statistics(name: str, runs: int, step: int, seed0: int) -> tuple[np.ndarray, np.ndarray]:
     """For ``runs`` runs of the case ``name``: 2 ln LR (walk at the weak case's level against
     none, the white levels known) and T*'s error (s) against the truth."""
-    walk = case_named(WALK).noise
     case = case_named(name)
     n = case.n
-    pts = (n - 1) // step + 1 - 2
-    cov = difference_covariances(pts, step)
-    wpm = walk.white_pm_s**2 + 1.0 / (12.0 * COUNTER_HZ**2)  # with the tick's rounding
-    base = wpm * cov["wpm"] + walk.white_fm_s**2 * cov["wfm"]
-    with_walk = base + walk.rw_fm_s**2 * cov["rwfm"]
+    cov = difference_covariances((n - 1) // step + 1 - 2, step)
+    wpm, wfm, q2 = walk_levels()
+    base = wpm * cov["wpm"] + wfm * cov["wfm"]
+    with_walk = base + q2 * cov["rwfm"]
     i = np.arange(n, dtype=float)
     lr, err = np.empty(runs), np.empty(runs)
     for k in range(runs):
@@ -176,13 +183,10 @@ def main() -> None:
     check = covariance_check(args.step)
     print("simulated / model variance of z, lag 0 / lag 1: "
           + ", ".join(f"{k} {a:.3f}/{b:.3f}" for k, (a, b) in check.items()))
-    walk = case_named(WALK).noise
-    white, wander = slope_variances(case_named(WALK).n,
-                                    walk.white_pm_s**2 + 1.0 / (12.0 * COUNTER_HZ**2),
-                                    walk.white_fm_s**2, walk.rw_fm_s**2)
-    wpm = walk.white_pm_s**2 + 1.0 / (12.0 * COUNTER_HZ**2)
-    unseen = [unseen_share(case_named(WALK).n, args.step, wpm, walk.white_fm_s**2, q)
-              for q in (walk.rw_fm_s**2, 0.0)]
+    n = case_named(WALK).n
+    wpm, wfm, q2 = walk_levels()
+    white, wander = slope_variances(n, wpm, wfm, q2)
+    unseen = [unseen_share(n, args.step, wpm, wfm, q) for q in (q2, 0.0)]
     print(f"T*'s error variance the drift-free shape cannot predict: {unseen[0] / white:.1f} "
           f"times the white noises' with the walk ({100 * (1 - unseen[0] / (white + wander)):.0f} "
           f"% predictable), {unseen[1] / white:.2f} without")

@@ -341,9 +341,9 @@ def test_no_rule_could_hold_the_weak_walk():
     missed = np.mean(lr1 <= np.median(lr0))
     assert missed > 0.03  # 0.2 over 1000 runs (docs/analysis.md)
     # and what a rule blind to the drift cannot see of T*'s error is most of it
-    walk = case_named(ident.WALK).noise
-    wpm, wfm, q = walk.white_pm_s**2 + 1 / (12 * 32768.0**2), walk.white_fm_s**2, walk.rw_fm_s**2
-    white, wander = ident.slope_variances(20_000, wpm, wfm, q)
-    unseen = ident.unseen_share(20_000, 50, wpm, wfm, q)
+    n = case_named(ident.WALK).n
+    wpm, wfm, q = ident.walk_levels()
+    white, wander = ident.slope_variances(n, wpm, wfm, q)
+    unseen = ident.unseen_share(n, 50, wpm, wfm, q)
     assert 20 * white < unseen < white + wander
-    assert 0.5 * white < ident.unseen_share(20_000, 50, wpm, wfm, 0.0) < white
+    assert 0.5 * white < ident.unseen_share(n, 50, wpm, wfm, 0.0) < white
