@@ -46,7 +46,7 @@ def main() -> None:
         path = Path(tmp) / "month.h5"
         n = make_run(path, a.days)
         walls = []
-        for _ in range(2):  # the first run may fill numba's on-disk cache
+        for _ in range(2):  # the first run may find the files outside the page cache
             t0 = time.perf_counter()
             r = subprocess.run([sys.executable, "-m", "sphbench.cli", "analyze", str(path),
                                 "--json"], capture_output=True, text=True)

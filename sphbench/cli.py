@@ -603,7 +603,8 @@ def main(state: dict | None = None) -> None:
 def entry() -> None:
     """The console script (and ``python -m sphbench.cli``): :func:`main`, and after a
     read-only command whose output is written, an exit without the interpreter's teardown
-    (numba's and LLVM's modules take 0.3-0.5 s to tear down, with nothing left to close)."""
+    (matplotlib's, pandas' and h5py's modules take a few tenths of a second to tear down,
+    with nothing left to close)."""
     state: dict = {}
     main(state)
     if state.get(QUICK_EXIT):

@@ -236,5 +236,5 @@ if __name__ == "__main__":
     code = _child_main(sys.argv[1])
     sys.stdout.flush()
     # the bench is stopped and its files are gone: skip the interpreter's teardown (a
-    # quarter of a second of freeing numba and numpy), which the parent would wait for
+    # fraction of a second of freeing numpy, scipy and h5py), which the parent would wait for
     os._exit(code)

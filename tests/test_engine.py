@@ -323,7 +323,8 @@ def test_the_reducer_alone_is_pure():
 
 def test_the_engine_imports_no_transport_no_twin_and_no_compiled_model():
     code = ("import sys, sphbench.acquisition; bad = [m for m in sys.modules if m.split('.')[0] "
-            "in ('serial', 'pyvisa', 'numba', 'h5py') or m.startswith('sphbench.sim.twins')]; "
+            "in ('serial', 'pyvisa', 'h5py') or m.startswith(('sphbench.sim.twins', "
+            "'sphbench.sim.model._kernel'))]; "
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr

@@ -175,17 +175,29 @@ static void fatal(const char *what) {
   exit(1);
 }
 
+/* stdin through a buffer of its own: the bench sends thousands of records a second, and a
+ * read() per record was most of the harness's time */
+static uint8_t in_buf[1 << 16];
+static size_t in_len = 0, in_pos = 0;
+
 static int read_full(void *buf, size_t n) {
   uint8_t *p = buf;
   while (n) {
-    ssize_t k = read(0, p, n);
-    if (k == 0) return 0;
-    if (k < 0) {
-      if (errno == EINTR) continue;
-      fatal("stdin");
+    if (in_pos == in_len) {
+      ssize_t k = read(0, in_buf, sizeof in_buf);
+      if (k == 0) return 0;
+      if (k < 0) {
+        if (errno == EINTR) continue;
+        fatal("stdin");
+      }
+      in_len = (size_t)k;
+      in_pos = 0;
     }
-    p += k;
-    n -= k;
+    size_t take = in_len - in_pos < n ? in_len - in_pos : n;
+    memcpy(p, in_buf + in_pos, take);
+    in_pos += take;
+    p += take;
+    n -= take;
   }
   return 1;
 }

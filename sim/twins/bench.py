@@ -159,9 +159,6 @@ class SimulatedBench:
             theta0 = steady_theta(self.law, body, p.motor, p.start_current_a)
         w = circular_phi_dot(self.law, body.inertia, theta0) * (1 - p.eccentricity)
         self.oscillator.set_state(State(theta0, 0.0, p.reference_angle + 0.5, w))
-        # compile (or load from numba's cache) the integrator now, not when the first chunk
-        # is due while a host waits for a command reply
-        self.oscillator.run(0.0)
         self.rtc = Rtc(p.rtc, seed)
         self.thermometer = Thermometer(p.thermal, p.rtc, seed)
         self.gps = GpsReceiver(p.pps, seed)

@@ -1,5 +1,5 @@
 """The command line run in this process: what ``sphbench ARGS`` prints and returns, without
-the second or so that a new interpreter spends importing numpy, numba and h5py. Tests that
+the second or so that a new interpreter spends importing numpy, scipy and h5py. Tests that
 need a process of their own (signals, kill -9, limits) start one."""
 
 import io

@@ -1,0 +1,17 @@
+"""The compiled loops: the integrator (sim/model/_kernel.pyx, installed as
+sphbench.sim.model._kernel) and the analysis sums (sphbench/analysis/_kernels.pyx). Every
+other setting is in pyproject.toml."""
+
+from Cython.Build import cythonize
+from setuptools import Extension, setup
+
+# -O3 without -ffast-math: the sums keep IEEE order, so a run analysed twice, or on another
+# machine, gives the same digits
+FLAGS = ["-O3"]
+extensions = [
+    Extension("sphbench.sim.model._kernel", ["sim/model/_kernel.pyx"], extra_compile_args=FLAGS),
+    Extension("sphbench.analysis._kernels", ["sphbench/analysis/_kernels.pyx"],
+              extra_compile_args=FLAGS),
+]
+
+setup(ext_modules=cythonize(extensions, language_level=3, quiet=True))
