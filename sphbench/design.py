@@ -13,11 +13,11 @@ from sphbench.sim.model.flexure import (
     PARAM_NAMES,
     PARAM_UNITS,
     FlexureParams,
-    design_torque_vector,
-    polar_beam_restoring_torque,
+    design_torques,
+    polar_beam_restoring_torques,
 )
 from sphbench.sim.model.laws import LAWS, DesignLaw, law_by_name
-from sphbench.sim.model.listing import I_AXIS, axis_m, axis_n
+from sphbench.sim.model.listing import I_AXIS, axis_n
 from sphbench.sim.model.orbits import circular_period, daily_rate, isochronism_defect, small_angle_period
 from sphbench.sim.model.positions import PAPER, predict
 
@@ -33,18 +33,19 @@ def normalized_torques(p: FlexureParams, theta: float, beams: str) -> np.ndarray
 
     Shape (3, 360): -tau . axis / theta (positive when restoring about n).
     """
-    out = np.empty((3, PHI_DEG.size))
-    for j, phi in enumerate(np.radians(PHI_DEG)):
-        tau = design_torque_vector(p, theta, phi, beams)
-        out[:, j] = -np.array([tau @ axis_n(phi), tau @ axis_m(phi), tau @ I_AXIS]) / theta
-    return out
+    phi = np.radians(PHI_DEG)
+    tau = design_torques(p, theta, phi, beams)
+    n = np.stack([np.zeros_like(phi), -np.sin(phi), np.cos(phi)], -1)  # axis_n
+    m = np.cross(I_AXIS, n)  # axis_m
+    return -np.stack([np.sum(tau * n, -1), np.sum(tau * m, -1), tau @ I_AXIS]) / theta
 
 
 def stiffness_curve(p: FlexureParams, beams: str, thetas: np.ndarray) -> np.ndarray:
     """Normalized restoring torque about n (N m/rad) against theta (rad), at phi = 0."""
+    thetas = np.asarray(thetas, dtype=float)
     if beams == "polar":
-        return np.array([polar_beam_restoring_torque(p, t) / t for t in thetas])
-    return np.array([-(design_torque_vector(p, t, 0.0, beams) @ axis_n(0.0)) / t for t in thetas])
+        return polar_beam_restoring_torques(p, thetas) / thetas
+    return -(design_torques(p, thetas, 0.0, beams) @ axis_n(0.0)) / thetas
 
 
 def fit_laws(thetas: np.ndarray, k: np.ndarray) -> dict[str, float]:
@@ -65,7 +66,7 @@ def compute(p: FlexureParams) -> dict:
     k_all = law.small_angle_stiffness
     k_eq = DesignLaw(p, beams="equatorial").small_angle_stiffness
     h = 1e-4
-    k_polar = polar_beam_restoring_torque(p, h) / h
+    k_polar = float(polar_beam_restoring_torques(p, h)) / h
     t0 = small_angle_period(law, p.I)
     ratios, isotropy = [], []
     for theta_deg in TORQUE_THETAS_DEG:

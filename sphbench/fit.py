@@ -85,7 +85,14 @@ class FitResult:
 
 def _model(law, body, motor):
     from sphbench.sim.model.dynamics import steady_theta
+    from sphbench.sim.model.laws import COMPILED_ODD_SERIES, OddSeriesLaw
     from sphbench.sim.model.orbits import circular_period
+
+    kind, coefficients = law.compiled_form()
+    if kind == COMPILED_ODD_SERIES:
+        # the series the simulator integrates (the design's beams cost milliseconds a call,
+        # and the fit calls dV thousands of times)
+        law = OddSeriesLaw(tuple(float(c) for c in coefficients))
 
     def period(x: dict, current: float) -> float:
         k0 = law.small_angle_stiffness

@@ -135,8 +135,8 @@ def variant_outputs(p: FlexureParams, t_ref: float) -> tuple[float, float, float
     """(T0 s, rate against t_ref s/day, circular isochronism s/day, isotropy ppm) of one
     design, from the closed routes of the model."""
     from sphbench.sim.model.laws import DesignLaw
-    from sphbench.sim.model.listing import axis_n
     from sphbench.sim.model.orbits import circular_period
+    from sphbench.sim.model.positions import normalized_n
     from sphbench.sim.model.quantities import daily_rate
 
     law = DesignLaw(p)
@@ -145,7 +145,7 @@ def variant_outputs(p: FlexureParams, t_ref: float) -> tuple[float, float, float
     t_iso = float(circular_period(law, p.I, np.radians([ISO_THETA_DEG]))[0])
     theta = math.radians(1.0)
     phis = 2 * np.pi * np.arange(PHI_SAMPLES) / PHI_SAMPLES
-    k = np.array([-(law.torque_vector(theta, f) @ axis_n(f)) / theta for f in phis])
+    k = normalized_n(p, theta, phis)
     return (t0, float(daily_rate(t0, t_ref)), float(daily_rate(t_iso, t0)),
             float(1e6 * (k.max() - k.min()) / k.min()))
 
@@ -166,13 +166,37 @@ def run_batch(start: int, values: dict[str, list[float]], base: dict, t_ref: flo
     return out
 
 
+def _reachable(scheduler: str) -> None:
+    """ConfigError at once for a scheduler address that is not host:port over TCP, or where
+    nothing listens (a refused connection is an answer: Dask's client would retry it until
+    its timeout)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    text = scheduler if "://" in scheduler else f"tcp://{scheduler}"
+    try:
+        parts = urlsplit(text)
+        scheme, host, port = parts.scheme, parts.hostname, parts.port
+    except ValueError:  # a port that is no number, or out of range
+        scheme = host = port = None
+    if scheme not in ("tcp", "tls") or not host or port is None:
+        raise ConfigError(f"--scheduler {scheduler}: not a scheduler address; give "
+                          "tcp://HOST:PORT (what `dask scheduler` prints)")
+    try:
+        socket.create_connection((host, port), timeout=3.0).close()
+    except OSError as exc:
+        raise ConfigError(f"--scheduler {scheduler}: no Dask scheduler answers there "
+                          f"({exc.strerror or exc}); start one with `dask scheduler`") from None
+
+
 def _client(scheduler: str | None, workers: int | None):
     from distributed import Client, LocalCluster
 
     if scheduler:
+        _reachable(scheduler)
         try:
             return Client(scheduler, timeout="10s"), None
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError(f"--scheduler {scheduler}: no Dask scheduler answers there "
                               f"({exc}); start one with `dask scheduler`") from None
     import os

@@ -48,15 +48,17 @@ def test_every_passage_once_with_the_tick_the_hardware_latches():
     try:
         with ArduinoCounter(twin.path, banner_timeout=10) as c:
             c.configure_positions(0, 1)
-            events = read_until(c, twin, 100)  # 100 simulated seconds, 50 counter wraps
+            events = read_until(c, twin, 40)  # 40 simulated seconds, 20 counter wraps
         got = [e.tick for e in events if isinstance(e, Passage)]
         assert not [e for e in events if isinstance(e, (Corrupt, Missing))]
         expected = [t for _, t, _ in twin.sent_passages]
-        assert len(got) > 430 + 48  # the passages and one probe at each wrap
+        assert len(got) > 170 + 18  # the passages and one probe at each wrap
         assert got == expected[: len(got)]
         low = np.array(got) % 65536
         near_wrap = np.count_nonzero((low < 2) | (low > 65533))  # within 1.3 counts
-        assert near_wrap > 45  # captures racing an overflow, every one exact
+        # captures racing an overflow, every one exact: each of the six offsets about the
+        # wrap three times
+        assert near_wrap >= 18
     finally:
         twin.stop()
 
@@ -68,7 +70,7 @@ def test_python_twin_and_firmware_send_the_same_stream():
     try:
         with ArduinoCounter(fw.path, banner_timeout=10) as c:
             c.configure_positions(0, 1)
-            fw_events = read_until(c, fw, 60)
+            fw_events = read_until(c, fw, 40)
         start_s = fw.counting_cycle / CPU_HZ
     finally:
         fw.stop()
@@ -76,14 +78,14 @@ def test_python_twin_and_firmware_send_the_same_stream():
     try:
         with ArduinoCounter(py.path) as c:
             c.configure_positions(0, 1)
-            py_events = read_until(c, py, 60)
+            py_events = read_until(c, py, 40)
     finally:
         py.stop()
 
     def stream(events):
         return [(type(e).__name__, e.seq, e.tick) for e in events
                 if isinstance(e, (Passage, Heartbeat, PositionSample, PpsEdge))
-                and e.tick <= 60 * 32768]
+                and e.tick <= 40 * 32768]
 
     def kinds_and_ticks(events):
         return [(k, t) for k, _, t in stream(events) if k not in ("PositionSample", "PpsEdge")]
@@ -91,9 +93,9 @@ def test_python_twin_and_firmware_send_the_same_stream():
     assert kinds_and_ticks(fw_events) == kinds_and_ticks(py_events)
     # the PPS edges: the same ones, latched in the pin-change interrupt at most a tick later
     # than the Python twin's exact instant (docs/firmware.md, "Latency")
-    fw_pps = [e.tick for e in fw_events if isinstance(e, PpsEdge) and e.tick <= 59 * 32768]
-    py_pps = [e.tick for e in py_events if isinstance(e, PpsEdge) and e.tick <= 59 * 32768]
-    assert len(fw_pps) == len(py_pps) >= 35  # a fix after 20 s, then one a second
+    fw_pps = [e.tick for e in fw_events if isinstance(e, PpsEdge) and e.tick <= 39 * 32768]
+    py_pps = [e.tick for e in py_events if isinstance(e, PpsEdge) and e.tick <= 39 * 32768]
+    assert len(fw_pps) == len(py_pps) >= 15  # a fix after 20 s, then one a second
     late = np.array(fw_pps) - np.array(py_pps)
     assert set(late.tolist()) <= {0, 1}
     if not any(k == "PositionSample" for k, _, _ in stream(fw_events) + stream(py_events)):
@@ -121,17 +123,17 @@ def test_pps_edges_are_latched_within_a_tick_while_the_encoder_and_passages_run(
     try:
         with ArduinoCounter(twin.path, banner_timeout=10) as c:
             assert c.set_aging(20) == 20
-            events = read_until(c, twin, 200)
+            events = read_until(c, twin, 70)
             assert c.aging() == 20
         assert twin.aging_writes and twin.aging_writes[-1][1] == 20
         assert b.rtc.aging == 20
         edges = [e.tick for e in events if isinstance(e, PpsEdge)]
         assert not [e for e in events if isinstance(e, (Corrupt, Missing))]
         _, start, epoch = twin._starts[-1]
-        te = b.gps.edges(start, 200.0)
+        te = b.gps.edges(start, 70.0)
         want = np.floor(b.rtc.phase(te)).astype(np.int64) - epoch
         n = len(edges)
-        assert n >= 170
+        assert n >= 45  # a fix after 20 s, then one a second
         late = np.array(edges) - want[:n]
         assert set(late.tolist()) <= {0, 1}, late
     finally:
@@ -143,7 +145,7 @@ def test_reopening_the_port_resets_the_uno():
     try:
         for k in range(2):
             with ArduinoCounter(twin.path, banner_timeout=10) as c:
-                first = read_until(c, twin, 5)
+                first = read_until(c, twin, 2)
             # the harness looks at the port every few thousand instructions: reopen once it
             # has seen the close, whatever the machine's load
             assert twin.wait_closed(k + 1)

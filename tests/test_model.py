@@ -159,3 +159,36 @@ def test_design_stiffness_and_series_fit():
 def test_overrides_reject_unknown_names():
     with pytest.raises(KeyError):
         FlexureParams().with_overrides(bogus=1.0)
+
+
+def test_the_array_torques_are_the_scalar_equations_term_by_term():
+    """design_torques, which design, positions and the law's dV call on arrays, gives the
+    scalar equatorial_beam_torque and polar_beam_restoring_torque to rounding, in the
+    paper's orientation and with gravity along j and k (compressed beams)."""
+    from sphbench.sim.model.flexure import design_torques, polar_beam_restoring_torque
+    from sphbench.sim.model.positions import oriented
+
+    th = np.radians([0.5, 1.0, 4.0, 10.0, 20.0])
+    ph = np.radians([0.0, 33.0, 120.0, 200.0, 359.0])
+    for g in ((-1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
+        p = oriented(FlexureParams(), np.array(g))
+        got = design_torques(p, th, ph, "all")
+        want = np.array([sum(equatorial_beam_torque(p, t, f, k) for k in range(3))
+                         - polar_beam_restoring_torque(p, t) * axis_n(f) for t, f in zip(th, ph)])
+        assert np.max(np.abs(got - want)) < 1e-15 * np.max(np.abs(want))
+
+
+def test_the_odd_series_law_is_the_design_the_integrator_steps():
+    """OddSeriesLaw from the design's compiled form (what the simulator integrates, and what
+    sphbench fit steps) gives the design's dV to 1e-12 and a potential whose derivative is
+    its dV."""
+    from sphbench.sim.model.laws import OddSeriesLaw
+
+    design = DesignLaw()
+    series = OddSeriesLaw(tuple(design.compiled_form()[1]))
+    th = np.radians(np.linspace(0.5, 30.0, 12))
+    assert np.allclose(series.dV(th), design.dV(th), rtol=1e-12, atol=0)
+    h = 1e-6
+    slope = (series.potential(th + h) - series.potential(th - h)) / (2 * h)
+    assert np.allclose(slope, series.dV(th), rtol=1e-8)
+    assert series.small_angle_stiffness == pytest.approx(design.small_angle_stiffness, rel=1e-9)

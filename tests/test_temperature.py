@@ -309,25 +309,28 @@ def test_six_hours_of_a_1_k_swing_give_the_model_coefficient(tmp_path):
 
 @pytest.mark.skipif(not FIRMWARE, reason="firmware or simavr harness not built")
 def test_the_firmware_reads_the_simavr_ds3231_into_the_run_file(tmp_path):
+    # no encoder wired: its 17,600 edges a second are most of simavr's work, and the
+    # temperature path needs none of them (tests/test_firmware.py runs them)
     out = tmp_path / "fw.h5"
     rc, text, err = run_cli("acquire", "--sim", "--firmware", "--speed", "max", "--hours",
-                            "0.1", "--quiet", "-o", out, "--set", "thermal.amplitude_k=5",
-                            "--set", "thermal.period_s=3600",
-                            "--sim-faults", "sensor-silent@4m")
+                            "0.055", "--quiet", "-o", out, "--set", "thermal.amplitude_k=5",
+                            "--set", "thermal.period_s=3600", "--set", "encoder_wired=0",
+                            "--sim-faults", "sensor-silent@150s")
     assert rc == 0, err
     run = read_run(out)
     env = run.environment
     c = env["temperature_c"]
-    assert list(env["ticks"]) == [TEMPERATURE_TICKS * k for k in range(1, 6)]
-    assert np.isfinite(c[:3]).all() and np.isnan(c[3:]).all()  # silent from 240 s on
+    assert list(env["ticks"]) == [TEMPERATURE_TICKS * k for k in range(1, 4)]
+    assert np.isfinite(c[:2]).all() and np.isnan(c[2:]).all()  # silent from 150 s on
     th = Thermometer(ThermalParams(amplitude_k=5.0, period_s=3600.0), RtcParams())
-    for k, v in zip(range(1, 4), c[:3]):
+    for k, v in zip(range(1, 3), c[:2]):
         # the conversion in force when the firmware read it, 64 k s after the counter began
         near = th.register(np.array([64.0 * k - 1, 64.0 * k + 1])) * 0.25
         assert v in near
-    assert len(set(c[:3])) == 3
+    assert len(set(c[:2])) == 2
     with h5py.File(out) as f:
         assert "no answer" in list(f["events/detail"].asstr()[:])
+        assert not f["counter/heartbeat/position"][:].any()  # nothing wired, nothing counted
 
 
 def test_import_takes_a_temperature_column_or_a_log_of_its_own(tmp_path):

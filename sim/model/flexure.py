@@ -21,7 +21,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from sphbench.sim.model.listing import I_AXIS, axis_n, listing_rotation, rotation
+from sphbench.sim.model.listing import I_AXIS, listing_rotation, listing_rotations, rotation
 
 J_AXIS = np.array([0.0, 1.0, 0.0])
 K_AXIS = np.array([0.0, 0.0, 1.0])
@@ -138,6 +138,8 @@ class FlexureParams:
             _ = self.gravity_direction  # raises for the zero vector, which is no direction
 
 
+# beam k's frame: beam 0's turned by 120 k degrees about i
+_FRAMES = tuple(rotation(2.0 * np.pi * k / 3.0, I_AXIS) for k in range(3))
 PARAM_NAMES = tuple(f.name for f in fields(FlexureParams))
 PARAM_UNITS = {"I": "kg m^2", "L": "m", "Lp": "m", "r": "m", "Ly": "m", "Lz": "m", "E": "Pa",
                "nu": "", "mass": "kg", "g": "m/s^2", "gx": "", "gy": "", "gz": ""}  # SI units
@@ -170,7 +172,7 @@ def _beam_tip(p: FlexureParams, m: np.ndarray) -> BeamTip:
 
 def _frame(k: int) -> np.ndarray:
     """Row-vector rotation taking beam 0's frame to beam k's (120 degrees about i)."""
-    return rotation(2.0 * np.pi * k / 3.0, I_AXIS)
+    return _FRAMES[k]
 
 
 def _series(rho: float, terms: int = 24) -> tuple[float, float, float, float]:
@@ -321,11 +323,62 @@ def design_torque_vector(
     p: FlexureParams, theta: float, phi: float, beams: str = "all"
 ) -> np.ndarray:
     """Total torque vector (N m): ``beams`` is "one", "equatorial" or "all" (with polar)."""
-    if beams == "one":
-        return equatorial_beam_torque(p, theta, phi, 0)
-    tau = sum(equatorial_beam_torque(p, theta, phi, k) for k in range(3))
-    if beams == "all":
-        tau = tau - polar_beam_restoring_torque(p, theta) * axis_n(phi)
-    elif beams != "equatorial":
+    return design_torques(p, np.array([theta]), np.array([phi]), beams)[0]
+
+
+def equatorial_beam_torques(p: FlexureParams, theta: np.ndarray, phi: np.ndarray, k: int = 0
+                            ) -> np.ndarray:
+    """:func:`equatorial_beam_torque` for arrays of (theta, phi) (rad, broadcast
+    together): torque vectors (N m) of shape S + (3,), the same equations term by term."""
+    q = _frame(k)
+    m = q @ listing_rotations(theta, phi) @ q.T
+    b = np.array([0.0, p.Ly, p.Lz])
+    tip = b @ m  # B' (m)
+    jp, kp = m[..., 1, :], m[..., 2, :]
+    fx, fy = tip[..., 0] - b[0], tip[..., 1] - b[1]
+    ax = np.arctan(kp[..., 1] / kp[..., 2])
+    ay = np.arctan(kp[..., 0] / kp[..., 2])
+    ref = np.stack([np.zeros_like(ax), np.cos(ax), -np.sin(ax)], -1)
+    beta = np.arcsin(np.clip(np.sum(np.cross(ref, jp) * kp, axis=-1), -1.0, 1.0))
+    compression = p.equatorial_load(k)
+    ei, length = p.E * p.area_moment, p.L
+    k11, k12, k22 = (12.0, -6.0, 4.0) if compression == 0 else beam_column(
+        compression * length**2 / ei)
+    zero = np.zeros_like(fx)
+    force = (k11 * ei / length**3 * np.stack([fx, fy, zero], -1)
+             + k12 * ei / length**2 * np.stack([ay, ax, zero], -1))
+    moment = (k12 * ei / length**2 * np.stack([-fy, fx, zero], -1)
+              + k22 * ei / length * np.stack([-ax, ay, zero], -1))
+    twist = p.shear_modulus * p.polar_moment / p.L * beta
+    tau = -np.cross(tip, force) - moment - twist[..., None] * kp
+    if compression:
+        tau = tau + np.cross(tip, compression * K_AXIS)
+    return tau @ q
+
+
+def polar_beam_restoring_torques(p: FlexureParams, theta: np.ndarray) -> np.ndarray:
+    """:func:`polar_beam_restoring_torque` for an array of tilts (rad): N m."""
+    ei, lp, d = p.E * p.area_moment, p.Lp, p.polar_offset
+    k11, k12, k22 = beam_column(p.polar_load * lp**2 / ei)
+    theta = np.asarray(theta, dtype=float)
+    u = d * np.sin(theta) / lp
+    fp = (k11 * u + k12 * theta) * ei / lp**2
+    mp = (k12 * u + k22 * theta) * ei / lp
+    return mp + fp * d * np.cos(theta) + p.polar_load * d * np.sin(theta)
+
+
+def design_torques(p: FlexureParams, theta: np.ndarray, phi: np.ndarray, beams: str = "all"
+                   ) -> np.ndarray:
+    """:func:`design_torque_vector` for arrays of (theta, phi) (rad, broadcast together):
+    torque vectors (N m) of shape S + (3,)."""
+    if beams not in ("one", "equatorial", "all"):
         raise ValueError(f"beams must be one, equatorial or all, not {beams!r}")
-    return np.asarray(tau)
+    if beams == "one":
+        return equatorial_beam_torques(p, theta, phi, 0)
+    tau = sum(equatorial_beam_torques(p, theta, phi, k) for k in range(3))
+    if beams == "all":
+        theta, phi = np.broadcast_arrays(np.asarray(theta, dtype=float),
+                                         np.asarray(phi, dtype=float))
+        n = np.stack([np.zeros_like(phi), -np.sin(phi), np.cos(phi)], -1)
+        tau = tau - polar_beam_restoring_torques(p, theta)[..., None] * n
+    return tau

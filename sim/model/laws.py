@@ -14,7 +14,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.polynomial import chebyshev
 
-from sphbench.sim.model.flexure import FlexureParams, design_torque_vector
+from sphbench.sim.model.flexure import FlexureParams, design_torque_vector, design_torques
 from sphbench.sim.model.listing import axis_n, listing_rotation
 
 # How the compiled integrator (sim.model._kernel) evaluates dV: kind codes of compiled_form()
@@ -152,6 +152,36 @@ class EquatorialSprings:
 
 
 @dataclass(frozen=True)
+class OddSeriesLaw:
+    """dV = theta sum_k a_k theta^(2k) (N m), ``coefficients`` a_k (N m/rad^(2k+1)): the form
+    the compiled integrator evaluates for the design (DesignLaw.odd_series), as a law of its
+    own, so that a model fitted to simulated runs (sphbench.fit) steps the law the simulator
+    stepped, in microseconds rather than the beams' milliseconds."""
+
+    coefficients: tuple[float, ...]
+
+    def dV(self, theta: np.ndarray) -> np.ndarray:
+        th = np.asarray(theta, dtype=float)
+        return th * np.polynomial.polynomial.polyval(th * th, self.coefficients)
+
+    def potential(self, theta: np.ndarray) -> np.ndarray:
+        th = np.asarray(theta, dtype=float)
+        c = np.asarray(self.coefficients, dtype=float)
+        # V = sum_k a_k theta^(2k+2) / (2k+2)
+        return th * th * np.polynomial.polynomial.polyval(th * th, c / (2.0 * np.arange(c.size) + 2.0))
+
+    def torque_vector(self, theta: float, phi: float) -> np.ndarray:
+        return -float(self.dV(theta)) * axis_n(phi)
+
+    @property
+    def small_angle_stiffness(self) -> float:
+        return float(self.coefficients[0])
+
+    def compiled_form(self) -> tuple[int, np.ndarray]:
+        return COMPILED_ODD_SERIES, np.asarray(self.coefficients, dtype=float)
+
+
+@dataclass(frozen=True)
 class DesignLaw:
     """The flexure design of section 3 as a central law.
 
@@ -169,7 +199,7 @@ class DesignLaw:
 
     def dV(self, theta: np.ndarray) -> np.ndarray:
         th = np.atleast_1d(np.asarray(theta, dtype=float))
-        out = np.array([-self.torque_vector(t, self.phi) @ axis_n(self.phi) for t in th])
+        out = -(design_torques(self.params, th, self.phi, self.beams) @ axis_n(self.phi))
         return out if np.ndim(theta) else float(out[0])
 
     def potential(self, theta: np.ndarray) -> np.ndarray:

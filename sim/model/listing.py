@@ -56,6 +56,31 @@ def listing_rotation(theta: float, phi: float) -> np.ndarray:
     return rotation(phi, I_AXIS) @ rotation(theta, n) @ rotation(-phi, v)
 
 
+def rotations(angle: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """:func:`rotation` for arrays: ``angle`` (rad, shape S) about unit ``axis`` (shape
+    S + (3,), or (3,) for one axis): row-vector matrices of shape S + (3, 3)."""
+    angle = np.asarray(angle, dtype=float)
+    a = np.broadcast_to(np.asarray(axis, dtype=float), angle.shape + (3,))
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    c, s = np.cos(angle)[..., None, None], np.sin(angle)[..., None, None]
+    x, y, z = a[..., 0], a[..., 1], a[..., 2]
+    zero = np.zeros_like(x)
+    # the transpose of the cross-product matrix, for row vectors
+    cross_t = np.stack([np.stack([zero, z, -y], -1), np.stack([-z, zero, x], -1),
+                        np.stack([y, -x, zero], -1)], -2)
+    return c * np.eye(3) + s * cross_t + (1.0 - c) * a[..., :, None] * a[..., None, :]
+
+
+def listing_rotations(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """:func:`listing_rotation` for arrays of (theta, phi) (rad, broadcast together):
+    shape S + (3, 3)."""
+    theta, phi = np.broadcast_arrays(np.asarray(theta, dtype=float), np.asarray(phi, dtype=float))
+    st = np.sin(theta)
+    n = np.stack([np.zeros_like(phi), -np.sin(phi), np.cos(phi)], -1)
+    v = np.stack([np.cos(theta), st * np.cos(phi), st * np.sin(phi)], -1)
+    return rotations(phi, I_AXIS) @ rotations(theta, n) @ rotations(-phi, v)
+
+
 def angular_velocity(theta: float, phi: float, theta_dot: float, phi_dot: float) -> np.ndarray:
     """Angular velocity ``omega = phi_dot (i - v) + theta_dot n`` (rad/s)."""
     return phi_dot * (I_AXIS - line_of_sight(theta, phi)) + theta_dot * axis_n(phi)

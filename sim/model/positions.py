@@ -16,8 +16,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sphbench.sim.model.flexure import FlexureParams, design_torque_vector
-from sphbench.sim.model.listing import axis_n
+from sphbench.sim.model.flexure import FlexureParams, design_torques
 from sphbench.sim.model.quantities import daily_rate
 
 PAPER = "i-up"
@@ -81,8 +80,9 @@ def oriented(p: FlexureParams, direction: np.ndarray) -> FlexureParams:
 
 def normalized_n(p: FlexureParams, theta: float, phis: np.ndarray) -> np.ndarray:
     """-tau . n / theta (N m/rad) of all four beams at tilt ``theta`` for each phi."""
-    return np.array([-(design_torque_vector(p, theta, f, "all") @ axis_n(f)) / theta
-                     for f in phis])
+    phis = np.asarray(phis, dtype=float)
+    n = np.stack([np.zeros_like(phis), -np.sin(phis), np.cos(phis)], -1)  # axis_n of each
+    return -np.sum(design_torques(p, theta, phis, "all") * n, axis=-1) / theta
 
 
 def orbit_stiffness(p: FlexureParams) -> float:

@@ -69,6 +69,9 @@ class BenchParams:
             the isotropy defect gravity adds is not simulated, the central law stays.
         operator_delay_s: simulated seconds the simulated operator takes to turn the bench
             to the next position of a program (s).
+        encoder_wired: the encoder's A/B lines wired to the Uno (D3, D4); False for a
+            bench without them (the lines held high by the pull-ups): heartbeats carry
+            position 0 and no position sample is sent.
         flexure, body, motor, rtc, thermal, pps: the parts' own parameters (see their
             classes; pps is the GPS receiver's 1 PPS on the counter's reference input).
     """
@@ -91,6 +94,7 @@ class BenchParams:
     boot_delay: float = 0.05
     position: str = ""
     operator_delay_s: float = 120.0
+    encoder_wired: bool = True
     flexure: FlexureParams = field(default_factory=FlexureParams)
     body: OscillatorParams = field(default_factory=OscillatorParams)
     motor: MotorParams = field(default_factory=MotorParams)

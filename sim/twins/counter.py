@@ -358,7 +358,7 @@ class CounterTwin:
                         c2 = c + 16  # a bounce half a millisecond later
                         self.injected_ticks.setdefault("double", []).append(c2)
                         parts.append((t + 16 / 32768, "R", str(c2 & 0xFFFFFFFF), c2))
-            if self.div:
+            if self.div and bench.params.encoder_wired:
                 sample = valid & (turn % self.every == 0) & ((sub * self.div) % grid == 0)
                 for t, c, k in zip(cr.t_edge[sample].tolist(), counter[sample].tolist(),
                                    cr.index[sample].tolist()):
@@ -375,7 +375,8 @@ class CounterTwin:
             if self._next_hb <= top:
                 hb = np.arange(self._next_hb, top + 1, HEARTBEAT_TICKS, dtype=np.int64)
                 th = bench.rtc.time_of_phase(hb + self._epoch_phase)
-                pos = (bench.encoder_counts(th) - self._pos_zero) & 0xFFFFFFFF
+                pos = ((bench.encoder_counts(th) - self._pos_zero) & 0xFFFFFFFF
+                       if bench.params.encoder_wired else np.zeros(hb.size, dtype=np.int64))
                 for n, t, q in zip(hb.tolist(), th.tolist(), pos.tolist()):
                     parts.append((t, "H", f"{n & 0xFFFFFFFF} {q}", 0))
                     if n % TEMPERATURE_TICKS == 0:

@@ -234,6 +234,7 @@ class FirmwareTwin:
             down["value"] = 0
             parts += [up, down]
         # encoder edges between grid crossings, by linear interpolation of the crank angle
+        # (none where the encoder is not wired: the lines stay as the pull-ups hold them)
         if cr.index.size:
             idx = np.concatenate([[self._last_grid[0]], cr.index.astype(np.float64)])
             tt = np.concatenate([[self._last_grid[1]], cr.t_true])
@@ -241,7 +242,7 @@ class FirmwareTwin:
             per = COUNTS_PER_TURN // grid
             c_lo, c_hi = int(np.floor(idx[0] * per)) + 1, int(np.floor(idx[-1] * per))
             counts = np.arange(c_lo, c_hi + 1)
-            if counts.size:
+            if counts.size and self.bench.params.encoder_wired:
                 times = np.interp(counts / per, idx.astype(np.float64), tt)
                 enc = np.zeros(counts.size, RECORD)
                 enc["t"], enc["kind"] = self._cycles(times), K_ENC
@@ -276,6 +277,8 @@ class FirmwareTwin:
         q = start_count % 4
         init = np.zeros(1, RECORD)
         init["kind"], init["value"] = K_ENC, (2 if q in (1, 2) else 0) + (1 if q in (2, 3) else 0)
+        if not self.bench.params.encoder_wired:
+            init["value"] = 3  # A and B held high by the Uno's pull-ups
         self.proc.stdin.write(init.tobytes())
         if self.probe_wraps:
             self._counting.wait(5)  # the probes need the counter's zero

@@ -12,7 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from libc.math cimport INFINITY, fabs, fma, rint, sqrt
+from libc.math cimport INFINITY, fabs, floor, fma, log, rint, sqrt
 
 ctypedef long long i64
 
@@ -670,3 +670,165 @@ def displacements(const i64[::1] t, const i64[::1] i):
         h2 = <double>(i[n - 1] - i[n - 2])
         d[n - 1] = <double>(t[n - 1] - t[n - 2]) - <double>(t[n - 2] - t[n - 3]) * h2 / h1
     return d_arr
+
+
+def sawtooth_rms(const double[::1] frac, const double[::1] r, const double[::1] phis):
+    """For each phase phi of ``phis`` (ticks): the rms about its mean of r - s, where
+    s = floor(frac + phi) - (frac + phi) is the counter's rounding for that phase (the
+    scatter a sawtooth of that phase leaves in the residual r, ticks)."""
+    cdef Py_ssize_t n = frac.shape[0], k, q
+    out_arr = np.empty(phis.shape[0])
+    cdef double[::1] out = out_arr
+    cdef double phi, v, fl, d, s1, s2, shift
+    if n == 0:
+        out_arr[:] = np.nan
+        return out_arr
+    with nogil:
+        for q in range(phis.shape[0]):
+            phi = phis[q]
+            # one pass, about a shift near the values (d is O(1) tick, its variance of
+            # order 0.01: no cancellation to speak of)
+            v = frac[0] + phi
+            shift = r[0] - (floor(v) - v)
+            s1 = 0.0
+            s2 = 0.0
+            for k in range(n):
+                v = frac[k] + phi
+                fl = <double>(<long long>v)  # floor by truncation, corrected below zero
+                if fl > v:
+                    fl -= 1.0
+                d = r[k] - (fl - v) - shift
+                s1 += d
+                s2 += d * d
+            s1 /= n
+            d = s2 / n - s1 * s1
+            out[q] = sqrt(d) if d > 0 else 0.0
+    return out_arr
+
+
+def lag_forms(const double[::1] centre, const double[::1] wb):
+    """(sum_ab w_a w_b d^2 ln d, sum_ab w_a w_b d^3), d = |centre_a - centre_b|: the
+    quadratic forms of binned weights under the generalised covariances of flicker and
+    random-walk FM (noise.linear_estimate_variance), without the bins-by-bins matrices."""
+    cdef Py_ssize_t n = centre.shape[0], a, b
+    cdef double f = 0.0, r = 0.0, d, ww, fa, ra
+    with nogil:
+        for a in range(n):
+            fa = 0.0
+            ra = 0.0
+            for b in range(a + 1, n):
+                d = fabs(centre[a] - centre[b])
+                if d > 0:
+                    fa += wb[b] * d * d * log(d)
+                    ra += wb[b] * d * d * d
+            f += wb[a] * fa
+            r += wb[a] * ra
+    return 2.0 * f, 2.0 * r
+
+
+cdef bint _solve_small(double *g, double *x, int k) noexcept nogil:
+    """Solve the k x k system g x = x (g row-major, overwritten; x the right-hand side,
+    replaced by the solution) by Gaussian elimination with partial pivoting; False where a
+    pivot vanishes."""
+    cdef int col, row, piv, j
+    cdef double best, f, tmp
+    for col in range(k):
+        piv = col
+        best = fabs(g[col * k + col])
+        for row in range(col + 1, k):
+            if fabs(g[row * k + col]) > best:
+                best = fabs(g[row * k + col])
+                piv = row
+        if best <= 1e-300:
+            return False
+        if piv != col:
+            for j in range(k):
+                tmp = g[col * k + j]
+                g[col * k + j] = g[piv * k + j]
+                g[piv * k + j] = tmp
+            tmp = x[col]
+            x[col] = x[piv]
+            x[piv] = tmp
+        for row in range(col + 1, k):
+            f = g[row * k + col] / g[col * k + col]
+            for j in range(col, k):
+                g[row * k + j] -= f * g[col * k + j]
+            x[row] -= f * x[col]
+    for col in range(k - 1, -1, -1):
+        tmp = x[col]
+        for j in range(col + 1, k):
+            tmp -= g[col * k + j] * x[j]
+        x[col] = tmp / g[col * k + col]
+    return True
+
+
+def nnls_subsets(const double[:, ::1] a, const double[::1] b, const unsigned char[:, ::1] masks):
+    """Non-negative least squares of a x = b for a handful of columns (at most 8), exactly:
+    the best of the unconstrained fits on each subset of columns (the rows of ``masks``, in
+    order) whose coefficients are all >= 0, from the normal equations of the columns scaled
+    to unit norm; a subset whose system is singular is passed over (its fitted values are
+    some smaller subset's). Zeros where no subset fits better than nothing."""
+    cdef Py_ssize_t m = a.shape[0], k = a.shape[1], s, i, j, q, p, ns = masks.shape[0]
+    if k > 8:
+        raise ValueError("nnls_subsets: at most 8 columns")
+    out_arr = np.zeros(k)
+    cdef double[::1] out = out_arr
+    cdef double norm[8]
+    cdef double gram[64]
+    cdef double rhs[8]
+    cdef double g[64]
+    cdef double x[8]
+    cdef double c[8]
+    cdef int idx[8]
+    cdef double bb = 0.0, ssr, best = INFINITY, v
+    cdef bint ok
+    with nogil:
+        for j in range(k):
+            v = 0.0
+            for i in range(m):
+                v += a[i, j] * a[i, j]
+            norm[j] = sqrt(v) if v > 0 else 1.0
+        for i in range(m):
+            bb += b[i] * b[i]
+        for j in range(k):
+            v = 0.0
+            for i in range(m):
+                v += a[i, j] / norm[j] * b[i]
+            rhs[j] = v
+            for q in range(j, k):
+                v = 0.0
+                for i in range(m):
+                    v += (a[i, j] / norm[j]) * (a[i, q] / norm[q])
+                gram[j * k + q] = v
+                gram[q * k + j] = v
+        for s in range(ns):
+            p = 0
+            for j in range(k):
+                if masks[s, j]:
+                    idx[p] = <int>j
+                    p += 1
+            for i in range(p):
+                x[i] = rhs[idx[i]]
+                for j in range(p):
+                    g[i * p + j] = gram[idx[i] * k + idx[j]]
+            if not _solve_small(g, x, <int>p):
+                continue
+            ok = True
+            for j in range(k):
+                c[j] = 0.0
+            for i in range(p):
+                c[idx[i]] = x[i]
+                if x[i] < 0:
+                    ok = False
+            if not ok:
+                continue
+            ssr = bb
+            for i in range(k):
+                ssr -= 2.0 * c[i] * rhs[i]
+                for j in range(k):
+                    ssr += c[i] * gram[i * k + j] * c[j]
+            if ssr < bb and ssr < best:
+                best = ssr
+                for j in range(k):
+                    out[j] = c[j] / norm[j]
+    return out_arr

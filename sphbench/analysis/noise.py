@@ -14,6 +14,7 @@ B1 mistakes for it on a few points.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -257,41 +258,23 @@ def model_variance(model: NoiseModel, m: np.ndarray, statistic: str = "hadamard"
 def nnls_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Non-negative least squares for a handful of columns, exactly: the best of the
     unconstrained fits on every subset of columns whose coefficients are all >= 0 (the
-    solution of the constrained problem is one of them). The subsets are solved at once,
-    from the normal equations of the columns scaled to unit norm (each subset's system
-    padded with the identity where its columns are absent). Cheaper to load than scipy's,
-    and as fast for the dozens of fits a run's noise calibration makes."""
-    k = a.shape[1]
-    norm = np.sqrt(np.sum(a * a, axis=0))
-    norm = np.where(norm > 0, norm, 1.0)
-    an = a / norm
-    gram, rhs, bb = an.T @ an, an.T @ b, float(b @ b)
-    masks = _subset_masks(k)
-    both = masks[:, :, None] & masks[:, None, :]
-    eye = np.eye(k, dtype=bool)[None, :, :] & ~masks[:, :, None]
-    g = np.where(both, gram[None], 0.0) + eye
-    r = np.where(masks, rhs[None], 0.0)
-    try:
-        c = np.linalg.solve(g, r[:, :, None])[:, :, 0]
-    except np.linalg.LinAlgError:  # a singular subset: one at a time, least squares
-        c = np.zeros_like(r)
-        for j, mk in enumerate(masks):
-            c[j, mk], *_ = np.linalg.lstsq(an[:, mk], b, rcond=None)
-    ssr = bb - 2.0 * np.sum(c * r, axis=1) + np.einsum("si,ij,sj->s", c, gram, c)
-    ok = np.all(c >= 0, axis=1) & (ssr < bb)
-    if not np.any(ok):
-        return np.zeros(k)
-    j = int(np.flatnonzero(ok)[np.argmin(ssr[ok])])
-    return c[j] / norm
+    solution of the constrained problem is one of them), from the normal equations of the
+    columns scaled to unit norm (compiled: the dozens of fits a run's noise calibration
+    makes cost microseconds each, where numpy's calls on 4 x 4 systems cost more)."""
+    from sphbench.analysis._kernels import nnls_subsets
+
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    return nnls_subsets(a, np.ascontiguousarray(b, dtype=np.float64), _subset_masks(a.shape[1]))
 
 
+@functools.cache
 def _subset_masks(k: int) -> np.ndarray:
-    """Every non-empty subset of k columns as a boolean row, smallest subsets first."""
+    """Every non-empty subset of k columns as a row of 0/1, smallest subsets first."""
     from itertools import combinations
 
     rows = [[c in cols for c in range(k)] for size in range(1, k + 1)
             for cols in combinations(range(k), size)]
-    return np.array(rows, dtype=bool)
+    return np.array(rows, dtype=np.uint8)
 
 
 @dataclass
@@ -357,16 +340,17 @@ def _variance_from_forms(model: NoiseModel, forms: list[tuple], cycles: list[np.
     c_f *= model.level_factor("ffm", kind)
     c_r *= model.level_factor("rwfm", kind)
     parts = {"white PM": 0.0, "white FM": 0.0, "flicker FM": 0.0, "random-walk FM": 0.0}
+    from sphbench.analysis._kernels import lag_forms
+
     for s2, absf, wb, centre in forms:
         parts["white PM"] += s2x * s2
         parts["white FM"] += q * absf
-        if kind == "trend":
-            lag = np.abs(centre[:, None] - centre[None, :])
-            if c_f > 0:
-                k2 = lag * lag * np.log(np.where(lag > 0, lag, 1.0))
-                parts["flicker FM"] += c_f * float(wb @ k2 @ wb)
-            if c_r > 0:
-                parts["random-walk FM"] += c_r * float(wb @ lag**3 @ wb)
+        if kind == "trend" and (c_f > 0 or c_r > 0):
+            # wb K wb for K = lag^2 ln lag (flicker) and lag^3 (random walk)
+            flicker, walk = lag_forms(np.ascontiguousarray(centre, dtype=np.float64),
+                                      np.ascontiguousarray(wb, dtype=np.float64))
+            parts["flicker FM"] += c_f * flicker
+            parts["random-walk FM"] += c_r * walk
     if kind == "slope":
         span = float(sum(i[-1] - i[0] for i in cycles)) + 1.0
         parts["flicker FM"] = tau0 * tau0 * model.ffm * model.level_factor("ffm", kind)

@@ -507,14 +507,15 @@ def _best_phase(frac: np.ndarray, r: np.ndarray, grid: int) -> tuple[float, floa
     """The phase phi (ticks) whose sawtooth floor(frac + phi) - (frac + phi) leaves the
     least scatter in ``r`` (ticks), on a coarse grid and a fine one around its best; with
     that scatter's rms."""
+    from sphbench.analysis._kernels import sawtooth_rms
+
     best, best_rms = 0.0, np.inf
+    frac = np.ascontiguousarray(frac, dtype=np.float64)
+    r = np.ascontiguousarray(r, dtype=np.float64)
     for phis in (np.arange(grid) / grid, None):
         if phis is None:
             phis = best + (np.arange(grid) - grid / 2) / grid**2
-        rms = np.empty(phis.size)
-        for a in range(0, phis.size, 32):  # 32 phases at a time: a bounded matrix
-            v = frac[None, :] + phis[a:a + 32, None]
-            rms[a:a + 32] = np.std(r[None, :] - (np.floor(v) - v), axis=1)
+        rms = sawtooth_rms(frac, r, phis)
         k = int(np.argmin(rms))
         if rms[k] < best_rms:
             best, best_rms = float(phis[k]), float(rms[k])
