@@ -336,14 +336,16 @@ def test_no_rule_could_hold_the_weak_walk():
     ident = _identifiability()
     for lag0, lag1 in ident.covariance_check(50).values():
         assert lag0 == pytest.approx(1, abs=0.04) and lag1 == pytest.approx(1, abs=0.04)
-    lr1, _ = ident.statistics(ident.WALK, 100, 50, 5000)
-    lr0 = np.concatenate([ident.statistics(nm, 100, 50, 5000)[0] for nm in ident.NULLS])
+    # 50 runs of each (the benchmark runs 1000): the walk missed in 8 % of these
+    lr1, _ = ident.statistics(ident.WALK, 50, 50, 5000)
+    lr0 = np.concatenate([ident.statistics(nm, 50, 50, 5000)[0] for nm in ident.NULLS])
     missed = np.mean(lr1 <= np.median(lr0))
     assert missed > 0.03  # 0.2 over 1000 runs (docs/analysis.md)
-    # and what a rule blind to the drift cannot see of T*'s error is most of it
+    # and what a rule blind to the drift cannot see of T*'s error is most of it (from every
+    # 100th passage: 25.2 times the white noises' variance, as from every 10th or 50th)
     n = case_named(ident.WALK).n
     wpm, wfm, q = ident.walk_levels()
     white, wander = ident.slope_variances(n, wpm, wfm, q)
-    unseen = ident.unseen_share(n, 50, wpm, wfm, q)
+    unseen = ident.unseen_share(n, 100, wpm, wfm, q)
     assert 20 * white < unseen < white + wander
-    assert 0.5 * white < ident.unseen_share(n, 50, wpm, wfm, 0.0) < white
+    assert 0.5 * white < ident.unseen_share(n, 100, wpm, wfm, 0.0) < white

@@ -27,6 +27,9 @@ from sphbench.simfaults import parse_fault_spec
 from support.waiting import wait_for_rows
 
 HOURS = 0.12  # 432 simulated seconds: every fault below falls inside
+# simulated seconds a step of the bench: no drive changes here to place, and the host reads
+# a step's lines in one go (0.5 s steps, in lockstep with the host, cost 864 round trips)
+CHUNK = 4.0
 SEED = 11
 
 
@@ -36,7 +39,7 @@ def acquire(tmp_path, name, spec="", vlim=None, current=None, config=None, expec
     # white (quantisation), which is what the standard error of T* assumes; the wander is
     # not what these tests are about
     params = BenchParams(boot_delay=0.05, rtc=RtcParams(step_ppm=0.0),
-                         thermal=ThermalParams(amplitude_k=0.0))
+                         thermal=ThermalParams(amplitude_k=0.0), chunk=CHUNK)
     session = SimSession(params, seed=SEED, speed=None, faults=faults)
     session.start()
     out = tmp_path / f"{name}.h5"

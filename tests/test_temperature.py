@@ -283,15 +283,20 @@ def test_a_sweep_is_corrected_with_the_fitted_coefficient(tmp_path):
     assert j["temperature"]["describes"].startswith("the longest constant-drive segment")
 
 
-def test_six_hours_of_a_1_k_swing_give_the_model_coefficient(tmp_path):
-    """The issue's must-show: within 5 % of the model, corrected e_i within a third."""
-    out = tmp_path / "warm.h5"
-    rc, _, err = run_cli("acquire", "--sim", "--speed", "max", "--hours", "6", "--quiet",
-                         "-o", out, "--set", "thermal.amplitude_k=1.0")
-    assert rc == 0, err
-    rc, text, err = run_cli("analyze", out, "--json")
-    assert rc == 0, err
-    j = json.loads(text)
+def test_six_hours_of_a_1_k_swing_give_the_model_coefficient():
+    """The issue's must-show: within 5 % of the model, corrected e_i within a third. The
+    simulated bench's own passages and DS3231 readings (sim.twins.truth.thermal_run, every
+    noise of the bench), without the wire: the acquisition of such a run is tested by
+    test_analyze_takes_a_sensor_lag_and_refuses_one_without_a_unit."""
+    from sphbench.analyze import analyze_data
+    from sphbench.results import clean_json, to_json
+    from sphbench.runfile.reader import RunData
+    from sphbench.sim.twins.truth import thermal_run
+
+    tr = thermal_run(0, hours=6.0, swing_k=2.0)  # thermal.amplitude_k = 1.0
+    run = RunData.from_passages(tr.ticks, None, tr.frequency_hz, "warm",
+                                (tr.reading_ticks, tr.reading_c), sim_params=tr.params)
+    j = clean_json(to_json(analyze_data(run)))
     tp = j["temperature"]
     assert tp["model_coefficient_s_per_day_per_k"] == pytest.approx(10.8)
     # 6 h from the swing's mean to its top: the register sits in one band for the last

@@ -233,9 +233,8 @@ def steady_theta(law, body: OscillatorParams, motor: MotorParams, current: float
 
     Raises ValueError when the drive cannot overcome friction (the crank stalls).
     """
-    from scipy.optimize import brentq
-
     from sphbench.sim.model.orbits import circular_phi_dot
+    from sphbench.sim.model.roots import bracketed_root
 
     omega0 = np.sqrt(law.small_angle_stiffness / body.inertia)
     c = body.inertia * omega0 / body.quality_factor
@@ -251,7 +250,7 @@ def steady_theta(law, body: OscillatorParams, motor: MotorParams, current: float
         raise ValueError(f"{current} A cannot overcome the crank's friction")
     if balance(hi) > 0:
         raise ValueError(f"{current} A drives the orbit beyond {np.degrees(hi):.0f} degrees")
-    return float(brentq(balance, lo, hi, xtol=1e-15))
+    return bracketed_root(balance, lo, hi, xtol=1e-15)
 
 
 def steady_period(law: RestoringLaw, body: OscillatorParams, motor: MotorParams, current: float,

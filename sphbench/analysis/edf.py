@@ -14,6 +14,7 @@ of the 3 s that a month-long analysis may take.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -73,6 +74,7 @@ def _basic_sum(j: float, m_count: float, s: float, f: float, alpha: int, d: int)
     return total
 
 
+@functools.lru_cache(maxsize=4096)
 def greenhall(alpha: int, d: int, m: int, n: int, overlapping: bool = True,
               modified: bool = False) -> float:
     """Equivalent degrees of freedom of a variance of d-th differences at averaging factor

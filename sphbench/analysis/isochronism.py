@@ -209,12 +209,35 @@ def _between_variance(x: np.ndarray, y: np.ndarray, cov: np.ndarray) -> float:
     """tau^2 (s/day squared) with which chi2/dof of the line under cov + tau^2 I is 1 (it
     falls as tau^2 grows; Brent's method between 0 and the scatter about the unweighted
     line times the points, where chi2/dof is below 1)."""
-    from scipy.optimize import brentq
+    from sphbench.sim.model.roots import bracketed_root
 
-    eye = np.eye(x.size)
     hi = float(np.mean((y - np.polyval(np.polyfit(x, y, 1), x)) ** 2)) * x.size
-    return float(brentq(lambda t2: _gls(x, y, cov + t2 * eye)[3] - 1.0, 0.0, hi,
-                        xtol=1e-12 * hi, rtol=1e-10))
+    # in the eigenbasis of cov, cov + tau^2 I is diagonal: each trial is a weighted line
+    lam, vec = np.linalg.eigh(cov)
+    # a handful of points: plain floats, a trial costs microseconds where numpy's calls
+    # on arrays of four cost tens of them
+    rows = list(zip(lam.tolist(), (vec.T @ x).tolist(), (vec.T @ np.ones_like(x)).tolist(),
+                    (vec.T @ y).tolist()))
+    dof = x.size - 2
+
+    def excess(t2: float) -> float:
+        sxx = sx1 = s11 = sxy = s1y = 0.0
+        for lk, xk, ok, yk in rows:
+            w = 1.0 / (lk + t2)
+            sxx += w * xk * xk
+            sx1 += w * xk * ok
+            s11 += w * ok * ok
+            sxy += w * xk * yk
+            s1y += w * ok * yk
+        det = sxx * s11 - sx1 * sx1
+        slope, b = (s11 * sxy - sx1 * s1y) / det, (sxx * s1y - sx1 * sxy) / det
+        chi2 = 0.0
+        for lk, xk, ok, yk in rows:
+            r = yk - slope * xk - b * ok
+            chi2 += r * r / (lk + t2)
+        return chi2 / dof - 1.0
+
+    return bracketed_root(excess, 0.0, hi, xtol=1e-12 * hi)
 
 
 def reference_weights(pos: np.ndarray, nom_pos: np.ndarray) -> np.ndarray:
@@ -226,6 +249,12 @@ def reference_weights(pos: np.ndarray, nom_pos: np.ndarray) -> np.ndarray:
         w[:, j] = (np.interp(pos, nom_pos, np.eye(nom_pos.size)[j]) if nom_pos.size > 1
                    else 1.0)
     return w
+
+
+def _same_current(a: float, b: float) -> bool:
+    """numpy.isclose's rule (rtol 1e-5, atol 1e-8 A) for two set currents, without its
+    array machinery."""
+    return abs(a - b) <= 1e-8 + 1e-5 * abs(b)
 
 
 def isochronism(results: list[SegmentResult]) -> Isochronism:
@@ -244,14 +273,14 @@ def isochronism(results: list[SegmentResult]) -> Isochronism:
     in time order and of equal dwell, so the interpolation runs over the segment number.
     """
     nominal_current = results[0].set_current_a
-    nominal = [r for r in results if np.isclose(r.set_current_a, nominal_current)]
+    nominal = [r for r in results if _same_current(r.set_current_a, nominal_current)]
     pos = np.arange(len(results), dtype=float)
     nom_idx = np.array([r.index for r in nominal])
     nom_pos = pos[nom_idx]
     nom_t = np.array([r.period_s for r in nominal])
     tau0 = float(np.mean([r.torque_nm for r in nominal]))
     for r in results:
-        r.nominal = np.isclose(r.set_current_a, nominal_current)
+        r.nominal = _same_current(r.set_current_a, nominal_current)
         t0 = float(np.interp(pos[r.index], nom_pos, nom_t)) if nom_pos.size > 1 else nom_t[0]
         r.rate_s_per_day = float(daily_rate(r.period_s, t0))
         r.energy_percent = 100.0 * (r.torque_nm - tau0) / r.torque_nm
