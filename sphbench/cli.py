@@ -239,7 +239,7 @@ def analyze(
         if report is not None:
             from sphbench.report import write_report
 
-            write_report(result, data, report)
+            write_report(result, data, report, files)
         # where things went; on stderr under --json, so that stdout stays JSON
         if files is not None:
             typer.echo(f"plots written to {plots}/ ({len(files)} files)", err=as_json)

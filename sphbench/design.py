@@ -124,7 +124,7 @@ def write_plots(p: FlexureParams, directory: Path) -> list[Path]:
 
     def save(fig, name: str) -> None:
         path = directory / name
-        fig.tight_layout()
+        fig.set_layout_engine("constrained")
         fig.savefig(path, dpi=110)
         plt.close(fig)
         written.append(path)

@@ -27,7 +27,8 @@ def write_plots(a, directory: Path) -> list[Path]:
 
     def save(fig, name):
         path = directory / name
-        fig.tight_layout()
+        # laid out while it is drawn, once (tight_layout draws the figure a second time)
+        fig.set_layout_engine("constrained")
         fig.savefig(path, dpi=110)
         plt.close(fig)
         files.append(path)
@@ -176,7 +177,7 @@ def positions_figure(plt, pa):
     ax.set(ylabel=f"rate against {pa.reference} (s/day, + = slow)",
            title="Rate by position of the bench")
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig.set_layout_engine("constrained")
     return fig
 
 
@@ -208,7 +209,7 @@ def errors_by_position_figure(plt, a):
     ax.set(xlabel="time (h)", ylabel="e_i (s/day)",
            title="Time error by position (grey: turning and settling)")
     ax.legend(fontsize=8, markerscale=6)
-    fig.tight_layout()
+    fig.set_layout_engine("constrained")
     return fig
 
 
@@ -243,7 +244,7 @@ def timebase_figure(plt, tb):
                 label="glitched edges (left out)")
         rx.legend(fontsize=8)
     rx.set(xlabel="counter time (h)", ylabel="edge residual (us)")
-    fig.tight_layout()
+    fig.set_layout_engine("constrained")
     return fig
 
 
@@ -291,7 +292,7 @@ def isochronism_figure(plt, iso, prediction=None):
            title="Daily rate against the maintaining energy (cf. paper fig. 30)")
     ar.set(xlabel="100 dE/E0 (% of the nominal segment's maintaining torque)",
            ylabel="residual (s/day)")
-    fig.tight_layout()
+    fig.set_layout_engine("constrained")
     return fig
 
 

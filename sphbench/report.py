@@ -140,15 +140,22 @@ def _table(head: list[str], body: list[list[str]]) -> str:
     return f"<table><tr>{h}</tr>{b}</table>"
 
 
-def write_report(analysis, data: dict, path: Path) -> None:
-    """The report of ``analysis`` (its JSON ``data``) as one self-contained HTML file."""
+def write_report(analysis, data: dict, path: Path, plots: list[Path] | None = None) -> None:
+    """The report of ``analysis`` (its JSON ``data``) as one self-contained HTML file, with
+    the plots ``plots`` already written of it (else drawn here)."""
     attrs = analysis.run.attrs
-    with tempfile.TemporaryDirectory() as tmp:
-        files = write_plots(analysis, Path(tmp))
-        images = "\n".join(
+
+    def embed(files: list[Path]) -> str:
+        return "\n".join(
             f'<figure><img alt="{f.stem}" src="data:image/png;base64,'
             f'{base64.b64encode(f.read_bytes()).decode()}"><figcaption>{f.stem}</figcaption>'
             "</figure>" for f in files)
+
+    if plots is not None:
+        images = embed(plots)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            images = embed(write_plots(analysis, Path(tmp)))
     parts = [f"<h1>sphbench run report</h1><p><code>{_e(data['file'])}</code></p>",
              f"<h2>Run</h2><table>{_rows(metadata(attrs))}</table>",
              f"<h2>Results</h2><table>{_rows(results(data))}</table>"]

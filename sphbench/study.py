@@ -356,7 +356,7 @@ def write_plots(result: StudyResult, sens: dict, directory: Path) -> list[Path]:
     for ax, name in zip(axes.flat, OUTPUTS):
         ax.hist(result.rows[name], bins=60)
         ax.set(title=name, ylabel="variants")
-    fig.tight_layout()
+    fig.set_layout_engine("constrained")
     files.append(directory / "study_histograms.png")
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)
@@ -367,7 +367,7 @@ def write_plots(result: StudyResult, sens: dict, directory: Path) -> list[Path]:
                 color=["tab:blue" if r["per_sigma"] > 0 else "tab:orange" for r in rows])
         ax.set(xlabel=f"|change of {name}| for one standard deviation (s/day)",
                title=f"Tornado: {name} (blue +, orange -)")
-    fig.tight_layout()
+    fig.set_layout_engine("constrained")
     files.append(directory / "study_tornado.png")
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)

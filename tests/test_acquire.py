@@ -265,7 +265,8 @@ def test_the_live_panel_shows_the_run_on_a_terminal(tmp_path, monkeypatch):
     monkeypatch.setattr("sphbench.acquire_cmd.on_a_terminal", lambda: True)
     out = tmp_path / "live.h5"
     lines = []
-    assert run_acquire(AcquireOptions(sim=True, speed="2", hours=0.003, output=out),
+    # 1.8 s of the run on the wall clock: the panel (redrawn once a second) twice at least
+    assert run_acquire(AcquireOptions(sim=True, speed="6", hours=0.003, output=out),
                        echo=lines.append) == 0
     assert shown, "the panel was never drawn"
     passages, cells = shown[-1]

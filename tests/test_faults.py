@@ -24,6 +24,7 @@ from sphbench.sim.twins.rtc import RtcParams
 from sphbench.sim.twins.session import SimSession
 from sphbench.simfaults import parse_fault_spec
 
+from support.shared import made_once
 from support.waiting import wait_for_rows
 
 HOURS = 0.12  # 432 simulated seconds: every fault below falls inside
@@ -53,10 +54,14 @@ def acquire(tmp_path, name, spec="", vlim=None, current=None, config=None, expec
     return out, session
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def clean(tmp_path_factory):
-    out, _ = acquire(tmp_path_factory.mktemp("clean"), "clean")
-    return analyze_run(out, with_stability=False, predict=False)
+    def make(path):
+        out, _ = acquire(tmp_path_factory.mktemp("clean"), "clean")
+        out.rename(path)
+
+    return analyze_run(made_once(tmp_path_factory, "faults-clean.h5", make),
+                       with_stability=False, predict=False)
 
 
 def file_passages(path):

@@ -7,6 +7,7 @@ import math
 import shutil
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -31,6 +32,9 @@ from sphbench.sim.model.positions import (
     parse_position,
     predict,
 )
+
+import support.cli as cli
+from support.shared import made_once
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
@@ -157,23 +161,27 @@ def test_a_plan_in_one_position_never_asks_the_operator():
 
 
 # the simulated bench, end to end ----------------------------------------------------------
-def run_cli(*args, timeout=900):
-    return subprocess.run([sys.executable, "-m", "sphbench", *args], capture_output=True,
-                          text=True, timeout=timeout)
+def run_cli(*args):
+    """``sphbench *args`` in this process, as a finished process would report it."""
+    rc, out, err = cli.run_cli(*args)
+    return SimpleNamespace(returncode=rc, stdout=out, stderr=err)
 
 
-@pytest.fixture(scope="module")
+def _make_program(path):
+    r = run_cli("acquire", "--sim", "--speed", "max", "--positions", "i-up,i-down,k-up,i-up",
+                "--dwell", "12m", "--settle", "3m", "--seed", "4", "--set",
+                "thermal.amplitude_k=0", "-o", str(path), "--quiet")
+    assert r.returncode == 0, r.stderr
+    path.with_suffix(".log").unlink(missing_ok=True)
+
+
+@pytest.fixture(scope="session")
 def program(tmp_path_factory):
     """Three positions of 12 minutes, 3 of settle, the first visited again at the end (the
     wander between segments measured by the two), the simulated operator taking 2 minutes
     of simulated time for each turn; a lab at constant temperature (no thermal drift to
-    mix into the differences)."""
-    out = tmp_path_factory.mktemp("program") / "program.h5"
-    r = run_cli("acquire", "--sim", "--speed", "max", "--positions", "i-up,i-down,k-up,i-up",
-                "--dwell", "12m", "--settle", "3m", "--seed", "4", "--set",
-                "thermal.amplitude_k=0", "-o", str(out), "--quiet")
-    assert r.returncode == 0, r.stderr
-    return out
+    mix into the differences). Made once for every worker; the tests only read it."""
+    return made_once(tmp_path_factory, "program.h5", _make_program)
 
 
 def test_the_measured_rates_by_position_agree_with_the_model(program):
