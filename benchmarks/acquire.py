@@ -26,8 +26,8 @@ import numpy as np
 
 from sphbench.acquisition import RunEngine
 from sphbench.acquisition.sinks import RunFileSink
+from sphbench.ground.plan import constant_plan
 from sphbench.instruments.arduino_counter import ArduinoCounter
-from sphbench.plan import constant_plan
 from sphbench.runfile import RunWriter
 from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench
 from sphbench.sim.twins.counter import CounterTwin

@@ -4,7 +4,7 @@ For every case of the catalogue (sphbench.sim.twins.truth.CATALOGUE: the basic p
 drift, missing and doubled passages, a reset, a gap, late passages, 3/5/20 passages, the
 tick alone, and a counter on a DS3231 of unknown offset with a GPS 1 PPS beside it, with and
 without an outage) it makes ``--runs`` runs with their own seeds, analyses each as ``sphbench
-analyze`` does (sphbench.analyze.analyze_data), and prints for T* and for the rate trend the
+analyze`` does (sphbench.analysis.pipeline.analyze_data), and prints for T* and for the rate trend the
 standard deviation of z = (estimate - truth) / quoted uncertainty and the share of runs with
 |z| > 3. An honest uncertainty gives std(z) near 1 and about 0.3 % beyond 3.
 
@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from sphbench.analyze import analyze_data
+from sphbench.analysis.pipeline import analyze_data
 from sphbench.runfile.reader import RunData
 from sphbench.sim.twins.truth import CATALOGUE, Case, case_named, known_run
 

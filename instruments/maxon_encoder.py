@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphbench.sim.model.quantities import COUNTS_PER_TURN, ENCODER_LINES
+from sphbench.ground.quantities import COUNTS_PER_TURN, ENCODER_LINES
 
 LINES_PER_TURN = ENCODER_LINES
 

@@ -1,13 +1,12 @@
-"""The ``sphbench`` command line. Each command is a thin layer over a module that does the work.
+"""The ``sphbench`` command line: its options declared and wired to ``sphbench.commands``,
+one module a command, which owns the options' rules and calls the library that does the work.
 
 User mistakes end as one line on stderr (``sphbench: error: ...``) and a distinct exit
-status: 2 usage, 3 data, 4 instrument (``sphbench.errors``; README, "Exit status").
+status: 2 usage, 3 data, 4 instrument (``sphbench.ground.errors``; README, "Exit status").
 """
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import sys
 from pathlib import Path
@@ -15,17 +14,14 @@ from typing import Annotated
 
 import typer
 
-from sphbench.errors import (
+from sphbench.ground.errors import (
     EXIT_INSTRUMENT,
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_USAGE,
-    ConfigError,
     SphbenchError,
 )
 from sphbench.instruments.errors import InstrumentError
-
-SENSOR_LAG_MAX_S = 6 * 3600.0  # --sensor-lag beyond this is a mistyped unit, not a lag
 
 app = typer.Typer(
     help="Acquisition and analysis for a spherical oscillator time base.",
@@ -87,29 +83,9 @@ def design(
         "position:i-down=0. Repeatable.")] = None,
 ) -> None:
     """Design numbers of the flexure oscillator (paper section 3.2) from the analytical model."""
-    from sphbench import design as dz
-    from sphbench.paths import output_dir
+    from sphbench.commands.design import run_design
 
-    params = dz.design_params(set_, config)
-    if (free or target) and not tune_:
-        raise ConfigError("--free and --target belong to --tune")
-    if tune_:
-        if not free:
-            raise ConfigError("--tune needs --free, the parameters it may move (e.g. Ly,Lz)")
-        result = dz.tune(params, dz.parse_free(free), dz.parse_targets(target or []))
-        typer.echo(json.dumps(result, indent=2) if as_json else dz.format_tune(result))
-        return
-    if plots is not None:
-        output_dir(plots, "--plots")
-    result = dz.compute(params)
-    if plots is not None:
-        dz.write_plots(params, plots)
-    if as_json:
-        typer.echo(json.dumps(result, indent=2))
-    else:
-        typer.echo(dz.format_report(result))
-        if plots is not None:
-            typer.echo(f"figures written to {plots}/")
+    raise typer.Exit(run_design(set_, config, as_json, plots, tune_, free, target, typer.echo))
 
 
 @app.command()
@@ -124,11 +100,9 @@ def orbits(
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
 ) -> None:
     """Circular-orbit period, isochronism defect and daily rate against theta."""
-    from sphbench import design as dz
+    from sphbench.commands.design import run_orbits
 
-    params = dz.design_params(set_, None)
-    t0, rows = dz.orbit_table(law, dz.parse_thetas(theta), params)
-    typer.echo(json.dumps(rows, indent=2) if as_json else dz.format_orbits(law, t0, rows))
+    raise typer.Exit(run_orbits(law, theta, set_, as_json, typer.echo))
 
 
 @app.command()
@@ -176,7 +150,7 @@ def acquire(
 ) -> None:
     """Record a chronometry run (constant drive), an isochronism sweep or a position program
     into an HDF5 file."""
-    from sphbench.acquire_cmd import AcquireOptions, run_acquire
+    from sphbench.commands.acquire import AcquireOptions, run_acquire
 
     opts = AcquireOptions(hours=hours, sim=sim, config=config, output=output, current=current,
                           vlim=vlim, sweep=sweep, dwell=dwell, settle=settle, speed=speed,
@@ -208,49 +182,13 @@ def analyze(
              "then takes the springs' temperature (docs/analysis.md).")] = None,
 ) -> None:
     """Chronometry, isochronism and stability of a run (paper section 4)."""
-    from sphbench.analyze import analyze_run
-    from sphbench.paths import output_dir, output_file
-    from sphbench.results import clean_json, to_json
-    from sphbench.summary import format_summary
-    from sphbench.units import parse_duration
+    from sphbench.commands.analyze import run_analyze
 
-    settle_s = parse_duration(settle, "--settle") if settle else None
-    if not (math.isfinite(outlier_sigma) and outlier_sigma > 0):
-        raise ConfigError(f"--outlier-sigma {outlier_sigma:g}: give a positive number of "
-                         "standard deviations (8 is the default; 1e9 keeps every passage)")
-    lag_s = None
-    if sensor_lag is not None:
-        lag_s = parse_duration(sensor_lag, "--sensor-lag", signed=True)
-        if abs(lag_s) > SENSOR_LAG_MAX_S:
-            raise ConfigError(f"--sensor-lag {sensor_lag}: a lag of more than "
-                              f"{SENSOR_LAG_MAX_S / 3600:g} h is no sensor's lag; give it in "
-                              "s or min (2m)")
-    if plots is not None:
-        output_dir(plots, "--plots")
-    if report is not None:
-        output_file(report, "--report")
-    result = analyze_run(run, settle_s=settle_s, predict=not no_model,
-                         outlier_sigma=outlier_sigma, sensor_lag_s=lag_s)
-    data = clean_json(to_json(result))
-    if plots is not None or report is not None:
-        from sphbench.plots import write_plots
-
-        files = write_plots(result, plots) if plots is not None else None
-        if report is not None:
-            from sphbench.report import write_report
-
-            write_report(result, data, report, files)
-        # where things went; on stderr under --json, so that stdout stays JSON
-        if files is not None:
-            typer.echo(f"plots written to {plots}/ ({len(files)} files)", err=as_json)
-        if report is not None:
-            typer.echo(f"report written to {report}", err=as_json)
-    if as_json:
-        typer.echo(json.dumps(data, indent=2))
-    else:
-        typer.echo(format_summary(data))
+    code = run_analyze(run, as_json, plots, report, settle, no_model, outlier_sigma, sensor_lag,
+                       typer.echo)
     if isinstance(ctx.obj, dict):
         ctx.obj[QUICK_EXIT] = True  # nothing left to close: main() may skip the teardown
+    raise typer.Exit(code)
 
 
 @app.command()
@@ -261,13 +199,9 @@ def watch(
                                       "0.0.0.0 to let other machines see it).")] = "127.0.0.1",
 ) -> None:
     """A live web dashboard of a run: rate, e_i, stability, periods, drive, events."""
-    from sphbench.dashboard.server import Dashboard
-    from sphbench.runfile import read_run
+    from sphbench.commands.watch import run_watch
 
-    read_run(run)  # a file that is not a run is a one-line error here, not in the browser
-    d = Dashboard(run, host=host, port=port)
-    typer.echo(f"sphbench watch: {d.url} (Ctrl-C stops it)")
-    d.run()
+    raise typer.Exit(run_watch(run, host, port, typer.echo))
 
 
 @app.command("import")
@@ -285,13 +219,9 @@ def import_(
         "same counter: the run's rates then come in the reference's seconds.")] = None,
 ) -> None:
     """Turn a plain text log of counter values into a run file."""
-    from sphbench.convert import import_log
+    from sphbench.commands.convert import run_import
 
-    if not 0 < frequency <= 1e9:  # (False for NaN and infinity too)
-        raise ConfigError(f"--frequency {frequency:g}: must be a positive number of Hz, at most "
-                          "1e9 (a counter's clock)")
-    n = import_log(log, output, frequency, temperature, pps)
-    typer.echo(f"{output}: {n} passages")
+    raise typer.Exit(run_import(log, output, frequency, temperature, pps, typer.echo))
 
 
 @app.command()
@@ -304,17 +234,9 @@ def export(
                                                "and TimeLab read it.")] = None,
 ) -> None:
     """Write a run's tables as CSV, or its phase data for Stable32 or TimeLab."""
-    from sphbench.convert import export_csv, export_phase
+    from sphbench.commands.convert import run_export
 
-    if csv is None and phase is None:
-        raise ConfigError("nothing to export: give --csv DIR, --phase FILE or both")
-    if csv is not None:
-        for f in export_csv(run, csv):
-            typer.echo(str(f))
-    if phase is not None:
-        path, n, tau0 = export_phase(run, phase)
-        typer.echo(f"{path}: {n} phase points (s) at tau0 = {tau0:.12f} s; give Stable32 or "
-                   "TimeLab this tau")
+    raise typer.Exit(run_export(run, csv, phase, typer.echo))
 
 
 @app.command()
@@ -337,25 +259,10 @@ def certificate(
 ) -> None:
     """A chronometer-style test report (ISO 3159, COSC's seven criteria) from runs across
     days, positions and temperatures (docs/certificate.md)."""
-    from sphbench.certificate import certificate as make
-    from sphbench.certificate import format_certificate, write_html
-    from sphbench.paths import output_file
-    from sphbench.units import parse_duration
+    from sphbench.commands.certificate import run_certificate
 
-    day_s = parse_duration(day, "--day")
-    if not math.isfinite(reference_c):
-        raise ConfigError(f"--reference-c {reference_c}: must be a temperature in C")
-    if html is not None:
-        html = output_file(html, "--html")
-    cert = make(runs, day_s, nominal_period, limits, reference_c)
-    if html is not None:
-        write_html(cert, html)
-    if as_json:
-        from sphbench.results import clean_json
-
-        typer.echo(json.dumps(clean_json(cert.as_dict()), indent=2))
-    else:
-        typer.echo(format_certificate(cert))
+    raise typer.Exit(run_certificate(runs, day, nominal_period, limits, reference_c, as_json,
+                                     html, typer.echo))
 
 
 @app.command()
@@ -369,23 +276,9 @@ def fit(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Identify the model's parameters from a sweep: least squares on its steady periods."""
-    from sphbench.fit import fit_run, format_fit, write_parameters
-    from sphbench.paths import output_file
+    from sphbench.commands.fit import run_fit
 
-    names = None if free is None else [x.strip() for x in free.split(",") if x.strip()]
-    if save is not None:
-        save = output_file(save, "--save")
-    result = fit_run(run, names)
-    if save is not None:
-        from sphbench.sim.model.flexure import FlexureParams
-
-        write_parameters(result, save, FlexureParams().E)
-    if as_json:
-        from sphbench.results import clean_json
-
-        typer.echo(json.dumps(clean_json(result.as_dict()), indent=2))
-    else:
-        typer.echo(format_fit(result))
+    raise typer.Exit(run_fit(run, free, save, as_json, typer.echo))
 
 
 @study_app.command("tolerance")
@@ -410,64 +303,10 @@ def study_tolerance(
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Monte-Carlo study of the design over machining and material tolerances, on Dask."""
-    from sphbench import study
-    from sphbench.design import design_params
-    from sphbench.paths import output_dir, output_file
+    from sphbench.commands.study import run_tolerance
 
-    text = study.DEFAULT_TOLERANCES
-    if tolerances is not None:
-        try:
-            text = tolerances.read_text()
-        except OSError as exc:
-            raise ConfigError(f"--tolerances {tolerances}: cannot read ({exc.strerror})") from None
-    tol = study.parse_tolerances(text, f"--tolerances {tolerances}" if tolerances else "defaults")
-    if not 1 <= n <= 10_000_000:
-        raise ConfigError(f"--n {n}: give 1 to 10,000,000 variants")
-    if not 1 <= batch <= 100_000:
-        raise ConfigError(f"--batch {batch}: give 1 to 100,000 variants a task")
-    if workers is not None and not 1 <= workers <= 256:
-        raise ConfigError(f"--workers {workers}: give 1 to 256")
-    output = output_file(output, "-o")
-    if plots is not None:
-        plots = output_dir(plots, "--plots")
-    base = design_params(set_)
-    show = None
-    if not as_json:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        bar = Progress(TextColumn("variants"), BarColumn(), MofNCompleteColumn(),
-                       TextColumn("{task.fields[rate]}"), TimeRemainingColumn(),
-                       transient=True)
-        task = bar.add_task("study", total=n, rate="")
-        t0 = [None]
-
-        def show(done, total):
-            import time as _t
-
-            if t0[0] is None:
-                t0[0] = _t.monotonic()
-            el = max(_t.monotonic() - t0[0], 1e-9)
-            bar.update(task, completed=done, rate=f"{done / el:.0f}/s")
-    try:
-        if show is not None:
-            bar.start()
-        result = study.run_study(tol, n, seed, base, scheduler, workers, batch, show)
-    finally:
-        if show is not None:
-            bar.stop()
-    study.write_parquet(result, output, text)
-    s = study.summary(result)
-    if plots is not None:
-        study.write_plots(result, s["sensitivities"], plots)
-    if as_json:
-        from sphbench.results import clean_json
-
-        typer.echo(json.dumps(clean_json(s), indent=2))
-    else:
-        typer.echo(study.format_summary(s))
-        typer.echo(f"rows in {output}")
-    if not result.complete:
-        raise typer.Exit(EXIT_INTERRUPTED)
+    raise typer.Exit(run_tolerance(n, tolerances, seed, output, scheduler, workers, batch, set_,
+                                   plots, as_json, typer.echo))
 
 
 @app.command("calibrate-rtc")
@@ -485,34 +324,10 @@ def calibrate_rtc(
 ) -> None:
     """Measure the DS3231 against the GPS 1 PPS, write its aging register to cancel the
     offset, and measure again (docs/firmware.md, "Calibrating the RTC")."""
-    from sphbench.calibrate_rtc import run_calibrate_rtc
-    from sphbench.config import load_config
-    from sphbench.units import parse_duration
+    from sphbench.commands.calibrate_rtc import run_calibrate_rtc
 
-    seconds = parse_duration(measure, "--measure")
-    echo = (lambda *_: None) if as_json else typer.echo
-    if sim == (config is not None):
-        raise ConfigError("calibrate-rtc: give --config bench.toml (a real bench) or --sim")
-    if not sim and (set_ or sim_faults):
-        raise ConfigError("--set and --sim-faults change the simulated bench: add --sim")
-    if sim:
-        from sphbench.simsession import start_child_sim_session
-
-        session = start_child_sim_session("max", seed, set_ or [], sim_faults)
-        try:
-            cal = run_calibrate_rtc(session.counter_port, seconds, echo)
-        finally:
-            session.stop()
-    else:
-        cfg = load_config(config)
-        if not cfg.counter:
-            raise ConfigError(f"--config {config}: no [instruments] counter")
-        cal = run_calibrate_rtc(cfg.counter, seconds, echo, cfg.baudrate)
-    if as_json:
-        typer.echo(json.dumps(cal.as_dict(), indent=2))
-    else:
-        for note in cal.notes:
-            typer.echo(f"note: {note}")
+    raise typer.Exit(run_calibrate_rtc(config, sim, measure, seed, set_, sim_faults, as_json,
+                                       typer.echo))
 
 
 @app.command()
@@ -524,12 +339,9 @@ def instruments(
                                             "those with an Arduino's USB IDs.")] = False,
 ) -> None:
     """List VISA resources and serial ports (with their by-id paths), and identify what answers."""
-    from sphbench.config import BenchConfig, load_config
-    from sphbench.discover import serial_lines, visa_lines
+    from sphbench.commands.instruments import run_instruments
 
-    backend = visa_backend or (load_config(config) if config else BenchConfig()).visa_backend
-    for line in visa_lines(backend) + serial_lines(probe_all):
-        typer.echo(line)
+    raise typer.Exit(run_instruments(config, visa_backend, probe_all, typer.echo))
 
 
 @sim_app.command("serve")
@@ -545,23 +357,9 @@ def sim_serve(
                                            "firmware in simavr.")] = False,
 ) -> None:
     """Start the simulated bench and print its resource strings; Ctrl-C stops it."""
-    import signal
-    import threading
+    from sphbench.commands.sim import run_serve
 
-    from sphbench.simsession import start_sim_session
-
-    session = start_sim_session(speed, seed, set_ or [], sim_faults, firmware, keithley_port=port,
-                                profile=profile)
-    done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
-    typer.echo(f"keithley {session.keithley_resource}")
-    typer.echo(f"counter  {session.counter_port}")
-    typer.echo("simulated bench running; Ctrl-C stops it", err=True)
-    try:
-        done.wait()
-    finally:
-        session.stop()
+    raise typer.Exit(run_serve(speed, seed, set_, profile, sim_faults, port, firmware, typer.echo))
 
 
 QUICK_EXIT = "quick_exit"  # ctx.obj key: the command asks main() to exit without teardown
@@ -569,10 +367,14 @@ QUICK_EXIT = "quick_exit"  # ctx.obj key: the command asks main() to exit withou
 
 def main(state: dict | None = None) -> None:
     """Entry point: run the app, turning user errors into one-line messages and distinct
-    exit statuses (``sphbench.errors``: 2 usage, 3 data, 4 instrument, 130 interrupted)."""
+    exit statuses (``sphbench.ground.errors``: 2 usage, 3 data, 4 instrument, 130 interrupted)."""
     state = {} if state is None else state  # what the command tells its caller (QUICK_EXIT)
     try:
-        app(standalone_mode=False, obj=state)
+        # outside standalone mode click returns a command's typer.Exit code instead of
+        # exiting with it: passed on here, or an interrupted study would end with 0
+        code = app(standalone_mode=False, obj=state)
+        if isinstance(code, int) and code != EXIT_OK:
+            sys.exit(code)
     except SphbenchError as exc:
         typer.echo(f"sphbench: error: {exc}", err=True)
         sys.exit(exc.exit_code)

@@ -12,8 +12,8 @@ import h5py
 import numpy as np
 import pytest
 
-from sphbench.acquire_cmd import AcquireOptions, run_acquire
-from sphbench.analyze import analyze_run
+from sphbench.analysis.pipeline import analyze_run
+from sphbench.commands.acquire import AcquireOptions, run_acquire
 from sphbench.sim.twins.bench import BenchParams, SimulatedBench
 
 from support.cli import run_cli
@@ -81,7 +81,7 @@ def _lock_died_with(path) -> None:
     """A run killed by -9 leaves its bench's lock file (nothing runs to remove it) but not
     its lock: the kernel dropped the flock, so the bench can be taken at once, and the
     taker removes the file."""
-    from sphbench.benchlock import BenchLock, lock_path
+    from sphbench.ground.lock import BenchLock, lock_path
 
     with h5py.File(path, "r") as f:
         port = str(f.attrs["counter_port"])
@@ -262,7 +262,7 @@ def test_the_live_panel_shows_the_run_on_a_terminal(tmp_path, monkeypatch):
         shown.append((engine.stats.passages, cells))
 
     monkeypatch.setattr(LiveDisplay, "update", update)
-    monkeypatch.setattr("sphbench.acquire_cmd.on_a_terminal", lambda: True)
+    monkeypatch.setattr("sphbench.commands.acquire.on_a_terminal", lambda: True)
     out = tmp_path / "live.h5"
     lines = []
     # 1.8 s of the run on the wall clock: the panel (redrawn once a second) twice at least
@@ -277,7 +277,7 @@ def test_the_live_panel_shows_the_run_on_a_terminal(tmp_path, monkeypatch):
 def test_the_example_config_is_valid():
     from pathlib import Path
 
-    from sphbench.config import load_config
+    from sphbench.ground.config import load_config
 
     cfg = load_config(Path(__file__).parent.parent / "bench.example.toml")
     assert cfg.current_a == 0.08 and cfg.exit_state == "off" and cfg.description["operator"]

@@ -6,8 +6,8 @@ import h5py
 import numpy as np
 import pytest
 
-from sphbench.analyze import analyze_run
-from sphbench.results import to_json
+from sphbench.analysis.pipeline import analyze_run
+from sphbench.outputs.results import to_json
 
 from support.cli import run_cli
 from support.synthetic import F, passages, write_run

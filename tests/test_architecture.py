@@ -4,6 +4,7 @@ relative imports resolved against the module's own package."""
 import ast
 import importlib.util
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -14,13 +15,29 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 # the folder each installed package comes from (pyproject's package-dir)
 PACKAGES = {"sphbench": "sphbench", "sphbench.sim": "sim", "sphbench.instruments": "instruments"}
 
-# room -> (folder, prefixes of sphbench modules it may import)
-ROOMS = {
-    "model": ("sim/model", ("sphbench.sim.model",)),
-    "drivers": ("instruments", ("sphbench.instruments", "sphbench.sim.model.quantities")),
-    "twins": ("sim/twins", ("sphbench.sim.model", "sphbench.sim.twins")),
-    "workflow": ("sphbench", ("sphbench",)),
-}
+# The floors of docs/architecture.md, bottom first: (room, its packages, the rooms it may
+# import). A room imports its own modules and rooms of lower floors only; which of those it
+# may reach is its own list (the drivers and the model are neighbours, and neither reaches
+# the other).
+FLOORS = [
+    ("ground", ("sphbench.ground",), ()),
+    ("model", ("sphbench.sim.model", "sphbench.sim"), ("ground",)),
+    ("drivers", ("sphbench.instruments",), ("ground",)),
+    ("twins", ("sphbench.sim.twins",), ("ground", "model")),
+    ("runfile", ("sphbench.runfile",), ("ground",)),
+    ("analysis", ("sphbench.analysis", "sphbench.studies"), ("ground", "model", "runfile")),
+    ("acquisition", ("sphbench.acquisition",), ("ground", "drivers", "runfile", "analysis")),
+    ("outputs", ("sphbench.outputs",), ("ground", "model", "runfile", "analysis")),
+    ("dashboard", ("sphbench.dashboard",), ("ground", "runfile", "analysis", "outputs")),
+    ("commands", ("sphbench.commands",),
+     ("ground", "model", "drivers", "twins", "runfile", "analysis", "acquisition", "outputs",
+      "dashboard")),
+    # the drivers for their error class alone: an instrument failure is exit status 4
+    ("cli", ("sphbench.cli", "sphbench.__main__"), ("ground", "drivers", "commands")),
+]
+RANK = {name: k for k, (name, _, _) in enumerate(FLOORS)}
+# the workflow's only doors to the twins: the modules that start the simulated bench
+TWIN_STARTERS = ("sphbench.commands.simsession", "sphbench.commands.simfaults")
 
 
 def module_name(path: pathlib.Path) -> str:
@@ -29,7 +46,7 @@ def module_name(path: pathlib.Path) -> str:
     for pkg, folder in sorted(PACKAGES.items(), key=lambda kv: -len(kv[1])):
         if rel.parts[0] == folder:
             parts = [pkg, *rel.parts[1:]]
-            parts[-1] = parts[-1].removesuffix(".py")
+            parts[-1] = parts[-1].removesuffix(".py").removesuffix(".pyx")
             if parts[-1] == "__init__":
                 parts.pop()
             return ".".join(parts)
@@ -47,8 +64,11 @@ def absolute(node: ast.ImportFrom, name: str, is_package: bool) -> str:
 
 
 def imports(path: pathlib.Path) -> set[str]:
-    tree = ast.parse(path.read_text())
     name = module_name(path)
+    if path.suffix == ".pyx":  # Cython: its Python-level imports, read as text
+        found = re.findall(r"^\s*(?:from|import)\s+([\w.]+)", path.read_text(), re.M)
+        return {m for m in found if m.split(".")[0] in ("sphbench", "sim", "instruments")}
+    tree = ast.parse(path.read_text())
     out = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -61,7 +81,20 @@ def imports(path: pathlib.Path) -> set[str]:
 
 
 def modules(folder: str) -> list[pathlib.Path]:
-    return sorted((ROOT / folder).rglob("*.py"))
+    return sorted([*(ROOT / folder).rglob("*.py"), *(ROOT / folder).rglob("*.pyx")])
+
+
+def room_of(module: str) -> str | None:
+    """The room a module belongs to: the floor whose package is its longest prefix (the
+    package ``sphbench`` itself, which holds only its version, is ground)."""
+    if module == "sphbench":
+        return "ground"
+    best, length = None, -1
+    for name, packages, _ in FLOORS:
+        for pkg in packages:
+            if (module == pkg or module.startswith(pkg + ".")) and len(pkg) > length:
+                best, length = name, len(pkg)
+    return best
 
 
 def test_relative_imports_are_resolved():
@@ -72,27 +105,47 @@ def test_relative_imports_are_resolved():
     assert absolute(node, "sphbench.acquisition", True) == "sphbench.acquisition"
 
 
-@pytest.mark.parametrize("room", ROOMS)
+def test_each_room_may_import_only_rooms_below_it():
+    """The picture itself: every room's list names rooms of lower floors."""
+    for name, _, allowed in FLOORS:
+        assert all(RANK[a] < RANK[name] for a in allowed), name
+
+
+def test_every_module_is_in_a_room():
+    for folder in ("sphbench", "sim", "instruments"):
+        for path in modules(folder):
+            assert room_of(module_name(path)) is not None, path
+
+
+@pytest.mark.parametrize("room", [f[0] for f in FLOORS])
 def test_each_room_imports_only_what_it_may(room):
-    folder, allowed = ROOMS[room]
+    _, _, allowed = FLOORS[RANK[room]]
     bad = []
-    for path in modules(folder):
-        for name in imports(path):
-            if name.split(".")[0] in ("sim", "instruments"):
-                bad.append(f"{path.relative_to(ROOT)}: {name} (no such top-level package)")
-            elif not any(name == a or name.startswith(a + ".") for a in allowed):
-                module_only = name.rsplit(".", 1)[0]
-                if not any(module_only == a or module_only.startswith(a + ".") for a in allowed):
-                    bad.append(f"{path.relative_to(ROOT)}: {name}")
+    for folder in ("sphbench", "sim", "instruments"):
+        for path in modules(folder):
+            name = module_name(path)
+            if room_of(name) != room:
+                continue
+            for imp in imports(path):
+                if imp.split(".")[0] in ("sim", "instruments"):
+                    bad.append(f"{path.relative_to(ROOT)}: {imp} (no such top-level package)")
+                    continue
+                target = room_of(imp) or room_of(imp.rsplit(".", 1)[0])
+                if target is None or target == room or target in allowed:
+                    continue
+                above = " (a room above it)" if RANK[target] > RANK[room] else ""
+                bad.append(f"{path.relative_to(ROOT)}: {imp} ({target}{above})")
     assert not bad, "imports across rooms:\n" + "\n".join(sorted(set(bad)))
 
 
 def test_the_workflow_reaches_the_twins_only_to_start_the_simulated_bench():
-    for path in modules("sphbench"):
-        if path.name in ("simsession.py", "simfaults.py"):
-            continue
-        found = [n for n in imports(path) if n.startswith("sphbench.sim.twins")]
-        assert not found, (str(path.relative_to(ROOT)), found)
+    for folder in ("sphbench",):
+        for path in modules(folder):
+            name = module_name(path)
+            if name in TWIN_STARTERS:
+                continue
+            found = [n for n in imports(path) if n.startswith("sphbench.sim.twins")]
+            assert not found, (str(path.relative_to(ROOT)), found)
 
 
 def test_no_links_in_the_tree():

@@ -88,7 +88,7 @@ def test_the_source_answers_while_the_bench_integrates():
 
 
 def test_every_fault_time_of_either_twin_is_a_chunk_end():
-    from sphbench.simfaults import parse_fault_spec
+    from sphbench.commands.simfaults import parse_fault_spec
 
     faults = parse_fault_spec("block@200,reset@100,keithley-error@150,keithley-drop@160,"
                               "keithley-timeout@170,noise@120,vanish@400,sensor-silent@50,"

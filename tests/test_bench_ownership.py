@@ -12,9 +12,9 @@ import h5py
 import numpy as np
 import pytest
 
-from sphbench import benchlock
-from sphbench.benchlock import BenchBusy, BenchLock, lock_path
-from sphbench.errors import EXIT_USAGE
+from sphbench.ground import lock as benchlock
+from sphbench.ground.errors import EXIT_USAGE
+from sphbench.ground.lock import BenchBusy, BenchLock, lock_path
 from sphbench.sim.twins.bench import BenchParams
 from sphbench.sim.twins.session import SimSession
 
@@ -25,7 +25,7 @@ from support.waiting import wait_for_rows
 def test_the_lock_is_exclusive_and_dies_with_its_holder(tmp_path):
     port = str(tmp_path / "port")
     with BenchLock(port):
-        code = ("import sys; from sphbench.benchlock import BenchLock, BenchBusy\n"
+        code = ("import sys; from sphbench.ground.lock import BenchLock, BenchBusy\n"
                 f"try:\n    BenchLock({port!r}).acquire()\nexcept BenchBusy as e:\n"
                 "    print(e); sys.exit(7)")
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -185,7 +185,7 @@ def test_a_resumed_simulated_run_continues_the_same_simulated_bench(tmp_path):
         assert rc == 2 and word in err and len(err.strip().splitlines()) == 1, err
     rc, _, err = run_cli("acquire", "--resume", path, "--quiet")  # its own speed: max
     assert rc == 0, err
-    from sphbench.analyze import analyze_run
+    from sphbench.analysis.pipeline import analyze_run
 
     a = analyze_run(path, with_stability=False, predict=False)
     assert len(a.indexed.pieces) == 2

@@ -13,12 +13,12 @@ from sphbench.analysis.outliers import (
     find_outliers,
     robust_scale,
 )
+from sphbench.analysis.pipeline import analyze_data
 from sphbench.analysis.stability import stability
-from sphbench.analyze import analyze_data
-from sphbench.results import clean_json, to_json
+from sphbench.outputs.results import clean_json, to_json
+from sphbench.outputs.summary import format_summary
 from sphbench.runfile.reader import RunData
 from sphbench.sim.twins.truth import BASE, CATALOGUE, Case, Noise, case_named, known_run
-from sphbench.summary import format_summary
 
 RUNS = 12
 # cases whose z the analysis does not yet hold (docs/analysis.md says why)

@@ -205,7 +205,7 @@ def test_only_a_run_at_one_current_at_max_speed_lets_the_bench_run_ahead(
     """A sweep and every finite speed keep the twin in step with the host (the bound above);
     a run at one current at --speed max has no drive change to place, and its bench steps
     30 s, computing the next step while the host reads the last."""
-    from sphbench.simsession import MAX_SPEED_CHUNK_S, start_sim_session
+    from sphbench.commands.simsession import MAX_SPEED_CHUNK_S, start_sim_session
 
     session = start_sim_session(speed, drive_changes=drive_changes)
     try:

@@ -237,12 +237,12 @@ def test_beyond_loopback_a_token_is_needed(tmp_path):
 
 
 def test_one_summary_per_state_of_the_file_shared_by_every_client(served, monkeypatch):
-    import sphbench.analyze
+    import sphbench.analysis.pipeline
 
     url, run = served
     calls = []
-    real = sphbench.analyze.analyze_run
-    monkeypatch.setattr(sphbench.analyze, "analyze_run", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = sphbench.analysis.pipeline.analyze_run
+    monkeypatch.setattr(sphbench.analysis.pipeline, "analyze_run", lambda *a, **k: calls.append(1) or real(*a, **k))
     bodies = {_status(url + "/api/summary")[1] for _ in range(5)}
     assert len(calls) == 1 and len(bodies) == 1
     os.utime(run)  # the file changed (as a flush does) within SUMMARY_EVERY_S: not yet

@@ -61,7 +61,7 @@ def test_the_notebook_example_of_docs_api_runs(tmp_path):
 
 
 def test_the_exit_statuses_documented_are_the_codes():
-    from sphbench import errors
+    from sphbench.ground import errors
 
     text = (ROOT / "docs" / "api.md").read_text()
     for name in ("EXIT_OK", "EXIT_INTERNAL", "EXIT_USAGE", "EXIT_DATA", "EXIT_INSTRUMENT",

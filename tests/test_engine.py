@@ -13,6 +13,7 @@ import pytest
 from sphbench.acquisition import RunEngine, RunReducer
 from sphbench.acquisition.engine import CounterLost
 from sphbench.acquisition.reducer import Record, Row, SegmentEnd
+from sphbench.ground.plan import Step, constant_plan, sweep_plan
 from sphbench.instruments.counter_protocol import (
     Banner,
     Corrupt,
@@ -23,7 +24,6 @@ from sphbench.instruments.counter_protocol import (
     PositionSample,
 )
 from sphbench.instruments.errors import InstrumentTimeout, InstrumentUnreachable
-from sphbench.plan import Step, constant_plan, sweep_plan
 
 HZ = 32768
 PERIOD = 7550  # ticks, about 230 ms

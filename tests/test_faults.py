@@ -15,14 +15,14 @@ import h5py
 import numpy as np
 import pytest
 
-from sphbench.acquire_cmd import AcquireOptions, run_acquire
-from sphbench.analyze import analyze_run
-from sphbench.results import to_json
+from sphbench.analysis.pipeline import analyze_run
+from sphbench.commands.acquire import AcquireOptions, run_acquire
+from sphbench.commands.simfaults import parse_fault_spec
+from sphbench.outputs.results import to_json
 from sphbench.sim.model.thermal import ThermalParams
 from sphbench.sim.twins.bench import BenchParams
 from sphbench.sim.twins.rtc import RtcParams
 from sphbench.sim.twins.session import SimSession
-from sphbench.simfaults import parse_fault_spec
 
 from support.shared import made_once
 from support.waiting import wait_for_rows

@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from sphbench.acquisition.display import STATUS_LOGGER, RunLog
-from sphbench.analyze import analyze_run
-from sphbench.errors import EXIT_DATA, EXIT_USAGE
+from sphbench.analysis.pipeline import analyze_run
+from sphbench.ground.errors import EXIT_DATA, EXIT_USAGE
 from sphbench.runfile import read_run
 
 from support.cli import run_cli
@@ -126,7 +126,7 @@ def test_quiet_shows_only_warnings(tmp_path):
 
 
 def test_instruments_probes_only_arduinos_and_prints_by_id_paths():
-    from sphbench.discover import serial_lines, visa_lines
+    from sphbench.acquisition.discover import serial_lines, visa_lines
     from sphbench.instruments.arduino_counter import SerialPort
 
     uno = SerialPort("/dev/ttyACM0", 0x2341, 0x0043, "Arduino Uno",

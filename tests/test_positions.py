@@ -15,8 +15,8 @@ from test_engine import HZ, PERIOD, Collector, FakeClock, FakeCounter, passages
 
 from sphbench.acquisition import RunEngine
 from sphbench.acquisition.reducer import Row
-from sphbench.certificate import COSC_LIMITS, Day, certify
-from sphbench.plan import Step, position_plan
+from sphbench.analysis.certificate import COSC_LIMITS, Day, certify
+from sphbench.ground.plan import Step, position_plan
 from sphbench.sim.model.flexure import (
     FlexureParams,
     beam_column,

@@ -166,9 +166,9 @@ SAMPLES = Path(__file__).parent.parent / "data_samples"
 
 
 def test_json_stability_key_lists_are_aligned_and_text_names_the_noise():
-    from sphbench.analyze import analyze_run
-    from sphbench.results import clean_json, to_json
-    from sphbench.summary import format_summary
+    from sphbench.analysis.pipeline import analyze_run
+    from sphbench.outputs.results import clean_json, to_json
+    from sphbench.outputs.summary import format_summary
 
     j = clean_json(to_json(analyze_run(SAMPLES / "chronometry-1h.h5", predict=False)))
     st = j["stability"]
@@ -208,10 +208,10 @@ def test_a_drift_that_is_most_of_the_adev_is_labelled_a_drift_not_a_noise():
 
 
 def test_the_summary_says_where_the_adev_is_a_drift():
+    from sphbench.analysis.pipeline import analyze_run
     from sphbench.analysis.stability import DRIFT_LABEL
-    from sphbench.analyze import analyze_run
-    from sphbench.results import clean_json, to_json
-    from sphbench.summary import format_summary
+    from sphbench.outputs.results import clean_json, to_json
+    from sphbench.outputs.summary import format_summary
 
     j = clean_json(to_json(analyze_run(SAMPLES / "lab-3h.h5", predict=False)))
     st = j["stability"]
@@ -222,8 +222,8 @@ def test_the_summary_says_where_the_adev_is_a_drift():
 
 
 def test_sweep_points_carry_their_own_honest_period_uncertainty():
-    from sphbench.analyze import analyze_run
-    from sphbench.results import to_json
+    from sphbench.analysis.pipeline import analyze_run
+    from sphbench.outputs.results import to_json
 
     j = to_json(analyze_run(SAMPLES / "sweep.h5", predict=False))
     for p in j["isochronism"]["points"]:

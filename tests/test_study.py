@@ -8,9 +8,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from sphbench.errors import ConfigError
+from sphbench.ground.errors import ConfigError
 from sphbench.sim.model.flexure import FlexureParams
-from sphbench.study import (
+from sphbench.studies.tolerance import (
     DEFAULT_TOLERANCES,
     parse_tolerances,
     run_study,
@@ -31,7 +31,7 @@ def test_a_seed_gives_the_same_rows_on_one_worker_and_on_two(tmp_path):
     assert list(two.rows["variant"]) == list(range(60))
     path = tmp_path / "s.parquet"
     write_parquet(two, path, DEFAULT_TOLERANCES)
-    meta = json.loads(pq.read_schema(path).metadata[b"sphbench.study"])
+    meta = json.loads(pq.read_schema(path).metadata[b"sphbench.studies.tolerance"])
     assert meta["seed"] == 3 and meta["complete"] and "[L]" in meta["tolerances"]
     assert pq.read_table(path).num_rows == 60
 
@@ -67,7 +67,7 @@ def test_bad_tolerances_are_one_line_errors(tmp_path):
 
 
 def test_tune_nulls_the_isochronism_near_the_papers_remark():
-    from sphbench.design import tune
+    from sphbench.studies.design import tune
 
     t = tune(FlexureParams(), ["Ly", "Lz"], {"isochronism": 0.0})
     assert t["converged"] and abs(t["after"]["isochronism"]) < 1e-6
@@ -83,7 +83,7 @@ def test_tune_nulls_the_isochronism_near_the_papers_remark():
 def test_fit_recovers_the_sample_sweeps_isochronism_within_two_sigma():
     from pathlib import Path
 
-    from sphbench.fit import fit_run
+    from sphbench.analysis.model_fit import fit_run
 
     f = fit_run(Path(__file__).parents[1] / "data_samples" / "sweep.h5")
     b, s = f.values["isochronism"], f.stderr["isochronism"]
@@ -116,4 +116,4 @@ def test_a_study_stopped_early_keeps_the_rows_it_computed(tmp_path):
     assert np.allclose(kept["rate_s_per_day"], r.rows["rate_s_per_day"])
     path = tmp_path / "part.parquet"
     write_parquet(r, path, DEFAULT_TOLERANCES)
-    assert json.loads(pq.read_schema(path).metadata[b"sphbench.study"])["complete"] is False
+    assert json.loads(pq.read_schema(path).metadata[b"sphbench.studies.tolerance"])["complete"] is False

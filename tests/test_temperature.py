@@ -12,13 +12,14 @@ import pytest
 
 from sphbench.acquisition.reducer import Record, RunReducer
 from sphbench.analysis.chronometry import PieceFit
+from sphbench.analysis.pipeline import analyze_run
 from sphbench.analysis.temperature import Readings, fit_thermal
-from sphbench.analyze import analyze_run
-from sphbench.convert import export_csv, import_log
 from sphbench.instruments.arduino_counter import ArduinoCounter
 from sphbench.instruments.counter_protocol import Corrupt, Heartbeat, Temperature
-from sphbench.results import to_json
+from sphbench.outputs.export import export_csv
+from sphbench.outputs.results import to_json
 from sphbench.runfile import read_run
+from sphbench.runfile.importer import import_log
 from sphbench.sim.model.thermal import ThermalParams
 from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench
 from sphbench.sim.twins.counter import TEMPERATURE_TICKS, CounterTwin, frame
@@ -241,7 +242,7 @@ def test_no_coefficient_from_a_temperature_that_never_moved():
 
 
 def test_the_coefficient_uncertainty_holds_under_white_fm():
-    from sphbench.analyze import _noise_of_residual
+    from sphbench.analysis.pipeline import _noise_of_residual
 
     z = []
     for seed in range(12):
@@ -288,8 +289,8 @@ def test_six_hours_of_a_1_k_swing_give_the_model_coefficient():
     simulated bench's own passages and DS3231 readings (sim.twins.truth.thermal_run, every
     noise of the bench), without the wire: the acquisition of such a run is tested by
     test_analyze_takes_a_sensor_lag_and_refuses_one_without_a_unit."""
-    from sphbench.analyze import analyze_data
-    from sphbench.results import clean_json, to_json
+    from sphbench.analysis.pipeline import analyze_data
+    from sphbench.outputs.results import clean_json, to_json
     from sphbench.runfile.reader import RunData
     from sphbench.sim.twins.truth import thermal_run
 
@@ -427,9 +428,9 @@ def test_the_driver_reads_v1_firmware_and_refuses_an_unknown_protocol(monkeypatc
 def test_the_rate_trend_is_corrected_for_temperature_beside_the_uncorrected_one():
     """lab-3h warms through the morning: its uncorrected trend is the warming, the corrected
     one is the oscillator's (the simulated bench has none beyond its slow random walk)."""
-    from sphbench.analyze import analyze_run
-    from sphbench.results import clean_json, to_json
-    from sphbench.summary import format_summary
+    from sphbench.analysis.pipeline import analyze_run
+    from sphbench.outputs.results import clean_json, to_json
+    from sphbench.outputs.summary import format_summary
 
     j = clean_json(to_json(analyze_run(ROOT_SAMPLES / "lab-3h.h5", predict=False)))
     tp = j["temperature"]
@@ -442,7 +443,7 @@ def test_the_rate_trend_is_corrected_for_temperature_beside_the_uncorrected_one(
 
 
 def test_the_sensor_steps_are_carried_in_the_coefficient_uncertainty():
-    from sphbench.analyze import analyze_run
+    from sphbench.analysis.pipeline import analyze_run
 
     a = analyze_run(ROOT_SAMPLES / "lab-3h.h5", predict=False)
     u = a.thermal.coefficient_u

@@ -9,14 +9,14 @@ import sys
 import numpy as np
 import pytest
 
+from sphbench.analysis.pipeline import analyze_data
 from sphbench.analysis.timebase import fit_timebase, no_reference
-from sphbench.analyze import analyze_data
-from sphbench.results import to_json
+from sphbench.outputs.results import to_json
+from sphbench.outputs.summary import format_summary
 from sphbench.runfile import Table
 from sphbench.runfile.reader import RunData
 from sphbench.sim.twins.rtc import COMPENSATION_INTERVAL_S, Rtc, RtcParams
 from sphbench.sim.twins.truth import case_named, known_run
-from sphbench.summary import format_summary
 
 F = 32768.0
 

@@ -2,9 +2,9 @@
 
 import pytest
 
-from sphbench.design import design_params
-from sphbench.errors import ConfigError
-from sphbench.units import parse_current, parse_duration, parse_quantity
+from sphbench.ground.errors import ConfigError
+from sphbench.ground.units import parse_current, parse_duration, parse_quantity
+from sphbench.studies.design import design_params
 
 
 @pytest.mark.parametrize("text,amps", [("0.08", 0.08), ("0.08A", 0.08), ("80m", 0.08),
@@ -41,7 +41,7 @@ def test_set_takes_a_unit_where_the_parameter_has_one():
 
 
 def test_the_simulator_set_takes_flexure_units_too():
-    from sphbench.simsession import start_sim_session
+    from sphbench.commands.simsession import start_sim_session
 
     s = start_sim_session("max", 0, ["flexure.L=112mm", "flexure.E=210GPa"])
     try:

@@ -5,7 +5,7 @@ repeated line are each one Corrupt event, and the run goes on with every good pa
 import h5py
 import pytest
 
-from sphbench.analyze import analyze_run
+from sphbench.analysis.pipeline import analyze_run
 from sphbench.instruments.arduino_counter import ArduinoCounter
 from sphbench.instruments.counter_protocol import Corrupt, Heartbeat, Missing, Passage
 from sphbench.sim.twins.counter import frame

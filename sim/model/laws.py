@@ -155,7 +155,7 @@ class EquatorialSprings:
 class OddSeriesLaw:
     """dV = theta sum_k a_k theta^(2k) (N m), ``coefficients`` a_k (N m/rad^(2k+1)): the form
     the compiled integrator evaluates for the design (DesignLaw.odd_series), as a law of its
-    own, so that a model fitted to simulated runs (sphbench.fit) steps the law the simulator
+    own, so that a model fitted to simulated runs (sphbench.analysis.model_fit) steps the law the simulator
     stepped, in microseconds rather than the beams' milliseconds."""
 
     coefficients: tuple[float, ...]

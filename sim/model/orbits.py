@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sphbench.ground.quantities import SECONDS_PER_DAY, daily_rate
 from sphbench.sim.model.laws import RestoringLaw
-from sphbench.sim.model.quantities import SECONDS_PER_DAY, daily_rate
 
 __all__ = ["SECONDS_PER_DAY", "circular_energy", "circular_period", "circular_phi_dot",
            "daily_rate", "isochronism_defect", "small_angle_period"]

@@ -16,8 +16,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sphbench.ground.quantities import daily_rate
 from sphbench.sim.model.flexure import FlexureParams, design_torques
-from sphbench.sim.model.quantities import daily_rate
 
 PAPER = "i-up"
 # name -> gravity direction in (i, j, k), and the chronometer class of the position

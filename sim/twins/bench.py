@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sphbench.ground.quantities import COUNTS_PER_TURN, SECONDS_PER_DAY
 from sphbench.sim.model.dynamics import Oscillator, OscillatorParams, State, method_code, steady_theta
 from sphbench.sim.model.flexure import FlexureParams
 from sphbench.sim.model.laws import LAWS, law_by_name
@@ -24,7 +25,6 @@ from sphbench.sim.model.motor import MotorParams, limited_current, terminal_volt
 from sphbench.sim.model.orbits import circular_phi_dot
 from sphbench.sim.model.params import flatten, with_dotted
 from sphbench.sim.model.positions import buckled, oriented, parse_position, stiffness_factor
-from sphbench.sim.model.quantities import COUNTS_PER_TURN, SECONDS_PER_DAY
 from sphbench.sim.model.thermal import ThermalParams
 from sphbench.sim.twins.gps import GpsReceiver, PpsParams
 from sphbench.sim.twins.rtc import Rtc, RtcParams, Thermometer

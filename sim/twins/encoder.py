@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sphbench.sim.model.quantities import COUNTS_PER_TURN
+from sphbench.ground.quantities import COUNTS_PER_TURN
 
 
 def encoder_signals(phi: np.ndarray, eccentricity: float = 0.0, jitter: float = 0.0,

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphbench.sim.model.quantities import SECONDS_PER_DAY
+from sphbench.ground.quantities import SECONDS_PER_DAY
 
 COMPENSATION_INTERVAL_S = 64.0
 

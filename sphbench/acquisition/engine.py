@@ -24,8 +24,8 @@ from sphbench.acquisition.protocols import (
     bring_up,
 )
 from sphbench.acquisition.reducer import Output, RunReducer
+from sphbench.ground.plan import Step, plan_duration, step_at, step_start
 from sphbench.instruments.errors import InstrumentError, InstrumentUnreachable
-from sphbench.plan import Step, plan_duration, step_at, step_start
 
 SILENT_AFTER_S = 3.0  # host seconds without any line before the link is called silent
 LINK_GIVE_UP_S = 600.0  # host seconds without the counter before the run is given up

@@ -7,7 +7,7 @@ from collections import deque
 import numpy as np
 
 from sphbench.analysis.indexing import PieceIndexer, estimate_period
-from sphbench.sim.model.quantities import daily_rate
+from sphbench.ground.quantities import daily_rate
 
 HEAD = 16  # passages of a piece before its period is estimated and indexing starts
 

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 from sphbench.acquisition.fit import RunningFit
+from sphbench.ground.plan import Step
 from sphbench.instruments.counter_protocol import (
     Banner,
     Corrupt,
@@ -24,7 +25,6 @@ from sphbench.instruments.counter_protocol import (
     PpsEdge,
     Temperature,
 )
-from sphbench.plan import Step
 
 STALL_AFTER_S = 3.0  # counter seconds of heartbeats without a passage
 PPS_LOST_AFTER_S = 3.0  # counter seconds of heartbeats without a PPS edge, once there were some

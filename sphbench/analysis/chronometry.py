@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphbench.analysis.indexing import Indexed
-from sphbench.errors import AnalysisError
-from sphbench.sim.model.quantities import SECONDS_PER_DAY
+from sphbench.ground.errors import AnalysisError
+from sphbench.ground.quantities import SECONDS_PER_DAY
 
 
 @dataclass

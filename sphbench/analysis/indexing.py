@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphbench.errors import AnalysisError
+from sphbench.ground.errors import AnalysisError
 
 REJECT_BELOW = 0.5  # gaps shorter than this many periods are spurious
 LONG_GAP = 50  # a gap of more periods than this (a stall) cannot be counted: new piece

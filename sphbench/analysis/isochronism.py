@@ -14,9 +14,9 @@ import numpy as np
 
 from sphbench.analysis.chronometry import period_and_white_stderr, piece_coordinates
 from sphbench.analysis.indexing import Indexed
-from sphbench.errors import AnalysisError
+from sphbench.ground.errors import AnalysisError
+from sphbench.ground.quantities import daily_rate
 from sphbench.runfile import Table
-from sphbench.sim.model.quantities import daily_rate
 
 LOW_CHI2_P = 0.01  # a chi2/dof this improbably small says the points' errors are too big
 

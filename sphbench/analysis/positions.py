@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sphbench.sim.model.quantities import SECONDS_PER_DAY
+from sphbench.ground.quantities import SECONDS_PER_DAY
 
 
 @dataclass

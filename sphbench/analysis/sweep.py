@@ -9,8 +9,8 @@ import numpy as np
 from sphbench.analysis.chronometry import Chronometry, chronometry
 from sphbench.analysis.indexing import Indexed, Piece
 from sphbench.analysis.temperature import ThermalFit, mean_temperature, readings_of
+from sphbench.ground.quantities import SECONDS_PER_DAY, daily_rate
 from sphbench.runfile import RunData
-from sphbench.sim.model.quantities import SECONDS_PER_DAY, daily_rate
 
 
 def correct_segments(segs, run: RunData, thermal: ThermalFit) -> None:

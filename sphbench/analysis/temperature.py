@@ -27,7 +27,7 @@ import numpy as np
 
 from sphbench.analysis.chronometry import PieceFit
 from sphbench.analysis.noise import NoiseModel, Uncertainty, describe, weights_variance
-from sphbench.sim.model.quantities import SECONDS_PER_DAY
+from sphbench.ground.quantities import SECONDS_PER_DAY
 
 if TYPE_CHECKING:  # scipy.interpolate costs half a second to import: only for a register
     from sphbench.analysis.thermometer import TemperatureCurve

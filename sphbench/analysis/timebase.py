@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sphbench.errors import AnalysisError
-from sphbench.sim.model.quantities import SECONDS_PER_DAY
+from sphbench.ground.errors import AnalysisError
+from sphbench.ground.quantities import SECONDS_PER_DAY
 
 KNOT_S = 1024.0  # spacing of the first map's knots (counter s); the final one is chosen
 WANDER_INTERVALS = 8  # a run too short for KNOT_S measures the RTC's wander over this many

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.analysis.indexing import PieceIndexer, estimate_period
+from sphbench.ground.quantities import SECONDS_PER_DAY
 from sphbench.runfile import RunTail
-from sphbench.sim.model.quantities import SECONDS_PER_DAY
 
 DECIMATE = 64  # cycles between plotted points
 RATE_WINDOW = 4  # decimated points in one rate window (256 cycles, about a minute)

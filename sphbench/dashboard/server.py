@@ -15,8 +15,8 @@ from pathlib import Path
 
 from sphbench.dashboard.live import LiveRun
 from sphbench.dashboard.page import PAGE
-from sphbench.errors import ConfigError, RunFileError, SphbenchError
-from sphbench.results import clean_json
+from sphbench.ground.errors import ConfigError, RunFileError, SphbenchError
+from sphbench.outputs.results import clean_json
 
 log = logging.getLogger(__name__)
 
@@ -139,8 +139,8 @@ def make_app(path: Path, token: str | None = None, operator=None):
         return Response(body, media_type="application/json")
 
     def api_summary(request):
-        from sphbench.analyze import analyze_run
-        from sphbench.results import to_json
+        from sphbench.analysis.pipeline import analyze_run
+        from sphbench.outputs.results import to_json
 
         # one analysis per state of the file, shared by every client: a burst of requests
         # costs one analysis, not one each

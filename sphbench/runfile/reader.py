@@ -12,7 +12,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from sphbench.errors import RunFileError
+from sphbench.ground.errors import RunFileError
 from sphbench.runfile.schema import SCHEMA, SCHEMA_VERSION, STR, TABLES
 
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sphbench.errors import RunFileError
+from sphbench.ground.errors import RunFileError
+from sphbench.ground.quantities import COUNTER_HZ
 from sphbench.runfile.reader import _check_schema, _open_for_reading, _text_attrs, writer_active
 from sphbench.runfile.schema import STR, TABLES
-from sphbench.sim.model.quantities import COUNTER_HZ
 
 
 @dataclass

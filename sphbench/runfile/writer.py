@@ -18,7 +18,8 @@ import h5py
 import numpy as np
 
 from sphbench import __version__
-from sphbench.errors import RunFileError
+from sphbench.ground.errors import RunFileError
+from sphbench.ground.quantities import COUNTER_HZ
 from sphbench.runfile.schema import (
     CHUNK_ROWS,
     COLUMNS,
@@ -30,7 +31,6 @@ from sphbench.runfile.schema import (
     check_row,
     with_defaults,
 )
-from sphbench.sim.model.quantities import COUNTER_HZ
 
 log = logging.getLogger(__name__)
 

@@ -1,8 +1,8 @@
 """``sphbench analyze``: the pipeline on one run file, from the file to an :class:`Analysis`.
 
 The steps are in ``sphbench.analysis`` (indexing, chronometry, sweep, isochronism,
-temperature, stability, uncertainty); the results as JSON in ``sphbench.results``, as text
-in ``sphbench.summary``."""
+temperature, stability, uncertainty); the results as JSON in ``sphbench.outputs.results``, as text
+in ``sphbench.outputs.summary``."""
 
 from __future__ import annotations
 
@@ -51,9 +51,9 @@ from sphbench.analysis.uncertainty import (
     with_reference,
     with_rounding,
 )
-from sphbench.errors import RunFileError
+from sphbench.ground.errors import RunFileError
+from sphbench.ground.quantities import SECONDS_PER_DAY
 from sphbench.runfile import RunData, read_run
-from sphbench.sim.model.quantities import SECONDS_PER_DAY
 
 # a note when T*'s uncertainty with the white FM a run cannot exclude is this many times the
 # one quoted
@@ -513,4 +513,4 @@ def _noise_of_residual(residuals, pieces, period) -> NoiseModel | None:
     return noise_model(stability(x, period))
 
 
-open_run = read_run  # the notebook's name for it: sphbench.analyze.open_run(path)
+open_run = read_run  # the notebook's name for it: sphbench.analysis.pipeline.open_run(path)

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphbench.errors import ConfigError
+from sphbench.ground.errors import ConfigError
 from sphbench.sim.model.flexure import PARAM_UNITS, FlexureParams
 
 ISO_THETA_DEG = 5.0
@@ -88,7 +88,7 @@ class StudyResult:
 
 def parse_tolerances(text: str, source: str = "the tolerance file") -> list[Tolerance]:
     """The tolerances of a TOML text; ConfigError naming the bad entry."""
-    from sphbench.units import parse_quantity
+    from sphbench.ground.units import parse_quantity
 
     try:
         data = tomllib.loads(text)
@@ -134,10 +134,10 @@ def draw(tolerances: list[Tolerance], base: FlexureParams, n: int, seed: int) ->
 def variant_outputs(p: FlexureParams, t_ref: float) -> tuple[float, float, float, float]:
     """(T0 s, rate against t_ref s/day, circular isochronism s/day, isotropy ppm) of one
     design, from the closed routes of the model."""
+    from sphbench.ground.quantities import daily_rate
     from sphbench.sim.model.laws import DesignLaw
     from sphbench.sim.model.orbits import circular_period
     from sphbench.sim.model.positions import normalized_n
-    from sphbench.sim.model.quantities import daily_rate
 
     law = DesignLaw(p)
     k0 = law.small_angle_stiffness
@@ -273,7 +273,7 @@ def write_parquet(result: StudyResult, path: Path, tolerance_text: str) -> None:
 
     table = pa.Table.from_pandas(result.rows, preserve_index=False)
     meta = dict(table.schema.metadata or {})
-    meta.update({b"sphbench.study": json.dumps({
+    meta.update({b"sphbench.studies.tolerance": json.dumps({
         "seed": result.seed, "n": result.n, "complete": result.complete,
         "tolerances": tolerance_text, "outputs": list(OUTPUTS),
         "iso_theta_deg": ISO_THETA_DEG}).encode()})

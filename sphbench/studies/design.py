@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sphbench.errors import ConfigError
-from sphbench.params import parse_sets, read_param_file
+from sphbench.ground.errors import ConfigError
+from sphbench.ground.params import parse_sets, read_param_file
 from sphbench.sim.model.flexure import (
     PARAM_NAMES,
     PARAM_UNITS,
@@ -317,8 +317,8 @@ def target_value(p: FlexureParams, name: str, t_ref: float) -> float:
 
 def parse_targets(texts: list[str]) -> dict[str, float]:
     """``NAME=VALUE`` targets (isochronism=0, period=0.23 or 230ms, position:i-down=0)."""
+    from sphbench.ground.units import parse_quantity
     from sphbench.sim.model.positions import PositionError, parse_position
-    from sphbench.units import parse_quantity
 
     out = {}
     for text in texts:

@@ -7,8 +7,8 @@ import tomllib
 from collections.abc import Iterable
 from pathlib import Path
 
-from sphbench.errors import ConfigError
-from sphbench.units import parse_quantity
+from sphbench.ground.errors import ConfigError
+from sphbench.ground.units import parse_quantity
 
 
 def parse_value(name: str, text: str, unit: str | None = None) -> float:

@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sphbench.errors import AnalysisError, ConfigError
-from sphbench.sim.model.quantities import SECONDS_PER_DAY
+from sphbench.ground.errors import AnalysisError, ConfigError
+from sphbench.ground.quantities import SECONDS_PER_DAY
 
 UNCONSTRAINED = 1.0  # relative standard uncertainty beyond which a parameter is not fitted
 CORRELATED = 0.999
@@ -108,7 +108,7 @@ def _model(law, body, motor):
 
 def fit_run(path: Path, free: list[str] | None = None) -> FitResult:
     """The fit of the sweep in ``path`` (its segments' T* and measured currents)."""
-    from sphbench.analyze import analyze_run
+    from sphbench.analysis.pipeline import analyze_run
     from sphbench.sim.model.laws import DesignLaw
     from sphbench.sim.model.params import model_from_flat
 

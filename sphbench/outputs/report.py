@@ -10,8 +10,8 @@ import tempfile
 from pathlib import Path
 
 from sphbench import __version__
-from sphbench.errors import RunFileError
-from sphbench.plots import write_plots
+from sphbench.ground.errors import RunFileError
+from sphbench.outputs.plots import write_plots
 
 STYLE = """
 body { font-family: system-ui, sans-serif; max-width: 64em; margin: 2em auto; color: #222; }

@@ -1,5 +1,5 @@
 """The analysis as text for a person: ``sphbench analyze`` without ``--json``, read from the
-documented JSON (sphbench.results), so the two can never disagree."""
+documented JSON (sphbench.outputs.results), so the two can never disagree."""
 
 from __future__ import annotations
 

@@ -12,10 +12,10 @@ import subprocess
 import sys
 import threading
 
-from sphbench.errors import ConfigError
-from sphbench.params import split_sets
+from sphbench.ground.errors import ConfigError
+from sphbench.ground.params import split_sets
+from sphbench.ground.units import parse_quantity
 from sphbench.sim.model.flexure import PARAM_UNITS
-from sphbench.units import parse_quantity
 
 # simulated seconds per step of the bench for a run at one current at --speed max, where the
 # bench also computes its next step while the host reads the last: no drive change is
@@ -36,10 +36,10 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
     ``drive_changes`` False (a run at one current) lets the bench step MAX_SPEED_CHUNK_S at
     --speed max, one step ahead of the host.
     """
+    from sphbench.commands.simfaults import parse_fault_spec
     from sphbench.sim.twins.bench import PROFILES, BenchParams, parse_speed, profile_overrides
     from sphbench.sim.twins.firmware import FirmwareMissing
     from sphbench.sim.twins.session import SimSession
-    from sphbench.simfaults import parse_fault_spec
 
     try:
         speed_factor = parse_speed(speed)
@@ -92,7 +92,7 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
 
 
 class ChildSimSession:
-    """A simulated bench running in a child process (``python -m sphbench.simsession``),
+    """A simulated bench running in a child process (``python -m sphbench.commands.simsession``),
     with what the acquisition needs of a SimSession: the resource strings, the parameters
     as dotted names, the seed, and stop(). The child dies with this process (its stdin
     closes; on Linux also PR_SET_PDEATHSIG), and a Ctrl-C at the terminal does not reach it:
@@ -100,7 +100,7 @@ class ChildSimSession:
 
     def __init__(self, options: dict) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sphbench.simsession", json.dumps(options)],
+            [sys.executable, "-m", "sphbench.commands.simsession", json.dumps(options)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, start_new_session=True)
         line = self.proc.stdout.readline()
         try:

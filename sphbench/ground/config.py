@@ -10,7 +10,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sphbench.errors import ConfigError
+from sphbench.ground.errors import ConfigError
 
 MAX_CURRENT_A = 1.05  # the 1 A range; the 2460 goes to 7 A but the motor never needs it
 MAX_VLIM_V = 100.0

@@ -7,8 +7,8 @@ from __future__ import annotations
 import math
 import re
 
-from sphbench.errors import ConfigError
-from sphbench.sim.model.quantities import SECONDS_PER_DAY
+from sphbench.ground.errors import ConfigError
+from sphbench.ground.quantities import SECONDS_PER_DAY
 
 _CURRENT = {"": 1.0, "a": 1.0, "m": 1e-3, "ma": 1e-3, "u": 1e-6, "ua": 1e-6, "µ": 1e-6,
             "µa": 1e-6}

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from sphbench.errors import RunFileError
+from sphbench.ground.errors import RunFileError
 
 # the longest file name (bytes) a file system here takes: a longer one is one line, not an
 # OSError from the first stat; the run file's .log sibling must fit too

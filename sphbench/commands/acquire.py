@@ -24,14 +24,12 @@ from sphbench.acquisition.display import (
 from sphbench.acquisition.engine import RunEngine
 from sphbench.acquisition.protocols import bring_up
 from sphbench.acquisition.sinks import LogSink, RunFileSink
-from sphbench.benchlock import BenchLock
-from sphbench.config import BenchConfig, load_config
-from sphbench.errors import ConfigError, RunFileError
-from sphbench.instruments.arduino_counter import ArduinoCounter
-from sphbench.instruments.errors import InstrumentError
-from sphbench.instruments.keithley2460 import Keithley2460, SafeState, open_resource_manager
-from sphbench.paths import output_file
-from sphbench.plan import (
+from sphbench.commands.simsession import start_child_sim_session
+from sphbench.ground.config import BenchConfig, load_config
+from sphbench.ground.errors import ConfigError, RunFileError
+from sphbench.ground.lock import BenchLock
+from sphbench.ground.paths import output_file
+from sphbench.ground.plan import (
     Step,
     constant_plan,
     plan_from_json,
@@ -40,9 +38,11 @@ from sphbench.plan import (
     step_at,
     sweep_plan,
 )
+from sphbench.ground.units import parse_current, parse_current_list, parse_duration
+from sphbench.instruments.arduino_counter import ArduinoCounter
+from sphbench.instruments.errors import InstrumentError
+from sphbench.instruments.keithley2460 import Keithley2460, SafeState, open_resource_manager
 from sphbench.runfile import RunWriter, default_name, read_resume_attrs
-from sphbench.simsession import start_child_sim_session
-from sphbench.units import parse_current, parse_current_list, parse_duration
 
 log = logging.getLogger(__name__)
 

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sphbench.analysis.timebase import fit_timebase
-from sphbench.benchlock import BenchLock
-from sphbench.errors import ConfigError
+from sphbench.ground.errors import ConfigError
+from sphbench.ground.lock import BenchLock
 from sphbench.instruments.arduino_counter import ArduinoCounter
 from sphbench.instruments.counter_protocol import AGING_RANGE, Banner, Heartbeat, PpsEdge
 from sphbench.instruments.errors import InstrumentError, InstrumentTimeout

@@ -13,11 +13,11 @@ Example: ``drop=1e-3,garble=1e-3,reset@2h,unplug@30m;5h``.
 
 from __future__ import annotations
 
-from sphbench.errors import ConfigError
+from sphbench.ground.errors import ConfigError
+from sphbench.ground.units import parse_duration
 from sphbench.sim.twins.counter import CounterFaults
 from sphbench.sim.twins.keithley import KeithleyFaults
 from sphbench.sim.twins.session import SimFaults
-from sphbench.units import parse_duration
 
 RATES = {"garble": "garble_rate", "truncate": "truncate_rate", "badcrc": "bad_crc_rate",
          "drop": "drop_rate", "miss": "miss_rate", "double": "double_rate",
@@ -35,7 +35,7 @@ class FaultSpecError(ConfigError):
 
 
 def _time(text: str, item: str) -> float:
-    """Simulated seconds of one fault time: the one duration grammar (sphbench.units), a
+    """Simulated seconds of one fault time: the one duration grammar (sphbench.ground.units), a
     bare number being seconds here (``reset@300``)."""
     return parse_duration(text.strip(), f"--sim-faults {item}: time", bare_unit="s")
 

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sphbench.errors import AnalysisError, ConfigError
-from sphbench.sim.model.quantities import SECONDS_PER_DAY
+from sphbench.ground.errors import AnalysisError, ConfigError
+from sphbench.ground.quantities import SECONDS_PER_DAY
 
 DAY_S = 86400.0
 REFERENCE_C = 23.0
@@ -143,7 +143,7 @@ def load_limits(path: Path | None) -> dict[str, tuple[float, float]]:
 
 
 def days_of(analysis, day_s: float, nominal: float | None) -> list[Day]:
-    """The test days of one analysed run (sphbench.analyze.Analysis): every segment (or the
+    """The test days of one analysed run (sphbench.analysis.pipeline.Analysis): every segment (or the
     whole run when it has none) cut into ``day_s`` windows from its settle on."""
     from sphbench.analysis.chronometry import period_and_white_stderr
     from sphbench.analysis.temperature import mean_temperature, readings_of
@@ -332,7 +332,7 @@ def certificate(paths: list[Path], day_s: float = DAY_S, nominal: float | None =
                 limits_path: Path | None = None, reference_c: float = REFERENCE_C) -> Certificate:
     """The certificate of the run files ``paths``, in the order they were recorded (by
     their start_utc attribute)."""
-    from sphbench.analyze import analyze_run
+    from sphbench.analysis.pipeline import analyze_run
 
     if not (day_s > 0 and math.isfinite(day_s)):
         raise ConfigError(f"--day {day_s:g} s: must be a positive time")

@@ -24,7 +24,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from sphbench.errors import ConfigError
+from sphbench.ground.errors import ConfigError
 
 
 class BenchBusy(ConfigError):

@@ -14,7 +14,7 @@ from sphbench.analysis.stability import Stability
 from sphbench.sim.model.thermal import ThermalParams
 
 if TYPE_CHECKING:
-    from sphbench.analyze import Analysis
+    from sphbench.analysis.pipeline import Analysis
 
 
 def _positions_json(a: Analysis) -> dict | None:
