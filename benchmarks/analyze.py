@@ -20,6 +20,8 @@ import h5py
 import numpy as np
 
 from sphbench.analysis import stability as stab
+from sphbench.ground.quantities import COUNTER_HZ
+from sphbench.runfile import RunWriter
 
 
 def make_run(path: Path, days: float, seed: int = 0) -> int:
@@ -28,13 +30,11 @@ def make_run(path: Path, days: float, seed: int = 0) -> int:
     n = int(days * 86400 / period)
     wander = np.cumsum(rng.standard_normal(n)) * 2e-7
     t = 1.0 + period * np.arange(n) + wander + 1e-5 * rng.standard_normal(n)
-    ticks = np.floor(t * 32768).astype(np.int64)
-    with h5py.File(path, "w") as f:
-        f.attrs["schema"] = "sphbench.run"
-        f.attrs["schema_version"] = 1
-        g = f.create_group("counter")
-        g.attrs["frequency_hz"] = 32768.0
-        g.create_dataset("ticks", data=ticks, chunks=(1 << 16,))
+    ticks = np.floor(t * COUNTER_HZ).astype(np.int64)
+    w = RunWriter(path)  # the run file as acquire writes it: its schema, chunks and checksums
+    w.append_columns("counter", ticks=ticks, seq=np.arange(n) % 65536, host_time=np.zeros(n),
+                     session=np.zeros(n, dtype=np.int64))
+    w.close("complete", "benchmark")
     return n
 
 
@@ -64,7 +64,7 @@ def main() -> None:
         with h5py.File(path, "r") as f:
             ticks = f["counter/ticks"][...]
     tau0 = out["period_s"]
-    t = (ticks - ticks[0]) / 32768.0
+    t = (ticks - ticks[0]) / COUNTER_HZ
     i = np.arange(t.size, dtype=float)
     x = t - tau0 * i
     x -= x.mean()

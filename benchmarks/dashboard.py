@@ -26,11 +26,9 @@ def week(path: Path, days: float) -> tuple[RunWriter, np.ndarray]:
     t = 1.0 + 0.2304 * np.arange(n) + 2e-5 * rng.standard_normal(n)
     ticks = np.floor(t * F).astype(np.int64)
     w = RunWriter(path)
-    cols = w._rows["counter"]  # a week in one block: the writer's own buffers, no row loop
-    cols["ticks"].extend(ticks[:-5].tolist())
-    cols["seq"].extend((np.arange(n - 5) % 65536).tolist())
-    cols["host_time"].extend([0.0] * (n - 5))
-    cols["session"].extend([0] * (n - 5))
+    # a week in one block of columns, no row loop
+    w.append_columns("counter", ticks=ticks[:-5], seq=np.arange(n - 5) % 65536,
+                     host_time=np.zeros(n - 5), session=np.zeros(n - 5, dtype=np.int64))
     w.flush()
     return w, ticks
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import serial
 import serial.tools.list_ports
 
+from sphbench.ground.quantities import HEARTBEAT_COUNTS
 from sphbench.instruments.counter_protocol import (
     AGING_RANGE,
     COUNTER_MODULUS,
@@ -50,8 +51,8 @@ MAX_LINE = 256
 # counter value lies further from its predecessor than this (per line lost between them,
 # plus one) did not come from the counter's own clock: a bogus value is refused at the door
 # instead of being unwrapped into a 36-hour jump (docs/protocol.md, "Ranges")
-MAX_ADVANCE = 2 * 32768
-MAX_BACKWARDS = 32768  # a passage latched just before the heartbeat that was sent first
+MAX_ADVANCE = 2 * HEARTBEAT_COUNTS
+MAX_BACKWARDS = HEARTBEAT_COUNTS  # a passage latched just before the heartbeat sent first
 INT32 = 1 << 31
 REPEAT_WINDOW = 64  # a sequence number this close behind the expected one is a repeat
 BANNER_PROBE_S = 1.0  # s without a banner after opening before asking VERSION

@@ -21,6 +21,7 @@ from sphbench.ground.errors import (
     EXIT_USAGE,
     SphbenchError,
 )
+from sphbench.ground.quantities import COUNTER_HZ
 from sphbench.instruments.errors import InstrumentError
 
 app = typer.Typer(
@@ -210,7 +211,7 @@ def import_(
                                         "optionally 'seq value', or 'seq value celsius' with "
                                         "the temperature at that passage.")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Run file to write (HDF5).")],
-    frequency: Annotated[float, typer.Option(help="Counter frequency, Hz.")] = 32768.0,
+    frequency: Annotated[float, typer.Option(help="Counter frequency, Hz.")] = COUNTER_HZ,
     temperature: Annotated[Path | None, typer.Option(
         "--temperature", help="A temperature log of its own: 'time_s celsius' per line, the "
         "time in counter seconds from the log's first passage.")] = None,

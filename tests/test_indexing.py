@@ -50,4 +50,4 @@ def test_the_running_fit_is_the_analysis_fit_of_what_it_has_settled():
     piece = index_cycles(ticks).pieces[0]
     slope = np.polyfit(piece.index.astype(float), (piece.ticks - piece.ticks[0]) / F, 1)[0]
     assert fit.period == pytest.approx(slope, rel=1e-9)
-    assert fit.n == piece.ticks.size - 1  # the last kept passage is not settled yet
+    assert fit.sums.n == piece.ticks.size - 1  # the last kept passage is not settled yet

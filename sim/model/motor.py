@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sphbench.ground.quantities import TORQUE_CONSTANT_NM_PER_A
+
 
 @dataclass(frozen=True)
 class MotorParams:
@@ -22,7 +24,7 @@ class MotorParams:
         friction_smoothing: speed below which Coulomb friction is smoothed (rad/s).
     """
 
-    torque_constant: float = 1.07e-3
+    torque_constant: float = TORQUE_CONSTANT_NM_PER_A
     resistance: float = 1.2
     inductance: float = 14e-6
     coulomb_friction: float = 2.0e-5

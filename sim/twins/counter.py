@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sphbench.ground.quantities import HEARTBEAT_COUNTS, TEMPERATURE_COUNTS
 from sphbench.sim.twins.bench import COUNTS_PER_TURN, SimClock, SimulatedBench
 from sphbench.sim.twins.cable import NoisyCable, with_bad_crc
 from sphbench.sim.twins.ttywatch import PortWatch
@@ -33,8 +34,8 @@ log = logging.getLogger(__name__)
 
 PROTOCOL_VERSION = 3
 FIRMWARE_VERSION = "1.2.0"
-HEARTBEAT_TICKS = 32768
-TEMPERATURE_TICKS = 64 * HEARTBEAT_TICKS  # the firmware reads the DS3231 every 64 s of counts
+HEARTBEAT_TICKS = HEARTBEAT_COUNTS  # the protocol's (sphbench.ground.quantities)
+TEMPERATURE_TICKS = TEMPERATURE_COUNTS  # the firmware reads the DS3231 every 64 s of counts
 DEFAULT_DIV, DEFAULT_EVERY = 1, 64  # position samples after a reset (as the firmware)
 MAX_COMMAND = 31  # characters of a command line the firmware keeps; longer ones are refused
 

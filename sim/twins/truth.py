@@ -21,9 +21,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sphbench.ground.quantities import COUNTER_HZ
 from sphbench.sim.model.powerlaw import flicker_noise
 
-COUNTER_HZ = 32768.0
 SECONDS_PER_DAY = 86400.0
 
 

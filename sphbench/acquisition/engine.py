@@ -25,6 +25,7 @@ from sphbench.acquisition.protocols import (
 )
 from sphbench.acquisition.reducer import Output, RunReducer
 from sphbench.ground.plan import Step, plan_duration, step_at, step_start
+from sphbench.ground.quantities import COUNTER_HZ
 from sphbench.instruments.errors import InstrumentError, InstrumentUnreachable
 
 SILENT_AFTER_S = 3.0  # host seconds without any line before the link is called silent
@@ -72,7 +73,7 @@ class RunEngine:
 
     def __init__(self, plan: Sequence[Step], counter: PassageCounter,
                  source: CurrentSource | None, subscribers: Sequence[Subscriber] = (), *,
-                 counter_hz: float = 32768.0, vlim_v: float = 2.0, drive_poll_s: float = 10.0,
+                 counter_hz: float = COUNTER_HZ, vlim_v: float = 2.0, drive_poll_s: float = 10.0,
                  give_up_s: float = LINK_GIVE_UP_S, session0: int = 0, elapsed0: float = 0.0,
                  clock: Clock | None = None,
                  bring_up_source: Callable[[CurrentSource, float, float], None] = bring_up,

@@ -7,7 +7,8 @@ from collections import deque
 import numpy as np
 
 from sphbench.analysis.indexing import PieceIndexer, estimate_period
-from sphbench.ground.quantities import daily_rate
+from sphbench.analysis.running import CentredSums
+from sphbench.ground.quantities import counter_seconds, daily_rate
 
 HEAD = 16  # passages of a piece before its period is estimated and indexing starts
 
@@ -17,8 +18,8 @@ class RunningFit:
 
     The passages are indexed by the analysis' own rule (:class:`PieceIndexer`: the same
     kernel and double-trigger rule as ``sphbench analyze``), lazily, when a figure is asked
-    for, so a passage costs an append. Centred sums merged block by block (Chan et al.) keep
-    it stable for runs of weeks. A reset or a new segment starts a new piece, whose index is
+    for, so a passage costs an append; the fit is the analysis' running one
+    (:class:`~sphbench.analysis.running.CentredSums`). A reset or a new segment starts a new piece, whose index is
     unknown, so the fit restarts (the analysis later fits all pieces together). Times are
     counter ticks over ``frequency_hz``; periods in s.
     """
@@ -28,8 +29,7 @@ class RunningFit:
         self.restart()
 
     def restart(self) -> None:
-        self.n = 0
-        self.mi = self.mt = self.cii = self.cit = 0.0
+        self.sums = CentredSums()
         self.first: int | None = None
         self._last_period: float | None = None
         self.recent: deque[float] = deque(maxlen=256)
@@ -60,25 +60,13 @@ class RunningFit:
     def _merge(self, ticks: np.ndarray, index: np.ndarray) -> None:
         if self.first is None:
             self.first = int(ticks[0])
-        ts = (ticks - self.first) / self.f
-        ii = index.astype(np.float64)
-        nb = ii.size
-        mib, mtb = ii.mean(), ts.mean()
-        ciib = float(((ii - mib) ** 2).sum())
-        citb = float(((ii - mib) * (ts - mtb)).sum())
-        n = self.n + nb
-        di, dt = mib - self.mi, mtb - self.mt
-        self.cii += ciib + di * di * self.n * nb / n
-        self.cit += citb + di * dt * self.n * nb / n
-        self.mi += di * nb / n
-        self.mt += dt * nb / n
-        self.n = n
+        self.sums.add(index, counter_seconds(ticks, self.f, self.first))
         # consecutive periods (one cycle apart), the settled one before this block included
         full_t = np.concatenate([[self._prev[0]], ticks]) if self._prev else ticks
         full_i = np.concatenate([[self._prev[1]], index]) if self._prev else index
         one = np.flatnonzero(np.diff(full_i) == 1)
         if one.size:
-            periods = np.diff(full_t)[one] / self.f
+            periods = counter_seconds(np.diff(full_t)[one], self.f)
             self.recent.extend(periods[-256:].tolist())
             self._last_period = float(periods[-1])
         self._prev = (int(ticks[-1]), int(index[-1]))
@@ -93,7 +81,7 @@ class RunningFit:
     def period(self) -> float | None:
         """Best-fit period of the current piece (s), once three passages are settled."""
         self._settle()
-        return self.cit / self.cii if self.n >= 3 and self.cii > 0 else None
+        return self.sums.slope
 
     @property
     def recent_rate(self) -> float | None:

@@ -20,6 +20,7 @@ import numpy as np
 from sphbench.analysis.timebase import fit_timebase
 from sphbench.ground.errors import ConfigError
 from sphbench.ground.lock import BenchLock
+from sphbench.ground.quantities import COUNTER_HZ
 from sphbench.instruments.arduino_counter import ArduinoCounter
 from sphbench.instruments.counter_protocol import AGING_RANGE, Banner, Heartbeat, PpsEdge
 from sphbench.instruments.errors import InstrumentError, InstrumentTimeout
@@ -102,7 +103,7 @@ def _edges_for(counter: ArduinoCounter, seconds: float) -> np.ndarray:
 
 
 def counter_hz(counter: ArduinoCounter) -> float:
-    return counter.banner.counter_hz if counter.banner else 32768.0
+    return counter.banner.counter_hz if counter.banner else COUNTER_HZ
 
 
 def measure(counter: ArduinoCounter, seconds: float) -> Measurement:

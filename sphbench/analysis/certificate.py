@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.ground.errors import AnalysisError, ConfigError
-from sphbench.ground.quantities import SECONDS_PER_DAY
+from sphbench.ground.quantities import SECONDS_PER_DAY, daily_rate
 
 DAY_S = 86400.0
 REFERENCE_C = 23.0
@@ -191,7 +191,7 @@ def days_of(analysis, day_s: float, nominal: float | None) -> list[Day]:
                            float(period), float(se)))
     for d in out:
         if nominal is not None:
-            d.rate_s_per_day = float(-SECONDS_PER_DAY * (d.period_s - nominal) / d.period_s)
+            d.rate_s_per_day = float(-daily_rate(d.period_s, nominal))  # gain positive
             d.rate_stderr_s_per_day = float(SECONDS_PER_DAY * d.period_stderr_s * nominal
                                             / d.period_s**2)
     return out

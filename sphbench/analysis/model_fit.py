@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.ground.errors import AnalysisError, ConfigError
-from sphbench.ground.quantities import SECONDS_PER_DAY
+from sphbench.ground.quantities import SECONDS_PER_DAY, daily_rate
 
 UNCONSTRAINED = 1.0  # relative standard uncertainty beyond which a parameter is not fitted
 CORRELATED = 0.999
@@ -200,8 +200,8 @@ def fit_run(path: Path, free: list[str] | None = None) -> FitResult:
     points = [{"current_a": float(c), "energy_percent_e0": e, "period_s": float(ti),
                "period_stderr_s": float(s),
                "model_period_s": float(m),
-               "rate_s_per_day": float(SECONDS_PER_DAY * (ti - t_nom) / ti),
-               "model_rate_s_per_day": float(SECONDS_PER_DAY * (m - t_nom) / m),
+               "rate_s_per_day": float(daily_rate(ti, t_nom)),
+               "model_rate_s_per_day": float(daily_rate(m, t_nom)),
                "residual_sigma": float((ti - m) / s)}
               for c, e, ti, s, m in zip(cur, e0, t, se, model_t)]
     if a.timebase is not None and not a.timebase.referenced:

@@ -27,7 +27,7 @@ import numpy as np
 
 from sphbench.analysis.chronometry import PieceFit
 from sphbench.analysis.noise import NoiseModel, Uncertainty, describe, weights_variance
-from sphbench.ground.quantities import SECONDS_PER_DAY
+from sphbench.ground.quantities import SECONDS_PER_DAY, daily_rate
 
 if TYPE_CHECKING:  # scipy.interpolate costs half a second to import: only for a register
     from sphbench.analysis.thermometer import TemperatureCurve
@@ -415,7 +415,7 @@ def windowed_rates(pieces: list[PieceFit], passage_c: list[np.ndarray], period: 
             i, t = q.i[lo:hi], q.t[lo:hi]
             slope = np.polyfit(i - i.mean(), t - t.mean(), 1)[0]
             temps.append(float(th[lo:hi].mean()))
-            rates.append(float(SECONDS_PER_DAY * (slope - period) / slope))
+            rates.append(float(daily_rate(slope, period)))
     return np.array(temps), np.array(rates)
 
 

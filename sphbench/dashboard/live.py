@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.analysis.indexing import PieceIndexer, estimate_period
-from sphbench.ground.quantities import SECONDS_PER_DAY
+from sphbench.analysis.running import CentredSums, shared_slope
+from sphbench.ground.quantities import COUNTER_HZ, SECONDS_PER_DAY, counter_seconds, daily_rate
 from sphbench.runfile import RunTail
 
 DECIMATE = 64  # cycles between plotted points
@@ -35,20 +36,9 @@ class _Piece:
     first_tick: int
     indexer: PieceIndexer  # the analysis' indexing rule, fed block by block
     last_tick: int = 0  # the latest tick taken in, settled or not
-    n: int = 0
-    sum_i: float = 0.0
-    sum_t: float = 0.0
-    sum_ii: float = 0.0
-    sum_it: float = 0.0
+    sums: CentredSums = field(default_factory=CentredSums)  # the analysis' running fit
     points_i: list = field(default_factory=list)  # decimated cycle index
     points_t: list = field(default_factory=list)  # decimated time from the piece start (s)
-
-    def sxx(self) -> tuple[float, float]:
-        """Centred sums (S_ii, S_it) of the piece's fit."""
-        if self.n < 2:
-            return 0.0, 0.0
-        mi, mt = self.sum_i / self.n, self.sum_t / self.n
-        return self.sum_ii - self.n * mi * mi, self.sum_it - self.n * mi * mt
 
 
 class LiveRun:
@@ -58,7 +48,7 @@ class LiveRun:
         self.path = Path(path)
         self.tail = RunTail(self.path)
         self.pieces: list[_Piece] = []
-        self.frequency_hz = 32768.0
+        self.frequency_hz = COUNTER_HZ  # until the file says (its /counter attribute)
         self.passages = self.missed = self.rejected = 0
         self.hist: Counter[int] = Counter()
         self.drive_t: list[float] = []
@@ -87,12 +77,12 @@ class LiveRun:
             self._take_passages(ticks, np.asarray(session, dtype=np.int64))
         d = up.new.get("drive", {})
         if d.get("ticks") is not None and d["ticks"].size:
-            self.drive_t.extend((d["ticks"] / self.frequency_hz).tolist())
+            self.drive_t.extend(counter_seconds(d["ticks"], self.frequency_hz).tolist())
             self.drive_i.extend(d["current_a"].tolist())
             self.drive_v.extend(d["voltage_v"].tolist())
         env = up.new.get("environment", {})
         if env.get("ticks") is not None and env["ticks"].size:
-            self.env_t.extend((env["ticks"] / self.frequency_hz).tolist())
+            self.env_t.extend(counter_seconds(env["ticks"], self.frequency_hz).tolist())
             self.env_c.extend(np.asarray(env["temperature_c"], dtype=float).tolist())
         e = up.new.get("events", {})
         if e.get("kind") is not None and len(e["kind"]):
@@ -142,13 +132,8 @@ class LiveRun:
         self.missed += ix.missed - missed
         if not kept.size:
             return
-        ts = (kept - p.first_tick) / self.frequency_hz
-        i = index.astype(np.float64)
-        p.n += kept.size
-        p.sum_i += float(i.sum())
-        p.sum_t += float(ts.sum())
-        p.sum_ii += float(i @ i)
-        p.sum_it += float(i @ ts)
+        ts = counter_seconds(kept, self.frequency_hz, p.first_tick)
+        p.sums.add(index, ts)
         # consecutive periods (one cycle apart) into the histogram, in counter ticks
         full = np.concatenate([[lead[0]], kept]) if lead else kept
         fi = np.concatenate([[lead[1]], index]) if lead else index
@@ -162,12 +147,8 @@ class LiveRun:
 
     # what the page draws ----------------------------------------------------------------
     def period(self) -> float | None:
-        """Least-squares period shared by the pieces (s)."""
-        sii = sit = 0.0
-        for p in self.pieces:
-            a, b = p.sxx()
-            sii, sit = sii + a, sit + b
-        return sit / sii if sii > 0 else None
+        """Least-squares period shared by the pieces (s), each with its own intercept."""
+        return shared_slope([p.sums for p in self.pieces])
 
     def payload(self) -> dict:
         """Every series of the dashboard, decimated, as JSON-ready lists."""
@@ -189,7 +170,7 @@ class LiveRun:
             t = np.asarray(p.points_t)
             if i.size < 2:
                 continue
-            c = p.sum_t / p.n - period * p.sum_i / p.n
+            c = p.sums.intercept(period)
             start = (p.first_tick - self.pieces[0].first_tick) / self.frequency_hz \
                 if p.session == self.pieces[0].session else base
             res = t - period * i - c
@@ -199,7 +180,7 @@ class LiveRun:
                 w = RATE_WINDOW
                 tw = (t[w:] - t[:-w]) / (i[w:] - i[:-w])
                 out["rate"]["t"].extend((start + 0.5 * (t[w:] + t[:-w])).tolist())
-                out["rate"]["rate"].extend((SECONDS_PER_DAY * (tw - period) / tw).tolist())
+                out["rate"]["rate"].extend(daily_rate(tw, period).tolist())
             base = start + t[-1]
         return out
 

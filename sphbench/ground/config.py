@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sphbench.ground.errors import ConfigError
+from sphbench.ground.quantities import COUNTER_HZ, TORQUE_CONSTANT_NM_PER_A
 
 MAX_CURRENT_A = 1.05  # the 1 A range; the 2460 goes to 7 A but the motor never needs it
 MAX_VLIM_V = 100.0
@@ -44,8 +45,8 @@ class BenchConfig:
     vlim_v: float = 2.0
     max_current_a: float = 0.5
     exit_state: str = "off"
-    torque_constant_nm_per_a: float = 1.07e-3
-    counter_hz: float = 32768.0
+    torque_constant_nm_per_a: float = TORQUE_CONSTANT_NM_PER_A
+    counter_hz: float = COUNTER_HZ
     reference: str = "index"
     drive_poll_s: float = 10.0
     position_div: int = 1

@@ -9,6 +9,7 @@ import numpy as np
 
 from sphbench.ground.errors import RunFileError
 from sphbench.ground.paths import output_file
+from sphbench.ground.quantities import COUNTER_HZ
 from sphbench.runfile.writer import RunWriter
 
 _SEP = r"[\s,;]+"
@@ -80,7 +81,7 @@ def read_pps_log(path: Path) -> np.ndarray:
     return ticks
 
 
-def import_log(log: Path, out: Path, frequency_hz: float = 32768.0,
+def import_log(log: Path, out: Path, frequency_hz: float = COUNTER_HZ,
                temperature_log: Path | None = None, pps_log: Path | None = None) -> int:
     """Counter values, one per line (``value``, ``seq value``, or ``seq value celsius``
     with the lab's temperature at that passage), into a run file; ``temperature_log``

@@ -13,6 +13,7 @@ import h5py
 import numpy as np
 
 from sphbench.ground.errors import RunFileError
+from sphbench.ground.quantities import counter_seconds
 from sphbench.runfile.schema import SCHEMA, SCHEMA_VERSION, STR, TABLES
 
 
@@ -59,6 +60,8 @@ class RunData:
     in_progress: bool = False  # a writer still has the file open (read as of its last flush)
     environment: Table | None = None  # temperature readings (ticks, temperature_c in C)
     reference: Table | None = None  # edges of the 1 PPS reference (ticks, host_time, session)
+    heartbeats: Table | None = None  # about once a second: ticks, the encoder's position
+    positions: Table | None = None  # the encoder's sampled turns: ticks, position (counts)
 
     @classmethod
     def from_passages(cls, ticks: np.ndarray, session: np.ndarray | None, frequency_hz: float,
@@ -112,21 +115,22 @@ class RunData:
         import pandas as pd
 
         out = {}
-        c = self.counter.to_frame()
-        c.insert(1, "time_s", c["ticks"] / self.frequency_hz)
-        out["counter"] = c
+
+        def timed(table: Table):
+            frame = table.to_frame()
+            frame.insert(1, "time_s", counter_seconds(frame["ticks"].to_numpy(), self.frequency_hz))
+            return frame
+
+        out["counter"] = timed(self.counter)
         if self.drive is not None:
             out["drive"] = self.drive.to_frame()
         if self.segments is not None:
             out["segments"] = self.segments.to_frame()
-        if self.environment is not None:
-            e = self.environment.to_frame()
-            e.insert(1, "time_s", e["ticks"] / self.frequency_hz)
-            out["environment"] = e
-        if self.reference is not None:
-            r = self.reference.to_frame()
-            r.insert(1, "time_s", r["ticks"] / self.frequency_hz)
-            out["reference"] = r
+        for name, table in (("counter/heartbeat", self.heartbeats),
+                            ("counter/position", self.positions),
+                            ("environment", self.environment), ("reference", self.reference)):
+            if table is not None:
+                out[name] = timed(table)
         out["events"] = pd.DataFrame(self.events, columns=["ticks", "host_time", "kind", "detail"])
         return out
 
@@ -291,13 +295,7 @@ def _read_run(path: Path) -> RunData:
     with _open_for_reading(path) as f:
         _check_schema(f, path)
         counter = _read_table(f, "counter", path, required=("ticks",))
-        freq = f["counter"].attrs.get("frequency_hz", 0)
-        try:
-            freq = float(freq)
-        except (TypeError, ValueError):
-            freq = 0.0
-        if not freq > 0 or not np.isfinite(freq):
-            raise RunFileError(f"{path}: /counter has no positive frequency_hz attribute")
+        freq = frequency_of(f, path)
         drive = _read_table(f, "drive", path)
         kt = None
         if "drive" in f:
@@ -308,10 +306,7 @@ def _read_run(path: Path) -> RunData:
             for need in ("start_tick", "end_tick", "current_a"):
                 if need not in segments:
                     raise RunFileError(f"{path}: no /segments/{need} dataset")
-            if "settle_tick" not in segments:  # files from before the settle column
-                segments.columns["settle_tick"] = segments["start_tick"].copy()
-            if "position" not in segments:  # files from before positions: as set up
-                segments.columns["position"] = np.full(len(segments), "", dtype=object)
+            with_segment_defaults(segments.columns)
         elif segments is not None:
             segments = None
         events = []
@@ -333,8 +328,47 @@ def _read_run(path: Path) -> RunData:
                 raise RunFileError(f"{path}: /reference has no ticks dataset")
             if not len(reference):
                 reference = None
+        heartbeats = _timed_table(f, "counter/heartbeat", path)
+        positions = _timed_table(f, "counter/position", path)
         return RunData(path, freq, counter, drive, segments, kt, _text_attrs(f), events,
-                       environment=environment, reference=reference)
+                       environment=environment, reference=reference, heartbeats=heartbeats,
+                       positions=positions)
+
+
+def _timed_table(f: h5py.File, group: str, path: Path) -> Table | None:
+    """An optional table keyed by counter ticks; None when absent or empty."""
+    table = _read_table(f, group, path)
+    if table is None or not len(table):
+        return None
+    if "ticks" not in table:
+        raise RunFileError(f"{path}: /{group} has no ticks dataset")
+    return table
+
+
+def frequency_of(f: h5py.File, path: Path) -> float:
+    """The counter's frequency (Hz), the /counter group's frequency_hz attribute: the one
+    rule every reader of a run file applies (a file without a positive, finite one is
+    refused, never read at an assumed 32768 Hz)."""
+    freq = f["counter"].attrs.get("frequency_hz", 0)
+    try:
+        freq = float(freq)
+    except (TypeError, ValueError):
+        freq = 0.0
+    if not freq > 0 or not np.isfinite(freq):
+        raise RunFileError(f"{path}: /counter has no positive frequency_hz attribute")
+    return freq
+
+
+def with_segment_defaults(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The segments' columns with those older files lack filled in, as every reader reads
+    them: ``settle_tick`` (before the settle column) the start, ``position`` (before
+    positions) "", as set up. In place; returns ``columns``."""
+    n = len(next(iter(columns.values()))) if columns else 0
+    if "start_tick" in columns and "settle_tick" not in columns:
+        columns["settle_tick"] = np.asarray(columns["start_tick"]).copy()
+    if "position" not in columns:
+        columns["position"] = np.full(n, "", dtype=object)
+    return columns
 
 
 def read_resume_attrs(path: Path) -> dict:

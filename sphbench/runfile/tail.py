@@ -9,8 +9,14 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.ground.errors import RunFileError
-from sphbench.ground.quantities import COUNTER_HZ
-from sphbench.runfile.reader import _check_schema, _open_for_reading, _text_attrs, writer_active
+from sphbench.runfile.reader import (
+    _check_schema,
+    _open_for_reading,
+    _text_attrs,
+    frequency_of,
+    with_segment_defaults,
+    writer_active,
+)
 from sphbench.runfile.schema import STR, TABLES
 
 
@@ -31,7 +37,8 @@ class RunTail:
     the previous one (as of the writer's last flush), so a refresh of a week-long run costs
     what is new, not the week. Opened read-only without HDF5's lock, like read_run."""
 
-    GROUPS = ("counter", "drive", "segments", "events", "environment", "reference")
+    GROUPS = ("counter", "counter/heartbeat", "counter/position", "drive", "segments", "events",
+              "environment", "reference")
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
@@ -71,11 +78,13 @@ class RunTail:
                     cols[n] = (np.asarray(ds.asstr()[start:end], dtype=object)
                                if TABLES[group][n] is STR else np.asarray(ds[start:end]))
                 if group == "segments":  # end ticks of the latest segment change in place
-                    cols = {n: np.asarray(g[n][...]) for n in names}
+                    cols = with_segment_defaults({
+                        n: (np.asarray(g[n].asstr()[...], dtype=object) if TABLES[group][n] is STR
+                            else np.asarray(g[n][...])) for n in names})
                     start = 0
                 new[group] = cols
                 self.offsets[group] = end
-            freq = float(f["counter"].attrs.get("frequency_hz", COUNTER_HZ))
+            freq = frequency_of(f, self.path)
             kt = f["drive"].attrs.get("torque_constant_nm_per_a") if "drive" in f else None
             return TailUpdate(new, _text_attrs(f), freq, None if kt is None else float(kt),
                               live and writer_active(self.path))

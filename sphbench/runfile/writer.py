@@ -23,11 +23,13 @@ from sphbench.ground.quantities import COUNTER_HZ
 from sphbench.runfile.schema import (
     CHUNK_ROWS,
     COLUMNS,
+    DEFAULTS,
     OPTIONAL,
     SCHEMA,
     SCHEMA_VERSION,
     STR,
     TABLES,
+    SchemaError,
     check_row,
     with_defaults,
 )
@@ -57,10 +59,12 @@ class RunWriter:
         self.counter_hz = counter_hz
         self.flush_interval = flush_interval
         self._last_flush = time.monotonic()
-        # rows as they come (one dict each, cheap to keep), turned into columns when needed
+        # rows as they come (one dict each, cheap to keep), turned into columns when needed;
+        # the pending columns are blocks (lists, or arrays from append_columns) per column
         self._queued: dict[str, list[dict]] = {g: [] for g in TABLES}
         self._rows: dict[str, dict[str, list]] = {g: {c: [] for c in cols}
                                                   for g, cols in TABLES.items()}
+        self._pending: dict[str, int] = dict.fromkeys(TABLES, 0)  # rows in _rows
         try:
             if resume:
                 self.f = h5py.File(self.path, "a")
@@ -111,9 +115,9 @@ class RunWriter:
     def last_value(self, group: str, column: str, default: int = 0) -> int:
         self._columns()
         ds = self.f[group][column]
-        pending = self._rows[group][column]
-        if pending:
-            return int(pending[-1])
+        blocks = self._rows[group][column]
+        if self._pending[group]:
+            return int(blocks[-1][-1])
         return int(ds[-1]) if ds.shape[0] else default
 
     # rows -------------------------------------------------------------------------
@@ -129,6 +133,31 @@ class RunWriter:
         check_row(group, row)
         self._queued[group].append(row)
 
+    def append_columns(self, group: str, **columns) -> None:
+        """Queue a block of rows of ``group`` given as columns (every column of the schema,
+        one array or sequence each, all of one length; schema.DEFAULTS may be left out),
+        after the rows queued before it. A block whose columns are not the schema's, or
+        differ in length, is a SchemaError at once; its values are checked against the
+        columns' types at the flush, as single rows are."""
+        names = set(TABLES[group])
+        given = dict(columns)
+        lengths = {len(v) for v in given.values()}
+        if len(lengths) > 1:
+            raise SchemaError(f"{group}: columns of different lengths {sorted(lengths)}")
+        n = lengths.pop() if lengths else 0
+        for name, value in DEFAULTS.get(group, {}).items():
+            given.setdefault(name, [value] * n)
+        if set(given) != names:
+            raise SchemaError(f"{group}: columns {sorted(given)} are not the schema's "
+                              f"{sorted(names)}")
+        if not n:
+            return
+        self._columns()
+        cols = self._rows[group]
+        for name in TABLES[group]:
+            cols[name].append(given[name])
+        self._pending[group] += n
+
     def _columns(self) -> None:
         """Move the queued rows into the pending columns (KeyError for a missing column)."""
         for group, rows in self._queued.items():
@@ -136,15 +165,19 @@ class RunWriter:
                 continue
             cols = self._rows[group]
             for name in TABLES[group]:
-                cols[name].extend([r[name] for r in rows])
+                cols[name].append([r[name] for r in rows])
+            self._pending[group] += len(rows)
             rows.clear()
 
     def update_last_segment_end(self, end_tick: int) -> None:
         """Set end_tick of the latest segment (pending or written)."""
         self._columns()
-        pending = self._rows["segments"]["end_tick"]
-        if pending:
-            pending[-1] = end_tick
+        blocks = self._rows["segments"]["end_tick"]
+        if self._pending["segments"]:
+            last = blocks[-1]
+            if not isinstance(last, list):
+                last = blocks[-1] = list(last)
+            last[-1] = end_tick
         else:
             ds = self.f["segments"]["end_tick"]
             if ds.shape[0]:
@@ -154,7 +187,7 @@ class RunWriter:
         """Flush once a second, or sooner when a chunk's worth of passages is waiting: a
         fast (simulated) run then writes in pieces the disk can be checked for."""
         if (time.monotonic() - self._last_flush >= self.flush_interval
-                or len(self._queued["counter"]) >= CHUNK_ROWS):
+                or len(self._queued["counter"]) + self._pending["counter"] >= CHUNK_ROWS):
             self.flush()
             return True
         return False
@@ -185,17 +218,19 @@ class RunWriter:
     def _needed(self) -> int:
         need = SPACE_MARGIN
         for group, cols in self._rows.items():
-            for name, values in cols.items():
-                if not values:
-                    continue
+            count = self._pending[group]
+            if not count:
+                continue
+            for name, blocks in cols.items():
                 if group in self.f:
                     ds = self.f[group][name]
                     old, dtype = ds.shape[0], ds.dtype
                 else:  # an optional group not created yet
                     old, dtype = 0, np.dtype(TABLES[group][name]) if TABLES[group][name] is not STR else STR
-                chunks = -(-(old + len(values)) // CHUNK_ROWS) - (-(-old // CHUNK_ROWS))
-                size = 16 + max(len(str(v)) for v in values) if dtype == STR else dtype.itemsize
-                need += chunks * CHUNK_ROWS * dtype.itemsize + len(values) * size
+                chunks = -(-(old + count) // CHUNK_ROWS) - (-(-old // CHUNK_ROWS))
+                size = (16 + max(len(str(v)) for b in blocks for v in b) if dtype == STR
+                        else dtype.itemsize)
+                need += chunks * CHUNK_ROWS * dtype.itemsize + count * size
         return need
 
     def flush(self) -> None:
@@ -223,8 +258,7 @@ class RunWriter:
                                "safe; free some space and use --resume")
         try:
             for group, cols in self._rows.items():
-                n = len(next(iter(cols.values())))
-                if not n:
+                if not self._pending[group]:
                     continue
                 g = self.f[group] if group in self.f else self._create_group(group)
                 # every column converted before any dataset grows: a row is all or nothing
@@ -236,6 +270,7 @@ class RunWriter:
                     ds.resize((old + n,))
                     ds[old:] = values
                     cols[name].clear()
+                self._pending[group] = 0
                 self.rows_written += n
             self.f.flush()
         except (OSError, ValueError) as exc:
@@ -251,10 +286,12 @@ class RunWriter:
         drivers check the wire's ranges, so this is a last guard, never a partial row."""
         types = TABLES[group]
         try:
-            return {name: (values if types[name] is STR else np.asarray(values, dtype=types[name]))
-                    for name, values in cols.items()}
+            return {name: ([v for b in blocks for v in b] if types[name] is STR else
+                           np.concatenate([np.asarray(b, dtype=types[name]) for b in blocks]))
+                    for name, blocks in cols.items()}
         except (OverflowError, ValueError, TypeError):
             pass
+        cols = {name: [v for b in blocks for v in b] for name, blocks in cols.items()}
         n = len(next(iter(cols.values())))
         good = []
         for k in range(n):

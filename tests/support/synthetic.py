@@ -16,9 +16,10 @@ def write_run(path, ticks, session=None, segments=None, drive=None, kt=1.07e-3,
     w.set_attrs("counter", frequency_hz=F)
     if kt is not None:
         w.set_attrs("drive", torque_constant_nm_per_a=kt)
-    session = np.zeros(len(ticks), dtype=int) if session is None else session
-    for j, (t, s) in enumerate(zip(ticks, session)):
-        w.append("counter", ticks=int(t), seq=j % 65536, host_time=0.0, session=int(s))
+    n = len(ticks)
+    session = np.zeros(n, dtype=np.int64) if session is None else np.asarray(session)
+    w.append_columns("counter", ticks=np.asarray(ticks, dtype=np.int64),
+                     seq=np.arange(n) % 65536, host_time=np.zeros(n), session=session)
     for start, end, cur, settle in segments or []:
         w.append("segments", start_tick=int(start), end_tick=int(end), current_a=cur,
                  settle_tick=int(settle), session=0)
