@@ -197,7 +197,7 @@ def test_a_walk_read_from_few_long_taus_gets_its_calibrated_factor():
     than the summed edf's nu / (nu - 2), which left std z 1.21, 3 % beyond 3), is the
     same every time, and a model of white noises only gets none."""
     from sphbench.analysis.noise import NoiseModel, few_dof_factor
-    from sphbench.analysis.uncertainty import calibrated_factors
+    from sphbench.analysis.noise_choice import calibrated_factors
 
     a = analyse(known_run(case_named("random-walk FM, strong"), 0))
     model = a.noise
@@ -268,7 +268,7 @@ def test_the_roundings_variance_over_the_phase_is_exact():
     """The variance over a uniform phase of a weighted sum of roundings, from its linear
     pieces, equals a Monte Carlo over 100,000 phases (with weights that sum to zero, as a
     fit's do, and with weights that do not)."""
-    from sphbench.analysis.uncertainty import _sawtooth_variance
+    from sphbench.analysis.rounding import _sawtooth_variance
 
     rng = np.random.default_rng(7)
     frac = rng.uniform(size=40)
@@ -285,7 +285,7 @@ def test_white_fm_named_at_one_b1_tau_alone_is_chance_not_admitted():
     the lag-1 method (30 points or more), or R(n)'s 1 do."""
     from types import SimpleNamespace
 
-    from sphbench.analysis.uncertainty import white_fm_named
+    from sphbench.analysis.noise_choice import white_fm_named
 
     m = 2.0 ** np.arange(14)
     pm = np.full(m.size, 2.0)

@@ -316,12 +316,10 @@ def test_a_segment_without_a_second_visit_is_bounded_beside_the_noise_it_carries
     allow: beside the noise model its error already holds, not beside none, which counted
     the white FM the model sees a second time (dithered programs over-quoted tenfold)."""
     from sphbench.analysis.chronometry import PieceFit, period_and_white_stderr
+    from sphbench.analysis.estimates import period_uncertainty
+    from sphbench.analysis.noise_choice import noise_model
     from sphbench.analysis.stability import regular_phase, stability
-    from sphbench.analysis.uncertainty import (
-        noise_model,
-        period_uncertainty,
-        segment_unseen_variance,
-    )
+    from sphbench.analysis.unseen import segment_unseen_variance
 
     for seed in range(4):
         rng = np.random.default_rng(seed)

@@ -146,8 +146,8 @@ def days_of(analysis, day_s: float, nominal: float | None) -> list[Day]:
     """The test days of one analysed run (sphbench.analysis.pipeline.Analysis): every segment (or the
     whole run when it has none) cut into ``day_s`` windows from its settle on."""
     from sphbench.analysis.chronometry import period_and_white_stderr
+    from sphbench.analysis.estimates import period_uncertainty
     from sphbench.analysis.temperature import mean_temperature, readings_of
-    from sphbench.analysis.uncertainty import period_uncertainty
     from sphbench.sim.model.positions import position_class
 
     run = analysis.run

@@ -1,16 +1,7 @@
-"""The noise of a time-error series: its power-law type at each averaging time, a model of
-its levels, and the variance that model gives any linear estimate (the period T*, the rate
-trend) so the uncertainties quoted hold under the noise actually present.
-
-Power-law noise of the fractional frequency y: S_y(f) = h_alpha f^alpha, alpha = 2 white PM,
-1 flicker PM, 0 white FM, -1 flicker FM, -2 random-walk FM.
-
-Identification (Stable32's rule): where the series decimated to the averaging factor m keeps
-at least 30 points, the lag-1 autocorrelation method of Riley and Greenhall (2004); below
-that, Barnes' B1 ratio (standard variance over Allan variance), with the R(n) ratio (modified
-over overlapping Allan variance) to tell white from flicker PM, and PM from the white FM that
-B1 mistakes for it on a few points.
-"""
+"""Power-law noise of a run's phase: its types (white PM to random-walk FM), their identification at
+each averaging time (lag-1 autocorrelation, B1 and R(n): Riley & Greenhall 2004, Barnes 1969), the
+levels of a model fitted to a variance (``NoiseModel``, ``fit_noise_model``) and phase series
+simulated from it."""
 
 from __future__ import annotations
 
@@ -22,7 +13,11 @@ import numpy as np
 from sphbench.sim.model.powerlaw import flicker_noise
 
 MAX_LEVEL_FACTOR = 5.0
+
+
 LAG1_MIN_POINTS = 30  # points of x[::m] from which alpha is read by the lag-1 method (Stable32)
+
+
 NOISE_NAMES = {2: "white PM", 1: "flicker PM", 0: "white FM", -1: "flicker FM",
                -2: "random-walk FM"}
 
@@ -275,93 +270,3 @@ def _subset_masks(k: int) -> np.ndarray:
     rows = [[c in cols for c in range(k)] for size in range(1, k + 1)
             for cols in combinations(range(k), size)]
     return np.array(rows, dtype=np.uint8)
-
-
-@dataclass
-class Uncertainty:
-    """A standard uncertainty and what it rests on: the variance from each noise component
-    (same units squared), the white-residual figure, and a sentence for the reader."""
-
-    stderr: float
-    white_stderr: float
-    parts: dict[str, float]
-    basis: str
-
-    @property
-    def dominant(self) -> str:
-        return max(self.parts, key=self.parts.get) if any(self.parts.values()) else "white PM"
-
-
-def linear_estimate_variance(model: NoiseModel, weights: list[tuple], cycles: list[np.ndarray],
-                             kind: str) -> dict[str, float]:
-    """Variance of sum_p sum_a w_a x_a (x the phase, s) under the model, per component, for
-    weights that sum to zero in every piece (each piece has its own intercept). The weights
-    of piece p are the polynomial w = c0 u + c1 u^2 + c2, u = (i - mean) / scale, given as
-    ``weights[p] = (mean, scale, c0, c1, c2)`` over its cycle indices ``cycles[p]``.
-
-    white PM: sigma_x^2 sum w^2 (exact). White FM: q (-1/2 sum sum w_a w_b |i_a - i_b|),
-    exact for a random walk and independent between pieces. For flicker and random-walk FM,
-    generalised covariances K(k) = c k^2 ln k and c |k|^3 (c from the Allan levels: each
-    gives sigma_y^2 through sigma_y^2 = (2 K(2m) - 8 K(m)) / (2 m^2 tau0^2)), valid for
-    weights that also cancel a linear term (``kind="trend"``), summed over binned weights.
-    For the period (``kind="slope"``) a run's mean frequency has no limit under those
-    noises: their part is the component's Allan variance at the run's span,
-    T^2 sigma_y^2(span)."""
-    from sphbench.analysis._kernels import polynomial_weight_forms
-
-    forms = []
-    for (mean, scale, c0, c1, c2), i in zip(weights, cycles):
-        bins = max(int(min(i.size, 1500)), 1)
-        forms.append(polynomial_weight_forms(i, mean, scale, c0, c1, c2, bins))
-    return _variance_from_forms(model, forms, cycles, kind)
-
-
-def weights_variance(model: NoiseModel, weights: list[np.ndarray], cycles: list[np.ndarray],
-                     kind: str) -> dict[str, float]:
-    """linear_estimate_variance for explicit weights: ``weights[p]`` (one per passage of
-    piece p, over its cycle indices ``cycles[p]``), for an estimate sum_p sum_a w_a t_a
-    whose weights sum to zero in every piece and cancel a linear term (``kind="trend"``,
-    e.g. the coefficient of a regressor fitted beside the period) or not (``"slope"``)."""
-    from sphbench.analysis._kernels import weight_forms
-
-    forms = [weight_forms(i, np.ascontiguousarray(w, dtype=np.float64),
-                          max(int(min(i.size, 1500)), 1))
-             for w, i in zip(weights, cycles)]
-    return _variance_from_forms(model, forms, cycles, kind)
-
-
-def _variance_from_forms(model: NoiseModel, forms: list[tuple], cycles: list[np.ndarray],
-                         kind: str) -> dict[str, float]:
-    tau0 = model.tau0
-    s2x = model.wpm * tau0 * tau0 / 3.0
-    q = model.wfm * tau0 * tau0
-    c_f = model.ffm * tau0 * tau0 / (4.0 * np.log(2.0))
-    c_r = model.rwfm * tau0 * tau0 / 4.0
-    c_f *= model.level_factor("ffm", kind)
-    c_r *= model.level_factor("rwfm", kind)
-    parts = {"white PM": 0.0, "white FM": 0.0, "flicker FM": 0.0, "random-walk FM": 0.0}
-    from sphbench.analysis._kernels import lag_forms
-
-    for s2, absf, wb, centre in forms:
-        parts["white PM"] += s2x * s2
-        parts["white FM"] += q * absf
-        if kind == "trend" and (c_f > 0 or c_r > 0):
-            # wb K wb for K = lag^2 ln lag (flicker) and lag^3 (random walk)
-            flicker, walk = lag_forms(np.ascontiguousarray(centre, dtype=np.float64),
-                                      np.ascontiguousarray(wb, dtype=np.float64))
-            parts["flicker FM"] += c_f * flicker
-            parts["random-walk FM"] += c_r * walk
-    if kind == "slope":
-        span = float(sum(i[-1] - i[0] for i in cycles)) + 1.0
-        parts["flicker FM"] = tau0 * tau0 * model.ffm * model.level_factor("ffm", kind)
-        parts["random-walk FM"] = (tau0 * tau0 * model.rwfm * span
-                                   * model.level_factor("rwfm", kind))
-    return {k: max(v, 0.0) for k, v in parts.items()}
-
-
-def describe(u: Uncertainty, what: str) -> str:
-    total = sum(u.parts.values())
-    shares = ", ".join(f"{k} {100 * v / total:.0f} %" for k, v in u.parts.items()
-                       if total > 0 and v / total >= 0.005)
-    return (f"{what}: from a power-law noise model fitted to the Hadamard variance "
-            f"({shares or 'no noise resolved'}); {u.dominant} dominates")

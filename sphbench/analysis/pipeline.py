@@ -19,11 +19,28 @@ from sphbench.analysis.chronometry import (
     period_weight_coefficients,
     piece_coordinates,
 )
+from sphbench.analysis.estimates import (
+    Uncertainty,
+    floored,
+    period_uncertainty,
+    small_sample,
+    trend_uncertainty,
+    with_reference,
+    with_rounding,
+)
 from sphbench.analysis.indexing import LONG_GAP, Indexed, index_cycles
 from sphbench.analysis.isochronism import LOW_CHI2_P, Isochronism, isochronism, segment_fits
-from sphbench.analysis.noise import NoiseModel, Uncertainty, few_dof_factor
+from sphbench.analysis.noise import NoiseModel, few_dof_factor
+from sphbench.analysis.noise_choice import noise_model, pieces_uncertainty
 from sphbench.analysis.outliers import OUTLIER_SIGMA, Outlier, reject_outliers
 from sphbench.analysis.positions import PositionAnalysis, by_position, model_periods
+from sphbench.analysis.rounding import (
+    QUANT_MAX_PASSAGES,
+    UNDITHERED,
+    quantisation_variance,
+    sawtooth,
+    segment_rounding_uncertainty,
+)
 from sphbench.analysis.stability import Stability, regular_phase, stability
 from sphbench.analysis.sweep import correct_segments, is_sweep, predict_segments, steady_part
 from sphbench.analysis.temperature import (
@@ -34,23 +51,7 @@ from sphbench.analysis.temperature import (
     readings_of,
 )
 from sphbench.analysis.timebase import Timebase, fit_timebase
-from sphbench.analysis.uncertainty import (
-    QUANT_MAX_PASSAGES,
-    UNDITHERED,
-    floored,
-    noise_model,
-    period_uncertainty,
-    pieces_uncertainty,
-    quantisation_variance,
-    sawtooth,
-    segment_rounding_uncertainty,
-    segment_unseen_variance,
-    small_sample,
-    trend_uncertainty,
-    unseen_period_variance,
-    with_reference,
-    with_rounding,
-)
+from sphbench.analysis.unseen import segment_unseen_variance, unseen_period_variance
 from sphbench.ground.errors import RunFileError
 from sphbench.ground.quantities import SECONDS_PER_DAY
 from sphbench.runfile import RunData, read_run

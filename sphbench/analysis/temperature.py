@@ -26,7 +26,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sphbench.analysis.chronometry import PieceFit
-from sphbench.analysis.noise import NoiseModel, Uncertainty, describe, weights_variance
+from sphbench.analysis.estimates import Uncertainty, describe, weights_variance
+from sphbench.analysis.noise import NoiseModel
 from sphbench.ground.quantities import SECONDS_PER_DAY, daily_rate
 
 if TYPE_CHECKING:  # scipy.interpolate costs half a second to import: only for a register
@@ -324,8 +325,8 @@ def _residual_noise(use, curves: list[TemperatureCurve | None], residuals: list[
     its deviation. None for a piece too short for a stability analysis."""
     from dataclasses import replace
 
+    from sphbench.analysis.noise_choice import noise_model
     from sphbench.analysis.stability import ohdev, regular_phase, stability
-    from sphbench.analysis.uncertainty import noise_model
 
     j = max(range(len(use)), key=lambda k: use[k][0].t.size)
     q = use[j][0]
