@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test lint coverage bench firmware clean
 
 # the compiled loops (setup.py, *.pyx) are built by the editable install: a change rebuilds
-$(STAMP): pyproject.toml setup.py sim/model/_kernel.pyx sphbench/analysis/_kernels.pyx
+$(STAMP): pyproject.toml setup.py sim/model/_kernel.pyx $(wildcard sphbench/analysis/_*.pyx)
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test]'

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sphbench.acquisition.fit import RunningFit
-from sphbench.analysis._kernels import index_piece
+from sphbench.analysis._indexing import index_piece
 from sphbench.analysis.indexing import REJECT_BELOW, PieceIndexer, index_cycles
 
 F = 32768

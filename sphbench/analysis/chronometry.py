@@ -81,7 +81,7 @@ def piece_coordinates(ix: Indexed, frequency_hz: float, timebase=None) -> list[P
     ``timebase`` (sphbench.analysis.timebase.Timebase with a reference) the counter seconds
     become reference seconds: the map's correction relative to the piece's first passage
     is added."""
-    from sphbench.analysis._kernels import piece_times
+    from sphbench.analysis._chronometry import piece_times
 
     out = []
     for p in ix.pieces:
@@ -96,7 +96,7 @@ def piece_coordinates(ix: Indexed, frequency_hz: float, timebase=None) -> list[P
 
 
 def _sums(pieces: list[PieceFit], scale: float) -> list[tuple]:
-    from sphbench.analysis._kernels import centred_sums
+    from sphbench.analysis._chronometry import centred_sums
 
     return [centred_sums(p.t, p.i, scale) for p in pieces]
 
@@ -165,7 +165,7 @@ def rate_trend(pieces: list[PieceFit], period: float, sums: list[tuple]
         cov = np.linalg.inv(xtx)
     except np.linalg.LinAlgError:
         return float("nan"), float("nan"), None
-    from sphbench.analysis._kernels import quadratic_ssr
+    from sphbench.analysis._chronometry import quadratic_ssr
 
     ssr = sum(quadratic_ssr(q.t, q.i, s[0], s[1], scale, beta[0], beta[1], beta[2 + j])
               for j, (q, s) in enumerate(zip(pieces, sums)))
@@ -186,7 +186,7 @@ def chronometry(ix: Indexed, frequency_hz: float, timebase=None) -> Chronometry:
     pieces = piece_coordinates(ix, frequency_hz, timebase)
     sums = _sums(pieces, _trend_scale(pieces))
     period, c, means, sxx, dof = fit_shared_period(pieces, sums)
-    from sphbench.analysis._kernels import consecutive_periods, linear_residuals
+    from sphbench.analysis._chronometry import consecutive_periods, linear_residuals
 
     duration = float(sum(p.t[-1] - p.t[0] for p in pieces))
     if duration <= 0:

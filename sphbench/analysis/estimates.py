@@ -45,7 +45,7 @@ def linear_estimate_variance(model: NoiseModel, weights: list[tuple], cycles: li
     For the period (``kind="slope"``) a run's mean frequency has no limit under those
     noises: their part is the component's Allan variance at the run's span,
     T^2 sigma_y^2(span)."""
-    from sphbench.analysis._kernels import polynomial_weight_forms
+    from sphbench.analysis._noise import polynomial_weight_forms
 
     forms = []
     for (mean, scale, c0, c1, c2), i in zip(weights, cycles):
@@ -60,7 +60,7 @@ def weights_variance(model: NoiseModel, weights: list[np.ndarray], cycles: list[
     piece p, over its cycle indices ``cycles[p]``), for an estimate sum_p sum_a w_a t_a
     whose weights sum to zero in every piece and cancel a linear term (``kind="trend"``,
     e.g. the coefficient of a regressor fitted beside the period) or not (``"slope"``)."""
-    from sphbench.analysis._kernels import weight_forms
+    from sphbench.analysis._noise import weight_forms
 
     forms = [weight_forms(i, np.ascontiguousarray(w, dtype=np.float64),
                           max(int(min(i.size, 1500)), 1))
@@ -78,7 +78,7 @@ def _variance_from_forms(model: NoiseModel, forms: list[tuple], cycles: list[np.
     c_f *= model.level_factor("ffm", kind)
     c_r *= model.level_factor("rwfm", kind)
     parts = {"white PM": 0.0, "white FM": 0.0, "flicker FM": 0.0, "random-walk FM": 0.0}
-    from sphbench.analysis._kernels import lag_forms
+    from sphbench.analysis._noise import lag_forms
 
     for s2, absf, wb, centre in forms:
         parts["white PM"] += s2x * s2

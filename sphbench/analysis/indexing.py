@@ -62,7 +62,7 @@ def index_cycles(ticks: np.ndarray, session: np.ndarray | None = None,
     ticks = np.asarray(ticks, dtype=np.int64)
     if ticks.size < min_events:
         raise AnalysisError(f"only {ticks.size} passages; at least {min_events} are needed")
-    from sphbench.analysis._kernels import index_piece, piece_breaks
+    from sphbench.analysis._indexing import index_piece, piece_breaks
 
     # the period from a strided sample first: it only needs the gaps, and the breaks'
     # negative gaps fall outside its median window
@@ -120,7 +120,7 @@ class PieceIndexer:
         return self._lead
 
     def _run(self, ticks: np.ndarray):
-        from sphbench.analysis._kernels import index_piece
+        from sphbench.analysis._indexing import index_piece
 
         seq = np.concatenate([[self._lead[0]], self._open, ticks]).astype(np.int64) \
             if self._lead is not None else np.concatenate([self._open, ticks]).astype(np.int64)

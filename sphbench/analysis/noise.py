@@ -29,7 +29,7 @@ def lag1_alpha(x: np.ndarray, m: int, dmax: int = 2) -> tuple[int, float]:
     until delta = r1 / (1 + r1) < 0.25 (r1 the lag-1 autocorrelation), then
     p = -2 (delta + d) and alpha = p + 2 (Riley & Greenhall 2004, eq. 3-4). Returns the
     rounded alpha and the fractional estimate."""
-    from sphbench.analysis._kernels import decimated_lag1
+    from sphbench.analysis._noise import decimated_lag1
 
     r1 = decimated_lag1(np.ascontiguousarray(x, dtype=np.float64), int(m), dmax)
     return _lag1_decision(r1, dmax)
@@ -91,7 +91,7 @@ def identify_alpha(x: np.ndarray, ms: np.ndarray, adev: np.ndarray, mdev: np.nda
     lag1 = ms[x.size // np.maximum(ms, 1) >= LAG1_MIN_POINTS]
     r1 = {}
     if lag1.size:
-        from sphbench.analysis._kernels import decimated_lag1_many
+        from sphbench.analysis._noise import decimated_lag1_many
 
         r1 = dict(zip(lag1.tolist(), decimated_lag1_many(
             np.ascontiguousarray(x, dtype=np.float64), lag1, 2)))
@@ -256,7 +256,7 @@ def nnls_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     solution of the constrained problem is one of them), from the normal equations of the
     columns scaled to unit norm (compiled: the dozens of fits a run's noise calibration
     makes cost microseconds each, where numpy's calls on 4 x 4 systems cost more)."""
-    from sphbench.analysis._kernels import nnls_subsets
+    from sphbench.analysis._noise import nnls_subsets
 
     a = np.ascontiguousarray(a, dtype=np.float64)
     return nnls_subsets(a, np.ascontiguousarray(b, dtype=np.float64), _subset_masks(a.shape[1]))

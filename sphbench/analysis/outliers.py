@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sphbench.analysis import _kernels
+from sphbench.analysis import _outliers
 from sphbench.analysis.indexing import Indexed, Piece
 
 # default threshold in robust standard deviations (--outlier-sigma): far out in a Gaussian
@@ -52,7 +52,7 @@ class Outlier:
 
 def displacements(ticks: np.ndarray, index: np.ndarray) -> np.ndarray:
     """d_k of every passage of one piece (ticks, float), the ends from the next two."""
-    return _kernels.displacements(np.ascontiguousarray(ticks, dtype=np.int64),
+    return _outliers.displacements(np.ascontiguousarray(ticks, dtype=np.int64),
                                   np.ascontiguousarray(index, dtype=np.int64))
 
 
@@ -78,7 +78,7 @@ def displaced(d: np.ndarray, sigma: float = OUTLIER_SIGMA) -> np.ndarray:
     if not s > 0:
         s = 1.0  # a run with no scatter at all: the tick (one count) is the scale
     # the ends, extrapolated from two neighbours, carry twice the scatter's limit
-    cand = _kernels.exceeding(d, 1, n - 1, sigma * s)
+    cand = _outliers.exceeding(d, 1, n - 1, sigma * s)
     ends = [k for k in (0, n - 1) if abs(d[k]) > 2.0 * sigma * s]
     if ends:
         cand = np.sort(np.concatenate([cand, np.asarray(ends, dtype=np.int64)]))

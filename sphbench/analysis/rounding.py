@@ -32,7 +32,7 @@ def _best_phase(frac: np.ndarray, r: np.ndarray, grid: int) -> tuple[float, floa
     """The phase phi (ticks) whose sawtooth floor(frac + phi) - (frac + phi) leaves the
     least scatter in ``r`` (ticks), on a coarse grid and a fine one around its best; with
     that scatter's rms."""
-    from sphbench.analysis._kernels import sawtooth_rms
+    from sphbench.analysis._rounding import sawtooth_rms
 
     best, best_rms = 0.0, np.inf
     frac = np.ascontiguousarray(frac, dtype=np.float64)

@@ -2,7 +2,7 @@
 with its noise-dependent 68.3 % confidence interval.
 
 Phase data x (s) sampled every tau0 (s), averaging factors m at octaves (tau = m tau0).
-The sums are compiled loops (analysis/_kernels.pyx), one pass per averaging time, the taus in
+The sums are compiled loops (analysis/_stability.pyx), one pass per averaging time, the taus in
 parallel. At each tau the dominant power-law noise is identified (analysis/noise.py), its
 exponent alpha sets Greenhall's equivalent degrees of freedom (analysis/edf.py), and the
 interval is chi-square with those degrees of freedom (NIST SP 1065 eq. 45):
@@ -174,7 +174,7 @@ def intervals(dev: np.ndarray, edf: np.ndarray, ci: float = ONE_SIGMA
 
 
 def _sums(x: np.ndarray, ms: np.ndarray, which: int = 7):
-    from sphbench.analysis._kernels import deviation_sums
+    from sphbench.analysis._stability import deviation_sums
 
     return deviation_sums(np.ascontiguousarray(x, dtype=np.float64), np.asarray(ms, np.int64),
                           which)

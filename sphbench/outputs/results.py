@@ -271,7 +271,7 @@ def _dominant(st: Stability | None) -> str | None:
 
 
 def _stats(x: np.ndarray) -> dict | None:
-    from sphbench.analysis._kernels import moments
+    from sphbench.analysis._chronometry import moments
 
     if x.size == 0:
         return None
