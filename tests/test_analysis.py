@@ -233,3 +233,21 @@ def test_a_sweep_never_reports_a_trend_or_stability_across_its_drive_steps():
     # across the steps the trend was -1700 s/day per day: the steps, not the oscillator
     assert abs(j["rate_trend_s_per_day_per_day"]) < 100
     assert j["adev"]["tau_s"][-1] < 5 * 60  # one segment of five minutes
+
+
+def test_the_json_is_the_stages_own_parts_in_the_documented_order():
+    """Each stage of the analysis owns its keys (no key is two stages'), and together they
+    are the documented top-level keys in their order (sphbench.outputs.results.KEY_ORDER)."""
+    from pathlib import Path
+
+    from sphbench.analysis.pipeline import analyze_run
+    from sphbench.outputs.results import KEY_ORDER
+
+    a = analyze_run(Path(__file__).parent.parent / "data_samples" / "sweep.h5")
+    parts = [a.notes_stage.json(a.run), a.indexing.json(a.run), a.timebase_stage.json(a.period_u),
+             a.chronometry_stage.json(), a.segments_stage.json(),
+             a.uncertainty_stage.json(a.chrono), a.thermal_stage.json(a.run, True),
+             a.points_stage.json()]
+    keys = [k for p in parts for k in p]
+    assert len(keys) == len(set(keys)) and set(keys) == set(KEY_ORDER)
+    assert list(to_json(a)) == list(KEY_ORDER)

@@ -242,7 +242,7 @@ def test_no_coefficient_from_a_temperature_that_never_moved():
 
 
 def test_the_coefficient_uncertainty_holds_under_white_fm():
-    from sphbench.analysis.pipeline import _noise_of_residual
+    from sphbench.analysis.stages.thermal import noise_of_residual as _noise_of_residual
 
     z = []
     for seed in range(12):

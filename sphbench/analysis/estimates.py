@@ -206,3 +206,15 @@ def with_rounding(u: Uncertainty, rounding_var: float, what: str) -> Uncertainty
                  "timing noise (rms below half a tick), so its effect is computed from the "
                  "period over the unknown phase, not taken as white noise")
     return out
+
+
+def tick_floor(ch, tick: float, kind: str = "period") -> float:
+    """The tick's floor of T* (``kind`` "period") or of the rate trend ("trend") of the fit
+    ``ch`` (a Chronometry): the estimate's standard error with residuals of the rounding's
+    own rms, tick / sqrt(12) (s, or s/day per day)."""
+    q = tick / np.sqrt(12.0)
+    if kind == "trend":
+        if ch.trend_row is None:
+            return 0.0
+        return float(q * np.sqrt(max(ch.trend_row[1], 0.0)) * ch.trend_factor())
+    return float(q / np.sqrt(ch.sxx)) if ch.sxx > 0 else 0.0
