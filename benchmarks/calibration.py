@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
                          "rise to the top, and a whole daily swing)")
     ap.add_argument("--lag-known", action="store_true",
                     help="give the thermal fit the bench's sensor lag (analyze --sensor-lag)")
-    ap.add_argument("--markdown", action="store_true", help="a table for docs/analysis.md")
+    ap.add_argument("--markdown", action="store_true", help="a table for docs/notes/analysis-record.md")
     args = ap.parse_args(argv)
     args.hours = args.hours or [6.0, 24.0]
     cases = [case_named(c) for c in args.case] if args.case else CATALOGUE

@@ -213,7 +213,7 @@ def test_energy_against_e0_shows_which_fit_is_linear():
     # steady segment's frequency noises (0.012-0.015 s/day); the line misses them by
     # 0.0024 s/day, so chi2/dof against dE/E0 is below 1 and no scatter is added: the
     # default profile over-quoted about threefold, so that the lab profile's walk is not
-    # under-quoted (docs/analysis.md, isochronism). Against the paper's dE/E the points lie
+    # under-quoted (docs/notes/analysis-record.md, isochronism). Against the paper's dE/E the points lie
     # on a curve, and that fit's error is widened, which the summary says
     assert iso["chi2_dof_e0"] < 1 and not iso["slope_e0_stderr_scaled"]
     assert iso["between_point_e0_s_per_day"] == 0

@@ -25,13 +25,14 @@ FLOORS = [
     ("drivers", ("sphbench.instruments",), ("ground",)),
     ("twins", ("sphbench.sim.twins",), ("ground", "model")),
     ("runfile", ("sphbench.runfile",), ("ground",)),
-    ("analysis", ("sphbench.analysis", "sphbench.studies"), ("ground", "model", "runfile")),
+    ("analysis", ("sphbench.analysis",), ("ground", "model", "runfile")),
+    ("studies", ("sphbench.studies",), ("ground", "model", "runfile")),
     ("acquisition", ("sphbench.acquisition",), ("ground", "drivers", "runfile", "analysis")),
     ("outputs", ("sphbench.outputs",), ("ground", "model", "runfile", "analysis")),
     ("dashboard", ("sphbench.dashboard",), ("ground", "runfile", "analysis", "outputs")),
     ("commands", ("sphbench.commands",),
-     ("ground", "model", "drivers", "twins", "runfile", "analysis", "acquisition", "outputs",
-      "dashboard")),
+     ("ground", "model", "drivers", "twins", "runfile", "analysis", "studies", "acquisition",
+      "outputs", "dashboard")),
     # the drivers for their error class alone: an instrument failure is exit status 4
     ("cli", ("sphbench.cli", "sphbench.__main__"), ("ground", "drivers", "commands")),
 ]

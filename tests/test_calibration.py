@@ -1,6 +1,6 @@
 """The uncertainties hold on runs of known truth (sphbench.sim.twins.truth), case by case, with
 fixed seeds; the full Monte Carlo with more runs is benchmarks/calibration.py, whose table
-is in docs/analysis.md. Also: outliers, the tick's sawtooth, the noise identification's
+is in docs/analysis.md (the full table in docs/notes/analysis-record.md). Also: outliers, the tick's sawtooth, the noise identification's
 independence of the unit of time, and estimates from a handful of passages."""
 
 import numpy as np
@@ -340,7 +340,7 @@ def test_no_rule_could_hold_the_weak_walk():
     lr1, _ = ident.statistics(ident.WALK, 50, 50, 5000)
     lr0 = np.concatenate([ident.statistics(nm, 50, 50, 5000)[0] for nm in ident.NULLS])
     missed = np.mean(lr1 <= np.median(lr0))
-    assert missed > 0.03  # 0.2 over 1000 runs (docs/analysis.md)
+    assert missed > 0.03  # 0.2 over 1000 runs (docs/notes/analysis-record.md)
     # and what a rule blind to the drift cannot see of T*'s error is most of it (from every
     # 100th passage: 25.2 times the white noises' variance, as from every 10th or 50th)
     n = case_named(ident.WALK).n

@@ -67,3 +67,54 @@ def test_the_exit_statuses_documented_are_the_codes():
     for name in ("EXIT_OK", "EXIT_INTERNAL", "EXIT_USAGE", "EXIT_DATA", "EXIT_INSTRUMENT",
                  "EXIT_INTERRUPTED"):
         assert f"| {getattr(errors, name)} |" in text, name
+
+
+def _defined_names() -> set[str]:
+    """Every module, class, function and module-level name of sphbench, sim and instruments."""
+    import ast
+
+    names = set()
+    for folder in ("sphbench", "sim", "instruments"):
+        for path in (ROOT / folder).rglob("*.py*"):
+            if path.suffix not in (".py", ".pyx"):
+                continue
+            names.add(path.stem)
+            text = path.read_text()
+            if path.suffix == ".pyx":
+                names |= set(re.findall(r"^(?:cdef\s+\w+\s+|cpdef\s+|def\s+|class\s+)(\w+)", text, re.M))
+                continue
+            for node in ast.walk(ast.parse(text)):
+                if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+                    names.add(node.name)
+                elif isinstance(node, ast.Assign):
+                    names |= {t.id for t in node.targets if isinstance(t, ast.Name)}
+                    names |= {t.attr for t in node.targets if isinstance(t, ast.Attribute)}
+    return names
+
+
+def test_the_architecture_page_names_only_what_exists():
+    """docs/architecture.md's picture stays true: every path it names exists, and every
+    code name in backticks (a module, class, function, constant or attribute) is defined."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    defined = _defined_names()
+    missing = []
+    for token in re.findall(r"`([^`]+)`", text):
+        if "/" in token:
+            if not (ROOT / token.split(" ")[0].rstrip("/")).exists():
+                missing.append(token)
+        elif re.fullmatch(r"[\w.-]+\.(?:py|pyx|toml|md|c|ino)", token):
+            # a bare file name in a room's row: a file of that room's folder (any folder)
+            if not any(p for p in ROOT.rglob(token) if ".venv" not in p.parts):
+                missing.append(token)
+        elif re.fullmatch(r"[A-Za-z_][\w.]*", token) and not token.startswith("sphbench"):
+            parts = [p for p in token.split(".") if p not in ("py", "pyx")]
+            if not all(p in defined for p in parts):
+                missing.append(token)
+        elif token.startswith("sphbench."):
+            import importlib
+
+            try:
+                importlib.import_module(token)
+            except ImportError:
+                missing.append(token)
+    assert not missing, f"docs/architecture.md names what does not exist: {missing}"

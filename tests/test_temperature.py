@@ -302,7 +302,7 @@ def test_six_hours_of_a_1_k_swing_give_the_model_coefficient():
     assert tp["model_coefficient_s_per_day_per_k"] == pytest.approx(10.8)
     # 6 h from the swing's mean to its top: the register sits in one band for the last
     # 1.5 h, where the curve is the prior's and the sensor's 120 s lag is not fitted (the
-    # calibration over 24 seeds: -1.4 % on average, std z 0.81; docs/analysis.md)
+    # calibration over 24 seeds: -1.4 % on average, std z 0.81; docs/notes/analysis-record.md)
     assert abs(tp["coefficient_s_per_day_per_k"] - 10.8) < 3 * tp["coefficient_stderr"]
     assert tp["coefficient_s_per_day_per_k"] == pytest.approx(10.8, rel=0.05)
     assert tp["coefficient_stderr"] < 0.04 * 10.8

@@ -178,7 +178,7 @@ CATALOGUE = [
     Case("the tick alone", Noise()),
     # the oscillator's noise under half a tick: the counter's rounding is not dithered, and
     # dominates the short taus (with 20,000 passages and a 1e-8 s walk: std z 1.26 in 100
-    # runs, heavy-tailed like the strong random walk's; docs/analysis.md)
+    # runs, heavy-tailed like the strong random walk's; docs/notes/analysis-record.md)
     # white FM under the tick: 0.2 us a cycle wanders the phase by about a tick over the
     # run while the passages scatter by 2 us: the rounding's pattern moves with the wander
     Case("white FM under the tick", Noise(white_pm_s=2e-6, white_fm_s=2e-7)),

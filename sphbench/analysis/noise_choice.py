@@ -193,7 +193,7 @@ def model_view(st: Stability) -> Stability:
     dominates, when three others remain. There the variances say how the rounding falls
     on the period (an undithered sawtooth, not a power law), and the many samples of those
     short taus would outweigh the few long ones and fit the frequency noises away (a
-    random-walk FM under the tick was quoted 3 to 5 times too small: docs/analysis.md)."""
+    random-walk FM under the tick was quoted 3 to 5 times too small: docs/notes/analysis-record.md)."""
     hd = st.hdev.value
     td = st.tick_dominated
     if np.any(td) and np.count_nonzero(~td & np.isfinite(hd)) >= 3:
