@@ -8,6 +8,8 @@ callers document."""
 
 import numpy as np
 
+from sphbench.analysis._threads import halves, over
+
 from libc.math cimport INFINITY, fma, sqrt
 
 ctypedef long long i64
@@ -75,59 +77,80 @@ def quadratic_ssr(const double[::1] t, const double[::1] i, double mi, double mt
     return s
 
 
-def consecutive_periods(const double[::1] t, const double[::1] i):
-    """t[k] - t[k-1] wherever the cycle index advanced by exactly one (s)."""
-    cdef Py_ssize_t n = t.shape[0], k, q = 0
-    if n < 2:
-        return np.empty(0)
+def _count_periods(const double[::1] i, Py_ssize_t lo, Py_ssize_t hi):
+    """The periods ending at k in [max(lo, 1), hi): where the index advanced by one."""
+    cdef Py_ssize_t k, q = 0
     with nogil:
-        for k in range(1, n):
+        for k in range(lo if lo > 1 else 1, hi):
             if i[k] - i[k - 1] == 1.0:
                 q += 1
-    out_arr = np.empty(q)
-    cdef double[::1] out = out_arr
-    q = 0
+    return q
+
+
+def _fill_periods(const double[::1] t, const double[::1] i, double[::1] out, Py_ssize_t at,
+                  Py_ssize_t lo, Py_ssize_t hi):
+    cdef Py_ssize_t k, q = at
     with nogil:
-        for k in range(1, n):
+        for k in range(lo if lo > 1 else 1, hi):
             if i[k] - i[k - 1] == 1.0:
                 out[q] = t[k] - t[k - 1]
                 q += 1
-    return out_arr
 
 
-def linear_residuals(const double[::1] t, const double[::1] i, double period, double c,
-                     double to_rate):
-    """r = t - period i - c (s), e = to_rate r (s/day) and the sum of r^2, in one pass."""
-    cdef Py_ssize_t n = t.shape[0], k
-    r_arr = np.empty(n)
-    e_arr = np.empty(n)
-    cdef double[::1] r = r_arr
-    cdef double[::1] e = e_arr
+def consecutive_periods(const double[::1] t, const double[::1] i):
+    """t[k] - t[k-1] wherever the cycle index advanced by exactly one (s): counted, then
+    filled in place, the halves of a long piece in two threads."""
+    cdef Py_ssize_t n = t.shape[0]
+    if n < 2:
+        return np.empty(0)
+    ranges = halves(n)
+    counts = over(lambda lo, hi: _count_periods(i, lo, hi), ranges)
+    out = np.empty(sum(counts))
+    at = {lo: int(sum(counts[:j])) for j, (lo, _) in enumerate(ranges)}
+    over(lambda lo, hi: _fill_periods(t, i, out, at[lo], lo, hi), ranges)
+    return out
+
+
+def _residuals_into(const double[::1] t, const double[::1] i, double period, double c,
+                    double[::1] r, Py_ssize_t lo, Py_ssize_t hi):
+    cdef Py_ssize_t k
     cdef double s = 0.0, v
     with nogil:
-        for k in range(n):
+        for k in range(lo, hi):
             # the product and the difference rounded once: at a month's t ~ 3e6 s the
             # product alone would round by 3e-10 s, a thousandth of the counter's tick
             v = fma(-period, i[k], t[k]) - c
             r[k] = v
-            e[k] = to_rate * v
             s += v * v
-    return r_arr, e_arr, s
+    return s
+
+
+def linear_residuals(const double[::1] t, const double[::1] i, double period, double c):
+    """r = t - period i - c (s) and the sum of r^2, in one pass (the halves of a long piece
+    in two threads, their sums added in order)."""
+    cdef Py_ssize_t n = t.shape[0]
+    r_arr = np.empty(n)
+    sums = over(lambda lo, hi: _residuals_into(t, i, period, c, r_arr, lo, hi), halves(n))
+    return r_arr, float(sum(sums))
+
+
+def _times_into(const i64[::1] ticks, const i64[::1] index, double frequency_hz,
+                double[::1] t, double[::1] i, Py_ssize_t lo, Py_ssize_t hi):
+    cdef Py_ssize_t k
+    cdef i64 t0 = ticks[0]
+    cdef double inv = 1.0 / frequency_hz
+    with nogil:
+        for k in range(lo, hi):
+            t[k] = (ticks[k] - t0) * inv
+            i[k] = index[k]
 
 
 def piece_times(const i64[::1] ticks, const i64[::1] index, double frequency_hz):
     """(t, i) of a piece as float64: seconds from its first tick, and the cycle index."""
-    cdef Py_ssize_t n = ticks.shape[0], k
+    cdef Py_ssize_t n = ticks.shape[0]
     t_arr = np.empty(n)
     i_arr = np.empty(n)
     if n == 0:
         return t_arr, i_arr
-    cdef double[::1] t = t_arr
-    cdef double[::1] i = i_arr
-    cdef i64 t0 = ticks[0]
-    cdef double inv = 1.0 / frequency_hz
-    with nogil:
-        for k in range(n):
-            t[k] = (ticks[k] - t0) * inv
-            i[k] = index[k]
+    over(lambda lo, hi: _times_into(ticks, index, frequency_hz, t_arr, i_arr, lo, hi), halves(n))
     return t_arr, i_arr

@@ -8,7 +8,7 @@ callers document."""
 
 import numpy as np
 
-from sphbench.analysis._threads import LANES, THREADED_POINTS, executor
+from sphbench.analysis._threads import LANES, THREADED_POINTS, executor, halves, over
 
 from libc.math cimport INFINITY, fabs, log, sqrt
 
@@ -214,17 +214,18 @@ def decimated_lag1_many(x, ms, dmax):
     return out
 
 
-cdef void _weight_forms_c(const double *i, const double *w, const double *poly, bint use_poly,
-                          Py_ssize_t n, Py_ssize_t bins, double *wb, double *ib, double *cnt,
-                          double *s2_out, double *s_out) noexcept nogil:
-    cdef double lo = i[0]
-    cdef double width = (i[n - 1] - lo) / bins + 1e-12
-    cdef double inv_width = 1.0 / width
-    cdef double centre = i[n // 2]
+cdef void _forms_range(const double *i, const double *w, const double *poly, bint use_poly,
+                       Py_ssize_t k0, Py_ssize_t k1, double lo, double inv_width, double centre,
+                       Py_ssize_t bins, double *wb, double *ib, double *cnt,
+                       double *out) noexcept nogil:
+    """The weight forms over passages k0..k1-1 with the prefix sums started at zero:
+    out = (sum w^2, sum w (x p0 - p1), sum w, sum w x), the bins accumulated into wb, ib,
+    cnt. The weights are ``w``, or with ``use_poly`` the polynomial ``poly`` = (mi, scale,
+    c0, c1, c2)."""
     cdef double mi = poly[0], scale = poly[1], c0 = poly[2], c1 = poly[3], c2 = poly[4]
     cdef double s2 = 0.0, p0 = 0.0, p1 = 0.0, s = 0.0, u, wk, x
     cdef Py_ssize_t k, q
-    for k in range(n):
+    for k in range(k0, k1):
         if use_poly:
             u = (i[k] - mi) / scale
             wk = c0 * u + c1 * u * u + c2
@@ -241,29 +242,55 @@ cdef void _weight_forms_c(const double *i, const double *w, const double *poly, 
         wb[q] += wk
         ib[q] += i[k]
         cnt[q] += 1.0
-    for q in range(bins):
-        ib[q] = ib[q] / cnt[q] if cnt[q] > 0 else lo + (q + 0.5) * width
-    s2_out[0] = s2
-    s_out[0] = -s
+    out[0] = s2
+    out[1] = s
+    out[2] = p0
+    out[3] = p1
 
 
-def _weight_forms(const double[::1] i, const double[::1] w, const double[::1] poly,
-                  bint use_poly, Py_ssize_t bins):
-    cdef Py_ssize_t n = i.shape[0]
-    wb_arr = np.zeros(bins)
-    ib_arr = np.zeros(bins)
-    cnt_arr = np.zeros(bins)
-    if n == 0:
-        return 0.0, 0.0, wb_arr, ib_arr
-    cdef double[::1] wb = wb_arr
-    cdef double[::1] ib = ib_arr
-    cdef double[::1] cnt = cnt_arr
-    cdef double s2 = 0.0, s = 0.0
+def _forms_part(const double[::1] i, const double[::1] w, const double[::1] poly, bint use_poly,
+                Py_ssize_t k0, Py_ssize_t k1, double lo, double inv_width, double centre,
+                Py_ssize_t bins):
+    """_forms_range of one part, into bins of its own: (the four sums, wb, ib, cnt)."""
+    wb = np.zeros(bins)
+    ib = np.zeros(bins)
+    cnt = np.zeros(bins)
+    sums = np.zeros(4)
+    cdef double[::1] wbv = wb, ibv = ib, cntv = cnt, sv = sums
     cdef const double *wp = &w[0] if w.shape[0] else NULL
     with nogil:
-        _weight_forms_c(&i[0], wp, &poly[0], use_poly, n, bins, &wb[0], &ib[0], &cnt[0],
-                        &s2, &s)
-    return s2, s, wb_arr, ib_arr
+        _forms_range(&i[0], wp, &poly[0], use_poly, k0, k1, lo, inv_width, centre, bins,
+                     &wbv[0], &ibv[0], &cntv[0], &sv[0])
+    return sums, wb, ib, cnt
+
+
+def _weight_forms(i, w, poly, bint use_poly, Py_ssize_t bins):
+    """weight_forms, the halves of a long piece in two threads: each part's prefix sums start
+    at zero, and sum w (x (P0 + p0) - (P1 + p1)) = s_part + P0 sum w x - P1 sum w puts
+    the parts together exactly (P the sums of the parts before)."""
+    cdef Py_ssize_t n = i.shape[0]
+    if n == 0:
+        return 0.0, 0.0, np.zeros(bins), np.zeros(bins)
+    lo = float(i[0])
+    width = (float(i[n - 1]) - lo) / bins + 1e-12
+    inv_width = 1.0 / width
+    centre = float(i[n // 2])
+    parts = over(lambda k0, k1: _forms_part(i, w, poly, use_poly, k0, k1, lo, inv_width, centre,
+                                            bins), halves(n))
+    s2 = s = p0 = p1 = 0.0
+    for sums, _, _, _ in parts:
+        s2 += sums[0]
+        s += sums[1] + p0 * sums[3] - p1 * sums[2]
+        p0 += sums[2]
+        p1 += sums[3]
+    wb, ib, cnt = parts[0][1], parts[0][2], parts[0][3]
+    for _, b, c, k in parts[1:]:
+        wb += b
+        ib += c
+        cnt += k
+    q = np.arange(bins)
+    ib = np.where(cnt > 0, ib / np.where(cnt > 0, cnt, 1.0), lo + (q + 0.5) * width)
+    return s2, -s, wb, ib
 
 
 def weight_forms(i, w, bins):

@@ -14,44 +14,107 @@ from sphbench.analysis._threads import LANES, THREADED_POINTS, executor
 ctypedef long long i64
 
 
+# The sums below keep four partial sums (over j mod 4) added at the end in a fixed order:
+# the additions no longer wait on one another, so the loops run at the memory's pace (a
+# single running sum chains every addition; numba's fastmath reordered them freely), and
+# the result is the same on every machine.
+
+cdef double _sq2(const double *x, Py_ssize_t m, Py_ssize_t j0, Py_ssize_t j1) noexcept nogil:
+    """sum over j0 <= j < j1 of (x[j+2m] - 2 x[j+m] + x[j])^2."""
+    cdef double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0, d0, d1, d2, d3
+    cdef Py_ssize_t j = j0
+    cdef const double *x1 = x + m
+    cdef const double *x2 = x + 2 * m
+    while j + 4 <= j1:
+        d0 = x2[j] - 2.0 * x1[j] + x[j]
+        d1 = x2[j + 1] - 2.0 * x1[j + 1] + x[j + 1]
+        d2 = x2[j + 2] - 2.0 * x1[j + 2] + x[j + 2]
+        d3 = x2[j + 3] - 2.0 * x1[j + 3] + x[j + 3]
+        a0 += d0 * d0
+        a1 += d1 * d1
+        a2 += d2 * d2
+        a3 += d3 * d3
+        j += 4
+    while j < j1:
+        d0 = x2[j] - 2.0 * x1[j] + x[j]
+        a0 += d0 * d0
+        j += 1
+    return (a0 + a1) + (a2 + a3)
+
+
+cdef double _sq3(const double *x, Py_ssize_t m, Py_ssize_t j0, Py_ssize_t j1) noexcept nogil:
+    """sum over j0 <= j < j1 of (x[j+3m] - 3 x[j+2m] + 3 x[j+m] - x[j])^2."""
+    cdef double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0, e0, e1, e2, e3
+    cdef Py_ssize_t j = j0
+    cdef const double *x1 = x + m
+    cdef const double *x2 = x + 2 * m
+    cdef const double *x3 = x + 3 * m
+    while j + 4 <= j1:
+        e0 = x3[j] - 3.0 * x2[j] + 3.0 * x1[j] - x[j]
+        e1 = x3[j + 1] - 3.0 * x2[j + 1] + 3.0 * x1[j + 1] - x[j + 1]
+        e2 = x3[j + 2] - 3.0 * x2[j + 2] + 3.0 * x1[j + 2] - x[j + 2]
+        e3 = x3[j + 3] - 3.0 * x2[j + 3] + 3.0 * x1[j + 3] - x[j + 3]
+        a0 += e0 * e0
+        a1 += e1 * e1
+        a2 += e2 * e2
+        a3 += e3 * e3
+        j += 4
+    while j < j1:
+        e0 = x3[j] - 3.0 * x2[j] + 3.0 * x1[j] - x[j]
+        a0 += e0 * e0
+        j += 1
+    return (a0 + a1) + (a2 + a3)
+
+
+cdef void _sq23(const double *x, Py_ssize_t m, Py_ssize_t j1, double *a_out,
+                double *h_out) noexcept nogil:
+    """_sq2 and _sq3 over j < j1 in one pass (x read once)."""
+    cdef double a0 = 0.0, a1 = 0.0, h0 = 0.0, h1 = 0.0, d0, d1, e0, e1
+    cdef Py_ssize_t j = 0
+    cdef const double *x1 = x + m
+    cdef const double *x2 = x + 2 * m
+    cdef const double *x3 = x + 3 * m
+    while j + 2 <= j1:
+        d0 = x2[j] - 2.0 * x1[j] + x[j]
+        d1 = x2[j + 1] - 2.0 * x1[j + 1] + x[j + 1]
+        e0 = x3[j] - 3.0 * x2[j] + 3.0 * x1[j] - x[j]
+        e1 = x3[j + 1] - 3.0 * x2[j + 1] + 3.0 * x1[j + 1] - x[j + 1]
+        a0 += d0 * d0
+        a1 += d1 * d1
+        h0 += e0 * e0
+        h1 += e1 * e1
+        j += 2
+    while j < j1:
+        d0 = x2[j] - 2.0 * x1[j] + x[j]
+        e0 = x3[j] - 3.0 * x2[j] + 3.0 * x1[j] - x[j]
+        a0 += d0 * d0
+        h0 += e0 * e0
+        j += 1
+    a_out[0] = a0 + a1
+    h_out[0] = h0 + h1
+
+
 cdef void _sums_one(const double *x, const double *p, Py_ssize_t n, i64 m, int which,
                     double *acc_a, double *acc_m, double *acc_h) noexcept nogil:
     """The Allan (second differences), modified Allan (third differences of the prefix
     sums p) and Hadamard (third differences) sums of squares at factor m."""
-    cdef Py_ssize_t end3 = n - 3 * m, end2 = n - 2 * m, j
-    cdef double a = 0.0, h = 0.0, s = 0.0, d, e
+    cdef Py_ssize_t end3 = n - 3 * m, end2 = n - 2 * m
+    cdef double a = 0.0, h = 0.0
     if end3 < 0:
         end3 = 0
     if (which & 1) and (which & 4) and end3 > 0:
-        # one pass for both over j < n - 3m (x read once), Allan's last m terms after
-        for j in range(end3):
-            d = x[j + 2 * m] - 2.0 * x[j + m] + x[j]
-            a += d * d
-            e = x[j + 3 * m] - 3.0 * x[j + 2 * m] + 3.0 * x[j + m] - x[j]
-            h += e * e
-        for j in range(end3, end2):
-            d = x[j + 2 * m] - 2.0 * x[j + m] + x[j]
-            s += d * d
-        acc_a[0] = a + s
+        # one pass for both over j < n - 3m, Allan's last m terms after
+        _sq23(x, m, end3, &a, &h)
+        acc_a[0] = a + _sq2(x, m, end3, end2)
         acc_h[0] = h
-        s = 0.0
     else:
         if (which & 1) and end2 > 0:
-            for j in range(end2):
-                d = x[j + 2 * m] - 2.0 * x[j + m] + x[j]
-                a += d * d
-            acc_a[0] = a
+            acc_a[0] = _sq2(x, m, 0, end2)
         if (which & 4) and end3 > 0:
-            for j in range(end3):
-                e = x[j + 3 * m] - 3.0 * x[j + 2 * m] + 3.0 * x[j + m] - x[j]
-                h += e * e
-            acc_h[0] = h
+            acc_h[0] = _sq3(x, m, 0, end3)
     if (which & 2) and n - 3 * m >= 0:
         # the last m-sum, at j = n - 3m, reaches p[n]
-        for j in range(end3 + 1):
-            e = p[j + 3 * m] - 3.0 * p[j + 2 * m] + 3.0 * p[j + m] - p[j]
-            s += e * e
-        acc_m[0] = s
+        acc_m[0] = _sq3(p, m, 0, end3 + 1)
 
 
 cdef inline double _reflected_term(const double *x, Py_ssize_t n, Py_ssize_t i,

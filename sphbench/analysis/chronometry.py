@@ -7,6 +7,8 @@ before they become floats, so a month-long run keeps its precision.
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +41,6 @@ class Chronometry:
     intercepts: np.ndarray
     intercept_stderr: np.ndarray
     residuals: list[np.ndarray]
-    errors_s_per_day: list[np.ndarray]
     duration: float
     periods: np.ndarray
     rate_trend: float
@@ -49,6 +50,22 @@ class Chronometry:
     trend_row: np.ndarray | None = None  # row of (X'X)^-1 for the u^2 term (rate_trend)
     trend_scale: float = 1.0
     sxx: float = float("nan")  # sum over pieces of (i - mean i)^2
+
+    @property
+    def to_rate(self) -> float:
+        """s of residual to s/day of e_i: 86400 / the fitted span."""
+        return SECONDS_PER_DAY / self.duration
+
+    @functools.cached_property
+    def errors_s_per_day(self) -> list[np.ndarray]:
+        """e_i = 86400 (t_i - T* i - C_p) / D per piece (s/day): made when first asked for
+        (a month's run would hold a second copy of its residuals for a figure or two)."""
+        return [self.to_rate * r for r in self.residuals]
+
+    def error_range(self) -> tuple[float, float]:
+        """(min, max) of e_i (s/day), from the residuals (86400 / D > 0 keeps their order)."""
+        return (float(self.to_rate * min(r.min() for r in self.residuals)),
+                float(self.to_rate * max(r.max() for r in self.residuals)))
 
     def period_weight_coefficients(self) -> list[tuple[float, float, float, float, float]]:
         """Per piece (mean i, scale, c0, c1, c2): T* = sum w t with w = c0 u + c1 u^2 + c2,
@@ -191,11 +208,9 @@ def chronometry(ix: Indexed, frequency_hz: float, timebase=None) -> Chronometry:
     duration = float(sum(p.t[-1] - p.t[0] for p in pieces))
     if duration <= 0:
         raise AnalysisError("the run lasts no time; nothing to fit")
-    fits = [linear_residuals(p.t, p.i, period, cj, SECONDS_PER_DAY / duration)
-            for p, cj in zip(pieces, c)]
+    fits = [linear_residuals(p.t, p.i, period, cj) for p, cj in zip(pieces, c)]
     residuals = [f[0] for f in fits]
-    errors = [f[1] for f in fits]
-    ssr = float(sum(f[2] for f in fits))
+    ssr = float(sum(f[1] for f in fits))
     n = sum(p.t.size for p in pieces)
     s2 = ssr / dof if dof > 0 else float("nan")
     se_t = float(np.sqrt(s2 / sxx)) if dof > 0 else float("nan")
@@ -204,5 +219,5 @@ def chronometry(ix: Indexed, frequency_hz: float, timebase=None) -> Chronometry:
     per = [consecutive_periods(p.t, p.i) for p in pieces]
     periods = (per[0] if len(per) == 1 else np.concatenate(per)) if per else np.zeros(0)
     trend, trend_se, row = rate_trend(pieces, period, sums)
-    return Chronometry(period, se_t, c, se_c, residuals, errors, duration, periods, trend,
+    return Chronometry(period, se_t, c, se_c, residuals, duration, periods, trend,
                        trend_se, n, pieces, row, _trend_scale(pieces), float(sxx))

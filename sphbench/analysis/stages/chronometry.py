@@ -30,8 +30,7 @@ class ChronometryStage:
             "period_stderr_white_s": ch.period_stderr, "frequency_hz": 1.0 / ch.period,
             "period_counter_s": (self.period_counter if math.isfinite(self.period_counter)
                                  else ch.period),
-            "error_s_per_day": {"min": float(min(e.min() for e in ch.errors_s_per_day)),
-                                "max": float(max(e.max() for e in ch.errors_s_per_day))},
+            "error_s_per_day": dict(zip(("min", "max"), ch.error_range())),
             "periods_s": _stats(ch.periods),
         }
 
