@@ -1,7 +1,8 @@
 """The uncertainties hold on runs of known truth (sphbench.sim.twins.truth), case by case, with
 fixed seeds; the full Monte Carlo with more runs is benchmarks/calibration.py, whose table
-is in docs/analysis.md (the full table in docs/notes/analysis-record.md). Also: outliers, the tick's sawtooth, the noise identification's
-independence of the unit of time, and estimates from a handful of passages."""
+is in docs/analysis.md (the full table in docs/notes/analysis-record.md). Also: outliers, the
+tick's sawtooth, the noise identification's independence of the unit of time, and estimates
+from a handful of passages."""
 
 import numpy as np
 import pytest

@@ -8,7 +8,6 @@ before they become floats, so a month-long run keeps its precision.
 from __future__ import annotations
 
 import functools
-
 from dataclasses import dataclass
 
 import numpy as np
