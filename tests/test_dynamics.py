@@ -76,3 +76,39 @@ def test_passage_times_converge_as_tolerance_shrinks():
     e2 = np.max(np.abs(results[1][:n] - results[2][:n]))
     assert e2 < e1 / 10
     assert e2 < 1e-8
+
+
+def test_the_compiled_dop853_step_is_the_tableau_s():
+    """The kernel writes DOP853's stages out as literals; the step equals, bit for bit, the
+    same sums taken from the tableau (sim/model/_dop853.py) in the order of its columns."""
+    from sphbench.sim.model import _dop853, _kernel
+
+    osc = Oscillator(DesignLaw(), OscillatorParams(1.23e-3, 100.0), MotorParams())
+    p, kind, coef = osc._p, osc._kind, osc._coef
+    y = np.array([0.07, 0.3, 1.0, 26.0])
+    h, current = 0.05, 0.08
+
+    def f(state: np.ndarray) -> np.ndarray:
+        out = np.empty(4)
+        _kernel.rhs(np.ascontiguousarray(state), current, p, kind, coef, out)
+        return out
+
+    k = [f(y)]
+    for s in range(1, _dop853.N_STAGES):
+        acc = _dop853.A[s, 0] * k[0]
+        for j in range(1, s):
+            if _dop853.A[s, j] != 0.0:
+                acc = acc + _dop853.A[s, j] * k[j]
+        k.append(f(y + h * acc))
+
+    def combine(weights: np.ndarray) -> np.ndarray:
+        acc = weights[0] * k[0]
+        for j in range(1, _dop853.N_STAGES):
+            if weights[j] != 0.0:
+                acc = acc + weights[j] * k[j]
+        return acc
+
+    y_new, err5, err3 = _kernel.dop853_once(y, h, current, p, kind, coef)
+    np.testing.assert_array_equal(y_new, y + h * combine(_dop853.B))
+    np.testing.assert_array_equal(err5, h * combine(_dop853.E5))
+    np.testing.assert_array_equal(err3, h * combine(_dop853.E3))

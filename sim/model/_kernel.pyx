@@ -12,15 +12,13 @@ every process loading its cache), and ``integrate`` releases the GIL, so a twin 
 the bench lets the host's thread parse what it already sent.
 """
 
-from libc.math cimport ceil, fabs, floor, pow, sin, sqrt, tanh
+from libc.math cimport ceil, cos, fabs, floor, pow, sin, sqrt, tanh
 
 import numpy as np
 
-from sphbench.sim.model import _dop853
 from sphbench.sim.model.laws import COMPILED_LINEAR, COMPILED_ODD_SERIES, COMPILED_SCISSORS
 
 DEF NSTATE = 4
-DEF D8S = 12
 DEF GBSK = 8
 
 cdef double C_TWO_PI = 6.283185307179586
@@ -49,19 +47,6 @@ cdef double E5 = -17253.0 / 339200
 cdef double E6 = 22.0 / 525
 cdef double E7 = -1.0 / 40
 
-# Dormand-Prince 8(5,3): the tableau of sim/model/_dop853.py, copied once at import
-cdef double D8_A[D8S][D8S]
-cdef double D8_B[D8S]
-cdef double D8_E5[D8S]
-cdef double D8_E3[D8S]
-for _r in range(D8S):
-    D8_B[_r] = _dop853.B[_r]
-    D8_E5[_r] = _dop853.E5[_r]
-    D8_E3[_r] = _dop853.E3[_r]
-    for _c in range(D8S):
-        D8_A[_r][_c] = _dop853.A[_r, _c]
-D8_STAGES = D8S
-
 DEF M_DOPRI = 0
 DEF M_GBS = 1
 DEF M_DOP853 = 2
@@ -82,21 +67,59 @@ cdef struct Model:
     const double *coef
     Py_ssize_t ncoef
     double current
+    double inv_inertia    # 1 / p[0]
+    double inv_smoothing  # 1 / p[6]
+
+
+cdef inline void model_init(Model *m, double *p, int kind, const double[::1] coef,
+                            double current) noexcept:
+    m.p = p
+    m.kind = kind
+    m.coef = &coef[0]
+    m.ncoef = coef.shape[0]
+    m.current = current
+    m.inv_inertia = 1.0 / p[0]
+    m.inv_smoothing = 1.0 / p[6] if p[6] != 0.0 else 1e300
 
 
 cdef inline double law_dv_c(double theta, const Model *m) noexcept nogil:
-    """dV/dtheta (N m) of the law coded by ``kind``."""
-    cdef double x, acc
-    cdef Py_ssize_t j
+    """dV/dtheta (N m) of the law coded by ``kind``.
+
+    The odd series is summed by Estrin's scheme (pairs, then pairs of pairs in x^2, x^4,
+    x^8): its depth is log2 of the degree instead of Horner's whole chain, which for the
+    design's eleven terms was a third of the time of a step.
+    """
+    cdef double x, x2, x4, x8
+    cdef double b[16]
+    cdef const double *a = m.coef
+    cdef Py_ssize_t n = m.ncoef, j, half
     if m.kind == C_LAW_LINEAR:
-        return m.coef[0] * theta
+        return a[0] * theta
     if m.kind == C_LAW_SCISSORS:
-        return 0.5 * m.coef[0] * sin(theta)
+        return 0.5 * a[0] * sin(theta)
     x = theta * theta
-    acc = 0.0
-    for j in range(m.ncoef - 1, -1, -1):
-        acc = acc * x + m.coef[j]
-    return theta * acc
+    cdef double acc
+    if n > 16:  # longer series than any law writes: Horner's rule
+        acc = 0.0
+        for j in range(n - 1, -1, -1):
+            acc = acc * x + a[j]
+        return theta * acc
+    # level 1: b_j = a_2j + a_2j+1 x
+    half = (n + 1) // 2
+    for j in range(n // 2):
+        b[j] = a[2 * j] + a[2 * j + 1] * x
+    if n % 2:
+        b[half - 1] = a[n - 1]
+    # further levels: pairs in x^2, x^4, x^8
+    x2 = x * x
+    while half > 1:
+        for j in range(half // 2):
+            b[j] = b[2 * j] + b[2 * j + 1] * x2
+        if half % 2:
+            b[half // 2] = b[half - 1]
+        half = (half + 1) // 2
+        x2 = x2 * x2
+    return theta * b[0]
 
 
 cdef inline void rhs_c(const double *y, const Model *m, double *out) noexcept nogil:
@@ -106,18 +129,19 @@ cdef inline void rhs_c(const double *y, const Model *m, double *out) noexcept no
     motor+crank inertia on phi (kg m^2), damping coefficient c = I omega0 / Q (N m s), torque
     constant (N m/A), Coulomb friction (N m), viscous friction (N m s), friction smoothing
     speed (rad/s), and a factor on the restoring torque (1 = nominal; temperature).
+    sin(theta) is 2 sin(theta/2) cos(theta/2): one sincos serves both.
     """
     cdef double th = y[0], thd = y[1], phd = y[3]
     cdef double *p = m.p
     cdef double inertia = p[0], jm = p[1], c = p[2]
-    cdef double st = sin(th)
     cdef double s = sin(0.5 * th)
+    cdef double st = 2.0 * s * cos(0.5 * th)
     cdef double s2 = s * s
     cdef double x, friction, drive
     out[0] = thd
-    out[1] = (inertia * st * phd * phd - p[7] * law_dv_c(th, m) - c * thd) / inertia
+    out[1] = st * phd * phd - (p[7] * law_dv_c(th, m) + c * thd) * m.inv_inertia
     out[2] = phd
-    x = phd / p[6]
+    x = phd * m.inv_smoothing
     # tanh saturates to +-1 in double precision beyond |x| = 19: skip the transcendental
     if -19.0 < x < 19.0:
         friction = p[4] * tanh(x)
@@ -172,36 +196,88 @@ cdef void dop853_step(const double *y, const double *f0, double h, const Model *
 
     Its stability region reaches about 6 along the imaginary axis, against 1.5 for the 5(4)
     pair: the driven steady state, stable-step-limited, needs 2 steps a period instead of 8.
-    Each stage sums only the tableau's non-zero columns of its row.
+    The stages are written out with the tableau of sim/model/_dop853.py as literals, its zeros
+    left out and each sum in the order of its columns (tests/test_dynamics.py holds the step
+    equal, bit for bit, to the tableau's): a loop over the tableau spent a third of its time
+    testing zeros and loading coefficients.
     """
-    cdef double k[D8S][NSTATE]
+    cdef double k1[NSTATE]
+    cdef double k2[NSTATE]
+    cdef double k3[NSTATE]
+    cdef double k4[NSTATE]
+    cdef double k5[NSTATE]
+    cdef double k6[NSTATE]
+    cdef double k7[NSTATE]
+    cdef double k8[NSTATE]
+    cdef double k9[NSTATE]
+    cdef double k10[NSTATE]
+    cdef double k11[NSTATE]
     cdef double tmp[NSTATE]
-    cdef int q, s, j
-    cdef double acc
+    cdef int q
+    cdef const double *k0 = f0
     for q in range(NSTATE):
-        k[0][q] = f0[q]
-    # stage s from the stages before it; the columns 1 and 2 are zero from row 4 on
-    for s in range(1, D8S):
-        for q in range(NSTATE):
-            acc = D8_A[s][0] * k[0][q]
-            for j in range(1, s):
-                if D8_A[s][j] != 0.0:
-                    acc = acc + D8_A[s][j] * k[j][q]
-            tmp[q] = y[q] + h * acc
-        rhs_c(tmp, m, k[s])
+        tmp[q] = y[q] + h * (0.05260015195876773 * k0[q])
+    rhs_c(tmp, m, k1)
     for q in range(NSTATE):
-        acc = D8_B[0] * k[0][q]
-        for j in range(5, D8S):
-            acc = acc + D8_B[j] * k[j][q]
-        ynew[q] = y[q] + h * acc
-        acc = D8_E5[0] * k[0][q]
-        for j in range(5, D8S):
-            acc = acc + D8_E5[j] * k[j][q]
-        err5[q] = h * acc
-        acc = D8_E3[0] * k[0][q]
-        for j in range(5, D8S):
-            acc = acc + D8_E3[j] * k[j][q]
-        err3[q] = h * acc
+        tmp[q] = y[q] + h * (0.0197250569845379 * k0[q] + 0.0591751709536137 * k1[q])
+    rhs_c(tmp, m, k2)
+    for q in range(NSTATE):
+        tmp[q] = y[q] + h * (0.02958758547680685 * k0[q] + 0.08876275643042054 * k2[q])
+    rhs_c(tmp, m, k3)
+    for q in range(NSTATE):
+        tmp[q] = y[q] + h * (0.2413651341592667 * k0[q] + -0.8845494793282861 * k2[q]
+            + 0.924834003261792 * k3[q])
+    rhs_c(tmp, m, k4)
+    for q in range(NSTATE):
+        tmp[q] = y[q] + h * (0.037037037037037035 * k0[q] + 0.17082860872947386 * k3[q]
+            + 0.12546768756682242 * k4[q])
+    rhs_c(tmp, m, k5)
+    for q in range(NSTATE):
+        tmp[q] = y[q] + h * (0.037109375 * k0[q] + 0.17025221101954405 * k3[q]
+            + 0.06021653898045596 * k4[q] + -0.017578125 * k5[q])
+    rhs_c(tmp, m, k6)
+    for q in range(NSTATE):
+        tmp[q] = y[q] + h * (0.03709200011850479 * k0[q] + 0.17038392571223998 * k3[q]
+            + 0.10726203044637328 * k4[q] + -0.015319437748624402 * k5[q]
+            + 0.008273789163814023 * k6[q])
+    rhs_c(tmp, m, k7)
+    for q in range(NSTATE):
+        tmp[q] = y[q] + h * (0.6241109587160757 * k0[q] + -3.3608926294469414 * k3[q]
+            + -0.868219346841726 * k4[q] + 27.59209969944671 * k5[q]
+            + 20.154067550477894 * k6[q] + -43.48988418106996 * k7[q])
+    rhs_c(tmp, m, k8)
+    for q in range(NSTATE):
+        tmp[q] = y[q] + h * (0.47766253643826434 * k0[q] + -2.4881146199716677 * k3[q]
+            + -0.590290826836843 * k4[q] + 21.230051448181193 * k5[q]
+            + 15.279233632882423 * k6[q] + -33.28821096898486 * k7[q]
+            + -0.020331201708508627 * k8[q])
+    rhs_c(tmp, m, k9)
+    for q in range(NSTATE):
+        tmp[q] = y[q] + h * (-0.9371424300859873 * k0[q] + 5.186372428844064 * k3[q]
+            + 1.0914373489967295 * k4[q] + -8.149787010746927 * k5[q]
+            + -18.52006565999696 * k6[q] + 22.739487099350505 * k7[q]
+            + 2.4936055526796523 * k8[q] + -3.0467644718982196 * k9[q])
+    rhs_c(tmp, m, k10)
+    for q in range(NSTATE):
+        tmp[q] = y[q] + h * (2.273310147516538 * k0[q] + -10.53449546673725 * k3[q]
+            + -2.0008720582248625 * k4[q] + -17.9589318631188 * k5[q]
+            + 27.94888452941996 * k6[q] + -2.8589982771350235 * k7[q]
+            + -8.87285693353063 * k8[q] + 12.360567175794303 * k9[q]
+            + 0.6433927460157636 * k10[q])
+    rhs_c(tmp, m, k11)
+    for q in range(NSTATE):
+        ynew[q] = y[q] + h * (0.054293734116568765 * k0[q] + 4.450312892752409 * k5[q]
+            + 1.8915178993145003 * k6[q] + -5.801203960010585 * k7[q]
+            + 0.3111643669578199 * k8[q] + -0.1521609496625161 * k9[q]
+            + 0.20136540080403034 * k10[q] + 0.04471061572777259 * k11[q])
+        err5[q] = h * (0.01312004499419488 * k0[q] + -1.2251564463762044 * k5[q]
+            + -0.4957589496572502 * k6[q] + 1.6643771824549864 * k7[q]
+            + -0.35032884874997366 * k8[q] + 0.3341791187130175 * k9[q]
+            + 0.08192320648511571 * k10[q] + -0.022355307863886294 * k11[q])
+        err3[q] = h * (-0.18980075407240762 * k0[q] + 4.450312892752409 * k5[q]
+            + 1.8915178993145003 * k6[q] + -5.801203960010585 * k7[q]
+            + -0.4226823213237919 * k8[q] + -0.1521609496625161 * k9[q]
+            + 0.20136540080403034 * k10[q] + 0.02265179219836082 * k11[q])
     rhs_c(ynew, m, fnew)
 
 
@@ -320,11 +396,9 @@ def law_dv(double theta, int kind, const double[::1] coef):
     """dV/dtheta (N m) of the law coded by ``kind``."""
     cdef double p[8]
     cdef Model m
-    m.p = p
-    m.kind = kind
-    m.coef = &coef[0]
-    m.ncoef = coef.shape[0]
-    m.current = 0.0
+    p[0] = 1.0
+    p[6] = 1.0
+    model_init(&m, p, kind, coef, 0.0)
     return law_dv_c(theta, &m)
 
 
@@ -332,12 +406,22 @@ def rhs(const double[::1] y, double current, double[::1] p, int kind, const doub
         double[::1] out):
     """Accelerations for state y = (theta, theta_dot, phi, phi_dot) into ``out``."""
     cdef Model m
-    m.p = &p[0]
-    m.kind = kind
-    m.coef = &coef[0]
-    m.ncoef = coef.shape[0]
-    m.current = current
+    model_init(&m, &p[0], kind, coef, current)
     rhs_c(&y[0], &m, &out[0])
+
+
+def dop853_once(const double[::1] y, double h, double current, double[::1] p, int kind,
+                const double[::1] coef):
+    """One Dormand-Prince 8(5,3) step of length h (s) from y: (y_new, err5, err3) as arrays."""
+    cdef Model m
+    model_init(&m, &p[0], kind, coef, current)
+    cdef double f0[NSTATE]
+    cdef double fnew[NSTATE]
+    out = np.empty((3, NSTATE))
+    cdef double[:, ::1] o = out
+    rhs_c(&y[0], &m, f0)
+    dop853_step(&y[0], f0, h, &m, &o[0, 0], fnew, &o[1, 0], &o[2, 0])
+    return out[0], out[1], out[2]
 
 
 def integrate(double[::1] y, long long turns, double t, double tc, double t_end, double h,
@@ -374,10 +458,7 @@ def integrate(double[::1] y, long long turns, double t, double tc, double t_end,
     cdef double e3[NSTATE]
     cdef double *yy = &y[0]
     cdef Model m
-    m.p = &p[0]
-    m.kind = kind
-    m.coef = &coef[0]
-    m.ncoef = coef.shape[0]
+    model_init(&m, &p[0], kind, coef, 0.0)
     cdef long long n_ev = 0
     cdef Py_ssize_t nsched = sched_t.shape[0]
     cdef Py_ssize_t js = 0
