@@ -124,15 +124,14 @@ def test_the_page_in_a_real_browser_holds_data(served, tmp_path):
     url, _ = served
     args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1400,1300",
             "--virtual-time-budget=6000"]
-    dom = subprocess.run(args + ["--dump-dom", url + "/"], capture_output=True, text=True,
-                         timeout=120).stdout
+    shot = tmp_path / "dashboard.png"  # the page and its picture from one browser
+    dom = subprocess.run(args + ["--dump-dom", f"--screenshot={shot}", url + "/"],
+                         capture_output=True, text=True, timeout=120).stdout
     assert 'data-ready="1"' in dom
     for plot in ("rate", "error", "stability", "histogram", "drive"):
         m = re.search(rf'id="{plot}"[^>]*data-points="(\d+)"', dom)
         assert m and int(m.group(1)) >= 2, plot
     assert dom.count("main-svg") >= 5  # plotly drew them
-    shot = tmp_path / "dashboard.png"
-    subprocess.run(args + [f"--screenshot={shot}", url + "/"], capture_output=True, timeout=120)
     import matplotlib.image
 
     img = matplotlib.image.imread(shot)
@@ -173,12 +172,10 @@ def test_the_report_is_one_self_contained_page_a_browser_renders(tmp_path):
     for fact in ("KEITHLEY INSTRUMENTS", "counter firmware", "simulator seed", "sphbench 0."):
         assert fact in page
     args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1200,1800"]
-    dom = subprocess.run(args + ["--dump-dom", report.as_uri()], capture_output=True,
-                         text=True, timeout=120).stdout
+    shot = tmp_path / "report.png"  # the page and its picture from one browser
+    dom = subprocess.run(args + ["--dump-dom", f"--screenshot={shot}", report.as_uri()],
+                         capture_output=True, text=True, timeout=120).stdout
     assert dom.count('src="data:image/png;base64,') >= 5
-    shot = tmp_path / "report.png"
-    subprocess.run(args + [f"--screenshot={shot}", report.as_uri()], capture_output=True,
-                   timeout=120)
     import matplotlib.image
 
     assert np.std(matplotlib.image.imread(shot)) > 0.05

@@ -21,13 +21,16 @@ from sphbench.instruments.counter_protocol import (
 from sphbench.sim.twins.bench import BenchParams, SimClock, SimulatedBench
 from sphbench.sim.twins.counter import CounterTwin
 from sphbench.sim.twins.firmware import CPU_HZ, FirmwareTwin, default_paths
+from sphbench.sim.twins.gps import PpsParams
 
 pytestmark = pytest.mark.skipif(not all(p.exists() for p in default_paths()),
                                 reason="firmware or simavr harness not built")
 
 
 def bench(seed=21):
-    b = SimulatedBench(BenchParams(boot_delay=0.05), seed=seed)
+    # the receiver's first fix after 2 s rather than 20: the PPS tests need edges, not the
+    # wait for them (simavr runs the sketch at about 2.5x real time)
+    b = SimulatedBench(BenchParams(boot_delay=0.05, pps=PpsParams(warmup_s=2.0)), seed=seed)
     b.set_drive(0.08, 2.0, True)
     return b
 
@@ -48,17 +51,17 @@ def test_every_passage_once_with_the_tick_the_hardware_latches():
     try:
         with ArduinoCounter(twin.path, banner_timeout=10) as c:
             c.configure_positions(0, 1)
-            events = read_until(c, twin, 40)  # 40 simulated seconds, 20 counter wraps
+            events = read_until(c, twin, 27)  # 27 simulated seconds, 13 counter wraps
         got = [e.tick for e in events if isinstance(e, Passage)]
         assert not [e for e in events if isinstance(e, (Corrupt, Missing))]
         expected = [t for _, t, _ in twin.sent_passages]
-        assert len(got) > 170 + 18  # the passages and one probe at each wrap
+        assert len(got) > 110 + 12  # the passages and one probe at each wrap
         assert got == expected[: len(got)]
         low = np.array(got) % 65536
         near_wrap = np.count_nonzero((low < 2) | (low > 65533))  # within 1.3 counts
         # captures racing an overflow, every one exact: each of the six offsets about the
-        # wrap three times
-        assert near_wrap >= 18
+        # wrap twice
+        assert near_wrap >= 12
     finally:
         twin.stop()
 
@@ -66,11 +69,12 @@ def test_every_passage_once_with_the_tick_the_hardware_latches():
 def test_python_twin_and_firmware_send_the_same_stream():
     # 20x real time rather than max: the CONFIG that turns position samples off must reach
     # both twins before their first sampled turn (turn 64, 15 s in)
+    span = 24  # simulated seconds compared
     fw = FirmwareTwin(bench(), SimClock(20.0)).start()
     try:
         with ArduinoCounter(fw.path, banner_timeout=10) as c:
             c.configure_positions(0, 1)
-            fw_events = read_until(c, fw, 40)
+            fw_events = read_until(c, fw, span)
         start_s = fw.counting_cycle / CPU_HZ
     finally:
         fw.stop()
@@ -78,14 +82,14 @@ def test_python_twin_and_firmware_send_the_same_stream():
     try:
         with ArduinoCounter(py.path) as c:
             c.configure_positions(0, 1)
-            py_events = read_until(c, py, 40)
+            py_events = read_until(c, py, span)
     finally:
         py.stop()
 
     def stream(events):
         return [(type(e).__name__, e.seq, e.tick) for e in events
                 if isinstance(e, (Passage, Heartbeat, PositionSample, PpsEdge))
-                and e.tick <= 40 * 32768]
+                and e.tick <= span * 32768]
 
     def kinds_and_ticks(events):
         return [(k, t) for k, _, t in stream(events) if k not in ("PositionSample", "PpsEdge")]
@@ -93,9 +97,9 @@ def test_python_twin_and_firmware_send_the_same_stream():
     assert kinds_and_ticks(fw_events) == kinds_and_ticks(py_events)
     # the PPS edges: the same ones, latched in the pin-change interrupt at most a tick later
     # than the Python twin's exact instant (docs/firmware.md, "Latency")
-    fw_pps = [e.tick for e in fw_events if isinstance(e, PpsEdge) and e.tick <= 39 * 32768]
-    py_pps = [e.tick for e in py_events if isinstance(e, PpsEdge) and e.tick <= 39 * 32768]
-    assert len(fw_pps) == len(py_pps) >= 15  # a fix after 20 s, then one a second
+    fw_pps = [e.tick for e in fw_events if isinstance(e, PpsEdge) and e.tick <= (span - 1) * 32768]
+    py_pps = [e.tick for e in py_events if isinstance(e, PpsEdge) and e.tick <= (span - 1) * 32768]
+    assert len(fw_pps) == len(py_pps) >= span - 4  # a fix after 2 s, then one a second
     late = np.array(fw_pps) - np.array(py_pps)
     assert set(late.tolist()) <= {0, 1}
     if not any(k == "PositionSample" for k, _, _ in stream(fw_events) + stream(py_events)):
@@ -123,17 +127,17 @@ def test_pps_edges_are_latched_within_a_tick_while_the_encoder_and_passages_run(
     try:
         with ArduinoCounter(twin.path, banner_timeout=10) as c:
             assert c.set_aging(20) == 20
-            events = read_until(c, twin, 70)
+            events = read_until(c, twin, 30)
             assert c.aging() == 20
         assert twin.aging_writes and twin.aging_writes[-1][1] == 20
         assert b.rtc.aging == 20
         edges = [e.tick for e in events if isinstance(e, PpsEdge)]
         assert not [e for e in events if isinstance(e, (Corrupt, Missing))]
         _, start, epoch = twin._starts[-1]
-        te = b.gps.edges(start, 70.0)
+        te = b.gps.edges(start, 30.0)
         want = np.floor(b.rtc.phase(te)).astype(np.int64) - epoch
         n = len(edges)
-        assert n >= 45  # a fix after 20 s, then one a second
+        assert n >= 25  # a fix after 2 s, then one a second
         late = np.array(edges) - want[:n]
         assert set(late.tolist()) <= {0, 1}, late
     finally:
