@@ -192,8 +192,12 @@ def _status(url, headers=None):
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
 def test_a_hostile_file_name_runs_no_script_in_a_real_browser(tmp_path):
+    import h5py
+
     run = tmp_path / "<img src=x onerror=document.title='pwned'>.h5"
     shutil.copy(ROOT / "data_samples" / "chronometry-1h.h5", run)
+    with h5py.File(run, "a") as f:  # and a status that is markup (a crafted file)
+        f.attrs["status"] = "<img src=y onerror=document.title='owned'>"
     port = free_port()
     d = Dashboard(run, port=port).start()
     try:
@@ -204,8 +208,9 @@ def test_a_hostile_file_name_runs_no_script_in_a_real_browser(tmp_path):
     finally:
         d.stop()
     title = dom.split("<title>")[1].split("</title>")[0]
-    assert title.startswith("sphbench watch:") and title != "pwned"  # the onerror never ran
+    assert title.startswith("sphbench watch:") and title not in ("pwned", "owned")  # no onerror ran
     assert "<img src=x" not in dom and "&lt;img src=x" in dom
+    assert "<img src=y" not in dom and "&lt;img src=y" in dom  # the status is text
     assert 'data-ready="1"' in dom  # the page itself works
 
 
@@ -214,6 +219,11 @@ def test_a_foreign_host_header_is_refused_on_loopback(served):
     assert _status(url + "/api/live")[0] == 200
     code, body = _status(url + "/api/live", {"Host": "attacker.example:8050"})
     assert code == 421 and b"attacker.example" in body  # DNS rebinding reads nothing
+    # an address is matched as an address, never as a prefix of a name
+    for host in ("127.0.0.1.attacker.example", "127.evil.example:8050", "localhost.evil"):
+        assert _status(url + "/api/live", {"Host": host})[0] == 421, host
+    for host in ("127.0.0.2:8050", "localhost", "[::1]:8050"):
+        assert _status(url + "/api/live", {"Host": host})[0] == 200, host
 
 
 def test_beyond_loopback_a_token_is_needed(tmp_path):
@@ -229,6 +239,12 @@ def test_beyond_loopback_a_token_is_needed(tmp_path):
         assert _status(f"{base}/api/live?token=wrong")[0] == 403
         assert _status(f"{base}/api/live?token={d.token}")[0] == 200
         assert _status(f"{base}/api/summary", {"Cookie": f"sphbench_token={d.token}"})[0] == 200
+        # a token or cookie of any characters is a wrong token, never a 500
+        for bad in ("?token=%C3%A9", "?token=%FF%FE", "?token=%00"):
+            code, body = _status(f"{base}/api/live{bad}")
+            assert code == 403 and b"Traceback" not in body, bad
+        code, _ = _status(f"{base}/api/live", {"Cookie": "sphbench_token=\u00e9t\u00e9"})
+        assert code == 403
     finally:
         d.stop()
 
@@ -274,21 +290,77 @@ def test_the_button_confirms_a_turn_from_loopback_only(tmp_path):
 
     run = tmp_path / "run.h5"
     shutil.copy(ROOT / "data_samples" / "chronometry-1h.h5", run)
-    op = TerminalOperator(stream=open(os.devnull), echo=lambda *_: None)
+    r, w = os.pipe()  # a terminal nobody types at
+    op = TerminalOperator(stream=os.fdopen(r), echo=lambda *_: None, button=True)
     port = free_port()
     d = Dashboard(run, port=port, operator=op).start()
     try:
-        url = f"http://127.0.0.1:{port}/api/operator"
+        base = f"http://127.0.0.1:{port}"
+        url = base + "/api/operator"
+        token = re.search(r'name="sphbench-confirm" content="([^"]+)"', get(base + "/").decode())[1]
+        mine = {"X-Sphbench-Confirm": token, "Origin": base}
+
+        def post(headers):
+            return _status_post(url + "/confirm", headers)
+
         assert json.loads(get(url)) == {"awaiting": None}
-        req = urllib.request.Request(url + "/confirm", method="POST")
-        with pytest.raises(urllib.error.HTTPError) as nothing:
-            urllib.request.urlopen(req, timeout=10)
-        assert nothing.value.code == 409  # no turn awaited
-        op._done.clear()
-        op._wanted = "i-down"  # (request() would also read stdin)
+        assert post(mine)[0] == 409  # no turn awaited
+        op.request("i-down", "turn it")
         assert json.loads(get(url)) == {"awaiting": "i-down"}
-        with urllib.request.urlopen(req, timeout=10) as r:
-            assert json.loads(r.read()) == {"confirmed": "i-down"}
+        # another site's page: a simple cross-origin POST, a forged Origin, a name that
+        # starts like loopback, no token, a wrong one: none confirms
+        refused = [{}, {"Origin": "http://evil.example"},
+                   {"X-Sphbench-Confirm": token, "Origin": "http://evil.example"},
+                   {"X-Sphbench-Confirm": token, "Sec-Fetch-Site": "cross-site"},
+                   {"X-Sphbench-Confirm": "wrong", "Origin": base},
+                   {"X-Sphbench-Confirm": "\u00e9", "Origin": base}]
+        for headers in refused:
+            code, body = post(headers)
+            assert code == 403 and b"Traceback" not in body, headers
+        assert post({**mine, "Host": "127.0.0.1.attacker.example"})[0] == 421
+        assert json.loads(get(url)) == {"awaiting": "i-down"} and not op.confirmed()
+        code, body = post(mine)
+        assert code == 200 and json.loads(body) == {"confirmed": "i-down"}
         assert op.confirmed() and json.loads(get(url)) == {"awaiting": None}
+    finally:
+        d.stop()
+        os.close(w)
+
+
+def _status_post(url, headers):
+    req = urllib.request.Request(url, method="POST", data=b"")
+    for k, v in headers.items():
+        req.add_header(k, v)
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as exc:
+        return exc.code, exc.read()
+
+
+def test_a_damaged_file_is_one_line_never_a_500(tmp_path):
+    import h5py
+
+    run = tmp_path / "run.h5"
+    shutil.copy(ROOT / "data_samples" / "chronometry-1h.h5", run)
+    with h5py.File(run, "a") as f:
+        f.attrs["elapsed_s"] = "soon"
+        kind = f["events/kind"][...]
+        ticks = f["events/ticks"][...].astype(float)
+        ticks[0] = np.nan
+        del f["events/ticks"]
+        f["events/ticks"] = ticks
+        assert kind.size
+    port = free_port()
+    d = Dashboard(run, port=port).start()
+    try:
+        code, body = _status(f"http://127.0.0.1:{port}/api/live")
+        assert code in (200, 409) and b"Traceback" not in body
+        if code == 200:
+            live = json.loads(body)
+            assert live["status"]["counter_time_s"] == 0.0
+            assert live["events"][0][0] is None or all(e[0] is not None for e in live["events"])
+        else:
+            assert "run.h5" in json.loads(body)["error"]
     finally:
         d.stop()

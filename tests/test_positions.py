@@ -4,6 +4,7 @@ simulated bench end to end (rates against the model), and the chronometer certif
 
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -158,6 +159,76 @@ def test_a_plan_in_one_position_never_asks_the_operator():
     assert op.requests == [] and [s["position"] for s in sink.rows("segments")] == ["k-up"]
     assert not any(isinstance(o, Row) and o.table == "segments" and o.values["position"] != "k-up"
                    for o in sink.out)
+
+
+def _wait_for(cond, what, limit=30.0):
+    import time
+
+    t0 = time.monotonic()
+    while not cond():
+        assert time.monotonic() - t0 < limit, what
+        time.sleep(0.001)
+
+
+def test_the_end_of_input_confirms_no_turn_and_the_run_stops_saying_why():
+    from sphbench.acquisition.operators import TerminalOperator
+
+    plan = position_plan([Step(0.08, 30.0)], ["i-up", "i-down", "i-up"])
+    clock = FakeClock()
+    counter = FakeCounter(clock, [passages(1000 + k * PERIOD, 1, seq0=k) for k in range(600)])
+    said = []
+    op = TerminalOperator(stream=open(os.devnull), echo=said.append)  # < /dev/null, cron
+    sink = Collector()
+    end = RunEngine(plan, counter, None, [sink], counter_hz=HZ, clock=clock, operator=op).run()
+    assert end.status == "interrupted" and "standard input ended" in end.reason
+    assert [s["position"] for s in sink.rows("segments")] == ["i-up"]  # no turn taken
+    assert "position" not in sink.kinds() and "operator" in sink.kinds()
+
+
+def test_with_a_dashboard_the_end_of_input_leaves_the_button():
+    from sphbench.acquisition.operators import TerminalOperator
+
+    plan = position_plan([Step(0.08, 30.0)], ["i-up", "i-down"])
+    clock = FakeClock()
+    counter = FakeCounter(clock, [passages(1000 + k * PERIOD, 1, seq0=k) for k in range(600)])
+    op = TerminalOperator(stream=open(os.devnull), echo=lambda *_: None, button=True)
+    _wait_for(lambda: op._eof, "the reader saw the end of input")
+
+    class Button(Collector):  # the operator presses the dashboard's button after a while
+        waits = 0
+
+        def idle(self, engine):
+            if op.awaiting:
+                self.waits += 1
+                if self.waits == 50:
+                    op.confirm()
+
+    sink = Button()
+    end = RunEngine(plan, counter, None, [sink], counter_hz=HZ, clock=clock, operator=op).run()
+    assert end.status == "complete"
+    assert [s["position"] for s in sink.rows("segments")] == ["i-up", "i-down"]
+
+
+def test_an_enter_typed_ahead_confirms_no_later_turn():
+    from sphbench.acquisition.operators import TerminalOperator
+
+    r, w = os.pipe()
+    op = TerminalOperator(stream=os.fdopen(r), echo=lambda *_: None)
+    try:
+        os.write(w, b"\n")  # before any turn is asked: typed ahead
+        _wait_for(lambda: op.lines_read == 1, "the first line read")
+        op.request("i-down", "turn")
+        assert not op.confirmed() and op.awaiting == "i-down"
+        os.write(w, b"\n\n")  # the answer, and one more Enter
+        _wait_for(lambda: op.lines_read == 3, "both lines read")
+        assert op.confirmed()
+        op.request("k-up", "turn again")
+        assert not op.confirmed() and op.awaiting == "k-up"  # the extra Enter was dropped
+        os.write(w, b"\n")
+        _wait_for(op.confirmed, "the answer to the second turn")
+        assert op.abandoned() is None
+    finally:
+        os.close(w)
 
 
 # the simulated bench, end to end ----------------------------------------------------------

@@ -282,6 +282,10 @@ class RunEngine:
             if self._awaiting is not None:
                 if self.operator.confirmed():
                     self._confirm_position()
+                elif (why := getattr(self.operator, "abandoned", lambda: None)()) is not None:
+                    # nobody can answer: stop safely rather than take silence for a turn
+                    self.note("operator", why, logging.ERROR, why)
+                    return RunEnd("interrupted", why)
             else:
                 el = self.plan_elapsed
                 if el >= self.duration:

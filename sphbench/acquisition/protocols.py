@@ -74,6 +74,9 @@ class Operator(Protocol):
         """True once the bench is in the position last requested."""
         ...
 
+    # optional: ``abandoned() -> str | None``, why the turn asked can never be confirmed
+    # (the engine then stops the run and says so)
+
 
 class Clock(Protocol):
     """Host time. ``wall`` is metadata (s since the epoch); ``monotonic`` (s) only measures

@@ -408,6 +408,8 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
             writer.flush()  # the dashboard reads the file from its first second
             dashboard = Dashboard(path, port=o.watch, sock=watch_socket,
                                   operator=operator).start()
+            if hasattr(operator, "button"):
+                operator.button = True  # its button confirms a turn when stdin cannot
             log.info("dashboard on %s", dashboard.url)
         with display, stop_on_signals(engine):
             try:

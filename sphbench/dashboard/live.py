@@ -87,7 +87,9 @@ class LiveRun:
         e = up.new.get("events", {})
         if e.get("kind") is not None and len(e["kind"]):
             for t, k, det in zip(e["ticks"], e["kind"], e.get("detail", [""] * len(e["kind"]))):
-                self.events.append((int(t) / self.frequency_hz, str(k), str(det)))
+                tf = float(t)  # a damaged file's NaN tick is an event at no known time
+                when = tf / self.frequency_hz if math.isfinite(tf) else None
+                self.events.append((when, str(k), str(det)))
                 self.event_counts[str(k)] += 1
         if up.new.get("segments"):
             self.segments = up.new["segments"]
@@ -213,7 +215,7 @@ class LiveRun:
                 "readings": int(np.count_nonzero(good)), "unreadable": int(n - good.sum())}
 
     def _status(self, period: float | None) -> dict:
-        elapsed = float(self.attrs.get("elapsed_s", 0.0) or 0.0)
+        elapsed = _seconds(self.attrs.get("elapsed_s"))
         faults = {k: v for k, v in self.event_counts.items()
                   if k not in ("segment", "end", "resume", "warning")}
         return {"in_progress": self.in_progress, "status": self.attrs.get("status"),
@@ -226,6 +228,16 @@ class LiveRun:
                 "keithley_resource", "counter_port", "firmware_version", "protocol_version",
                 "sphbench_version", "simulated", "sim_seed", "description", "plan")
         return {k: _plain(self.attrs.get(k)) for k in keys if k in self.attrs}
+
+
+def _seconds(v) -> float:
+    """An attribute in seconds as a finite number, 0.0 for anything else (a crafted or
+    damaged file's string or NaN is not drawn, and never stops the page)."""
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return 0.0
+    return x if math.isfinite(x) else 0.0
 
 
 def _plain(v):

@@ -4,6 +4,7 @@ minute."""
 
 PAGE = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
+<meta name="sphbench-confirm" content="{{CONFIRM}}">
 <title>sphbench watch: {{FILE}}</title>
 <script src="/plotly.min.js"></script>
 <style>
@@ -39,7 +40,10 @@ const L = (title, x, y, extra) => Object.assign({title: {text: title}, margin: {
   xaxis: {title: {text: x}}, yaxis: {title: {text: y}}}, extra || {});
 const C = {displayModeBar: false, responsive: true};
 function mark(id, n) { document.getElementById(id).dataset.points = n; }
-function esc(s) { return String(s).replace(/[&<>]/g, c => ({'&': '&amp;', '<': '&lt;', '>': '&gt;'}[c])); }
+// every string from the file is text, never markup
+function esc(s) { return String(s).replace(/[&<>"']/g, c => ({'&': '&amp;', '<': '&lt;', '>': '&gt;',
+  '"': '&quot;', "'": '&#39;'}[c])); }
+const num = (v) => (typeof v === 'number' && isFinite(v)) ? v : NaN;
 // the stability is the analysis' own (/api/summary): the steady segment of a sweep, never
 // across drive steps, the same numbers as `sphbench analyze`; fetched every half minute
 const SUMMARY_EVERY_MS = 30000;
@@ -113,8 +117,9 @@ async function refresh() {
   const hours = (s.counter_time_s / 3600).toFixed(3);
   const faults = Object.entries(s.faults).map(([k, v]) => k + ' ' + v).join(', ') || 'none';
   document.getElementById('status').innerHTML =
-    `<span class="badge ${state[0]}">${state[1]}</span> counter time ${hours} h &middot; ` +
-    `passages ${s.passages} (missed ${s.missed}, rejected ${s.rejected}, pieces ${s.pieces}) &middot; ` +
+    `<span class="badge ${state[0]}">${esc(state[1])}</span> counter time ${esc(hours)} h &middot; ` +
+    `passages ${num(s.passages)} (missed ${num(s.missed)}, rejected ${num(s.rejected)}, ` +
+    `pieces ${num(s.pieces)}) &middot; ` +
     `T* ${s.period_s ? (s.period_s * 1e3).toFixed(6) + ' ms' : 'n/a'} &middot; ` +
     (d.temperature && d.temperature.last_c !== null ?
       `lab ${d.temperature.last_c.toFixed(2)} C &middot; ` : '') + `faults: ${esc(faults)}`;
@@ -154,7 +159,7 @@ async function refresh() {
   document.getElementById('meta').innerHTML = Object.entries(d.metadata).map(
     ([k, v]) => `<tr><th>${esc(k)}</th><td>${esc(typeof v === 'object' ? JSON.stringify(v) : v)}</td></tr>`).join('');
   document.getElementById('events').innerHTML = '<tr><th>t (h)</th><th>kind</th><th>detail</th></tr>' +
-    d.events.slice().reverse().map(e => `<tr><td>${(e[0] / 3600).toFixed(4)}</td>` +
+    d.events.slice().reverse().map(e => `<tr><td>${e[0] === null ? '?' : (e[0] / 3600).toFixed(4)}</td>` +
       `<td>${esc(e[1])}</td><td>${esc(e[2]).slice(0, 80)}</td></tr>`).join('');
   document.body.dataset.ready = '1';
 }
@@ -168,7 +173,8 @@ async function operator() {
   if (o.awaiting) document.getElementById('next').textContent = o.awaiting;
 }
 document.getElementById('turned').onclick = async () => {
-  await fetch('/api/operator/confirm', {method: 'POST'});
+  await fetch('/api/operator/confirm', {method: 'POST', headers: {'X-Sphbench-Confirm':
+    document.querySelector('meta[name="sphbench-confirm"]').content}});
   operator();
 };
 refresh();

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import html
+import ipaddress
 import json
 import logging
 import os
@@ -32,8 +33,28 @@ LOOPBACK = {"127.0.0.1", "localhost", "::1", "[::1]"}
 COOKIE = "sphbench_token"
 
 
+CONFIRM_HEADER = "x-sphbench-confirm"  # the page's per-server token for a turn's POST
+
+
 def is_loopback(host: str) -> bool:
-    return host in LOOPBACK or host.startswith("127.")
+    """Whether ``host`` (a name or address, IPv6 in brackets or not) is this machine's
+    loopback: ``localhost`` or an address in 127.0.0.0/8 or ::1, matched as an address,
+    never as a prefix (``127.0.0.1.attacker.example`` is not loopback)."""
+    name = host.strip()
+    if name.startswith("[") and name.endswith("]"):
+        name = name[1:-1]
+    if name == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:
+        return False
+
+
+def same_secret(given: str, secret: str) -> bool:
+    """Constant-time comparison of a request's string (any characters) with a secret."""
+    return secrets.compare_digest(given.encode("utf-8", "surrogateescape"),
+                                  secret.encode("utf-8"))
 
 
 class Guard:
@@ -60,8 +81,8 @@ class Guard:
                 return await PlainTextResponse(
                     f"this dashboard answers to 127.0.0.1 and localhost, not {host!r}\n",
                     status_code=421)(scope, receive, send)
-        elif not (secrets.compare_digest(req.query_params.get("token", ""), self.token)
-                  or secrets.compare_digest(req.cookies.get(COOKIE, ""), self.token)):
+        elif not (same_secret(req.query_params.get("token", ""), self.token)
+                  or same_secret(req.cookies.get(COOKIE, ""), self.token)):
             return await PlainTextResponse("a token is needed: open the URL sphbench watch "
                                            "printed\n", status_code=403)(scope, receive, send)
         return await self.app(scope, receive, send)
@@ -91,6 +112,10 @@ def make_app(path: Path, token: str | None = None, operator=None):
     from starlette.routing import Route
 
     lock = threading.Lock()
+    # a turn is confirmed only by a POST that carries this token in a header: only the
+    # page this server sent knows it (another site's page can neither read it nor send a
+    # custom header without a preflight this server never grants)
+    confirm_token = secrets.token_urlsafe(16)
     # the watched file's identity (inode and run start): a file replaced by another is read
     # afresh, never the old one's results with the new one's metadata
     state: dict = {"live": None, "inode": None, "start": None, "summary": None}
@@ -111,7 +136,8 @@ def make_app(path: Path, token: str | None = None, operator=None):
         if _identity(path) is None:
             return HTMLResponse(f"<!doctype html><title>gone</title><h1>{html.escape(str(path))}: "
                                 "the run file is gone</h1>", status_code=404)
-        response = HTMLResponse(PAGE.replace("{{FILE}}", html.escape(str(path))))
+        response = HTMLResponse(PAGE.replace("{{FILE}}", html.escape(str(path)))
+                                .replace("{{CONFIRM}}", confirm_token))
         if token is not None:
             response.set_cookie(COOKIE, token, httponly=True, samesite="strict")
         return response
@@ -128,6 +154,11 @@ def make_app(path: Path, token: str | None = None, operator=None):
                 live.refresh()
             except RunFileError as exc:
                 return JSONResponse({"error": str(exc)}, status_code=409)
+            except (ValueError, TypeError, KeyError, OSError) as exc:
+                # a file that does not hold what its schema says: one line, never a 500
+                return JSONResponse({"error": f"{path}: not a readable sphbench run file "
+                                              f"({type(exc).__name__}: {exc})"},
+                                    status_code=409)
             start = live.attrs.get("start_utc")
             if state["start"] is not None and start != state["start"]:
                 # another run under the same inode (rewritten in place): start again
@@ -172,6 +203,17 @@ def make_app(path: Path, token: str | None = None, operator=None):
                                 status_code=404)
         if token is None and not is_loopback(client):
             return JSONResponse({"error": "a turn is confirmed from the bench's own machine"},
+                                status_code=403)
+        origin = request.headers.get("origin")
+        own = f"http://{request.headers.get('host', '')}"
+        if (origin is not None and origin != own) or request.headers.get(
+                "sec-fetch-site", "same-origin") != "same-origin":
+            return JSONResponse({"error": "a turn is confirmed from the dashboard's own page, "
+                                          f"not from {origin or 'another site'}"},
+                                status_code=403)
+        if not same_secret(request.headers.get(CONFIRM_HEADER, ""), confirm_token):
+            return JSONResponse({"error": "a turn is confirmed with the dashboard's button "
+                                          "(its page carries the token this needs)"},
                                 status_code=403)
         position = operator.awaiting
         if position is None:
