@@ -21,6 +21,8 @@ from sphbench.sim.model.flexure import PARAM_UNITS
 # bench also computes its next step while the host reads the last: no drive change is
 # there to place (0.5 s steps in lockstep with the host everywhere else)
 MAX_SPEED_CHUNK_S = 30.0
+STOP_LIMIT_S = 10.0  # the child's twins stop within this (s), or the process ends anyway
+PARENT_POLL_S = 0.5  # how often the child looks whether its parent is still there (s)
 
 
 def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = None,
@@ -99,6 +101,7 @@ class ChildSimSession:
     this process stops it once the run is closed."""
 
     def __init__(self, options: dict) -> None:
+        options = {**options, "parent": os.getpid()}  # the child ends when this process does
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "sphbench.commands.simsession", json.dumps(options)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, start_new_session=True)
@@ -168,21 +171,56 @@ def start_child_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | N
                             "profile": profile, "drive_changes": drive_changes})
 
 
+def end_process(session, limit_s: float = STOP_LIMIT_S) -> None:
+    """Stop ``session``'s twins and end this process (status 0); twins that do not stop
+    within ``limit_s`` (a thread stuck on a port nobody reads) end with it (status 1)
+    rather than keep a bench running that nobody can reach."""
+    stopper = threading.Thread(target=session.stop, daemon=True, name="stop")
+    stopper.start()
+    stopper.join(limit_s)
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass
+    os._exit(1 if stopper.is_alive() else 0)
+
+
+def _watch_parent(parent: int, done: threading.Event) -> None:
+    """Set ``done`` when the parent is gone: PR_SET_PDEATHSIG misses a parent that died
+    before the child asked for it, and a stdin a grandchild still holds never closes."""
+    while not done.wait(PARENT_POLL_S):
+        if os.getppid() != parent:
+            done.set()
+
+
 def _child_main(options: str) -> int:
     """The child: start the bench, say where it is in one JSON line, run until stdin
-    closes (the parent stopped it or died) or SIGTERM."""
+    closes (the parent stopped it or died), the parent is gone, or SIGTERM; then end
+    within STOP_LIMIT_S, whatever the twins do."""
     try:
         import ctypes
 
         ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
+    o = json.loads(options)
+    parent = o.get("parent")
+    if parent is not None and os.getppid() != parent:
+        return 0  # the parent died before this process could watch it: start nothing
     done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
+
+    def on_term(*_) -> None:
+        if done.is_set():  # a second SIGTERM while stopping: end now
+            os._exit(1)
+        done.set()
+
+    signal.signal(signal.SIGTERM, on_term)
+    if parent is not None:
+        threading.Thread(target=_watch_parent, args=(parent, done), daemon=True,
+                         name="parent").start()
     # the counter twin computes while the Keithley twin waits for a query: a short switch
     # interval lets the SCPI reply go out within a fraction of a millisecond, not 5 ms
     sys.setswitchinterval(2e-4)
-    o = json.loads(options)
     try:
         session = start_sim_session(o["speed"], o["seed"], o["sets"], o["sim_faults"],
                                     o["firmware"], profile=o["profile"],
@@ -227,7 +265,7 @@ def _child_main(options: str) -> int:
         threading.Thread(target=report_turns, daemon=True).start()
         done.wait()
     finally:
-        session.stop()
+        end_process(session)
     return 0
 
 
