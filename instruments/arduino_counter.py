@@ -144,12 +144,14 @@ class ArduinoCounter:
             events = self._read_chunk()
             for j, ev in enumerate(events):
                 if isinstance(ev, Reply) and ev.kind == "V" and len(ev.words) >= 5:
-                    try:
-                        w = ev.words
-                        ev = Banner(int(w[0]), w[1], float(w[2]), int(w[3]), int(w[4]),
-                                    ev.host_time)
-                    except ValueError:
-                        continue
+                    try:  # the banner's fields, checked by the banner's own ranges
+                        ev = banner_of([w.encode() for w in ev.words[:5]], ev.host_time)
+                    except (ValueError, IndexError, UnicodeError) as exc:
+                        self.close()
+                        raise ProtocolError(
+                            f"counter on {self.port}: its VERSION reply {' '.join(ev.words)!r} "
+                            f"is out of the protocol's ranges ({exc}); flash the firmware in "
+                            "firmware/") from None
                     # the sequence and the unwrapping go on from the lines read before it
                     self.banner = ev
                     log.warning("counter on %s sent no banner; identified by VERSION (%d "
@@ -418,11 +420,7 @@ class ArduinoCounter:
                         self._held = None
                     unwrap.reset()
                     self._expect = 0
-                    b = Banner(_ranged(words[1], 0, 100), words[2].decode("ascii"),
-                               float(words[3]), _ranged(words[4], 0, INT32),
-                               _ranged(words[5], 0, INT32), now)
-                    if not (math.isfinite(b.counter_hz) and 0 < b.counter_hz < 1e9):
-                        raise _OutOfRange(words[3])
+                    b = banner_of(words[1:6], now)
                     self.banner = b
                     append(b)
                 elif kind in (b"V", b"K", b"N"):
@@ -485,6 +483,18 @@ class ArduinoCounter:
 
 class _OutOfRange(ValueError):
     """A number outside what the protocol allows for its field."""
+
+
+def banner_of(words, now: float) -> Banner:
+    """The banner from its five fields (protocol, firmware, counter Hz, divider, every),
+    each checked against the protocol's range, whether a B line or a VERSION reply sent
+    them: a count in NaN or infinite Hz is no count. ValueError (_OutOfRange) otherwise."""
+    protocol, firmware, hz, div, every = words
+    counter_hz = float(hz)
+    if not (math.isfinite(counter_hz) and 0 < counter_hz < 1e9):
+        raise _OutOfRange(hz)
+    return Banner(_ranged(protocol, 0, 100), firmware.decode("ascii"), counter_hz,
+                  _ranged(div, 0, INT32), _ranged(every, 0, INT32), now)
 
 
 def _ranged(word: bytes, lo: int, hi: int) -> int:

@@ -38,6 +38,7 @@ MAX_DISCARD = 1 << 20
 ACCEPTED_WITH_WARNING = ("2450", "2461")
 MAX_CURRENT_A = 7.0
 MAX_VOLTAGE_V = 100.0
+READING_LIMIT = 1.1  # a measured value beyond 1.1x the source's range is not a reading
 
 
 class KeithleyError(InstrumentError):
@@ -340,9 +341,16 @@ class Keithley2460:
         reply = self.query(":MEAS:VOLT?;:MEAS:CURR?;:SOUR:CURR:VLIM:TRIP?;*STB?")
         try:
             v, i, trip, stb = reply.split(";")
-            return float(v), float(i), trip.strip() == "1", bool(int(stb) & 4)
+            volts, amps, status = float(v), float(i), int(stb)
         except ValueError:
             raise InstrumentError(f"Keithley at {self.resource}: odd poll reply {reply!r}") from None
+        # NaN, infinity or the 2460's overflow (9.9E37) is no reading: a source error,
+        # never a number in the run's /drive
+        if not (abs(volts) <= READING_LIMIT * MAX_VOLTAGE_V and abs(amps) <= READING_LIMIT * MAX_CURRENT_A
+                and 0 <= status < 256):
+            raise InstrumentError(f"Keithley at {self.resource}: a reading beyond the 2460's "
+                                  f"ranges ({reply!r}); not stored")
+        return volts, amps, trip.strip() == "1", bool(status & 4)
 
 
 def list_visa_resources(backend: str = "@py") -> list[str]:

@@ -1,7 +1,9 @@
 """The Arduino counter driver against its pty twin, through real pyserial."""
 
 import os
+import select
 import time
+import tty
 
 import numpy as np
 import pytest
@@ -339,3 +341,45 @@ def test_a_position_past_2_to_the_31_is_a_good_line_read_as_the_firmwares_int32(
     assert [type(e).__name__ for e in ev] == ["Heartbeat", "PositionSample", "Heartbeat",
                                               "Corrupt"]
     assert ev[0].position == -(2**31) + 5 and ev[1].position == -1 and ev[2].position == -7
+
+
+@pytest.mark.parametrize("hz", ["nan", "inf", "-32768", "0"])
+def test_a_version_reply_out_of_range_is_one_protocol_error(hz):
+    """A board that sends no banner is identified by VERSION: its reply's fields meet the
+    banner's ranges (a count in NaN Hz is no count), never a traceback later in the run."""
+    import threading
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    stop = threading.Event()
+
+    def board():  # answers VERSION only, out of range
+        got = b""
+        while not stop.is_set():
+            r, _, _ = select.select([master], [], [], 0.05)
+            if r:
+                got += os.read(master, 1024)
+                if b"VERSION" in got:
+                    got = b""
+                    os.write(master, frame(f"V 3 1.2.0 {hz} 1 1"))
+
+    t = threading.Thread(target=board, daemon=True)
+    t.start()
+    try:
+        with pytest.raises(ProtocolError, match=f"VERSION reply.*{path}|{path}.*VERSION reply"):
+            ArduinoCounter(path, banner_timeout=5).open()
+    finally:
+        stop.set()
+        t.join()
+        os.close(slave)
+        os.close(master)
+
+
+def test_the_config_refuses_a_counter_in_nan_hz():
+    from sphbench.commands.acquire import check_counter_hz
+    from sphbench.ground.config import BenchConfig
+    from sphbench.ground.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="nan Hz"):
+        check_counter_hz(BenchConfig(), float("nan"))

@@ -222,3 +222,13 @@ def test_a_byte_that_is_not_ascii_is_a_protocol_error_and_the_next_query_works()
     with pytest.raises(ProtocolError, match="not ASCII"):
         k.output_is_on()
     assert k.output_is_on() is False
+
+
+@pytest.mark.parametrize("reply", ["nan;8.0E-02;0;0", "1.2E-01;inf;0;0", "9.9E37;8.0E-02;0;0",
+                                   "1.2E-01;-9.9E37;0;0", "1.2E-01;8.0E-02;0;999"])
+def test_a_reading_that_is_no_number_is_a_source_error_never_stored(reply):
+    from sphbench.instruments.errors import InstrumentError
+
+    k, rm = driver([(":MEAS:VOLT?;:MEAS:CURR?;:SOUR:CURR:VLIM:TRIP?;*STB?", reply)])
+    with pytest.raises(InstrumentError, match="beyond the 2460's ranges"):
+        k.poll()

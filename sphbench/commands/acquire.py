@@ -298,7 +298,7 @@ def resumed_plan(path: Path, attrs: dict, cfg: BenchConfig) -> list:
 def check_counter_hz(cfg: BenchConfig, reported_hz: float) -> None:
     """The counter's banner and the config must agree on what one tick is: a run timed
     with the wrong one would be wrong by their ratio. ConfigError when they differ."""
-    if abs(reported_hz - cfg.counter_hz) > 1e-9 * cfg.counter_hz:
+    if not abs(reported_hz - cfg.counter_hz) <= 1e-9 * cfg.counter_hz:  # (NaN differs)
         raise ConfigError(f"counter {cfg.counter}: it counts {reported_hz:g} Hz, the config's "
                           f"counter_hz is {cfg.counter_hz:g} Hz; set counter_hz to what the "
                           "counter's crystal is, or flash the firmware that matches it")
