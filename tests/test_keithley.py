@@ -271,3 +271,31 @@ def test_an_endless_line_is_refused_in_bounded_memory(twin):
     r.f.flush()
     assert r.ask("*IDN?").startswith("KEITHLEY")
     assert r.errors() == [-223]
+
+
+def test_a_source_list_is_bounded_and_never_copied_whole(twin):
+    """:SOUR:LIST:CURR:APP holds the 2460's 2500 points and no more (-225), in place."""
+    r = Raw(twin.port)
+    r.send(":SOUR:LIST:CURR 0.01")
+    assert r.errors() == []  # (a reply: the twin has taken the list)
+    held = twin.state.source_list
+    for _ in range(2499 // 100):
+        r.send(":SOUR:LIST:CURR:APP " + ",".join(["0.02"] * 100))
+    r.send(":SOUR:LIST:CURR:APP " + ",".join(["0.02"] * 99))
+    assert r.errors() == [] and len(twin.state.source_list) == 2500
+    assert twin.state.source_list is held  # appended in place
+    r.send(":SOUR:LIST:CURR:APP 0.03")
+    assert r.errors() == [-225] and len(twin.state.source_list) == 2500
+
+
+def test_a_client_that_resets_its_connection_leaves_no_traceback(twin, capfd):
+    import struct
+
+    for _ in range(3):
+        s = socket.create_connection(("127.0.0.1", twin.port), timeout=2)
+        s.sendall(b"*IDN?\n" * 200)  # replies pending when the client resets
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        s.close()  # an RST, not a FIN
+    r = Raw(twin.port)
+    assert r.ask("*IDN?").startswith("KEITHLEY")  # the twin still serves
+    assert "Traceback" not in capfd.readouterr().err

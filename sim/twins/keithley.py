@@ -7,6 +7,7 @@ simulated motor. Reachable as ``TCPIP0::127.0.0.1::<port>::SOCKET``.
 
 from __future__ import annotations
 
+import logging
 import socket
 import socketserver
 import threading
@@ -16,6 +17,8 @@ from dataclasses import dataclass, field
 
 from sphbench.sim.twins.bench import SimulatedBench
 from sphbench.sim.twins.scpi import ScpiError, ScpiParser
+
+log = logging.getLogger(__name__)
 
 MAX_CURRENT_A = 7.35  # 7 A range with its 5 % over-range
 CURRENT_RANGES = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 4.0, 5.0, 7.0)
@@ -215,6 +218,7 @@ PARAMETERS = (
 )
 
 MAX_MESSAGE = 16384  # bytes of one SCPI message the twin reads; longer ones are -223
+MAX_LIST_POINTS = 2500  # values a source list holds, as the 2460's (-225 beyond)
 
 # (header, method of KeithleyState) for what needs code: the physics, the buffer, the status
 HANDLERS = (
@@ -438,11 +442,17 @@ class KeithleyState:
         """source values of a list sweep"""
         if not a:
             raise ScpiError(-109)
-        self.source_list = [_number(x, -210.0, 210.0, 0.0) for x in a]
+        values = [_number(x, -210.0, 210.0, 0.0) for x in a]
+        if len(values) > MAX_LIST_POINTS:
+            raise ScpiError(-225)
+        self.source_list = values
 
     def _list_append(self, a):
-        """more values for the list"""
-        self.source_list = self.source_list + [_number(x, -210.0, 210.0, 0.0) for x in a]
+        """more values for the list, up to its 2500 points (then -225, out of memory)"""
+        values = [_number(x, -210.0, 210.0, 0.0) for x in a]
+        if len(self.source_list) + len(values) > MAX_LIST_POINTS:
+            raise ScpiError(-225)
+        self.source_list.extend(values)  # in place: a long list is not copied each time
 
     def _sweep_list(self, a):
         """the list becomes the next :INIT's sweep"""
@@ -613,7 +623,12 @@ class KeithleyTwin:
 
         class Handler(socketserver.StreamRequestHandler):
             def handle(self) -> None:
-                twin._serve(self.connection, self.rfile, self.wfile)
+                try:
+                    twin._serve(self.connection, self.rfile, self.wfile)
+                except (ConnectionError, TimeoutError):
+                    # a client that reset or dropped its connection: the instrument waits
+                    # for the next, as a 2460's socket does, without a word on the console
+                    log.debug("keithley twin: a client's connection ended abruptly")
 
         class Server(socketserver.ThreadingTCPServer):
             allow_reuse_address = True

@@ -23,6 +23,7 @@ ERRORS = {
     -221: "Settings conflict",
     -222: "Data out of range",
     -224: "Illegal value",
+    -225: "Out of memory",
     -350: "Queue overflow",
     -410: "Query INTERRUPTED",
 }
