@@ -416,3 +416,25 @@ def test_the_measured_drive_is_compared_with_the_set_one():
     kinds = sink.kinds()
     assert kinds.count("drive-mismatch") == 2 and kinds.count("drive-ok") == 1
     assert e.end.status == "failed"
+
+
+def test_a_flapping_pps_gives_a_bounded_number_of_events():
+    """A receiver that loses and finds its fix every 5 s (120k outages a week): every outage
+    counted, its events limited as a line fault's are."""
+    from sphbench.acquisition.reducer import EVENTS_IN_FULL, SUMMARY_EVERY
+    from sphbench.instruments.counter_protocol import Heartbeat, PpsEdge
+
+    r = RunReducer(HZ)
+    n = EVENTS_IN_FULL + SUMMARY_EVERY + 3
+    out, seq, t = [], 0, 0
+    for _ in range(n):  # an edge, then 5 s of heartbeats without one
+        out += r.on_counter(PpsEdge(seq, t, t, 0.0), now=0.0)
+        for _ in range(5):
+            seq, t = seq + 1, t + HZ
+            out += r.on_counter(Heartbeat(seq, t, t, 0, 0.0), now=0.0)
+        seq += 1
+    assert r.stats.pps_outages == n
+    lost = [o for o in out if isinstance(o, Record) and o.kind == "pps-lost"]
+    back = [o for o in out if isinstance(o, Record) and o.kind == "pps-back"]
+    assert len(lost) == EVENTS_IN_FULL + 1 and f"({EVENTS_IN_FULL + SUMMARY_EVERY} in all)" in lost[-1].detail
+    assert len(back) <= EVENTS_IN_FULL + 1

@@ -194,9 +194,10 @@ class RunReducer:
                     and self.elapsed - last > PPS_LOST_AFTER_S):
                 self._pps_lost = True
                 s.pps_outages += 1
-                out.append(self.record("pps-lost", f"no PPS edge for {self.elapsed - last:.0f} s",
-                                       now, W, "GPS reference lost: no PPS edge; the analysis "
-                                       "bridges the gap with the RTC"))
+                # a flapping receiver is rate-limited as a line fault is (counted in full)
+                out += self._limited("pps-lost", f"no PPS edge for {self.elapsed - last:.0f} s",
+                                     now, "GPS reference lost: no PPS edge; the analysis "
+                                     "bridges the gap with the RTC")
             return out
         if isinstance(ev, PpsEdge):
             self._tick(ev.tick, now)
@@ -206,8 +207,8 @@ class RunReducer:
             out += self._pps_glitch(ev.tick, now)
             if self._pps_lost:
                 self._pps_lost = False
-                out.append(self.record("pps-back", f"after {self.elapsed - self._last_pps_elapsed:.0f} "
-                                       "s without", now, logging.INFO))
+                out += self._limited("pps-back", f"after {self.elapsed - self._last_pps_elapsed:.0f} "
+                                     "s without", now, "GPS reference back", logging.INFO)
             self._last_pps_elapsed = self.elapsed
             return out
         if isinstance(ev, PositionSample):
@@ -285,14 +286,16 @@ class RunReducer:
                              "GPS reference glitch: a PPS edge off its second (left out of "
                              "the time base)")
 
-    def _limited(self, kind: str, detail: str, now: float, message: str) -> list[Output]:
-        """An event of a line fault, rate-limited (EVENTS_IN_FULL, then every SUMMARY_EVERY)."""
+    def _limited(self, kind: str, detail: str, now: float, message: str,
+                 level: int = logging.WARNING) -> list[Output]:
+        """An event of a fault that can repeat without end (a line, a flapping reference),
+        rate-limited: EVENTS_IN_FULL, then one every SUMMARY_EVERY."""
         n = self._fault_counts[kind] = self._fault_counts.get(kind, 0) + 1
         if n <= EVENTS_IN_FULL:
-            return [self.record(kind, detail, now, logging.WARNING, message)]
+            return [self.record(kind, detail, now, level, message)]
         if (n - EVENTS_IN_FULL) % SUMMARY_EVERY == 0:
             return [self.record(kind, f"{SUMMARY_EVERY} more since the last such event "
-                                f"({n} in all); the latest: {detail}", now, logging.WARNING,
+                                f"({n} in all); the latest: {detail}", now, level,
                                 f"{n} {kind} line events so far (one event a {SUMMARY_EVERY})")]
         return []
 
