@@ -54,13 +54,22 @@ def test_bad_tolerances_are_one_line_errors(tmp_path):
                         ("[L]\ndistribution = \"uniform\"\nsigma = \"1um\"\n", "needs pm"),
                         ("[L]\nsigma = \"-1um\"\n", "positive"),
                         ("[L]\nsigma = \"1 furlong\"\n", "not a value"),
-                        ("L = [1, 2\n", "not TOML")):
+                        ("L = [1, 2\n", "not TOML"),
+                        ("[L]\nsigma = true\n", "with its unit"),
+                        ("[L]\nsigma = [1, 2]\n", "with its unit"),
+                        ("[L]\ndistribution = \"uniform\"\npm = \"10kg\"\n", "kg")):
         with pytest.raises(ConfigError, match=words):
             parse_tolerances(text)
     bad = tmp_path / "bad.toml"
     bad.write_text("[L]\nsigma = \"1 furlong\"\n")
+    wide = tmp_path / "wide.toml"  # a metre of sigma on a 112 mm beam: negative lengths
+    wide.write_text("[L]\nsigma = \"1m\"\n")
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes(b"[L]\nsigma = \"10\xb5m\"\n")
     for args in (["--tolerances", str(bad)], ["--n", "0"], ["--batch", "0"],
-                 ["--scheduler", "tcp://127.0.0.1:1"], ["--tolerances", str(tmp_path / "no.toml")]):
+                 ["--scheduler", "tcp://127.0.0.1:1"], ["--tolerances", str(tmp_path / "no.toml")],
+                 ["--tolerances", str(wide)], ["--tolerances", str(latin)],
+                 ["--scheduler", "foo"], ["--scheduler", "http://127.0.0.1:9"]):
         rc, _, err = run_cli("study", "tolerance", *args, "-o", str(tmp_path / "x.parquet"))
         lines = [x for x in err.splitlines() if x.strip()]
         assert rc == 2 and len(lines) == 1 and lines[0].startswith("sphbench: error:"), (args, err)
@@ -117,3 +126,25 @@ def test_a_study_stopped_early_keeps_the_rows_it_computed(tmp_path):
     path = tmp_path / "part.parquet"
     write_parquet(r, path, DEFAULT_TOLERANCES)
     assert json.loads(pq.read_schema(path).metadata[b"sphbench.studies.tolerance"])["complete"] is False
+
+
+def test_a_scheduler_address_where_another_service_listens_is_one_line_in_seconds(tmp_path):
+    """An HTTP server accepts the connection and never speaks Dask: refused within the
+    handshake's bound, not after the client's retries."""
+    import http.server
+    import threading
+    import time
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        t0 = time.monotonic()
+        rc, _, err = run_cli("study", "tolerance", "--n", "10", "--scheduler",
+                             f"tcp://127.0.0.1:{server.server_address[1]}",
+                             "-o", str(tmp_path / "x.parquet"))
+        lines = [x for x in err.splitlines() if x.strip()]
+        assert rc == 2 and len(lines) == 1 and "not a Dask scheduler" in lines[0], err
+        assert time.monotonic() - t0 < 30
+    finally:
+        server.shutdown()
+        server.server_close()

@@ -57,9 +57,12 @@ def run_tolerance(n: int, tolerances: Path | None, seed: int, output: Path,
     text = study.DEFAULT_TOLERANCES
     if tolerances is not None:
         try:
-            text = tolerances.read_text()
+            text = tolerances.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"--tolerances {tolerances}: cannot read ({exc.strerror})") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"--tolerances {tolerances}: not UTF-8 text (byte {exc.start}); "
+                              "save it as UTF-8 (TOML is)") from None
     tol = study.parse_tolerances(text, f"--tolerances {tolerances}" if tolerances else "defaults")
     check_sizes(n, batch, workers)
     output = output_file(output, "-o")

@@ -32,6 +32,7 @@ from sphbench.sim.model.flexure import PARAM_UNITS, FlexureParams
 
 ISO_THETA_DEG = 5.0
 PHI_SAMPLES = 8
+HANDSHAKE_S = 5.0  # how long a scheduler has to answer Dask's handshake (s)
 BATCH = 200  # variants a task: enough to keep a worker busy for about a second
 OUTPUTS = ("period_s", "rate_s_per_day", "isochronism_s_per_day", "isotropy_defect_ppm")
 # the default tolerances: a good workshop's (1 sigma)
@@ -109,6 +110,9 @@ def parse_tolerances(text: str, source: str = "the tolerance file") -> list[Tole
         if key not in spec:
             raise ConfigError(f"{source}: [{name}] needs {key} (with its unit, e.g. \"10um\")")
         value = spec[key]
+        if isinstance(value, bool) or not isinstance(value, int | float | str):
+            raise ConfigError(f"{source}: [{name}] {key} = {json.dumps(value, default=str)}: give "
+                              f"a width with its unit, e.g. \"10um\"")
         width = (float(value) if isinstance(value, int | float) else
                  parse_quantity(name, str(value), PARAM_UNITS[name]))
         if not (width > 0 and math.isfinite(width)):
@@ -128,6 +132,12 @@ def draw(tolerances: list[Tolerance], base: FlexureParams, n: int, seed: int) ->
         nominal = getattr(base, t.name)
         z = rng.standard_normal(n) if t.kind == "normal" else rng.uniform(-1.0, 1.0, n)
         out[t.name] = nominal + t.width * z
+        if np.any(out[t.name] <= 0):
+            # a length, modulus or mass at or below zero is no design: say so, not a math error
+            key = "sigma" if t.kind == "normal" else "pm"
+            raise ConfigError(f"tolerances: [{t.name}] {key} {t.width:g} (SI) draws variants at or "
+                              f"below zero (nominal {nominal:g}); give a width well below the "
+                              "nominal value")
     return out
 
 
@@ -187,6 +197,22 @@ def _reachable(scheduler: str) -> None:
     except OSError as exc:
         raise ConfigError(f"--scheduler {scheduler}: no Dask scheduler answers there "
                           f"({exc.strerror or exc}); start one with `dask scheduler`") from None
+    # something listens: Dask's own handshake, bounded (another service, an HTTP server,
+    # accepts the connection and never answers it; Dask's client would wait past its timeout)
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def handshake() -> None:
+        comm = await asyncio.wait_for(connect(text, timeout=HANDSHAKE_S), HANDSHAKE_S + 2)
+        await comm.close()
+
+    try:
+        asyncio.run(handshake())
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(f"--scheduler {scheduler}: something listens there but it is not a "
+                          f"Dask scheduler (no handshake: {type(exc).__name__}); give the "
+                          "address `dask scheduler` prints") from None
 
 
 def _client(scheduler: str | None, workers: int | None):
