@@ -322,13 +322,18 @@ def calibrate_rtc(
     sim_faults: Annotated[str | None, typer.Option("--sim-faults", help="Faults to inject, "
                                                    "see docs/reliability.md.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    yes: Annotated[bool, typer.Option("--yes", help="Write the register without asking.")] = False,
 ) -> None:
     """Measure the DS3231 against the GPS 1 PPS, write its aging register to cancel the
-    offset, and measure again (docs/firmware.md, "Calibrating the RTC")."""
+    offset (asking first, or with --yes), and measure again (docs/firmware.md,
+    "Calibrating the RTC")."""
     from sphbench.commands.calibrate_rtc import run_calibrate_rtc
 
+    def ask(question: str) -> bool:
+        return typer.confirm(question, default=False, err=True)
+
     raise typer.Exit(run_calibrate_rtc(config, sim, measure, seed, set_, sim_faults, as_json,
-                                       typer.echo))
+                                       typer.echo, yes=yes, ask=ask))
 
 
 @app.command()

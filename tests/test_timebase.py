@@ -133,6 +133,35 @@ def test_too_few_edges_is_no_reference():
     assert not fit_timebase(None, None, F).referenced
 
 
+@pytest.mark.parametrize("hz", [1.1, 2.0, 10.0, 0.9, 1.001])
+def test_a_pps_at_the_wrong_rate_is_refused_as_a_reference_and_said_so(hz):
+    """A receiver's timepulse at 1.1, 2, 10, 0.9 or 1.001 Hz: never taken as
+    true seconds (1.1 Hz put the DS3231 -90909 ppm off), the run analysed on the DS3231."""
+    truth = known_run(case_named("PPS reference"), 3)
+    rtc = Rtc(RtcParams(offset_ppm=1.5), seed=3)
+    span = truth.ticks[-1] / F
+    wrong = pps_ticks(rtc, np.arange(5, span - 1, 1.0 / hz))
+    tb = fit_timebase(reference(wrong), None, F)
+    assert not tb.referenced and "refused as a time base" in tb.notes[0]
+    a = analyze_data(RunData.from_passages(truth.ticks, truth.session, F,
+                                           reference=(wrong, None)),
+                     with_stability=False, predict=False)
+    j = to_json(a)
+    assert j["timebase"]["source"] == "ds3231"
+    assert any("refused as a time base" in n for n in j["notes"])
+    # T* is the counter's, exactly as without any reference
+    plain = analyze_data(RunData.from_passages(truth.ticks, truth.session, F),
+                         with_stability=False, predict=False)
+    assert a.chrono.period == plain.chrono.period
+
+
+def test_a_true_pps_with_missing_edges_is_still_the_reference():
+    rtc = Rtc(RtcParams(offset_ppm=-2.0), seed=1)
+    sec = np.arange(5, 3600)
+    sec = sec[(sec % 3 != 0)]  # a third of the edges missing: intervals of 1 and 2 s
+    assert fit_timebase(reference(pps_ticks(rtc, sec)), None, F).referenced
+
+
 def test_t_star_is_in_reference_seconds_and_the_counter_seconds_are_kept_beside():
     truth = known_run(case_named("PPS reference"), 3)
     with_ref = analyze_data(RunData.from_passages(truth.ticks, truth.session, F,
@@ -223,7 +252,7 @@ def test_two_simulated_runs_of_different_rtc_offsets_agree_in_si_seconds(tmp_pat
 
 def test_calibrate_rtc_brings_the_simulated_offset_to_zero():
     r = run_cli("calibrate-rtc", "--sim", "--measure", "5m", "--set", "rtc.offset_ppm=1.23",
-                "--json")
+                "--json", "--yes")
     assert r.returncode == 0, r.stderr
     cal = json.loads(r.stdout)
     assert cal["before"]["offset_ppm"] == pytest.approx(1.23, abs=0.1)
@@ -232,7 +261,7 @@ def test_calibrate_rtc_brings_the_simulated_offset_to_zero():
 
 
 def test_calibrate_rtc_refuses_without_a_pps_in_one_line():
-    r = run_cli("calibrate-rtc", "--sim", "--measure", "1m", "--set", "pps.enabled=0")
+    r = run_cli("calibrate-rtc", "--sim", "--measure", "5m", "--set", "pps.enabled=0", "--yes")
     assert r.returncode == 4
     assert r.stderr.count("\n") == 1 and "no PPS edge" in r.stderr
     r = run_cli("calibrate-rtc")
@@ -258,3 +287,89 @@ def test_import_takes_a_pps_log_into_the_reference_group(tmp_path):
     bad.write_text("100\n50\n200\n")
     r = run_cli("import", str(log), "--pps", str(bad), "-o", str(tmp_path / "b.h5"))
     assert r.returncode == 3 and "edge 2 does not come after" in r.stderr
+
+
+class FakeCounter:
+    """A counter whose RTC is ``offset_ppm`` fast against true seconds, with a PPS of
+    ``jitter_s`` and an aging register that reads back ``readback(value)``."""
+
+    port = "fake"
+
+    def __init__(self, offset_ppm, jitter_s=30e-9, readback=lambda v: v, silent=False):
+        from sphbench.instruments.counter_protocol import Banner
+
+        self.banner = Banner(3, "1.2.0", F, 1, 1, 0.0)
+        self.offset, self.jitter, self.readback, self.silent = offset_ppm, jitter_s, readback, silent
+        self.register, self.t, self.seq, self.writes = 0, 0.0, 0, []
+        self.rng = np.random.default_rng(0)
+
+    def aging(self):
+        return self.register
+
+    def set_aging(self, value):
+        self.writes.append(value)
+        self.register = value
+        return self.readback(value)
+
+    def read_events(self):
+        from sphbench.instruments.counter_protocol import Heartbeat, PpsEdge
+
+        if self.silent:
+            return []
+        out = []
+        for _ in range(60):  # a minute a read
+            self.t += 1.0
+            y = (self.offset - 0.1 * self.register) * 1e-6
+            tick = int(np.floor((self.t + self.jitter * self.rng.standard_normal()) * F * (1 + y)))
+            self.seq += 1
+            out += [PpsEdge(self.seq, tick, tick, 0.0), Heartbeat(self.seq, tick, tick, 0, 0.0)]
+        return out
+
+
+def test_calibrate_rtc_writes_only_a_significant_offset_within_range_once_asked():
+    from sphbench.acquisition.rtc_calibration import calibrate
+
+    quiet = lambda *_: None  # noqa: E731
+    ok = calibrate(FakeCounter(1.23), 300.0, quiet, confirm=lambda q: True)
+    assert ok.written == 12 and abs(ok.after.offset_ppm) < 0.1
+    # a noisy reference: +-1 ms of jitter over 5 min is no measurement worth writing
+    noisy = FakeCounter(0.6, jitter_s=1e-3)
+    cal = calibrate(noisy, 300.0, quiet, confirm=lambda q: True)
+    assert noisy.writes == [] and cal.written is None and "not significant" in cal.notes[0]
+    # beyond what the register can cancel: nothing written, never the limit
+    far = FakeCounter(40.0)
+    cal = calibrate(far, 300.0, quiet, confirm=lambda q: True)
+    assert far.writes == [] and "beyond its -128 to 127" in cal.notes[0]
+    # declined at the question
+    asked = []
+    no = FakeCounter(1.23)
+    cal = calibrate(no, 300.0, quiet, confirm=lambda q: asked.append(q) or False)
+    assert no.writes == [] and "0 -> 12" in asked[0] and "declined" in cal.notes[0]
+
+
+def test_calibrate_rtc_checks_the_read_back_and_a_silent_counter(monkeypatch):
+    from sphbench.acquisition import rtc_calibration
+    from sphbench.instruments.errors import InstrumentTimeout, ProtocolError
+
+    liar = FakeCounter(2.5, readback=lambda v: v // 2)  # 'K AGING 12' to 'AGING 25'
+    with pytest.raises(ProtocolError, match="asked to write aging 25, it reports 12"):
+        rtc_calibration.calibrate(liar, 300.0, lambda *_: None)
+    monkeypatch.setattr(rtc_calibration, "SILENT_S", 0.2)
+    with pytest.raises(InstrumentTimeout, match="no line for 0.2 s"):
+        rtc_calibration.calibrate(FakeCounter(1.0, silent=True), 300.0, lambda *_: None)
+
+
+def test_calibrate_rtc_asks_or_takes_yes_and_refuses_a_short_measurement():
+    from sphbench.commands.calibrate_rtc import confirmation
+    from sphbench.ground.errors import ConfigError
+
+    r = run_cli("calibrate-rtc", "--sim", "--measure", "3s", "--yes")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "at least 5 min" in r.stderr
+    # under a pipe (cron, systemd) nobody can be asked: --yes or nothing is measured
+    r = run_cli("calibrate-rtc", "--sim", "--measure", "5m")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--yes" in r.stderr
+    assert confirmation(True)("write?") is True
+    ask = lambda q: False  # noqa: E731
+    assert confirmation(False, ask, interactive=True) is ask
+    with pytest.raises(ConfigError, match="--yes"):
+        confirmation(False, ask, interactive=False)

@@ -23,12 +23,15 @@ from sphbench.ground.lock import BenchLock
 from sphbench.ground.quantities import COUNTER_HZ
 from sphbench.instruments.arduino_counter import ArduinoCounter
 from sphbench.instruments.counter_protocol import AGING_RANGE, Banner, Heartbeat, PpsEdge
-from sphbench.instruments.errors import InstrumentError, InstrumentTimeout
+from sphbench.instruments.errors import InstrumentError, InstrumentTimeout, ProtocolError
 from sphbench.runfile import Table
 
 PPM_PER_LSB = 0.1  # the DS3231's aging sensitivity at 25 C (ppm per LSB)
 FIX_WAIT_S = 120.0  # counter seconds to wait for a receiver's first edges
 SETTLE_S = 70.0  # counter seconds after a write: the next 64 s conversion has applied it
+MIN_MEASURE_S = 300.0  # the shortest measurement whose offset is worth writing (counter s)
+SIGNIFICANCE = 3.0  # an offset is written only beyond this many standard uncertainties
+SILENT_S = 10.0  # host seconds without any line from the counter: unplugged or dead
 
 
 class NoReference(InstrumentError):
@@ -77,9 +80,16 @@ def _edges_for(counter: ArduinoCounter, seconds: float) -> np.ndarray:
     edges: list[int] = []
     first_tick: int | None = None
     start_tick: int | None = None
-    wall = time.monotonic()
+    wall = heard = time.monotonic()
     while True:
-        for ev in counter.read_events():
+        events = counter.read_events()
+        now = time.monotonic()
+        if events:
+            heard = now
+        elif now - heard > SILENT_S:
+            raise InstrumentTimeout(f"counter on {counter.port}: no line for {SILENT_S:g} s; "
+                                    "check its cable and power (nothing was written)")
+        for ev in events:
             if isinstance(ev, Banner):  # a reset: its ticks start again from zero
                 edges, first_tick, start_tick = [], None, None
             tick = getattr(ev, "tick", None)
@@ -97,7 +107,7 @@ def _edges_for(counter: ArduinoCounter, seconds: float) -> np.ndarray:
                 raise NoReference(f"counter on {counter.port}: no PPS edge in "
                                   f"{FIX_WAIT_S:g} s; calibrate-rtc needs a GPS 1 PPS on D2 "
                                   "(docs/firmware.md, wiring)")
-        if time.monotonic() - wall > 3 * 3600 + 2 * seconds:
+        if now - wall > 2 * (seconds + FIX_WAIT_S) + 60:  # lines, but never the time asked
             raise InstrumentTimeout(f"counter on {counter.port}: the measurement made no "
                                     "progress")
 
@@ -112,14 +122,19 @@ def measure(counter: ArduinoCounter, seconds: float) -> Measurement:
     ticks = _edges_for(counter, seconds)
     tb = fit_timebase(Table("reference", {"ticks": ticks}), None, counter_hz(counter))
     if not tb.referenced:
-        raise NoReference(f"counter on {counter.port}: too few PPS edges to measure")
+        why = tb.notes[0] if tb.notes and "refused" in tb.notes[0] else "too few PPS edges"
+        raise NoReference(f"counter on {counter.port}: {why}; nothing was written")
     m = next(iter(tb.maps.values()))
     return Measurement(tb.offset_ppm, tb.offset_u_ppm, int(ticks.size), m.span_s, aging)
 
 
 def calibrate(counter: ArduinoCounter, seconds: float, echo=print,
-              ppm_per_lsb: float = PPM_PER_LSB) -> Calibration:
-    """Measure, write the aging register, let a conversion apply it, measure again."""
+              ppm_per_lsb: float = PPM_PER_LSB, confirm=None) -> Calibration:
+    """Measure, write the aging register, let a conversion apply it, measure again.
+
+    Only an offset beyond SIGNIFICANCE standard uncertainties, at least half an LSB, and
+    within what the register can cancel is written, and only once ``confirm(question)``
+    says yes (None: yes); the firmware's read-back must be the value written."""
     if counter.banner is not None and counter.banner.protocol < 3:
         raise ConfigError(f"counter on {counter.port}: firmware {counter.banner.firmware} "
                           f"speaks protocol v{counter.banner.protocol}; the PPS input and the "
@@ -128,20 +143,40 @@ def calibrate(counter: ArduinoCounter, seconds: float, echo=print,
     before = measure(counter, seconds)
     echo(f"before: offset {before.offset_ppm:+.4f} +- {before.offset_u_ppm:.4f} ppm "
          f"(aging register {before.aging}, {before.edges} edges)")
-    value = aging_for(before.offset_ppm, before.aging, ppm_per_lsb)
     cal = Calibration(before, None, None)
+    if not abs(before.offset_ppm) > SIGNIFICANCE * before.offset_u_ppm:
+        cal.notes.append(f"the offset is not significant (within {SIGNIFICANCE:g} standard "
+                         "uncertainties): the register stays as it is; measure longer")
+        return cal
+    step = round(before.offset_ppm / ppm_per_lsb)
+    value = before.aging + step
     lo, hi = AGING_RANGE
-    if value in (lo, hi):
-        cal.notes.append(f"the register is at its limit ({value}): the offset is beyond what "
-                         "the aging register can cancel")
+    if not lo <= value <= hi:
+        cal.notes.append(f"the offset ({before.offset_ppm:+.2f} ppm) needs the register at "
+                         f"{value}, beyond its {lo} to {hi}: nothing was written; check the "
+                         "reference and the RTC")
+        return cal
     if value == before.aging:
         cal.notes.append("the offset is within half an LSB: the register stays as it is")
         return cal
+    question = (f"write the DS3231's aging register {before.aging} -> {value} "
+                f"({before.offset_ppm:+.3f} ppm at {ppm_per_lsb:g} ppm per LSB)?")
+    if confirm is not None and not confirm(question):
+        cal.notes.append(f"not written (declined): the register stays at {before.aging}")
+        return cal
     echo(f"writing the aging register: {before.aging} -> {value} ({ppm_per_lsb:g} ppm per LSB)")
-    cal.written = counter.set_aging(value)
+    written = counter.set_aging(value)
+    if written != value:
+        raise ProtocolError(f"counter on {counter.port}: asked to write aging {value}, it "
+                            f"reports {written}; the register holds what the firmware says, "
+                            "check it with the AGING? command")
+    cal.written = written
     _edges_for(counter, SETTLE_S)  # the next conversion applies it
     cal.after = measure(counter, seconds)
     a = cal.after
+    if a.aging != value:
+        raise ProtocolError(f"counter on {counter.port}: the aging register reads {a.aging} "
+                            f"after {value} was written")
     echo(f"after:  offset {a.offset_ppm:+.4f} +- {a.offset_u_ppm:.4f} ppm "
          f"(aging register {a.aging}, {a.edges} edges)")
     if abs(a.offset_ppm) > ppm_per_lsb:
@@ -151,11 +186,17 @@ def calibrate(counter: ArduinoCounter, seconds: float, echo=print,
     return cal
 
 
-def run_calibrate_rtc(counter_port: str, seconds: float, echo=print, baudrate: int = 500000
-                      ) -> Calibration:
+def check_measure(seconds: float) -> None:
+    """ConfigError for a measurement too short to be worth writing."""
+    if not (seconds >= MIN_MEASURE_S and math.isfinite(seconds)):
+        raise ConfigError(f"--measure {seconds:g} s: at least {MIN_MEASURE_S / 60:g} min; a "
+                          "shorter measurement's offset is mostly noise")
+
+
+def run_calibrate_rtc(counter_port: str, seconds: float, echo=print, baudrate: int = 500000,
+                      confirm=None) -> Calibration:
     """Open the counter under the bench's lock and calibrate."""
-    if not (seconds > 0 and math.isfinite(seconds)):
-        raise ConfigError(f"--measure {seconds:g} s: must be a positive time")
+    check_measure(seconds)
     with BenchLock(counter_port):
         with ArduinoCounter(counter_port, baudrate=baudrate, banner_timeout=10) as c:
-            return calibrate(c, seconds, echo)
+            return calibrate(c, seconds, echo, confirm=confirm)

@@ -41,6 +41,11 @@ GLITCH_SIGMA = 8.0  # ... or further than this many robust standard deviations
 DS3231_BOUND_PPM = 2.0  # DS3231SN frequency accuracy over 0-40 C (datasheet)
 DS3231_AGING_PPM = 1.0  # its aging in the first year (datasheet "frequency vs. aging")
 MIN_EDGES = 3
+# the farthest a DS3231 can be from true seconds: its datasheet's bound and a year's aging,
+# plus all the aging register can trim (+-12.8 ppm), with margin. A "reference" that puts it
+# farther off is not a 1 PPS (a 1.1 Hz output, a 2 Hz one) and is refused as a time base
+REFERENCE_LIMIT_PPM = 50.0
+PPS_INTERVAL_TOLERANCE = 0.01  # how far (s) an edge interval may be from whole seconds
 WINDOW_S = 256.0  # the windows of the offset's time series (reference s)
 
 
@@ -274,6 +279,29 @@ def no_reference(frequency_hz: float) -> Timebase:
     return tb
 
 
+def refused_reference(frequency_hz: float, why: str) -> Timebase:
+    """The DS3231's time base for a run whose /reference edges are not a 1 PPS, said so."""
+    tb = no_reference(frequency_hz)
+    tb.notes.insert(0, f"the /reference edges are refused as a time base: {why}; the run is "
+                    "analysed on the DS3231 alone (set the receiver's timepulse to 1 Hz)")
+    return tb
+
+
+def _not_one_pps(ticks: np.ndarray, sess: np.ndarray, frequency_hz: float) -> str | None:
+    """Why the edges are no 1 PPS (most intervals, per session, are not whole seconds), or
+    None. Missing edges make intervals of whole seconds too; a glitch is one interval."""
+    gaps = np.concatenate([np.diff(ticks[sess == s]) for s in np.unique(sess)]) / frequency_hz
+    gaps = gaps[gaps > 0]
+    if not gaps.size:
+        return None
+    whole = np.round(gaps)
+    off = (whole < 1) | (np.abs(gaps - whole) > PPS_INTERVAL_TOLERANCE)
+    if np.count_nonzero(off) <= gaps.size // 2:
+        return None
+    med = float(np.median(gaps))
+    return f"its edges come every {med:.4g} counter s (a {1 / med:.4g} Hz output), not on whole seconds"
+
+
 def edge_numbers(ticks: np.ndarray, frequency_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """(reference second of each edge from the first, kept) for one session's edge ticks:
     the whole seconds between consecutive edges, counted at the counter's own mean rate
@@ -452,6 +480,9 @@ def fit_timebase(reference, passage_session: np.ndarray | None, frequency_hz: fl
     ticks = np.asarray(reference["ticks"], dtype=np.int64)
     sess = reference.get("session")
     sess = np.zeros(ticks.size, np.int64) if sess is None else np.asarray(sess, np.int64)
+    why = _not_one_pps(ticks, sess, frequency_hz)
+    if why is not None:
+        return refused_reference(frequency_hz, why)
     tb = Timebase("gps-pps", float(frequency_hz), passage_session=passage_session)
     for s in np.unique(sess):
         sel = sess == s
@@ -462,6 +493,11 @@ def fit_timebase(reference, passage_session: np.ndarray | None, frequency_hz: fl
     if not tb.maps:
         return no_reference(frequency_hz)
     _summarise(tb, ticks.size)
+    if not abs(tb.offset_ppm) <= REFERENCE_LIMIT_PPM:
+        return refused_reference(
+            frequency_hz, f"it puts the DS3231 {tb.offset_ppm:+.1f} ppm off true seconds, "
+            f"beyond the +-{REFERENCE_LIMIT_PPM:g} ppm any DS3231 can be (a PPS at the wrong "
+            "rate?)")
     if passage_session is not None:
         missing = sorted(set(np.unique(passage_session).tolist()) - set(tb.maps))
         if missing:
