@@ -353,15 +353,13 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             ident = source.open()
-        # the counter first: a wrong board, a count in the wrong Hz or a refused CONFIG
-        # stops the run before the motor is ever switched on
-        banner = counter.open()
-        check_counter_hz(cfg, banner.counter_hz)
-        counter.configure_positions(cfg.position_div, cfg.position_every)
         # the one bring-up: at the current of the segment the run starts in (a resumed run's
         # own, not the plan's first); the engine does not send it again
         bring_up(source, cfg.vlim_v, plan[first].current_a)
         settings = source.snapshot()  # how the source was set, as it says, for the file
+        banner = counter.open()
+        check_counter_hz(cfg, banner.counter_hz)
+        counter.configure_positions(cfg.position_div, cfg.position_every)
         writer = RunWriter(path, resume=resume_attrs is not None, counter_hz=banner.counter_hz)
         if resume_attrs is None:
             writer.set_attrs(
