@@ -231,6 +231,64 @@ def test_an_enter_typed_ahead_confirms_no_later_turn():
         os.close(w)
 
 
+@pytest.mark.parametrize("gap_s", [0.0, 63.0])
+def test_a_run_stopped_while_a_turn_is_awaited_asks_for_it_again_on_resume(tmp_path, gap_s):
+    """SIGINT (gap 0) or kill -9 and a resume 63 s later, while i-down is awaited: the file
+    says so, the resumed run asks for the turn again and i-down gets its whole dwell."""
+    from sphbench.acquisition.sinks import RunFileSink
+    from sphbench.commands.acquire import resumed_awaiting_step
+    from sphbench.ground.plan import plan_to_json, resume_point
+    from sphbench.runfile import RunWriter
+    from sphbench.runfile.reader import read_resume_attrs
+
+    plan = position_plan([Step(0.08, 60.0, 10.0)], ["i-up", "i-down"])
+    clock = FakeClock()
+    counter = FakeCounter(clock, [passages(1000 + k * PERIOD, 1, seq0=k) for k in range(600)])
+    op = Operator(counter, after=10 ** 9)  # nobody turns it before the stop
+
+    class StopWhileWaiting(Collector):
+        waits = 0
+
+        def idle(self, engine):
+            self.waits += engine.awaiting is not None
+            if self.waits == 40:
+                engine.stop("SIGINT")
+
+    writer = RunWriter(tmp_path / "run.h5", counter_hz=HZ)
+    writer.set_attrs(plan=plan_to_json(plan))
+    sink = RunFileSink(writer)
+    e = RunEngine(plan, counter, None, [StopWhileWaiting(), sink], counter_hz=HZ, clock=clock,
+                  operator=op)
+    assert e.run().status == "interrupted"
+    sink.mark(e)
+    writer.close("interrupted", "SIGINT")
+    attrs = read_resume_attrs(tmp_path / "run.h5")
+    assert resumed_awaiting_step(attrs) == 1 and attrs["bench_position"] == "i-up"
+    elapsed0, held0 = resume_point(plan, float(attrs["elapsed_s"]), float(attrs["held_s"]),
+                                   gap_s, resumed_awaiting_step(attrs))
+    assert elapsed0 - held0 == pytest.approx(60.0)  # the plan stands at i-down's start
+    clock2 = FakeClock()
+    counter2 = FakeCounter(clock2, [passages(500 + k * PERIOD, 1, seq0=k) for k in range(1200)])
+    op2 = Operator(counter2, after=30)
+    out = Collector()
+    e2 = RunEngine(plan, counter2, None, [out], counter_hz=HZ, clock=clock2, operator=op2,
+                   session0=1, elapsed0=elapsed0, held0=held0,
+                   position0=attrs["bench_position"])
+    assert e2.run().status == "complete" and op2.requests == ["i-down"]  # asked again
+    segs = out.rows("segments")
+    assert [s["position"] for s in segs] == ["i-down"]
+    ticks = [r["ticks"] for r in out.rows("counter")]
+    assert (ticks[-1] - segs[0]["start_tick"]) / HZ == pytest.approx(60.0, abs=1.0)  # whole
+
+
+def test_without_a_turn_awaited_a_resume_counts_the_gap_as_plan_time():
+    from sphbench.ground.plan import resume_point
+
+    plan = position_plan([Step(0.08, 60.0)], ["i-up", "i-down"])
+    assert resume_point(plan, 30.0, 5.0, 10.0) == (40.0, 5.0)
+    assert resume_point(plan, 30.0, 5.0, 10.0, awaiting_step=7) == (40.0, 5.0)  # not a step
+
+
 # the simulated bench, end to end ----------------------------------------------------------
 def run_cli(*args):
     """``sphbench *args`` in this process, as a finished process would report it."""

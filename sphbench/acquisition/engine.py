@@ -78,7 +78,7 @@ class RunEngine:
                  clock: Clock | None = None,
                  bring_up_source: Callable[[CurrentSource, float, float], None] = bring_up,
                  driven: bool = False, operator: Operator | None = None,
-                 held0: float = 0.0) -> None:
+                 held0: float = 0.0, position0: str | None = None) -> None:
         self.plan = list(plan)
         self.duration = plan_duration(self.plan)
         self.counter = counter
@@ -104,7 +104,10 @@ class RunEngine:
         self.operator = operator
         self.held = held0  # counter seconds the plan's clock stood while the bench was turned
         self._awaiting: tuple[int, float] | None = None  # (step, elapsed at the request)
-        self.position = self.plan[step_at(self.plan, max(elapsed0 - held0, 0.0))].position
+        # where the bench is: the last position confirmed (a resumed run's, from its file),
+        # else the one its plan is in
+        self.position = (position0 if position0 is not None else
+                         self.plan[step_at(self.plan, max(elapsed0 - held0, 0.0))].position)
 
     # what the display and the summary read ---------------------------------------
     @property
@@ -125,6 +128,11 @@ class RunEngine:
         """Counter seconds of the plan done (s): elapsed time less the turns' waits."""
         waiting = self.elapsed - self._awaiting[1] if self._awaiting is not None else 0.0
         return self.elapsed - self.held - waiting
+
+    @property
+    def awaiting_step(self) -> int:
+        """The plan step whose turn is awaited, -1 for none (stored for --resume)."""
+        return -1 if self._awaiting is None else self._awaiting[0]
 
     @property
     def awaiting(self) -> str | None:

@@ -34,8 +34,10 @@ class RunFileSink:
     def mark(self, engine) -> None:
         """Store how far the run has come (for --resume)."""
         if not self.writer.broken:
+            # where the bench is and which turn is awaited: a resume asks for it again
             self.writer.set_attrs(elapsed_s=engine.elapsed, last_host_time=engine.reducer.last_host,
-                                  held_s=engine.held)
+                                  held_s=engine.held, bench_position=engine.position or "",
+                                  awaiting_step=engine.awaiting_step)
 
 
 class LogSink:

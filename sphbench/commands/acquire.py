@@ -35,6 +35,7 @@ from sphbench.ground.plan import (
     plan_from_json,
     plan_to_json,
     position_plan,
+    resume_point,
     step_at,
     sweep_plan,
 )
@@ -169,10 +170,11 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
         o.sim = o.sim or bool(resume_attrs.get("simulated"))
         if o.sim:
             continue_simulated_bench(o, resume_attrs)
-            # the simulated bench resumes in the position its plan is in, not the first
+            # the simulated bench resumes where it was last turned to, not the first position
             done = (float(resume_attrs.get("elapsed_s", 0.0) or 0.0)
                     - float(resume_attrs.get("held_s", 0.0) or 0.0))
-            here = plan[step_at(plan, max(done, 0.0))].position
+            here = (resume_attrs.get("bench_position")
+                    or plan[step_at(plan, max(done, 0.0))].position)
             if here:
                 o.sets = [x for x in o.sets if not x.startswith("position=")] + [f"position={here}"]
     else:
@@ -232,6 +234,14 @@ def operator_for(plan, session, o: AcquireOptions):
     if session is not None:
         return SimulatedOperator(session)
     return TerminalOperator()
+
+
+def resumed_awaiting_step(attrs: dict) -> int:
+    """The plan step whose turn a stopped run awaited (-1: none), from its file."""
+    try:
+        return int(attrs.get("awaiting_step", -1))
+    except (TypeError, ValueError):
+        return -1
 
 
 def refuse_options_a_resume_ignores(o: AcquireOptions) -> None:
@@ -339,15 +349,15 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
     counter = ArduinoCounter(cfg.counter, cfg.baudrate)
     writer = None
     run_log = None
-    session0, elapsed0, gap = 0, 0.0, 0.0
+    session0, elapsed0, gap, held0, position0 = 0, 0.0, 0.0, 0.0, None
     before = int(resume_attrs.get("passages_before", 0)) if resume_attrs else 0
     if resume_attrs is not None:
         session0 = resume_attrs["next_session"]
         gap = max(time.time() - float(resume_attrs.get("last_host_time", time.time())), 0.0)
-        elapsed0 = float(resume_attrs.get("elapsed_s", 0.0)) + gap
-        held0 = float(resume_attrs.get("held_s", 0.0) or 0.0)
-    else:
-        held0 = 0.0
+        elapsed0, held0 = resume_point(plan, float(resume_attrs.get("elapsed_s", 0.0)),
+                                       float(resume_attrs.get("held_s", 0.0) or 0.0), gap,
+                                       resumed_awaiting_step(resume_attrs))
+        position0 = resume_attrs.get("bench_position") or None
     first = step_at(plan, elapsed0 - held0)  # the segment the run starts (or resumes) in
     try:
         with warnings.catch_warnings(record=True) as caught:
@@ -396,7 +406,7 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
                            counter_hz=banner.counter_hz,
                            vlim_v=cfg.vlim_v, drive_poll_s=cfg.drive_poll_s,
                            give_up_s=cfg.give_up_s, session0=session0, elapsed0=elapsed0,
-                           driven=True, operator=operator, held0=held0)
+                           driven=True, operator=operator, held0=held0, position0=position0)
         if resume_attrs is not None:
             engine.note("resume", f"gap of about {gap:.1f} s host time; counter restarted")
         for w in caught:

@@ -54,6 +54,18 @@ def step_start(plan: list[Step], index: int) -> float:
     return sum(s.dwell_s for s in plan[:index])
 
 
+def resume_point(plan: list[Step], elapsed_s: float, held_s: float, gap_s: float,
+                 awaiting_step: int = -1) -> tuple[float, float]:
+    """(elapsed, held) counter seconds a resumed run starts from: the file's elapsed time
+    plus the gap. A run stopped while a turn of the bench was awaited (``awaiting_step``)
+    resumes at that step's start: the turn is asked again and the step gets its whole dwell
+    (the wait and the gap were no measurement); otherwise the gap counts as plan time."""
+    elapsed = elapsed_s + gap_s
+    if 0 <= awaiting_step < len(plan):
+        return elapsed, elapsed - step_start(plan, awaiting_step)
+    return elapsed, held_s
+
+
 def plan_to_json(plan: list[Step]) -> list[dict]:
     return [{k: (None if isinstance(v, float) and math.isinf(v) else v)
              for k, v in asdict(s).items()} for s in plan]
