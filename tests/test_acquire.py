@@ -238,6 +238,27 @@ def test_a_counter_frequency_other_than_the_configs_stops_the_run_at_once(tmp_pa
         assert not out.exists()
 
 
+def test_a_counter_refused_at_the_start_never_switches_the_motor_on(tmp_path, monkeypatch):
+    """The counter is opened and checked before the drive: a board counting in the wrong Hz
+    (or of the wrong protocol, or refusing CONFIG) stops the run with the output never on."""
+    from sphbench.instruments.keithley2460 import Keithley2460
+
+    switched = []
+    original = Keithley2460.output
+
+    def output(self, on):
+        switched.append(on)
+        return original(self, on)
+
+    monkeypatch.setattr(Keithley2460, "output", output)
+    cfg = tmp_path / "bench.toml"
+    cfg.write_text("[counter]\ncounter_hz = 32000.0\n")
+    rc, _, err = run_cli("acquire", "--sim", "--config", cfg, "--hours", "0.01", "-o",
+                         tmp_path / "run.h5")
+    assert rc == 2 and "32000 Hz" in err
+    assert True not in switched
+
+
 def test_dry_run_changes_nothing():
     rc, out, err = run_cli("acquire", "--sim", "--dry-run", "--hours", "1")
     assert rc == 0, err

@@ -187,6 +187,7 @@ class SimulatedBench:
         self.setpoint = 0.0  # current asked of the source (A)
         self.vlim = 2.0  # source voltage limit (V)
         self.output_on = False
+        self.driven = False  # whether the drive's output was ever switched on
         self.actual_current = 0.0
         self.tripped = False
         self.blocked = False
@@ -210,6 +211,7 @@ class SimulatedBench:
                 self.vlim = float(vlim)
             if output is not None:
                 self.output_on = bool(output)
+                self.driven = self.driven or self.output_on
             self._update_current()
 
     def _update_current(self) -> None:

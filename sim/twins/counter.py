@@ -85,8 +85,12 @@ class CounterTwin:
     def __init__(self, bench: SimulatedBench, clock: SimClock, counter_preset: int = 0,
                  faults: CounterFaults | None = None, seed: int = 0,
                  link_dir: str | None = None, counter_start_s: float = 0.0,
-                 read_ahead: bool = False) -> None:
+                 read_ahead: bool = False, hold_until_driven: bool = False) -> None:
         self.bench = bench
+        # the bench's time stands (after the banner, commands still answered) until its
+        # drive is first switched on: a host that checks the counter before it drives the
+        # motor then finds the same bench whatever its own timing (docs/simulator.md)
+        self.hold_until_driven = hold_until_driven
         self.clock = clock
         self.preset = counter_preset  # sim-only: start the counter near a wrap for tests
         # the firmware starts Timer1 this long after reset (its boot); 0 = at reset
@@ -476,6 +480,9 @@ class CounterTwin:
         reply = self._commands()
         if reply and not self._write(reply):
             return False
+        if self.hold_until_driven and not self.bench.driven:
+            self.watch.wait(0.01)  # (a command wakes it)
+            return True
         if self.watch.unread() > (self._last_chunk if self.read_ahead else 0):
             # a USB link holds a few lines, not seconds of them: the next chunk waits until
             # the host has read this one, so a command it sends acts within a chunk of the

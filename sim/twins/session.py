@@ -34,7 +34,7 @@ class SimSession:
                  speed: float | None = None, faults: SimFaults | None = None,
                  keithley_model: str = "2460", keithley_port: int = 0,
                  counter_preset: int = 0, firmware: bool = False,
-                 read_ahead: bool = False) -> None:
+                 read_ahead: bool = False, hold_until_driven: bool = True) -> None:
         self.params = params or BenchParams()
         self.seed = seed
         self.faults = faults or SimFaults()
@@ -59,7 +59,8 @@ class SimSession:
         else:
             self.counter = CounterTwin(self.bench, self.clock, counter_preset=counter_preset,
                                        faults=self.faults.counter, seed=seed,
-                                       link_dir=self._link_dir, read_ahead=read_ahead)
+                                       link_dir=self._link_dir, read_ahead=read_ahead,
+                                       hold_until_driven=hold_until_driven)
         self.keithley = KeithleyTwin(self.bench, port=keithley_port, model=keithley_model,
                                      faults=self.faults.keithley)
 

@@ -207,8 +207,11 @@ def run_acquire(o: AcquireOptions, echo=print, session=None) -> int:
         sets = list(o.sets)
         if plan[0].position and not any(x.startswith("position=") for x in sets):
             sets.append(f"position={plan[0].position}")  # the bench is set up in the first
+        # the counter is checked before the motor is driven: the simulated bench waits
+        # for its drive, so a seed gives one bench whatever the host's timing
         session = start_child_sim_session(o.speed, o.seed, sets, o.sim_faults, o.firmware,
-                                          profile=o.profile, drive_changes=sweep or moves)
+                                          profile=o.profile, drive_changes=sweep or moves,
+                                          hold_until_driven=True)
     try:
         if session is not None:
             cfg.keithley, cfg.counter = session.keithley_resource, session.counter_port
@@ -363,13 +366,15 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             ident = source.open()
+        # the counter first: a wrong board, a count in the wrong Hz or a refused CONFIG
+        # stops the run before the motor is ever switched on
+        banner = counter.open()
+        check_counter_hz(cfg, banner.counter_hz)
+        counter.configure_positions(cfg.position_div, cfg.position_every)
         # the one bring-up: at the current of the segment the run starts in (a resumed run's
         # own, not the plan's first); the engine does not send it again
         bring_up(source, cfg.vlim_v, plan[first].current_a)
         settings = source.snapshot()  # how the source was set, as it says, for the file
-        banner = counter.open()
-        check_counter_hz(cfg, banner.counter_hz)
-        counter.configure_positions(cfg.position_div, cfg.position_every)
         writer = RunWriter(path, resume=resume_attrs is not None, counter_hz=banner.counter_hz)
         if resume_attrs is None:
             writer.set_attrs(

@@ -44,7 +44,9 @@ def run_calibrate_rtc(config: Path | None, sim: bool, measure: str, seed: int,
     if sim:
         from sphbench.commands.simsession import start_child_sim_session
 
-        session = start_child_sim_session("max", seed, sets or [], sim_faults)
+        # the drive is never switched on: the bench's time runs from the start
+        session = start_child_sim_session("max", seed, sets or [], sim_faults,
+                                          hold_until_driven=False)
         try:
             confirm = confirmation(yes, ask)  # (the bench's options checked first)
             cal = calibrate(session.counter_port, seconds, say, confirm=confirm)

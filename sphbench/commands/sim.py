@@ -13,8 +13,9 @@ def run_serve(speed: str, seed: int, sets: list[str] | None, profile: str,
 
     from sphbench.commands.simsession import start_sim_session
 
+    # any client may connect, a counter alone too: the bench's time runs from the start
     session = start_sim_session(speed, seed, sets or [], sim_faults, firmware, keithley_port=port,
-                                profile=profile)
+                                profile=profile, hold_until_driven=False)
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())

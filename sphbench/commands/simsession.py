@@ -28,7 +28,7 @@ PARENT_POLL_S = 0.5  # how often the child looks whether its parent is still the
 def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = None,
                       sim_faults: str | None = None, firmware: bool = False,
                       keithley_port: int = 0, profile: str = "default",
-                      drive_changes: bool = True):
+                      drive_changes: bool = True, hold_until_driven: bool = True):
     """Start the bench and its twins; every bad option is a one-line ConfigError.
 
     ``speed`` is a factor of real time or ``max``; ``sets`` are ``NAME=VALUE`` overrides of
@@ -36,7 +36,9 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
     (docs/reliability.md); ``keithley_port`` the SCPI twin's TCP port (0: any free);
     ``profile`` a named set of parameters (sim.twins.bench.PROFILES) that ``sets`` override;
     ``drive_changes`` False (a run at one current) lets the bench step MAX_SPEED_CHUNK_S at
-    --speed max, one step ahead of the host.
+    --speed max, one step ahead of the host; ``hold_until_driven`` (a run's bench) keeps
+    the bench's time at zero until its drive is first switched on (False for a counter
+    alone: calibrate-rtc, sim serve).
     """
     from sphbench.commands.simfaults import parse_fault_spec
     from sphbench.sim.twins.bench import PROFILES, BenchParams, parse_speed, profile_overrides
@@ -84,7 +86,8 @@ def start_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = 
     try:
         return SimSession(params, seed=seed, speed=speed_factor, faults=faults,
                           keithley_model=keithley_model, keithley_port=keithley_port,
-                          firmware=firmware, read_ahead=batch).start()
+                          firmware=firmware, read_ahead=batch,
+                          hold_until_driven=hold_until_driven).start()
     except FirmwareMissing as exc:
         raise ConfigError(f"--firmware: {exc}") from None
     except OSError as exc:  # the SCPI twin's port taken, or no pty left
@@ -163,12 +166,13 @@ class ChildSimSession:
 
 def start_child_sim_session(speed: str = "1", seed: int = 0, sets: list[str] | None = None,
                             sim_faults: str | None = None, firmware: bool = False,
-                            profile: str = "default", drive_changes: bool = True
-                            ) -> ChildSimSession:
+                            profile: str = "default", drive_changes: bool = True,
+                            hold_until_driven: bool = True) -> ChildSimSession:
     """start_sim_session in a child process; the same one-line ConfigError for bad options."""
     return ChildSimSession({"speed": speed, "seed": seed, "sets": list(sets or []),
                             "sim_faults": sim_faults, "firmware": firmware,
-                            "profile": profile, "drive_changes": drive_changes})
+                            "profile": profile, "drive_changes": drive_changes,
+                            "hold_until_driven": hold_until_driven})
 
 
 def end_process(session, limit_s: float = STOP_LIMIT_S) -> None:
@@ -224,7 +228,8 @@ def _child_main(options: str) -> int:
     try:
         session = start_sim_session(o["speed"], o["seed"], o["sets"], o["sim_faults"],
                                     o["firmware"], profile=o["profile"],
-                                    drive_changes=o["drive_changes"])
+                                    drive_changes=o["drive_changes"],
+                                    hold_until_driven=o.get("hold_until_driven", True))
     except ConfigError as exc:
         print(json.dumps({"error": str(exc)}), flush=True)
         return 2
