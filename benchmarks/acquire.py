@@ -135,7 +135,7 @@ def main() -> None:
             flat = json.loads(f.attrs["sim_params"])
     truth = produced_ticks(int(ticks[-1]), flat)
     same = ticks.size == truth.size and np.array_equal(ticks, truth)
-    print(f"{a.hours:g} simulated hours in {wall:.1f} s wall (target <= 15 s for 24 h), "
+    print(f"{a.hours:g} simulated hours in {wall:.1f} s wall (target <= 4 s for 24 h), "
           f"bench chunk {flat['chunk']:g} s")
     print(f"passages written {ticks.size}, produced by the bench {truth.size}: "
           f"{'identical' if same else 'DIFFERENT'}")
