@@ -57,7 +57,7 @@ def main() -> None:
         out = json.loads(r.stdout)
         st = out["stability"]
         print(f"{n:,} passages: sphbench analyze --json in {walls[1]:.2f} s wall (first run "
-              f"{walls[0]:.2f} s), peak memory {peak_mb:.0f} MB (targets < 3 s, < 1536 MB); "
+              f"{walls[0]:.2f} s), peak memory {peak_mb:.0f} MB (targets <= 1.5 s, <= 1024 MB); "
               f"T* = {out['period_s']:.9f} s +- {out['period_stderr_s']:.2e} s, "
               f"{len(st['tau_s'])} taus of ADEV, MDEV, HDEV, TDEV, TOTDEV with noise "
               f"identification and intervals")

@@ -55,10 +55,11 @@ def free_exact(hours: float) -> np.ndarray:
     return FreeOrbit(law, INERTIA, start).passages(hours * 3600.0).times
 
 
-# targets (issue "Restructure", item 8): the driven day at 300,000 periods/s; the free orbit,
-# whose accepted path is the exact quadrature, holds the integrator to 30,000 periods/s
+# targets: the driven day at 1e6 periods/s at rtol 1e-9 (issue 38, item 6; 300,000 before);
+# the free orbit, whose accepted path is the exact quadrature, holds the integrator to
+# 30,000 periods/s
 TARGET_ERROR = 1e-9  # s
-TARGETS = {"driven": 300_000.0, "free orbit (integrator)": 30_000.0,
+TARGETS = {"driven": 1_000_000.0, "free orbit (integrator)": 30_000.0,
            "free orbit (exact quadrature)": 30_000.0}  # periods/s
 
 

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -106,6 +107,9 @@ def test_design_prints_the_positions_table():
                        capture_output=True, text=True, timeout=300)
     rows = json.loads(r.stdout)["positions"]
     assert all(abs(q["rate_s_per_day"]) < 1e-9 for q in rows)
+
+
+ROOT = Path(__file__).parents[1]
 
 
 # the engine ----------------------------------------------------------------------------
@@ -410,11 +414,20 @@ def test_the_seven_criteria_as_the_standard_defines_them():
     assert v["mean_daily_rate"].value == pytest.approx(16.0 / 6)
     assert v["mean_variation"].value == pytest.approx((1 + 2 + 1) / 3)
     assert v["greatest_variation"].value == pytest.approx(2.0)
-    assert v["horizontal_minus_vertical"].value == pytest.approx(4.5 - 7.0 / 4)
-    assert v["largest_variation"].value == pytest.approx(5.0 - 1.0)
+    # ISO 3159 by hand: D = vertical mean - horizontal mean; P = the largest |r - C|;
+    # R = the resumption day - the mean of days 1 and 2
+    assert v["vertical_minus_horizontal"].value == pytest.approx(7.0 / 4 - 4.5)
+    assert v["largest_variation"].value == pytest.approx(5.0 - 16.0 / 6)
+    assert v["largest_variation"].stderr == pytest.approx(0.1 * math.sqrt((5 / 6) ** 2 + 5 / 36))
     assert v["thermal_variation"].value == pytest.approx((-3.0 - 9.0) / 30.0)
     assert v["thermal_variation"].passed is True
-    assert v["rate_resumption"].value == pytest.approx(1.5 - 0.5)
+    assert v["rate_resumption"].value == pytest.approx(0.5 - 1.5)
+    # between +6 and +8 the sign decides: D = +7 passes (-6 .. +8), its opposite fails
+    flip = [day("k-up", "vertical", 8.0), day("k-up", "vertical", 8.0),
+            day("i-up", "horizontal", 1.0), day("i-up", "horizontal", 1.0)]
+    d = {k.name: k for k in certify(flip, dict(COSC_LIMITS), 0.23, 86400.0).criteria}
+    assert d["vertical_minus_horizontal"].value == pytest.approx(7.0)
+    assert d["vertical_minus_horizontal"].passed is True
     assert v["mean_variation"].stderr == pytest.approx(math.sqrt(3 * 0.02) / 3)
     assert c.passed is True
     days[0].rate_s_per_day = -20.0  # a bad day fails the mean and the largest variation
@@ -431,13 +444,27 @@ def test_certificate_on_a_program_prints_json_and_a_page_a_browser_renders(progr
     j = json.loads(r.stdout)
     names = [c["name"] for c in j["criteria"]]
     assert names == list(COSC_LIMITS)
-    hv = j["criteria"][names.index("horizontal_minus_vertical")]
+    hv = j["criteria"][names.index("vertical_minus_horizontal")]
     assert hv["value"] is not None and hv["passed"] is False  # i-down's -538 s/day
     assert j["passed"] is False and any("not the standard's 24 h" in n for n in j["notes"])
     dom = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
                           "--dump-dom", page.as_uri()], capture_output=True, text=True,
                          timeout=120).stdout
     assert "Chronometer test report" in dom and dom.count("<tr") >= 8 and "FAIL" in dom
+
+
+def test_a_run_without_a_test_day_is_named_in_the_notes(program):
+    """Twelve-minute segments give no 40-minute test day: the run is named, with why."""
+    from sphbench.analysis.certificate import certificate
+
+    sample = ROOT / "data_samples" / "chronometry-1h.h5"
+    c = certificate([program, sample], day_s=2400.0)
+    assert c.days and all(Path(d.file).name == sample.name for d in c.days)
+    named = [n for n in c.notes if n.startswith(Path(program).name)]
+    assert len(named) == 1 and "no test day" in named[0] and "needs 0.333333 h" in named[0]
+    r = run_cli("certificate", str(program), str(sample), "--day", "40m", "--json")
+    assert r.returncode == 0, r.stderr
+    assert any(n.startswith(Path(program).name) for n in json.loads(r.stdout)["notes"])
 
 
 def test_a_segment_without_a_second_visit_is_bounded_beside_the_noise_it_carries():

@@ -41,7 +41,7 @@ COSC_LIMITS: dict[str, tuple[float, float]] = {
     "mean_daily_rate": (-4.0, 6.0),
     "mean_variation": (0.0, 2.0),
     "greatest_variation": (0.0, 5.0),
-    "horizontal_minus_vertical": (-6.0, 8.0),
+    "vertical_minus_horizontal": (-6.0, 8.0),
     "largest_variation": (0.0, 10.0),
     "thermal_variation": (-0.6, 0.6),
     "rate_resumption": (-5.0, 5.0),
@@ -50,10 +50,10 @@ TITLES = {
     "mean_daily_rate": "mean daily rate (position days)",
     "mean_variation": "mean variation in rates",
     "greatest_variation": "greatest variation in rates",
-    "horizontal_minus_vertical": "difference between horizontal and vertical positions",
-    "largest_variation": "largest variation in rates",
+    "vertical_minus_horizontal": "difference between horizontal and vertical positions (D)",
+    "largest_variation": "largest variation in rates (P)",
     "thermal_variation": "thermal variation (s/day per K)",
-    "rate_resumption": "rate resumption",
+    "rate_resumption": "rate resumption (R)",
 }
 
 
@@ -268,24 +268,28 @@ def certify(days: list[Day], limits: dict, nominal: float | None, day_s: float,
     hor = [d for d in position_days if d.position_class == "horizontal"]
     ver = [d for d in position_days if d.position_class == "vertical"]
     if hor and ver:
+        # ISO 3159's D: the vertical positions' mean rate minus the horizontal ones'
         mh, mv = np.mean([r[id(d)] for d in hor]), np.mean([r[id(d)] for d in ver])
         se = math.hypot(np.sqrt(sum(u[id(d)] ** 2 for d in hor)) / len(hor),
                         np.sqrt(sum(u[id(d)] ** 2 for d in ver)) / len(ver))
-        crit.append(_criterion("horizontal_minus_vertical", float(mh - mv), float(se), limits,
-                               f"mean of {len(hor)} horizontal day(s) ("
-                               f"{', '.join(sorted({d.position for d in hor}))}) minus mean of "
-                               f"{len(ver)} vertical ({', '.join(sorted({d.position for d in ver}))})"))
+        crit.append(_criterion("vertical_minus_horizontal", float(mv - mh), float(se), limits,
+                               f"mean of {len(ver)} vertical day(s) ("
+                               f"{', '.join(sorted({d.position for d in ver}))}) minus mean of "
+                               f"{len(hor)} horizontal ({', '.join(sorted({d.position for d in hor}))})"))
     else:
-        crit.append(_criterion("horizontal_minus_vertical", None, None, limits,
+        crit.append(_criterion("vertical_minus_horizontal", None, None, limits,
                                "needs position days in both a horizontal position (primary axis "
                                "vertical) and a vertical one"))
     if n >= 2:
-        hi_d = max(position_days, key=lambda d: r[id(d)])
-        lo_d = min(position_days, key=lambda d: r[id(d)])
-        crit.append(_criterion("largest_variation", r[id(hi_d)] - r[id(lo_d)],
-                               math.hypot(u[id(hi_d)], u[id(lo_d)]), limits,
-                               f"day {hi_d.order} ({hi_d.position}) minus day {lo_d.order} "
-                               f"({lo_d.position})"))
+        # ISO 3159's P: the largest departure of a position day's rate from their mean
+        mean_r = float(np.mean([r[id(d)] for d in position_days]))
+        far = max(position_days, key=lambda d: abs(r[id(d)] - mean_r))
+        # the day's own error and, through the mean, every position day's
+        var = sum(((1.0 if d is far else 0.0) - 1.0 / n) ** 2 * u[id(d)] ** 2
+                  for d in position_days)
+        crit.append(_criterion("largest_variation", abs(r[id(far)] - mean_r), math.sqrt(var),
+                               limits, f"|rate of day {far.order} ({far.position}) - the mean "
+                               f"daily rate of the {n} position days|, the largest"))
     else:
         crit.append(_criterion("largest_variation", None, None, limits, "fewer than 2 position days"))
     if cold and warm:
@@ -315,9 +319,9 @@ def certify(days: list[Day], limits: dict, nominal: float | None, day_s: float,
         first_two = position_days[:2]
         m = float(np.mean([r[id(d)] for d in first_two]))
         se = math.hypot(float(np.sqrt(sum(u[id(d)] ** 2 for d in first_two)) / 2), u[id(last)])
-        crit.append(_criterion("rate_resumption", m - r[id(last)], se, limits,
-                               f"mean of days {first_two[0].order} and {first_two[1].order} minus "
-                               f"day {last.order}, after the thermal days"))
+        crit.append(_criterion("rate_resumption", r[id(last)] - m, se, limits,
+                               f"day {last.order}, after the thermal days, minus the mean of days "
+                               f"{first_two[0].order} and {first_two[1].order}"))
     else:
         crit.append(_criterion("rate_resumption", None, None, limits,
                                "needs a day at the reference temperature after the thermal days"))
@@ -343,31 +347,54 @@ def certificate(paths: list[Path], day_s: float = DAY_S, nominal: float | None =
     analyses.sort(key=lambda a: str(a.run.attrs.get("start_utc") or ""))
     days: list[Day] = []
     coefficients = []
+    without = []  # (run, why) of every run that gives no test day
     for a in analyses:
-        days += days_of(a, day_s, nominal)
+        mine = days_of(a, day_s, nominal)
+        if not mine:
+            without.append((a.run.path.name, _why_no_day(a, day_s)))
+        days += mine
         if a.thermal is not None:
             coefficients.append((a.thermal.coefficient, a.thermal.coefficient_u.stderr))
+    if not days:
+        raise AnalysisError("no test day in the runs: " + "; ".join(f"{n}: {w}" for n, w in without))
     cert = certify(days, limits, nominal, day_s, reference_c, coefficients)
+    for name, why in without:
+        cert.notes.append(f"{name}: no test day ({why}); it is not in the certificate")
     if day_s != DAY_S:
         cert.notes.append(f"test days of {day_s / 3600:g} h, not the standard's 24 h")
     return cert
 
 
+def _why_no_day(analysis, day_s: float) -> str:
+    """Why a run gives no test day: its longest segment's fitted span against the least."""
+    groups = [sg.pieces for sg in analysis.segments] if analysis.segments else [analysis.chrono.pieces]
+    longest = max((sum(float(q.t[-1] - q.t[0]) for q in g if q.t.size >= 3) for g in groups),
+                  default=0.0)
+    return (f"its longest segment has {longest / 3600:.2f} h of fitted passages, a test day needs "
+            f"{MIN_DAY_FRACTION * day_s / 3600:g} h (--day sets the day's length)")
+
+
 def format_certificate(c: Certificate) -> str:
+    wr = max([len("role")] + [len(d.role) for d in c.days])
+    wp = max([len("position")] + [len(d.position or "-") for d in c.days])
+    wc = max([len("class")] + [len(d.position_class or "") for d in c.days])
     lines = [f"chronometer test (ISO 3159 / COSC criteria), {len(c.days)} test day(s) of "
-             f"{c.day_s / 3600:g} h; rates gain positive, s/day",
-             "  day  role        position   class       temp C   rate (s/day)"]
+             f"{c.day_s / 3600:g} h; rates gain positive (+ = fast), s/day",
+             f"  day  {'role':<{wr}}  {'position':<{wp}}  {'class':<{wc}}  temp C  "
+             "rate (s/day, + = fast)"]
     for d in c.days:
-        lines.append(f"  {d.order:3d}  {d.role:<10}  {d.position or '-':<10} "
-                     f"{d.position_class or '':<10} {d.temperature_c:7.2f}   "
+        lines.append(f"  {d.order:3d}  {d.role:<{wr}}  {d.position or '-':<{wp}}  "
+                     f"{d.position_class or '':<{wc}}  {d.temperature_c:6.2f}  "
                      f"{d.rate_s_per_day:+9.3f} +- {d.rate_stderr_s_per_day:.3f}")
-    lines.append("  criterion                                         value            limits"
-                 "        result")
-    for k in c.criteria:
-        value = "n/a" if k.value is None else f"{k.value:+.3f} +- {k.stderr:.3f}"
+    values = ["n/a" if k.value is None else f"{k.value:+.3f} +- {k.stderr:.3f}" for k in c.criteria]
+    bounds = [f"{k.limits[0]:+g} .. {k.limits[1]:+g}" for k in c.criteria]
+    wt = max(len("criterion"), *(len(k.title) for k in c.criteria))
+    wv = max(len("value"), *(len(v) for v in values))
+    wl = max(len("limits"), *(len(b) for b in bounds))
+    lines.append(f"  {'criterion':<{wt}}  {'value':<{wv}}  {'limits':<{wl}}  result")
+    for k, value, bound in zip(c.criteria, values, bounds):
         result = {True: "pass", False: "FAIL", None: "not determined"}[k.passed]
-        lines.append(f"  {k.title:<49} {value:<16} {k.limits[0]:+g} .. {k.limits[1]:+g}   "
-                     f"{result}")
+        lines.append(f"  {k.title:<{wt}}  {value:<{wv}}  {bound:<{wl}}  {result}")
         lines.append(f"      {k.basis}")
     overall = {True: "PASS", False: "FAIL", None: "NOT DETERMINED"}[c.passed]
     lines.append(f"  overall: {overall}")
