@@ -364,3 +364,45 @@ def test_a_damaged_file_is_one_line_never_a_500(tmp_path):
             assert "run.h5" in json.loads(body)["error"]
     finally:
         d.stop()
+
+
+@pytest.fixture(scope="module")
+def pps_sweep(tmp_path_factory):
+    """A short simulated sweep with a GPS PPS (the RTC 1.5 ppm off), made once."""
+    from support.cli import run_cli
+    from support.shared import made_once
+
+    def make(path):
+        rc, _, err = run_cli("acquire", "--sim", "--speed", "max", "--sweep", "70m,90m",
+                             "--dwell", "6m", "--settle", "1m", "--set", "pps.enabled=1",
+                             "--set", "rtc.offset_ppm=1.5", "-o", path.with_suffix(".h5"),
+                             "--quiet")
+        assert rc == 0, err
+        path.with_suffix(".h5").rename(path)
+
+    return made_once(tmp_path_factory, "pps-sweep.h5", make)
+
+
+def test_one_period_on_every_view_of_a_sweep_with_a_pps(pps_sweep, tmp_path):
+    """The dashboard's T*, /api/summary's and analyze --json's are one number, in the PPS's
+    seconds, the time base named; the counter-second figure is kept beside, 1.5 ppm off."""
+    from support.cli import run_cli
+
+    run = tmp_path / "sweep.h5"
+    shutil.copy(pps_sweep, run)
+    rc, out, err = run_cli("analyze", run, "--json")
+    assert rc == 0, err
+    analysed = json.loads(out)
+    port = free_port()
+    d = Dashboard(run, port=port).start()
+    try:
+        base = f"http://127.0.0.1:{port}"
+        first = json.loads(get(base + "/api/live"))["status"]
+        assert first["period_timebase"] == "counter"  # before any analysis, and said so
+        summary = json.loads(get(base + "/api/summary"))
+        status = json.loads(get(base + "/api/live"))["status"]
+    finally:
+        d.stop()
+    assert status["period_s"] == summary["period_s"] == analysed["period_s"]
+    assert status["period_timebase"] == summary["timebase"]["source"] == "gps-pps"
+    assert 1e6 * (status["period_counter_s"] / status["period_s"] - 1) == pytest.approx(1.5, abs=0.2)

@@ -120,7 +120,9 @@ async function refresh() {
     `<span class="badge ${state[0]}">${esc(state[1])}</span> counter time ${esc(hours)} h &middot; ` +
     `passages ${num(s.passages)} (missed ${num(s.missed)}, rejected ${num(s.rejected)}, ` +
     `pieces ${num(s.pieces)}) &middot; ` +
-    `T* ${s.period_s ? (s.period_s * 1e3).toFixed(6) + ' ms' : 'n/a'} &middot; ` +
+    `T* ${s.period_s ? (s.period_s * 1e3).toFixed(7) + ' ms' : 'n/a'} ` +
+    `(${esc({'gps-pps': 'PPS seconds', 'ds3231': 'DS3231 seconds'}[s.period_timebase] ||
+            'counter seconds, until the analysis')}) &middot; ` +
     (d.temperature && d.temperature.last_c !== null ?
       `lab ${d.temperature.last_c.toFixed(2)} C &middot; ` : '') + `faults: ${esc(faults)}`;
   Plotly.react('rate', [{x: d.rate.t.map(t => t / 3600), y: d.rate.rate, mode: 'lines', name: 'rate'}],

@@ -7,6 +7,7 @@ import html
 import ipaddress
 import json
 import logging
+import math
 import os
 import secrets
 import socket
@@ -166,7 +167,9 @@ def make_app(path: Path, token: str | None = None, operator=None):
                 live = state["live"]
                 live.refresh()
             state["start"] = start
-            body = json.dumps(clean_json(live.payload()))
+            payload = live.payload()
+            _one_period(payload["status"], state["summary"])
+            body = json.dumps(clean_json(payload))
         return Response(body, media_type="application/json")
 
     def api_summary(request):
@@ -190,7 +193,7 @@ def make_app(path: Path, token: str | None = None, operator=None):
                     data = clean_json(to_json(analyze_run(path, predict=False)))
                 except SphbenchError as exc:
                     return JSONResponse({"error": str(exc)}, status_code=409)
-                state["summary"] = cached = (ident, json.dumps(data), time.monotonic())
+                state["summary"] = cached = (ident, json.dumps(data), time.monotonic(), data)
         return Response(cached[1], media_type="application/json")
 
     def api_operator(request):
@@ -226,6 +229,24 @@ def make_app(path: Path, token: str | None = None, operator=None):
                             Route("/api/operator", api_operator),
                             Route("/api/operator/confirm", api_confirm, methods=["POST"])])
     return Guard(app, token)
+
+
+def _one_period(status: dict, cached) -> None:
+    """The status's T* is the analysis' own (in the reference's seconds where the run has a
+    PPS, as ``analyze`` and /api/summary give it), once an analysis of the file exists; until
+    then the running fit's, in counter seconds, and said so. ``period_counter_s`` keeps the
+    running fit's beside it."""
+    status["period_counter_s"] = status.get("period_s")
+    status["period_timebase"] = "counter"
+    if cached is None:
+        return
+    summary = cached[3]
+    period = summary.get("period_s")
+    if isinstance(period, float) and math.isfinite(period):
+        status["period_s"] = period
+        status["frequency_hz"] = 1.0 / period
+        status["period_timebase"] = (summary.get("timebase") or {}).get("source", "counter")
+        status["period_of_analysis"] = True
 
 
 def listen(host: str, port: int) -> socket.socket:
