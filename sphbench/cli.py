@@ -233,11 +233,14 @@ def export(
     phase: Annotated[Path | None, typer.Option("--phase", help="File for phase data (one time "
                                                "error in s a line, tau0 = T*), as Stable32 "
                                                "and TimeLab read it.")] = None,
+    segment: Annotated[int | None, typer.Option("--segment", help="The segment (1-based, as "
+                                                "analyze numbers them) whose phase data "
+                                                "--phase writes; default: the steady one.")] = None,
 ) -> None:
     """Write a run's tables as CSV, or its phase data for Stable32 or TimeLab."""
     from sphbench.commands.convert import run_export
 
-    raise typer.Exit(run_export(run, csv, phase, typer.echo))
+    raise typer.Exit(run_export(run, csv, phase, typer.echo, segment))
 
 
 @app.command()

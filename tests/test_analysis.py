@@ -1,6 +1,7 @@
 """The analysis pipeline on synthetic runs with known answers, and on bad input."""
 
 import json
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -251,3 +252,24 @@ def test_the_json_is_the_stages_own_parts_in_the_documented_order():
     keys = [k for p in parts for k in p]
     assert len(keys) == len(set(keys)) and set(keys) == set(KEY_ORDER)
     assert list(to_json(a)) == list(KEY_ORDER)
+
+
+def test_the_phase_export_of_a_sweep_says_which_segment_and_takes_another(tmp_path):
+    sweep = Path(__file__).parents[1] / "data_samples" / "sweep.h5"
+    out = tmp_path / "steady.txt"
+    rc, o, e = run_cli("export", sweep, "--phase", out)
+    assert rc == 0, e
+    assert "segment 1 of 6 (80 mA), the steady part" in o and "--segment N" in o
+    steady = np.loadtxt(out)
+    rc, o, e = run_cli("export", sweep, "--phase", tmp_path / "s3.txt", "--segment", "3")
+    assert rc == 0, e
+    assert "segment 3 of 6 (70 mA) after its settle" in o
+    third = np.loadtxt(tmp_path / "s3.txt")
+    assert third.size > 1000 and third.size != steady.size
+    assert abs(third.mean()) < 1e-6  # the residual of the segment's own period fit
+    for args, words in ((["--phase", tmp_path / "x.txt", "--segment", "7"], "segments 1 to 6"),
+                        (["--phase", tmp_path / "x.txt", "--segment", "0"], "segments 1 to 6"),
+                        (["--csv", tmp_path / "c", "--segment", "2"], "give --phase")):
+        rc, _, err = run_cli("export", sweep, *args)
+        assert rc == 2 and len(err.strip().splitlines()) == 1 and words in err, err
+    assert not (tmp_path / "c").exists()  # refused before anything is written

@@ -28,12 +28,18 @@ def correct_segments(segs, run: RunData, thermal: ThermalFit) -> None:
             sg.period_s = sg.period_s / (1.0 + kappa * (theta - thermal.reference_c))
 
 
+def steady_segment(segs):
+    """The segment a run's rate trend and stability describe: the one with the most
+    passages after settling (the longest at one drive, in one position)."""
+    return max(segs, key=lambda s: s.events)
+
+
 def steady_part(ix: Indexed, run: RunData, segs, settle, timebase=None, moved: bool = False
                  ) -> tuple[Chronometry, str, list[int | None]]:
     """The chronometry of the longest constant-drive segment after settling: a trend or a
     stability across drive steps (or, ``moved``, the positions of a position program)
     would measure the steps, not the oscillator."""
-    best = max(segs, key=lambda s: s.events)
+    best = steady_segment(segs)
     k = best.index
     table = run.segments
     start = int(settle[k]) if settle is not None else int(table["settle_tick"][k])

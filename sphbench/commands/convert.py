@@ -22,16 +22,18 @@ def run_import(log: Path, output: Path, frequency: float, temperature: Path | No
 
 
 def run_export(run: Path, csv: Path | None, phase: Path | None,
-               echo: Callable[[str], None]) -> int:
+               echo: Callable[[str], None], segment: int | None = None) -> int:
     from sphbench.outputs.export import export_csv, export_phase
 
     if csv is None and phase is None:
         raise ConfigError("nothing to export: give --csv DIR, --phase FILE or both")
+    if segment is not None and phase is None:
+        raise ConfigError("--segment chooses the phase data's segment: give --phase FILE too")
     if csv is not None:
         for f in export_csv(run, csv):
             echo(str(f))
     if phase is not None:
-        path, n, tau0 = export_phase(run, phase)
-        echo(f"{path}: {n} phase points (s) at tau0 = {tau0:.12f} s; give Stable32 or "
-             "TimeLab this tau")
+        path, n, tau0, what = export_phase(run, phase, segment)
+        echo(f"{path}: {n} phase points (s) at tau0 = {tau0:.12f} s (give Stable32 or "
+             f"TimeLab this tau), of {what}")
     return 0

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphbench.ground.errors import RunFileError
+from sphbench.ground.errors import ConfigError, RunFileError
 from sphbench.ground.paths import output_dir, output_file
 from sphbench.runfile import read_run
 
@@ -28,20 +28,69 @@ def export_csv(run_path: Path, directory: Path) -> list[Path]:
     return files
 
 
-def export_phase(run_path: Path, path: Path) -> tuple[Path, int, float]:
+def export_phase(run_path: Path, path: Path, segment: int | None = None
+                 ) -> tuple[Path, int, float, str]:
     """Phase data of the run as Stable32 and TimeLab read it: one time error x_i (s) a line,
-    on the regular cycle grid at tau0 = T* (missed cycles filled linearly), the series the
-    analysis' stability is computed from (the longest piece of the steady part, residual of
-    the period fit). Returns (path, points, tau0 in s)."""
+    on the regular cycle grid at tau0 = T* (missed cycles filled linearly), of the longest
+    piece: by default the series the analysis' stability is computed from (a sweep's or a
+    program's steady segment, else the whole run), or of segment ``segment`` (1-based, as
+    ``analyze`` numbers them) after its settle, residual of its own period fit. Returns
+    (path, points, tau0 in s, what the series is)."""
+    from sphbench.analysis.chronometry import fit_shared_period
     from sphbench.analysis.pipeline import analyze_run
+    from sphbench.analysis.stability import regular_phase
 
     path = output_file(path, "--phase")
     a = analyze_run(run_path, with_stability=False, predict=False)
-    if a.phase is None:
-        raise RunFileError(f"{run_path}: too few passages for phase data (at least 16 in one "
-                           "piece are needed)")
+    segs = a.segments or []
+    if segment is None:
+        if a.phase is None:
+            raise RunFileError(f"{run_path}: too few passages for phase data (at least 16 in "
+                               "one piece are needed)")
+        x, tau0 = a.phase, float(a.trend.period)
+        steady = _steady_segment(a)
+        what = ("the whole run" if not segs else
+                f"segment {steady.index + 1} of {len(segs)} ({_segment_name(a, steady)}), the "
+                "steady part the analysis' stability describes; --segment N chooses another"
+                if steady is not None else "the steady part the analysis' stability describes")
+    else:
+        if not segs:
+            raise ConfigError(f"--segment {segment}: {run_path} has no drive or position "
+                              "steps; leave --segment out")
+        if not 1 <= segment <= len(segs):
+            raise ConfigError(f"--segment {segment}: the run has segments 1 to {len(segs)}")
+        sg = segs[segment - 1]
+        pieces = [q for q in (sg.pieces or []) if q.t.size >= 16]
+        if not pieces:
+            raise RunFileError(f"{run_path}: segment {segment} has too few passages after its "
+                               "settle for phase data (at least 16 in one piece)")
+        period, c, *_ = fit_shared_period(pieces)
+        j = max(range(len(pieces)), key=lambda k: pieces[k].t.size)
+        q = pieces[j]
+        r = q.t - period * q.i - c[j]
+        x, _ = regular_phase(r - r.mean(), q.i)
+        tau0 = float(period)
+        what = f"segment {segment} of {len(segs)} ({_segment_name(a, sg)}) after its settle"
     try:
-        np.savetxt(path, a.phase, fmt="%.12e")
+        np.savetxt(path, x, fmt="%.12e")
     except OSError as exc:
         raise RunFileError(f"{path}: cannot write ({exc.strerror})") from None
-    return path, int(a.phase.size), float(a.trend.period)
+    return path, int(np.size(x)), tau0, what
+
+
+def _segment_name(a, sg) -> str:
+    """A segment as a person names it: its current, and its position in a program."""
+    name = f"{sg.set_current_a * 1e3:g} mA"
+    table = a.run.segments
+    if table is not None and "position" in table:
+        pos = str(table["position"][sg.index])
+        if pos and len({str(p) for p in table["position"]}) > 1:
+            name += f", {pos}"
+    return name
+
+
+def _steady_segment(a):
+    """The segment whose passages the rate trend and the stability describe, or None."""
+    from sphbench.analysis.sweep import steady_segment
+
+    return steady_segment(a.segments) if a.segments else None
