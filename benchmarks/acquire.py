@@ -128,6 +128,7 @@ def main() -> None:
         path = Path(tmp) / "bench.h5"
         wall, _ = acquire(a.hours, path)
         peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        file_mb = path.stat().st_size / 1e6
         with h5py.File(path, "r") as f:
             ticks = f["counter/ticks"][...]
             cpu = float(f.attrs["writer_cpu_s"])
@@ -140,6 +141,8 @@ def main() -> None:
     print(f"passages written {ticks.size}, produced by the bench {truth.size}: "
           f"{'identical' if same else 'DIFFERENT'}")
     print(f"peak memory of the acquire process {peak_mb:.0f} MB")
+    print(f"run file {file_mb:.2f} MB for {a.hours:g} h (target <= {5 * a.hours / 24:g} MB: "
+          "5 MB a day)")
     print(f"writer CPU {cpu:.2f} s for {rows} rows = {1e6 * cpu / max(rows, 1):.2f} us per row")
     if a.no_breakdown:
         return

@@ -106,6 +106,23 @@ def test_kill_9_leaves_a_readable_file_with_every_flushed_event(tmp_path, trial)
     assert np.array_equal(ticks, truth_ticks(ticks.size, path=path))
     if os.path.exists("/usr/bin/h5ls"):
         assert subprocess.run(["h5ls", "-r", str(path)], capture_output=True).returncode == 0
+    if os.path.exists("/usr/bin/h5dump"):  # deflated, and read without any plugin
+        r = subprocess.run(["h5dump", "-d", "/counter/ticks", "-c", "3", str(path)],
+                           capture_output=True, text=True)
+        assert r.returncode == 0 and f"(0): {ticks[0]}, {ticks[1]}, {ticks[2]}" in r.stdout
+
+
+def test_the_numeric_columns_are_deflated_with_their_checksums(tmp_path):
+    from sphbench.runfile import RunWriter
+
+    w = RunWriter(tmp_path / "r.h5")
+    for k in range(10000):
+        w.append("counter", ticks=7547 * k, seq=k % 65536, host_time=1.7e9 + 0.23 * k, session=0)
+    w.close("complete", "test")
+    with h5py.File(tmp_path / "r.h5", "r") as f:
+        ds = f["counter/ticks"]
+        assert ds.compression == "gzip" and ds.shuffle and ds.fletcher32
+        assert ds.id.get_storage_size() < 0.2 * ds.size * ds.dtype.itemsize
 
 
 def test_resume_after_kill_marks_the_gap(tmp_path):
