@@ -118,7 +118,12 @@ def acquire(
                                                 "or mA (80m, 80mA).")] = None,
     vlim: Annotated[float | None, typer.Option(help="Source voltage limit, volts.")] = None,
     sweep: Annotated[str | None, typer.Option(help="Isochronism sweep currents, e.g. "
-                                              "60m,70m,80m or 60mA,70mA (A, or mA).")] = None,
+                                              "60m,70m,80m or 60mA,70mA (A, or mA); run "
+                                              "between a step at the nominal current before "
+                                              "and after (--no-brackets: the levels alone).")] = None,
+    brackets: Annotated[bool, typer.Option("--brackets/--no-brackets", help="A sweep's levels "
+                                           "between two steps at the nominal current, which "
+                                           "separate drift from energy.")] = True,
     dwell: Annotated[str | None, typer.Option(help="Time per sweep step with a unit: 30m or "
                                               "30min (minutes), 90s, 2h, 1d.")] = None,
     settle: Annotated[str | None, typer.Option(help="Settling time at the start of each step, "
@@ -154,7 +159,8 @@ def acquire(
     from sphbench.commands.acquire import AcquireOptions, run_acquire
 
     opts = AcquireOptions(hours=hours, sim=sim, config=config, output=output, current=current,
-                          vlim=vlim, sweep=sweep, dwell=dwell, settle=settle, speed=speed,
+                          vlim=vlim, sweep=sweep, brackets=brackets, dwell=dwell,
+                          settle=settle, speed=speed,
                           seed=seed, sets=set_ or [], profile=profile, sim_faults=sim_faults,
                           dry_run=dry_run,
                           resume=resume, quiet=quiet, firmware=firmware, watch=watch,

@@ -319,3 +319,22 @@ def test_the_example_config_is_valid():
 
     cfg = load_config(Path(__file__).parent.parent / "bench.example.toml")
     assert cfg.current_a == 0.08 and cfg.exit_state == "off" and cfg.description["operator"]
+
+
+def test_a_sweep_runs_as_asked_its_brackets_printed_and_switchable():
+    """--sweep 60m,100m runs 80, 60, 100, 80 mA (the nominal brackets, said), or with
+    --no-brackets 60 and 100 mA alone; the plan is a table, in the dry run and the log."""
+    from sphbench.ground.plan import plan_table, sweep_plan
+
+    assert [s.current_a for s in sweep_plan(0.08, [0.06, 0.1], 60.0, 0.0)] == [0.08, 0.06, 0.1, 0.08]
+    assert [s.current_a for s in sweep_plan(0.08, [0.06, 0.1], 60.0, 0.0, brackets=False)] == [0.06, 0.1]
+    rc, out, err = run_cli("acquire", "--sim", "--dry-run", "--sweep", "60m,100m", "--dwell", "30m")
+    assert rc == 0, err
+    assert [ln.split()[1] for ln in out.splitlines() if ln.strip()[:1].isdigit()] == ["80", "60", "100", "80"]
+    rc, out, err = run_cli("acquire", "--sim", "--dry-run", "--sweep", "60m,100m", "--dwell", "30m",
+                           "--no-brackets")
+    assert rc == 0, err
+    assert [ln.split()[1] for ln in out.splitlines() if ln.strip()[:1].isdigit()] == ["60", "100"]
+    table = plan_table(sweep_plan(0.08, [0.06], 1800.0, 300.0))
+    assert table[0].split() == ["step", "current", "dwell", "settle"]
+    assert table[1].split() == ["1", "80", "mA", "1800", "s", "300", "s"]

@@ -33,6 +33,7 @@ from sphbench.ground.plan import (
     Step,
     constant_plan,
     plan_from_json,
+    plan_table,
     plan_to_json,
     position_plan,
     resume_point,
@@ -71,6 +72,7 @@ class AcquireOptions:
     watch: int | None = None  # port of the live dashboard, or None
     position: str | None = None  # the bench's position for the whole run
     positions: str | None = None  # a position program: A,B,C (with --dwell)
+    brackets: bool = True  # a sweep's levels between two steps at the nominal current
 
 
 def build_config(o: AcquireOptions) -> BenchConfig:
@@ -153,7 +155,7 @@ def build_plan(o: AcquireOptions, cfg: BenchConfig):
         levels = parse_current_list(o.sweep)
         for c in levels:
             cfg.check_current(c, "--sweep current")
-        plan = sweep_plan(cfg.current_a, levels, dwell, settle)
+        plan = sweep_plan(cfg.current_a, levels, dwell, settle, brackets=o.brackets)
     return position_plan(plan, positions) if positions else plan
 
 
@@ -337,9 +339,8 @@ def _dry_run(cfg: BenchConfig, plan, echo) -> int:
         echo(f"  counter  {cfg.counter}: protocol v{b.protocol}, firmware {b.firmware}, "
              f"{b.counter_hz:g} Hz")
     echo("  would run:")
-    for j, s in enumerate(plan):
-        dwell = "until stopped" if math.isinf(s.dwell_s) else f"{s.dwell_s / 3600:g} h"
-        echo(f"    segment {j + 1}: {s.current_a * 1e3:g} mA for {dwell}, settle {s.settle_s:g} s")
+    for line in plan_table(plan):
+        echo("  " + line)
     echo(f"  voltage limit {cfg.vlim_v:g} V, exit state {cfg.exit_state}")
     return 0
 
@@ -397,8 +398,10 @@ def _run(o, cfg: BenchConfig, plan, session, resume_attrs, echo, watch_socket=No
         display = Quiet() if plain else LiveDisplay()
         run_log = RunLog(Path(path).with_suffix(".log"), sys.stdout if plain else None, quiet=o.quiet)
         run_log.__enter__()
-        log.info("run %s: %s, plan %s", path, "resumed" if resume_attrs else "started",
-                 plan_to_json(plan))
+        log.info("run %s: %s; its plan, %d step(s):", path,
+                 "resumed" if resume_attrs else "started", len(plan))
+        for line in plan_table(plan):
+            log.info("%s", line)
         log.info("source %s: %s", cfg.keithley, ident)
         log.info("counter %s: protocol v%d, firmware %s, %g Hz", cfg.counter, banner.protocol,
                  banner.firmware, banner.counter_hz)

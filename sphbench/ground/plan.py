@@ -25,10 +25,26 @@ def constant_plan(current_a: float, duration_s: float | None) -> list[Step]:
     return [Step(current_a, math.inf if duration_s is None else duration_s)]
 
 
-def sweep_plan(nominal_a: float, levels: list[float], dwell_s: float, settle_s: float) -> list[Step]:
-    """Nominal, each level, nominal again: the two nominal ends separate drift from energy."""
-    currents = [nominal_a, *levels, nominal_a]
+def sweep_plan(nominal_a: float, levels: list[float], dwell_s: float, settle_s: float,
+               brackets: bool = True) -> list[Step]:
+    """Each level, bracketed (``brackets``) by a step at the nominal current before and
+    after: the two nominal ends separate the oscillator's drift from the energy's effect."""
+    currents = [nominal_a, *levels, nominal_a] if brackets else list(levels)
     return [Step(c, dwell_s, settle_s) for c in currents]
+
+
+def plan_table(plan: list[Step]) -> list[str]:
+    """The plan as a person reads it: one line a step (current, dwell, settle, position)."""
+    has_pos = any(s.position for s in plan)
+    head = "  step  current    dwell       settle" + ("      position" if has_pos else "")
+    lines = [head]
+    for j, s in enumerate(plan, 1):
+        dwell = "until stopped" if math.isinf(s.dwell_s) else f"{s.dwell_s:g} s"
+        line = f"  {j:4d}  {s.current_a * 1e3:6.3g} mA  {dwell:<10}  {s.settle_s:g} s"
+        if has_pos:
+            line = f"{line:<40}  {s.position or '-'}"
+        lines.append(line)
+    return lines
 
 
 def position_plan(steps: list[Step], positions: list[str]) -> list[Step]:

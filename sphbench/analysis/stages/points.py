@@ -213,6 +213,12 @@ def points_stage(run: RunData, seg: SegmentsStage, tb: Timebase, model: NoiseMod
                                     count_hz, undithered, model)))
         positions = _by_position(run, segs, seg.positions, predict, notes)
     iso = isochronism(segs) if sweep and not moved else None
+    if iso is not None and sum(r.nominal for r in iso.segments) < 2:
+        first = iso.segments[0]
+        notes.append(f"sweep: one segment at its reference current ({first.set_current_a * 1e3:g} "
+                     "mA, the first): without a second (acquire brackets the levels with the "
+                     "nominal current unless --no-brackets), a drift of the oscillator over the "
+                     "sweep is in the rates and the slope")
     if sweep and moved:
         notes.append("a sweep in several positions: the isochronism is not fitted across "
                      "positions (the rate of each position is in the positions table)")
