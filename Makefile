@@ -7,18 +7,22 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test lint coverage bench firmware clean
 
 # the compiled loops (setup.py, *.pyx) are built by the editable install: a change rebuilds
+# (-qq: pip's and the build backend's notices stay off the terminal; an error still shows)
 $(STAMP): pyproject.toml setup.py sim/model/_kernel.pyx $(wildcard sphbench/analysis/_*.pyx)
-	$(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
-	touch $(STAMP)
+	@echo "setting up .venv (pip install -e '.[test]': a few minutes the first time)"
+	@$(PY) -m venv $(VENV)
+	@$(BIN)/pip install -qq --upgrade pip
+	@$(BIN)/pip install -qq -e '.[test]'
+	@touch $(STAMP)
 
 # a simulated day, its analysis, plots and report: under 60 lines on the terminal (every
 # status line is in demo-run.log); `sphbench design` gives the design numbers
 demo: $(STAMP)
 	@rm -rf demo-run.h5 demo-run.log demo-plots demo-report.html  # a second run starts afresh
-	$(BIN)/sphbench acquire --sim --speed max --hours 24 -o demo-run.h5 --quiet
-	$(BIN)/sphbench analyze demo-run.h5 --plots demo-plots --report demo-report.html
+	@echo "sphbench acquire --sim --speed max --hours 24 -o demo-run.h5 --quiet"
+	@$(BIN)/sphbench acquire --sim --speed max --hours 24 -o demo-run.h5 --quiet
+	@echo "sphbench analyze demo-run.h5 --plots demo-plots --report demo-report.html"
+	@$(BIN)/sphbench analyze demo-run.h5 --plots demo-plots --report demo-report.html
 
 # the suite runs on both cores (pytest-xdist); tests synchronise on the protocol, never on
 # the clock, so a loaded machine makes them slower, not flaky
