@@ -273,3 +273,25 @@ def test_the_phase_export_of_a_sweep_says_which_segment_and_takes_another(tmp_pa
         rc, _, err = run_cli("export", sweep, *args)
         assert rc == 2 and len(err.strip().splitlines()) == 1 and words in err, err
     assert not (tmp_path / "c").exists()  # refused before anything is written
+
+
+def test_a_sweeps_headline_is_its_steady_step_never_a_fit_across_steps():
+    sweep = Path(__file__).parents[1] / "data_samples" / "sweep.h5"
+    rc, out, err = run_cli("analyze", sweep, "--json")
+    assert rc == 0, err
+    j = json.loads(out)
+    head = j["headline"]
+    points = j["isochronism"]["points"]  # one a segment, in order
+    k = max(range(len(points)), key=lambda i: points[i]["events"])
+    assert head["segment"] == k + 1 and head["period_s"] == points[k]["period_s"]
+    rc, text, err = run_cli("analyze", sweep)
+    lines = text.splitlines()
+    first = lines[:lines.index(next(x for x in lines if x.startswith("across steps")))]
+    across = f"{j['period_s'] * 1e3:.7f}"
+    assert not any(across in x for x in first)  # the fit across steps is not a headline
+    assert any(x.startswith("period T*") and "segment 1 (80 mA), the steady one" in x for x in first)
+    assert any(x.startswith("across steps") and across in x and "not one period" in x
+               for x in lines)
+    rc, out, _ = run_cli("analyze", Path(__file__).parents[1] / "data_samples" / "chronometry-1h.h5",
+                         "--json")
+    assert json.loads(out)["headline"] is None  # one drive: the run is its own headline

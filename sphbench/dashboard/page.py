@@ -122,7 +122,8 @@ async function refresh() {
     `pieces ${num(s.pieces)}) &middot; ` +
     `T* ${s.period_s ? (s.period_s * 1e3).toFixed(7) + ' ms' : 'n/a'} ` +
     `(${esc({'gps-pps': 'PPS seconds', 'ds3231': 'DS3231 seconds'}[s.period_timebase] ||
-            'counter seconds, until the analysis')}) &middot; ` +
+            'counter seconds, until the analysis')}` +
+    `${s.period_spans_steps ? '; one fit across the steps, not one period' : ''}) &middot; ` +
     (d.temperature && d.temperature.last_c !== null ?
       `lab ${d.temperature.last_c.toFixed(2)} C &middot; ` : '') + `faults: ${esc(faults)}`;
   Plotly.react('rate', [{x: d.rate.t.map(t => t / 3600), y: d.rate.rate, mode: 'lines', name: 'rate'}],

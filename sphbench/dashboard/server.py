@@ -247,6 +247,8 @@ def _one_period(status: dict, cached) -> None:
         status["frequency_hz"] = 1.0 / period
         status["period_timebase"] = (summary.get("timebase") or {}).get("source", "counter")
         status["period_of_analysis"] = True
+        # a sweep's or a program's period_s is a fit across its steps: said so on the page
+        status["period_spans_steps"] = summary.get("headline") is not None
 
 
 def listen(host: str, port: int) -> socket.socket:

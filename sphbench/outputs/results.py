@@ -12,7 +12,7 @@ if TYPE_CHECKING:
 
 # the top-level keys of the JSON in the order they are written (docs/analysis.md lists them)
 KEY_ORDER = ("file", "events", "fitted", "missed", "rejected", "pieces", "resets", "long_gaps",
-             "duration_s", "period_s", "period_stderr_s", "period_stderr_white_s",
+             "duration_s", "headline", "period_s", "period_stderr_s", "period_stderr_white_s",
              "period_stderr_unseen_fm_s", "frequency_hz", "period_counter_s", "timebase",
              "positions", "error_s_per_day", "periods_s", "rate_trend_s_per_day_per_day",
              "rate_trend_stderr", "rate_trend_stderr_white", "outliers", "noise",

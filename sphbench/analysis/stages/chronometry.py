@@ -36,6 +36,22 @@ class ChronometryStage:
 
     @staticmethod
     def summary_lines(j: dict) -> list[str]:
+        head = j.get("headline")
+        if head:  # a sweep or a program: its steady step first, the fit across steps said so
+            return [
+                f"duration       {num(j['duration_s'], '.4f', 1 / 3600)} h of fitted time",
+                f"period T*      {num(head['period_s'], '.7f', 1e3)} ms +- "
+                f"{num(head['period_stderr_s'], '.2f', 1e9)} ns   "
+                f"({num(head['frequency_hz'], '.7f')} Hz) of {head['scope']}; each step's "
+                "in the table below",
+                f"time error e_i {num(head['error_s_per_day']['min'], '+.3f')} to "
+                f"{num(head['error_s_per_day']['max'], '+.3f')} s/day, "
+                f"{head['scope'].split(' (')[0]}",
+                f"across steps   one fit across every step (not one period): T* "
+                f"{num(j['period_s'], '.7f', 1e3)} ms +- {num(j['period_stderr_s'], '.2f', 1e9)} ns, "
+                f"e_i {num(j['error_s_per_day']['min'], '+.3f')} to "
+                f"{num(j['error_s_per_day']['max'], '+.3f')} s/day",
+            ]
         return [
             f"duration       {num(j['duration_s'], '.4f', 1 / 3600)} h of fitted time",
             f"period T*      {num(j['period_s'], '.7f', 1e3)} ms +- "

@@ -42,13 +42,30 @@ class SegmentsStage:
         return self.segments is not None
 
     def json(self) -> dict:
-        return {"rate_trend_s_per_day_per_day": self.trend.rate_trend,
-                "rate_trend_stderr_white": self.trend.rate_trend_stderr}
+        out = {"rate_trend_s_per_day_per_day": self.trend.rate_trend,
+               "rate_trend_stderr_white": self.trend.rate_trend_stderr, "headline": None}
+        if self.stepped and self.segments:
+            # the headline of a run with steps is its steady step's, never a fit across them
+            from sphbench.analysis.sweep import steady_segment
+
+            sg = steady_segment(self.segments)
+            scope = f"segment {sg.index + 1} ({sg.set_current_a * 1e3:g} mA"
+            if self.moved and sg.index < len(self.positions):
+                scope += f", {self.positions[sg.index]}"
+            lo, hi = self.trend.error_range()
+            out["headline"] = {
+                "scope": scope + "), the steady one", "segment": sg.index + 1,
+                "period_s": sg.period_s, "period_stderr_s": sg.period_stderr_s,
+                "frequency_hz": 1.0 / sg.period_s if sg.period_s else None,
+                "error_s_per_day": {"min": lo, "max": hi}}
+        return out
 
     @staticmethod
     def summary_lines(j: dict) -> list[str]:
+        head = j.get("headline")
+        scope = f", {head['scope'].split(',')[0].split(' (')[0]}" if head else ""
         return [f"rate trend     {num(j['rate_trend_s_per_day_per_day'], '+.4f')} +- "
-                f"{num(j['rate_trend_stderr'], '.4f')} s/day per day (white residuals: +- "
+                f"{num(j['rate_trend_stderr'], '.4f')} s/day per day{scope} (white residuals: +- "
                 f"{num(j.get('rate_trend_stderr_white'), '.4f')})"]
 
 
