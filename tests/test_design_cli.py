@@ -63,8 +63,9 @@ def test_every_option_help_names_its_unit_or_kind():
         rc, out, _ = run(*cmd.split(), "--help")
         assert rc == 0
     rc, out, _ = run("acquire", "--help")
+    words = " ".join(out.split())  # (however the help's columns wrap)
     for word in ("hours", "volts", "mA", "minutes", "real time"):
-        assert word in out
+        assert word in words
 
 
 def test_an_isochronous_law_prints_exact_zeros():

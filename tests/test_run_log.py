@@ -17,7 +17,7 @@ def test_every_run_writes_its_log_beside_its_file_and_quiet_prints_its_warnings(
     assert r.returncode == 0, r.stderr
     log = (tmp_path / "live.log").read_text().splitlines()
     text = "\n".join(log)
-    for what in ("started, plan", "KEITHLEY INSTRUMENTS", "protocol v3", "segment",
+    for what in ("started; its plan, 1 step(s)", "step  current", "KEITHLEY INSTRUMENTS", "protocol v3", "segment",
                  "counter reset", "status: counter time 0d 00:10:", "ended complete"):
         assert what in text, what
     stamp = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\dZ (INFO|WARNING|ERROR) ")
