@@ -183,7 +183,7 @@ def analyze_run(path: Path, settle_s: float | None = None, with_stability: bool 
                 predict: bool = True, outlier_sigma: float = OUTLIER_SIGMA,
                 sensor_lag_s: float | None = None) -> Analysis:
     """The analysis of the run file at ``path`` (read and checked by sphbench.runfile)."""
-    return analyze_data(read_run(path), settle_s, with_stability, predict, outlier_sigma,
+    return analyze_data(read_run(path, host_times=False), settle_s, with_stability, predict, outlier_sigma,
                         sensor_lag_s)
 
 

@@ -210,9 +210,11 @@ def _check_schema(f: h5py.File, path: Path) -> None:
         raise RunFileError(f"{path}: bad schema_version {version}")
 
 
-def _read_table(f: h5py.File, group: str, path: Path, required: tuple[str, ...] = ()) -> Table | None:
+def _read_table(f: h5py.File, group: str, path: Path, required: tuple[str, ...] = (),
+                skip: tuple[str, ...] = ()) -> Table | None:
     """A group's datasets as columns, each checked: one-dimensional, numeric where the schema
-    says so, and as long as the others. None for an absent optional group."""
+    says so, and as long as the others (``skip``: columns left unread). None for an absent
+    optional group."""
     if group not in f:
         if required:
             raise RunFileError(f"{path}: no /{group} group")
@@ -223,6 +225,8 @@ def _read_table(f: h5py.File, group: str, path: Path, required: tuple[str, ...] 
     schema = TABLES[group]
     cols: dict[str, np.ndarray] = {}
     for name in schema:
+        if name in skip:
+            continue
         if name not in g:
             if name in required:
                 raise RunFileError(f"{path}: no /{group}/{name} dataset")
@@ -264,10 +268,12 @@ def read_checked(ds: h5py.Dataset, path: Path, dtype=None, sel=...) -> np.ndarra
         raise
 
 
-def read_run(path: Path, attempts: int = 5) -> RunData:
+def read_run(path: Path, attempts: int = 5, host_times: bool = True) -> RunData:
     """Read any file with the required core (docs/run-format.md), even one left by a crash,
     or one that ``sphbench acquire`` is still writing (as of its last flush; ``in_progress``
-    says so).
+    says so). ``host_times`` False leaves the passages' host times and line sequence
+    numbers (metadata: the analysis reads ticks and sessions) unread: a week's are deflated
+    columns of millions of rows.
 
     Every way a file can fail the schema (a missing group, a dataset of the wrong shape,
     type or length) is one RunFileError naming the dataset.
@@ -276,7 +282,7 @@ def read_run(path: Path, attempts: int = 5) -> RunData:
     live = writer_active(path)
     for attempt in range(attempts if live else 1):
         try:
-            run = _read_run(path)
+            run = _read_run(path, host_times)
             run.in_progress = live and writer_active(path)
             return run
         except RunFileError:
@@ -291,10 +297,11 @@ def read_run(path: Path, attempts: int = 5) -> RunData:
     raise AssertionError("unreachable")
 
 
-def _read_run(path: Path) -> RunData:
+def _read_run(path: Path, host_times: bool = True) -> RunData:
     with _open_for_reading(path) as f:
         _check_schema(f, path)
-        counter = _read_table(f, "counter", path, required=("ticks",))
+        counter = _read_table(f, "counter", path, required=("ticks",),
+                              skip=() if host_times else ("host_time", "seq"))
         freq = frequency_of(f, path)
         drive = _read_table(f, "drive", path)
         kt = None
