@@ -25,8 +25,12 @@ def write_plots(a, directory: Path) -> list[Path]:
     ch = a.chrono
     files: list[Path] = []
 
+    stamp = _run_stamp(a)
+
     def save(fig, name):
         path = directory / name
+        # the run and its start on every figure: a plot read alone says where it came from
+        fig.text(0.995, 0.003, stamp, ha="right", va="bottom", fontsize=6.5, color="0.35")
         # laid out while it is drawn, once (tight_layout draws the figure a second time)
         fig.set_layout_engine("constrained")
         fig.savefig(path, dpi=110)
@@ -80,7 +84,7 @@ def write_plots(a, directory: Path) -> list[Path]:
     if tx is None:
         ax.set(xlabel=when)
     else:
-        tx.set(xlabel=when, ylabel="lab temperature (C)")
+        tx.set(xlabel=when, ylabel="lab temperature (°C)")
         tx.grid(True, alpha=0.3)
     save(fig, "fig29_time_error.png")
 
@@ -97,8 +101,8 @@ def write_plots(a, directory: Path) -> list[Path]:
                     label=f"fit {t.coefficient:+.3f} +- {t.coefficient_u.stderr:.3f} s/day/K")
         ax.axhline(0, color="k", lw=0.5)
         ax.legend(fontsize=8)
-        ax.set(xlabel="lab temperature (C, DS3231)",
-               ylabel=f"rate against T* at {t.reference_c:.2f} C (s/day)",
+        ax.set(xlabel="lab temperature (°C, DS3231)",
+               ylabel=f"rate against T* at {t.reference_c:.2f} °C (s/day)",
                title="Rate against temperature")
         save(fig, "rate_vs_temperature.png")
 
@@ -129,6 +133,12 @@ def write_plots(a, directory: Path) -> list[Path]:
                ylabel="count", title="Periods between passages")
         save(fig, "period_histogram.png")
     return files
+
+
+def _run_stamp(a) -> str:
+    """The run's file name and start (UTC), for a figure's corner."""
+    start = str(a.run.attrs.get("start_utc") or "")[:19].replace("T", " ")
+    return f"{Path(str(a.run.path)).name}" + (f", started {start} UTC" if start else "")
 
 
 def _piece_temperatures(a):
@@ -304,11 +314,13 @@ def stability_figure(plt, st):
     tau = st.tau
     for dev, fmt, label in ((st.adev, "o-", "ADEV (overlapping Allan)"),
                             (st.mdev, "s-", "MDEV (modified Allan)"),
-                            (st.hdev, "^-", "HDEV (overlapping Hadamard, drift-free)")):
+                            (st.hdev, "^-", "HDEV (overlapping Hadamard, drift-free)"),
+                            (st.totdev, "v:", "TOTDEV (total, for the long taus)")):
         ok = np.isfinite(dev.value)
         ax.errorbar(tau[ok], dev.value[ok], yerr=[dev.value[ok] - dev.lo[ok],
                                                   dev.hi[ok] - dev.value[ok]],
-                    fmt=fmt, ms=3, capsize=2, lw=1, label=label)
+                    fmt=fmt, ms=3, capsize=2, lw=1, label=label,
+                    color="C7" if dev is st.totdev else None)
     floor = st.tick_floor
     if floor is not None:
         ax.plot(tau, floor, "--", color="0.4", lw=1,
@@ -329,9 +341,10 @@ def stability_figure(plt, st):
             ax.annotate(name, (t, v), textcoords="offset points",
                         xytext=(2, 8), fontsize=7, ha="left", rotation=30)
             last = name
-    ax.set(xscale="log", yscale="log", ylabel="sigma_y(tau), fractional frequency",
-           title="Stability of the time error (bars: 68.3 % intervals, Greenhall edf)")
-    tops = [d.hi[np.isfinite(d.hi)] for d in (st.adev, st.mdev, st.hdev)]
+    ax.set(xscale="log", yscale="log", ylabel=r"$\sigma_y(\tau)$, fractional frequency",
+           title="Frequency stability, from the time error x_i\n(bars: 68.3 % intervals, "
+                 "Greenhall's edf)")
+    tops = [d.hi[np.isfinite(d.hi)] for d in (st.adev, st.mdev, st.hdev, st.totdev)]
     tops = np.concatenate(tops)
     if tops.size:
         # room above the highest bar for the noise names, inside the axes, under the title
@@ -342,8 +355,8 @@ def stability_figure(plt, st):
     tx.errorbar(tau[ok], st.tdev.value[ok], yerr=[st.tdev.value[ok] - st.tdev.lo[ok],
                                                   st.tdev.hi[ok] - st.tdev.value[ok]],
                 fmt="d-", ms=3, capsize=2, lw=1, color="C3", label="TDEV")
-    tx.set(xscale="log", yscale="log", xlabel="averaging time tau (s)",
-           ylabel="sigma_x(tau), time deviation (s)")
+    tx.set(xscale="log", yscale="log", xlabel=r"averaging time $\tau$ (s)",
+           ylabel=r"$\sigma_x(\tau)$, time deviation (s)")
     tx.grid(True, which="both", alpha=0.3)
     tx.legend(fontsize=8)
     return fig
