@@ -20,11 +20,17 @@ import numpy as np
 
 from sphbench.analysis.indexing import PieceIndexer, estimate_period
 from sphbench.analysis.running import CentredSums, shared_slope
-from sphbench.ground.quantities import COUNTER_HZ, SECONDS_PER_DAY, counter_seconds, daily_rate
+from sphbench.ground.quantities import (
+    COUNTER_HZ,
+    RATE_WINDOW_CYCLES,
+    SECONDS_PER_DAY,
+    counter_seconds,
+    daily_rate,
+)
 from sphbench.runfile import RunTail
 
 DECIMATE = 64  # cycles between plotted points
-RATE_WINDOW = 4  # decimated points in one rate window (256 cycles, about a minute)
+RATE_WINDOW = RATE_WINDOW_CYCLES // DECIMATE  # decimated points in one rate window
 MAX_DRIVE_POINTS = 5000
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 SECONDS_PER_DAY = 86400.0
+# the moving window of every rate-against-time view (the dashboard's, analyze's plot), cycles
+RATE_WINDOW_CYCLES = 256
 """Seconds in a day (s): the scale of every rate in s/day."""
 
 COUNTER_HZ = 32768.0

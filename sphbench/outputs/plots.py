@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sphbench.ground.quantities import RATE_WINDOW_CYCLES, daily_rate
+
 
 def _plt():
     import matplotlib
@@ -119,8 +121,19 @@ def write_plots(a, directory: Path) -> list[Path]:
         save(positions_figure(plt, a.positions), "rate_by_position.png")
         save(errors_by_position_figure(plt, a), "time_error_by_position.png")
 
+    rate = rate_series(a)
+    if rate is not None:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        hours, rho = rate
+        ax.plot(hours, rho, "-", lw=0.8, color="C0")
+        ax.axhline(0, color="k", lw=0.5)
+        ax.grid(True, alpha=0.3)
+        ax.set(xlabel="counter time (h)", ylabel="rate (s/day, + = slow)",
+               title=f"Rate over a moving window of {RATE_WINDOW_CYCLES} periods, against T*")
+        save(fig, "rate_vs_time.png")
+
     if ch.periods.size:
-        fig, ax = plt.subplots(figsize=(6, 4))
+        fig, (ax, rx) = plt.subplots(1, 2, figsize=(9, 4))
         # one bin a counter tick (30.5 us): the periods are whole numbers of ticks
         tick = 1.0 / a.run.frequency_hz
         k = np.rint(ch.periods / tick)
@@ -131,8 +144,40 @@ def write_plots(a, directory: Path) -> list[Path]:
         ax.hist(ch.periods * 1e3, bins=edges)
         ax.set(xlabel=f"period T_i (ms); bins are counter ticks ({tick * 1e6:.1f} us)",
                ylabel="count", title="Periods between passages")
+        ax.locator_params(axis="x", nbins=4)
+        # what the whole ticks hide: the passages' residuals, each piece about its own
+        # quadratic (rate and rate trend, so that a drift does not fill the histogram), in us
+        parts = []
+        for q, res in zip(ch.pieces, ch.residuals):
+            if q.t.size > 8:
+                x = q.i - q.i.mean()
+                parts.append(res - np.polyval(np.polyfit(x, res, 2), x))
+        if parts:
+            r = np.concatenate(parts) * 1e6
+            lo_r, hi_r = np.percentile(r, [0.5, 99.5])
+            rx.hist(r, bins=60, range=(lo_r, hi_r), color="C1")
+        rx.set(xlabel="passage time about a quadratic (us)", ylabel="count",
+               title="Residuals of the passages")
         save(fig, "period_histogram.png")
     return files
+
+
+def rate_series(a) -> tuple[np.ndarray, np.ndarray] | None:
+    """(counter hours, rate s/day + = slow) over a moving window of RATE_WINDOW_CYCLES
+    periods, each piece on its own, against T*; None for a run shorter than a window."""
+    ch = a.chrono
+    hours, rates, offset = [], [], 0.0
+    w = RATE_WINDOW_CYCLES
+    for q in ch.pieces:
+        if q.t.size > w:
+            tw = (q.t[w:] - q.t[:-w]) / (q.i[w:] - q.i[:-w])
+            step = max(1, tw.size // 4000)
+            hours.append((offset + 0.5 * (q.t[w:] + q.t[:-w]))[::step] / 3600)
+            rates.append(daily_rate(tw, ch.period)[::step])
+        offset += float(q.t[-1])
+    if not hours:
+        return None
+    return np.concatenate(hours), np.concatenate(rates)
 
 
 def _run_stamp(a) -> str:
