@@ -295,3 +295,16 @@ def test_a_sweeps_headline_is_its_steady_step_never_a_fit_across_steps():
     rc, out, _ = run_cli("analyze", Path(__file__).parents[1] / "data_samples" / "chronometry-1h.h5",
                          "--json")
     assert json.loads(out)["headline"] is None  # one drive: the run is its own headline
+
+
+def test_a_notebook_reads_an_analysis_and_its_frames_in_one_time_unit():
+    from sphbench.analysis.pipeline import analyze_run
+
+    a = analyze_run(Path(__file__).parents[1] / "data_samples" / "sweep.h5")
+    shown = repr(a)
+    assert shown.count("\n") < 8 and "of segment 1 (80 mA), the steady one" in shown
+    assert "one fit across the steps" in shown and "<td>" in a._repr_html_()
+    e, r = a.errors_frame(), a.residuals_frame()
+    assert list(e.columns) == ["piece", "cycle", "time_s", "error_s_per_day"]
+    assert (e["time_s"] == r["time_s"]).all()  # one time unit in both
+    assert e.attrs["units"]["time_s"].startswith("s") and "error_s_per_day" in r.attrs["units"]

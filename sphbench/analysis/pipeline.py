@@ -22,8 +22,13 @@ from sphbench.analysis.stages.timebase import TimebaseStage, timebase_stage
 from sphbench.analysis.stages.uncertainty import UncertaintyStage, uncertainty_stage
 from sphbench.runfile import RunData, read_run
 
+# the units of the frames' columns (DataFrame.attrs["units"])
+FRAME_UNITS = {"piece": "", "cycle": "cycles from the piece's first passage",
+               "time_s": "s (time base's) from the piece's first passage",
+               "residual_s": "s (t_i - T* i - C)", "error_s_per_day": "s/day (e_i, + = slow)"}
 
-@dataclass
+
+@dataclass(repr=False)
 class Analysis:
     """Everything ``sphbench analyze`` computed for one run (SI units; rates in s/day): the
     run as read (``run``, :class:`~sphbench.runfile.RunData`) and each stage's result, in
@@ -152,12 +157,40 @@ class Analysis:
         for k, (q, r, e) in enumerate(zip(ch.pieces, ch.residuals, ch.errors_s_per_day)):
             rows.append(pd.DataFrame({"piece": k, "cycle": q.i.astype(np.int64), "time_s": q.t,
                                       "residual_s": r, "error_s_per_day": e}))
-        return pd.concat(rows, ignore_index=True)
+        out = pd.concat(rows, ignore_index=True)
+        out.attrs["units"] = {k: v for k, v in FRAME_UNITS.items() if k in out.columns}
+        return out
 
     def errors_frame(self):
-        """The time errors e_i (s/day) against counter time (h), the data of fig. 29."""
-        f = self.residuals_frame()
-        return f.assign(time_h=f["time_s"] / 3600.0)[["piece", "cycle", "time_h", "error_s_per_day"]]
+        """The time errors e_i (s/day) against time (s from the piece's first passage, as
+        ``residuals_frame``), the data of fig. 29."""
+        f = self.residuals_frame()[["piece", "cycle", "time_s", "error_s_per_day"]]
+        f.attrs["units"] = {k: v for k, v in FRAME_UNITS.items() if k in f.columns}
+        return f
+
+    def __repr__(self) -> str:
+        """A few lines a notebook shows: the run, T* with its uncertainty, the rate trend."""
+        ch = self.chrono
+        lines = [f"Analysis of {Path(str(self.run.path)).name}: {ch.n} passages fitted over "
+                 f"{ch.duration / 3600:.3f} h, time base {self.timebase.source}",
+                 f"  T* = {ch.period * 1e3:.7f} ms +- {self.period_u.stderr * 1e9:.2f} ns"
+                 + (" (one fit across the steps)" if self.segments else ""),
+                 f"  rate trend {self.trend.rate_trend:+.4f} +- "
+                 f"{self.trend_u.stderr if self.trend_u else float('nan'):.4f} s/day per day"]
+        head = self.segments_stage.json()["headline"]
+        if head is not None:  # a run with steps: its steady step first, as the summary
+            lines.insert(1, f"  T* = {head['period_s'] * 1e3:.7f} ms +- "
+                            f"{head['period_stderr_s'] * 1e9:.2f} ns of {head['scope']}")
+        if self.notes:
+            lines.append(f"  {len(self.notes)} note(s): .notes")
+        return "\n".join(lines)
+
+    def _repr_html_(self) -> str:
+        import html
+
+        rows = "".join(f"<tr><td>{html.escape(line.strip())}</td></tr>"
+                       for line in repr(self).splitlines())
+        return f"<table>{rows}</table>"
 
     def stability_frame(self):
         """One row per averaging time: ``tau_s``, ``noise`` (the type identified, or None),
