@@ -368,6 +368,22 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
+OUTPUT_TITLES = {"period_s": "small-angle period T0 (s)",
+                 "rate_s_per_day": "rate against the design (s/day, + = slow)",
+                 "isochronism_s_per_day": f"circular isochronism at {ISO_THETA_DEG:g}° (s/day)",
+                 "isotropy_defect_ppm": "isotropy defect at 1° (ppm)"}
+_SCALED = {"m": (1e6, "µm"), "Pa": (1e-9, "GPa"), "kg": (1e3, "g")}
+
+
+def _tolerance_label(name: str, tol: Tolerance | None) -> str:
+    """A tornado bar's label: the parameter, its unit and its tolerance (``L, σ 10 µm``)."""
+    if tol is None:
+        return name
+    scale, unit = _SCALED.get(PARAM_UNITS.get(name, ""), (1.0, PARAM_UNITS.get(name, "")))
+    kind = "σ" if tol.kind == "normal" else "±"
+    return f"{name}, {kind} {tol.width * scale:.3g} {unit}".rstrip()
+
+
 def write_plots(result: StudyResult, sens: dict, directory: Path) -> list[Path]:
     """Histograms of the outputs and a tornado plot of the rate's and the isochronism's
     sensitivities."""
@@ -381,7 +397,7 @@ def write_plots(result: StudyResult, sens: dict, directory: Path) -> list[Path]:
     fig, axes = plt.subplots(2, 2, figsize=(9, 6.5))
     for ax, name in zip(axes.flat, OUTPUTS):
         ax.hist(result.rows[name], bins=60)
-        ax.set(title=name, ylabel="variants")
+        ax.set(title=OUTPUT_TITLES[name], ylabel="variants")
     fig.set_layout_engine("constrained")
     files.append(directory / "study_histograms.png")
     fig.savefig(files[-1], dpi=110)
@@ -389,10 +405,12 @@ def write_plots(result: StudyResult, sens: dict, directory: Path) -> list[Path]:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
     for ax, name in zip(axes, ("rate_s_per_day", "isochronism_s_per_day")):
         rows = sens.get(name, [])[::-1]
-        ax.barh([r["parameter"] for r in rows], [abs(r["per_sigma"]) for r in rows],
+        widths = {t.name: t for t in result.tolerances}
+        ax.barh([_tolerance_label(r["parameter"], widths.get(r["parameter"])) for r in rows],
+                [abs(r["per_sigma"]) for r in rows],
                 color=["tab:blue" if r["per_sigma"] > 0 else "tab:orange" for r in rows])
-        ax.set(xlabel=f"|change of {name}| for one standard deviation (s/day)",
-               title=f"Tornado: {name} (blue +, orange -)")
+        ax.set(xlabel="|change| per standard deviation of the parameter (s/day)",
+               title=f"{OUTPUT_TITLES[name]}\n(blue: rises with the parameter, orange: falls)")
     fig.set_layout_engine("constrained")
     files.append(directory / "study_tornado.png")
     fig.savefig(files[-1], dpi=110)
