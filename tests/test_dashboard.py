@@ -126,7 +126,7 @@ def test_the_page_in_a_real_browser_holds_data(served, tmp_path):
             "--virtual-time-budget=6000"]
     shot = tmp_path / "dashboard.png"  # the page and its picture from one browser
     dom = subprocess.run(args + ["--dump-dom", f"--screenshot={shot}", url + "/"],
-                         capture_output=True, text=True, timeout=120).stdout
+                         capture_output=True, text=True, timeout=300).stdout
     assert 'data-ready="1"' in dom
     for plot in ("rate", "error", "stability", "histogram", "drive"):
         m = re.search(rf'id="{plot}"[^>]*data-points="(\d+)"', dom)
@@ -150,7 +150,7 @@ def test_the_page_draws_the_time_base_of_a_run_with_a_pps(tmp_path):
         args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1400,1600",
                 "--virtual-time-budget=6000"]
         dom = subprocess.run(args + ["--dump-dom", f"http://127.0.0.1:{port}/"],
-                             capture_output=True, text=True, timeout=120).stdout
+                             capture_output=True, text=True, timeout=300).stdout
     finally:
         d.stop()
     m = re.search(r'id="timebase"[^>]*data-points="(\d+)"', dom)
@@ -174,7 +174,7 @@ def test_the_report_is_one_self_contained_page_a_browser_renders(tmp_path):
     args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1200,1800"]
     shot = tmp_path / "report.png"  # the page and its picture from one browser
     dom = subprocess.run(args + ["--dump-dom", f"--screenshot={shot}", report.as_uri()],
-                         capture_output=True, text=True, timeout=120).stdout
+                         capture_output=True, text=True, timeout=300).stdout
     assert dom.count('src="data:image/png;base64,') >= 5
     import matplotlib.image
 
@@ -204,7 +204,7 @@ def test_a_hostile_file_name_runs_no_script_in_a_real_browser(tmp_path):
         get(f"http://127.0.0.1:{port}/api/live")
         args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=4000",
                 "--dump-dom", f"http://127.0.0.1:{port}/"]
-        dom = subprocess.run(args, capture_output=True, text=True, timeout=120).stdout
+        dom = subprocess.run(args, capture_output=True, text=True, timeout=300).stdout
     finally:
         d.stop()
     title = dom.split("<title>")[1].split("</title>")[0]

@@ -192,7 +192,7 @@ def _acquire_until_full(out, preexec=None):
 def test_disk_full_is_a_clear_error_and_keeps_what_was_flushed(tmp_path):
     mnt = tmp_path / "small"
     mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)],
                       capture_output=True).returncode:
         pytest.skip("cannot mount a small tmpfs here (needs root)")
     try:
@@ -204,7 +204,7 @@ def test_disk_full_is_a_clear_error_and_keeps_what_was_flushed(tmp_path):
 def test_file_size_limit_is_a_clear_error(tmp_path):
     def small_limit():
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (1_000_000, 1_000_000))
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2_000_000, 2_000_000))
 
     _acquire_until_full(tmp_path / "limited.h5", small_limit)
 

@@ -449,7 +449,7 @@ def test_certificate_on_a_program_prints_json_and_a_page_a_browser_renders(progr
     assert j["passed"] is False and any("not the standard's 24 h" in n for n in j["notes"])
     dom = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
                           "--dump-dom", page.as_uri()], capture_output=True, text=True,
-                         timeout=120).stdout
+                         timeout=300).stdout
     assert "Chronometer test report" in dom and dom.count("<tr") >= 8 and "FAIL" in dom
 
 

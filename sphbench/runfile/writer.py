@@ -11,7 +11,6 @@ import logging
 import os
 import resource
 import time
-import zlib
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import numpy as np
 from sphbench import __version__
 from sphbench.ground.errors import RunFileError
 from sphbench.ground.quantities import COUNTER_HZ
+from sphbench.runfile.compact import is_deflated, rewrite
 from sphbench.runfile.schema import (
     CHUNK_ROWS,
     COLUMNS,
@@ -40,16 +40,6 @@ log = logging.getLogger(__name__)
 # HDF5 cannot be trusted after a failed write (it may crash), so the writer refuses to
 # flush unless this much room is left beyond what the new chunks need (bytes)
 SPACE_MARGIN = 512 * 1024
-GZIP_LEVEL = 4  # deflate's level for the numeric columns: most of the gain, little CPU
-
-
-def deflated_ratio(values: np.ndarray) -> float:
-    """How small ``values`` deflate, shuffled as the file's filters do (bytes out / in)."""
-    raw = np.ascontiguousarray(values)
-    if not raw.nbytes:
-        return 1.0
-    shuffled = raw.view(np.uint8).reshape(-1, raw.dtype.itemsize).T.tobytes()
-    return (len(zlib.compress(shuffled, GZIP_LEVEL)) + 64) / raw.nbytes
 
 
 def utc_now() -> str:
@@ -78,6 +68,11 @@ class RunWriter:
         self._pending: dict[str, int] = dict.fromkeys(TABLES, 0)  # rows in _rows
         try:
             if resume:
+                # a closed run is deflated; its chunks go back to plain ones before rows are
+                # added (sphbench.runfile.compact: a deflated chunk is not kill-safe)
+                if self.path.exists() and is_deflated(self.path) and not rewrite(self.path, False):
+                    raise RunFileError(f"{path}: cannot be resumed here (no room to rewrite "
+                                       "it in plain chunks); free some space")
                 self.f = h5py.File(self.path, "a")
                 if self.f.attrs.get("schema") != SCHEMA:
                     raise RunFileError(f"{path}: not a sphbench run file; cannot resume it")
@@ -111,14 +106,9 @@ class RunWriter:
             if name not in g:
                 # fletcher32: every chunk of a numeric column carries a checksum that HDF5
                 # verifies on read, so a flipped bit is an error naming the dataset, never a
-                # silently wrong tick; shuffled and deflated (gzip, which h5dump and h5py
-                # read without a plugin): a day's ticks and times are a few MB, not 15
-                # (HDF5 filters cannot take variable-length text)
-                numeric = col.dtype is not STR
+                # silently wrong tick (HDF5 filters cannot take variable-length text)
                 ds = g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=col.dtype,
-                                      chunks=(CHUNK_ROWS,), fletcher32=numeric,
-                                      shuffle=numeric, compression="gzip" if numeric else None,
-                                      compression_opts=GZIP_LEVEL if numeric else None)
+                                      chunks=(CHUNK_ROWS,), fletcher32=col.dtype is not STR)
                 ds.attrs["units"] = col.unit
         return g
 
@@ -246,20 +236,7 @@ class RunWriter:
                 chunks = -(-(old + count) // CHUNK_ROWS) - (-(-old // CHUNK_ROWS))
                 size = (16 + max(len(str(v)) for b in blocks for v in b) if dtype == STR
                         else dtype.itemsize)
-                if dtype == STR:
-                    need += chunks * CHUNK_ROWS * dtype.itemsize + count * size
-                    continue
-                # a deflated column: the chunks this flush writes (the last one's old rows
-                # and the new) at twice the ratio its data deflates by (what its chunks take
-                # so far, or its new rows deflated here), at most uncompressed; and each
-                # chunk's index entry
-                if old >= CHUNK_ROWS and group in self.f:
-                    ratio = ds.id.get_storage_size() / (-(-old // CHUNK_ROWS) * CHUNK_ROWS
-                                                         * dtype.itemsize)
-                else:
-                    ratio = deflated_ratio(np.concatenate([np.asarray(b, dtype) for b in blocks]))
-                rows = old % CHUNK_ROWS + count
-                need += int(min(1.0, 2.0 * ratio) * rows * dtype.itemsize) + 4096 * max(chunks, 1)
+                need += chunks * CHUNK_ROWS * dtype.itemsize + count * size
         return need
 
     def flush(self) -> None:
@@ -360,5 +337,7 @@ class RunWriter:
                 self.f.close()
             except (OSError, ValueError):
                 pass
+        # closed cleanly: the file deflated for keeping (atomically; kept plain on failure)
+        rewrite(self.path, deflate=True)
 
 
