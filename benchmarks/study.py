@@ -6,12 +6,16 @@ machine's cores, then sent with ``--scheduler`` to a scheduler and two workers s
 ``pip install sphbench``). Prints each wall time and variants per second per core, checks
 the two Parquet files hold identical rows, and prints the ratio of the wall times.
 
-Usage: python benchmarks/study.py [--n 10000]
+First, the parallel efficiency from one worker to two on a LocalCluster (the study's own
+time, after the cluster is up): t1 / (2 t2), target at least 80 %.
+
+Usage: python benchmarks/study.py [--n 10000] [--efficiency-only]
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import socket
 import subprocess
 import sys
@@ -30,22 +34,41 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def study(n: int, out: Path, *extra: str) -> float:
+def study(n: int, out: Path, *extra: str, own: bool = False) -> float:
+    """Wall seconds of one study run (``own``: the study's own, as it reports it)."""
     t0 = time.monotonic()
     r = subprocess.run([str(BIN / "sphbench"), "study", "tolerance", "--n", str(n), "-o", str(out),
                         *extra], capture_output=True, text=True)
     wall = time.monotonic() - t0
     if r.returncode:
         sys.exit(r.stderr)
-    print(next(x for x in r.stdout.splitlines() if x.startswith("tolerance study")))
+    line = next(x for x in r.stdout.splitlines() if x.startswith("tolerance study"))
+    print(line)
+    if own:  # "... seed 0, 65.6 s on 2 worker(s): ..."
+        return float(re.search(r", ([0-9.]+) s on \d+ worker", line).group(1))
     return wall
+
+
+def efficiency(n: int, tmp: Path) -> float:
+    """t1 / (2 t2) of the study on one and on two LocalCluster workers."""
+    t1 = study(n, tmp / "one.parquet", "--workers", "1", own=True)
+    t2 = study(n, tmp / "two.parquet", "--workers", "2", own=True)
+    e = t1 / (2 * t2)
+    print(f"one worker {t1:.1f} s, two {t2:.1f} s: parallel efficiency {100 * e:.0f} % "
+          "(target >= 80 %)")
+    return e
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=10000)
-    n = ap.parse_args().n
+    ap.add_argument("--efficiency-only", action="store_true")
+    args = ap.parse_args()
+    n = args.n
     with tempfile.TemporaryDirectory() as tmp:
+        efficiency(n, Path(tmp))
+        if args.efficiency_only:
+            return 0
         local = Path(tmp) / "local.parquet"
         remote = Path(tmp) / "remote.parquet"
         t_local = study(n, local)
