@@ -28,6 +28,15 @@ def correct_segments(segs, run: RunData, thermal: ThermalFit) -> None:
             sg.period_s = sg.period_s / (1.0 + kappa * (theta - thermal.reference_c))
 
 
+def segment_label(sg, positions: list[str]) -> str:
+    """A segment as a person names it: its current, and its position where the run moved
+    (``positions``, one per segment; several different ones for a position program)."""
+    name = f"{sg.set_current_a * 1e3:g} mA"
+    if len(set(positions)) > 1 and sg.index < len(positions) and positions[sg.index]:
+        name += f", {positions[sg.index]}"
+    return name
+
+
 def steady_segment(segs):
     """The segment a run's rate trend and stability describe: the one with the most
     passages after settling (the longest at one drive, in one position)."""

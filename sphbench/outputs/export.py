@@ -39,20 +39,21 @@ def export_phase(run_path: Path, path: Path, segment: int | None = None
     from sphbench.analysis.chronometry import fit_shared_period
     from sphbench.analysis.pipeline import analyze_run
     from sphbench.analysis.stability import regular_phase
+    from sphbench.analysis.sweep import segment_label, steady_segment
 
     path = output_file(path, "--phase")
     a = analyze_run(run_path, with_stability=False, predict=False)
     segs = a.segments or []
+    positions = a.segments_stage.positions
     if segment is None:
         if a.phase is None:
             raise RunFileError(f"{run_path}: too few passages for phase data (at least 16 in "
                                "one piece are needed)")
         x, tau0 = a.phase, float(a.trend.period)
-        steady = _steady_segment(a)
-        what = ("the whole run" if not segs else
-                f"segment {steady.index + 1} of {len(segs)} ({_segment_name(a, steady)}), the "
-                "steady part the analysis' stability describes; --segment N chooses another"
-                if steady is not None else "the steady part the analysis' stability describes")
+        steady = steady_segment(segs) if segs else None
+        what = ("the whole run" if steady is None else
+                f"segment {steady.index + 1} of {len(segs)} ({segment_label(steady, positions)}), "
+                "the steady part the analysis' stability describes; --segment N chooses another")
     else:
         if not segs:
             raise ConfigError(f"--segment {segment}: {run_path} has no drive or position "
@@ -70,27 +71,9 @@ def export_phase(run_path: Path, path: Path, segment: int | None = None
         r = q.t - period * q.i - c[j]
         x, _ = regular_phase(r - r.mean(), q.i)
         tau0 = float(period)
-        what = f"segment {segment} of {len(segs)} ({_segment_name(a, sg)}) after its settle"
+        what = f"segment {segment} of {len(segs)} ({segment_label(sg, positions)}) after its settle"
     try:
         np.savetxt(path, x, fmt="%.12e")
     except OSError as exc:
         raise RunFileError(f"{path}: cannot write ({exc.strerror})") from None
     return path, int(np.size(x)), tau0, what
-
-
-def _segment_name(a, sg) -> str:
-    """A segment as a person names it: its current, and its position in a program."""
-    name = f"{sg.set_current_a * 1e3:g} mA"
-    table = a.run.segments
-    if table is not None and "position" in table:
-        pos = str(table["position"][sg.index])
-        if pos and len({str(p) for p in table["position"]}) > 1:
-            name += f", {pos}"
-    return name
-
-
-def _steady_segment(a):
-    """The segment whose passages the rate trend and the stability describe, or None."""
-    from sphbench.analysis.sweep import steady_segment
-
-    return steady_segment(a.segments) if a.segments else None

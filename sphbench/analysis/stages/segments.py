@@ -46,15 +46,13 @@ class SegmentsStage:
                "rate_trend_stderr_white": self.trend.rate_trend_stderr, "headline": None}
         if self.stepped and self.segments:
             # the headline of a run with steps is its steady step's, never a fit across them
-            from sphbench.analysis.sweep import steady_segment
+            from sphbench.analysis.sweep import segment_label, steady_segment
 
             sg = steady_segment(self.segments)
-            scope = f"segment {sg.index + 1} ({sg.set_current_a * 1e3:g} mA"
-            if self.moved and sg.index < len(self.positions):
-                scope += f", {self.positions[sg.index]}"
             lo, hi = self.trend.error_range()
             out["headline"] = {
-                "scope": scope + "), the steady one", "segment": sg.index + 1,
+                "scope": f"segment {sg.index + 1} ({segment_label(sg, self.positions)}), the "
+                         "steady one", "segment": sg.index + 1,
                 "period_s": sg.period_s, "period_stderr_s": sg.period_stderr_s,
                 "frequency_hz": 1.0 / sg.period_s if sg.period_s else None,
                 "error_s_per_day": {"min": lo, "max": hi}}
